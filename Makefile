@@ -1,0 +1,47 @@
+# The few commands a newcomer needs. `make reproduce` and `make test` each do
+# all the set-up on a fresh machine: find Python >= 3.12 (override: PYTHON=...),
+# create .venv, install the package editable with its test extras.
+VENV  := .venv
+PY    := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+OUT   ?= out
+
+.PHONY: setup reproduce simulate test test-slow lint bench contact-sheet wheel clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || { py=$$(.ci/find-python) && echo "using $$py" && $$py -m venv $(VENV); }
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	@touch $(STAMP)
+
+# The main job. Until `mirror reproduce` lands this simulates the default
+# recording (the study's design) and prints what it holds.
+reproduce: $(STAMP)
+	$(VENV)/bin/mirror simulate $(OUT)/recording --seed 0 --force
+
+simulate: $(STAMP)
+	$(VENV)/bin/mirror simulate $(OUT)/recording --seed 0
+
+test: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
+
+test-slow: $(STAMP)
+	$(PY) -m pytest -q -m slow
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+
+bench: $(STAMP)
+	$(VENV)/bin/mirror bench
+
+contact-sheet: $(STAMP)
+	$(VENV)/bin/mirror contact-sheet reports/figures/contact_sheet.png --seed 0
+
+wheel: $(STAMP)
+	rm -rf dist && $(PY) -m pip wheel -q --no-deps -w dist .
+
+clean:
+	rm -rf $(VENV) dist build *.egg-info $(OUT)

@@ -1,0 +1,341 @@
+"""Reads and validates recordings in the format of `shared/spec/dataset.md`.
+
+`load_recording` checks the whole recording up front and raises
+`RecordingError` on the first violation, naming the file, the manifest row
+(1-based, the header not counted) and the rule broken. Nothing is silently
+dropped: a recording either loads whole or not at all.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath
+
+import cv2
+import numpy as np
+from mirror_neurons.data.hand import FLEXION_JOINTS
+
+REQUIRED_COLUMNS = ("sequence", "frames", "viewpoint")
+KNOWN_COLUMNS = REQUIRED_COLUMNS + ("motor", "grasp", "object", "camera", "subject")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+VIDEO_SUFFIXES = (".mp4", ".avi")
+MIN_SIZE = 64
+
+
+class RecordingError(ValueError):
+    """A recording breaks the format; the message names file, row and rule."""
+
+
+@dataclass(frozen=True)
+class SequenceInfo:
+    """One manifest row.
+
+    - `frames`: absolute path of the image folder or video.
+    - `motor`: absolute path of the joint-angle CSV, or `None` (no glove).
+    - `grasp`, `object`: labels, or `None` where empty (`object` "none" is `None`).
+    - `n_frames`, `size`: frame count and `(height, width)`, from validation.
+    - `metadata`: the unknown columns, kept verbatim.
+    """
+
+    sequence: str
+    row: int
+    frames: Path
+    motor: Path | None
+    grasp: str | None
+    object: str | None
+    viewpoint: str
+    camera: str | None
+    subject: str | None
+    n_frames: int
+    size: tuple[int, int]
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def role(self) -> str:
+        """`"demonstration"` (grasp known), `"self"` (glove, no grasp) or `"observation"`."""
+        if self.grasp is not None:
+            return "demonstration"
+        return "self" if self.motor is not None else "observation"
+
+
+@dataclass(frozen=True)
+class Recording:
+    """A validated recording: its folder and its sequences in manifest order."""
+
+    root: Path
+    sequences: tuple[SequenceInfo, ...]
+
+    def __len__(self) -> int:
+        return len(self.sequences)
+
+    def __getitem__(self, name: str) -> SequenceInfo:
+        for s in self.sequences:
+            if s.sequence == name:
+                return s
+        raise KeyError(name)
+
+    def select(self, role: str | None = None, viewpoints=None, **labels) -> list[SequenceInfo]:
+        """Sequences with the given role, viewpoint set and label values."""
+        out = []
+        for s in self.sequences:
+            if role is not None and s.role != role:
+                continue
+            if viewpoints is not None and s.viewpoint not in viewpoints:
+                continue
+            if all(getattr(s, k) == v for k, v in labels.items()):
+                out.append(s)
+        return out
+
+
+def _resolve(root: Path, rel: str, column: str, where: str) -> Path:
+    if rel.strip() == "":
+        raise RecordingError(f"{where}: '{column}' is empty")
+    pure = PurePosixPath(rel.replace("\\", "/"))
+    if pure.is_absolute() or Path(rel).is_absolute():
+        raise RecordingError(f"{where}: {column} path '{rel}' leaves the recording (absolute path)")
+    if ".." in pure.parts:
+        raise RecordingError(f"{where}: {column} path '{rel}' leaves the recording (through '..')")
+    path = root / pure
+    if not path.exists():
+        raise RecordingError(f"{where}: {column} path '{rel}' does not exist")
+    if not path.resolve().is_relative_to(root.resolve()):
+        raise RecordingError(f"{where}: {column} path '{rel}' leaves the recording (link outside)")
+    return path
+
+
+def frame_files(folder: Path) -> list[Path]:
+    """Image files of a frame folder, in lexicographic file-name order."""
+    return sorted(
+        (p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()),
+        key=lambda p: p.name,
+    )
+
+
+def _check_image(img: np.ndarray | None, path: Path, where: str) -> tuple[int, int]:
+    if img is None:
+        raise RecordingError(f"{path}: {where}: unreadable image")
+    if img.dtype != np.uint8:
+        raise RecordingError(f"{path}: {where}: image is not 8-bit (dtype {img.dtype})")
+    channels = 1 if img.ndim == 2 else img.shape[2]
+    if channels != 3:
+        raise RecordingError(
+            f"{path}: {where}: image is not 3-channel colour ({channels} channel(s))"
+        )
+    h, w = img.shape[:2]
+    if h < MIN_SIZE or w < MIN_SIZE:
+        raise RecordingError(f"{path}: {where}: frame size {w}x{h} is below the minimum 64x64")
+    return h, w
+
+
+def _read_video(path: Path, where: str) -> list[np.ndarray]:
+    cap = cv2.VideoCapture(str(path))
+    frames = []
+    try:
+        if not cap.isOpened():
+            raise RecordingError(f"{path}: {where}: unreadable video")
+        while True:
+            ok, img = cap.read()
+            if not ok:
+                break
+            frames.append(img)
+    finally:
+        cap.release()
+    if not frames:
+        raise RecordingError(f"{path}: {where}: video holds no readable frames")
+    return frames
+
+
+def _check_frames_kind(path: Path, rel: str, where: str) -> None:
+    if not (path.is_dir() or path.suffix.lower() in VIDEO_SUFFIXES):
+        raise RecordingError(
+            f"{where}: frames '{rel}' is neither a folder of images nor a .mp4/.avi video"
+        )
+
+
+def _scan_frames(path: Path, rel: str, where: str) -> tuple[int, tuple[int, int]]:
+    """Validates every frame of a sequence -> (count, (height, width))."""
+    if path.is_dir():
+        files = frame_files(path)
+        if not files:
+            raise RecordingError(f"{where}: frames folder '{rel}' holds no .png/.jpg/.jpeg images")
+        images = ((f, cv2.imread(str(f), cv2.IMREAD_UNCHANGED)) for f in files)
+    else:
+        images = ((path, img) for img in _read_video(path, where))
+    size, n = None, 0
+    for f, img in images:
+        hw = _check_image(img, f, where)
+        if size is None:
+            size = hw
+        elif hw != size:
+            raise RecordingError(
+                f"{f}: {where}: frame size {hw[1]}x{hw[0]} differs from the sequence's "
+                f"first frame {size[1]}x{size[0]} (frames of mixed size)"
+            )
+        n += 1
+    return n, size
+
+
+def read_frames(seq: SequenceInfo) -> np.ndarray:
+    """All frames of a sequence, `(T, H, W, 3)` uint8, BGR (OpenCV order)."""
+    if seq.frames.is_dir():
+        return np.stack([cv2.imread(str(f), cv2.IMREAD_COLOR) for f in frame_files(seq.frames)])
+    return np.stack(_read_video(seq.frames, f"sequence '{seq.sequence}'"))
+
+
+def read_motor_table(path: Path, where: str) -> tuple[list[str], np.ndarray]:
+    """A motor CSV -> (column names, `(rows, columns)` float array), validated."""
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except UnicodeDecodeError as err:
+        raise RecordingError(f"{path}: {where}: motor file is not UTF-8 ({err.reason})") from None
+    if not rows:
+        raise RecordingError(f"{path}: {where}: motor file is empty (needs a header row)")
+    header = [h.strip() for h in rows[0]]
+    missing = [j for j in FLEXION_JOINTS if j not in header]
+    if missing:
+        raise RecordingError(
+            f"{path}: {where}: motor file lacks joint column(s) {', '.join(missing)}"
+        )
+    values = np.empty((len(rows) - 1, len(header)))
+    for i, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise RecordingError(
+                f"{path}: {where}: line {i} has {len(row)} fields, the header has {len(header)}"
+            )
+        for j, (name, cell) in enumerate(zip(header, row, strict=True)):
+            try:
+                x = float(cell)
+            except ValueError:
+                raise RecordingError(
+                    f"{path}: {where}: line {i}, column {name}: '{cell}' is not a number"
+                ) from None
+            if math.isnan(x) or math.isinf(x):
+                kind = "NaN" if math.isnan(x) else "infinite"
+                raise RecordingError(f"{path}: {where}: line {i}, column {name}: value is {kind}")
+            values[i - 2, j] = x
+    return header, values
+
+
+def read_motor(seq: SequenceInfo, joints=FLEXION_JOINTS) -> np.ndarray:
+    """Joint angles of a sequence, `(T, len(joints))` degrees; `joints` selects columns."""
+    if seq.motor is None:
+        raise ValueError(f"sequence '{seq.sequence}' has no motor file")
+    header, values = read_motor_table(seq.motor, f"sequence '{seq.sequence}'")
+    missing = [j for j in joints if j not in header]
+    if missing:
+        raise RecordingError(f"{seq.motor}: motor file lacks column(s) {', '.join(missing)}")
+    return values[:, [header.index(j) for j in joints]]
+
+
+def _label(value: str | None, none_word: bool = False) -> str | None:
+    v = (value or "").strip()
+    if v == "" or (none_word and v.lower() == "none"):
+        return None
+    return v
+
+
+def load_recording(root: str | Path, check_frames: bool = True) -> Recording:
+    """Loads and validates a recording.
+
+    **Arguments:**
+
+    - `root`: the recording folder (holding `manifest.csv`).
+    - `check_frames`: decode every frame to check it (the spec's full check);
+      `False` checks the manifest and motor files only and leaves frame
+      counts and sizes unknown (`-1`).
+
+    **Raises:** `RecordingError` on the first violation.
+    """
+    root = Path(root)
+    manifest = root / "manifest.csv"
+    if not root.is_dir():
+        raise RecordingError(f"{root}: not a folder (a recording is a folder with a manifest.csv)")
+    if not manifest.is_file():
+        raise RecordingError(f"{manifest}: missing (a recording needs a manifest.csv)")
+    try:
+        with open(manifest, newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.reader(fh))
+    except UnicodeDecodeError as err:
+        raise RecordingError(f"{manifest}: not UTF-8 ({err.reason})") from None
+    if not rows:
+        raise RecordingError(f"{manifest}: empty (needs a header row)")
+    header = [h.strip() for h in rows[0]]
+    for col in REQUIRED_COLUMNS:
+        if col not in header:
+            raise RecordingError(f"{manifest}: header lacks required column '{col}'")
+    dup = {c for c in header if header.count(c) > 1}
+    if dup:
+        raise RecordingError(f"{manifest}: header repeats column(s) {', '.join(sorted(dup))}")
+    if len(rows) == 1:
+        raise RecordingError(f"{manifest}: holds no sequences (only a header)")
+
+    seen: dict[str, int] = {}
+    sequences = []
+    for n, raw in enumerate(rows[1:], start=1):
+        where = f"{manifest}: row {n}"
+        if len(raw) != len(header):
+            raise RecordingError(f"{where}: has {len(raw)} fields, the header has {len(header)}")
+        rec = dict(zip(header, (c.strip() for c in raw), strict=True))
+        name = rec["sequence"]
+        if name == "":
+            raise RecordingError(f"{where}: 'sequence' is empty")
+        if "/" in name:
+            raise RecordingError(f"{where}: sequence '{name}' contains '/'")
+        if name in seen:
+            raise RecordingError(f"{where}: sequence '{name}' duplicates row {seen[name]}")
+        seen[name] = n
+        if rec["viewpoint"] == "":
+            raise RecordingError(f"{where}: 'viewpoint' is empty")
+        frames = _resolve(root, rec["frames"], "frames", where)
+        _check_frames_kind(frames, rec["frames"], where)
+        n_frames, size = (-1, (-1, -1))
+        if check_frames:
+            n_frames, size = _scan_frames(frames, rec["frames"], where)
+        motor = None
+        if rec.get("motor", ""):
+            motor = _resolve(root, rec["motor"], "motor", where)
+            _, values = read_motor_table(motor, f"row {n}")
+            if check_frames and len(values) != n_frames:
+                raise RecordingError(
+                    f"{motor}: row {n}: motor file has {len(values)} rows of angles but the "
+                    f"sequence has {n_frames} frames"
+                )
+        sequences.append(
+            SequenceInfo(
+                sequence=name, row=n, frames=frames, motor=motor,
+                grasp=_label(rec.get("grasp")), object=_label(rec.get("object"), none_word=True),
+                viewpoint=rec["viewpoint"], camera=_label(rec.get("camera")),
+                subject=_label(rec.get("subject")), n_frames=n_frames, size=size,
+                metadata={k: v for k, v in rec.items() if k not in KNOWN_COLUMNS},
+            )
+        )  # fmt: skip
+    return Recording(root, tuple(sequences))
+
+
+def summarize(recording: Recording) -> dict:
+    """What a recording holds: counts by role, grasp, object, viewpoint, camera."""
+
+    def count(key):
+        out: dict[str, int] = {}
+        for s in recording.sequences:
+            k = key(s)
+            if k is not None:
+                out[k] = out.get(k, 0) + 1
+        return dict(sorted(out.items()))
+
+    return {
+        "root": str(recording.root),
+        "n_sequences": len(recording),
+        "n_frames": int(sum(max(s.n_frames, 0) for s in recording.sequences)),
+        "by_role": count(lambda s: s.role),
+        "by_grasp": count(lambda s: s.grasp or ""),
+        "by_object": count(lambda s: s.object or ""),
+        "by_viewpoint": count(lambda s: s.viewpoint),
+        "by_camera": count(lambda s: s.camera or ""),
+        "by_grasp_object": count(lambda s: f"{s.grasp}/{s.object}" if s.grasp else None),
+        "with_motor": sum(s.motor is not None for s in recording.sequences),
+        "without_motor": sum(s.motor is None for s in recording.sequences),
+    }

@@ -1,0 +1,284 @@
+"""Writes a synthetic recording (see `shared/spec/dataset.md`) with its ground truth.
+
+The default design mirrors the source study: two grasps on three objects,
+six viewpoints around the table, a binocular rig, demonstrators who differ,
+plus self-observation by the learner (motor babbling, and the learner
+handling the objects itself), seen from many random viewpoints.
+
+Every trial draws from its own child of one `np.random.SeedSequence`, so a
+seed gives byte-identical recordings whatever the number of worker processes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import multiprocessing
+import os
+import shutil
+import sys
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from mirror_neurons.data import world
+from mirror_neurons.data.hand import GLOVE_CHANNELS, clip_to_range
+from mirror_neurons.data.render import HAND, render, table_background
+
+MANIFEST_COLUMNS = (
+    "sequence", "frames", "motor", "grasp", "object", "viewpoint", "camera", "subject",
+    "azimuth", "elevation",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """The design of a simulated recording.
+
+    **Arguments:**
+
+    - `trials`: demonstration trials per (object, viewpoint); grasps are
+      allotted in proportion to the object's affordance (`world.AFFORDANCES`).
+    - `n_demonstrators`: people who demonstrate (the learner is another one).
+    - `n_babble`: self-observation sequences, each from a random viewpoint;
+      `babble_with_object` of them show the learner handling an object.
+    - `demo_frames`, `babble_frames`: frames per sequence.
+    """
+
+    trials: tuple = (("small_sphere", 6), ("large_sphere", 6), ("box", 12))
+    n_demonstrators: int = 4
+    n_babble: int = 160
+    babble_with_object: float = 0.5
+    demo_frames: int = 15
+    babble_frames: int = 20
+    rig: world.RigConfig = world.RigConfig()
+    noise_sd: float = 3.0
+    write_masks: bool = True
+
+
+def _background(camera, rng):
+    table = np.array([128.0, 130.0, 126.0]) * rng.uniform(0.9, 1.1)
+    wall = np.array([168.0, 178.0, 196.0]) * rng.uniform(0.9, 1.08)
+    return table_background(camera, table, wall)
+
+
+def _render_sequence(traj, subject, obj, cameras, rng, noise_sd):
+    """Renders every frame for every eye -> {eye: (images (T,H,W,3) BGR uint8, masks)}."""
+    lighting = world.LightingPool().draw(rng)
+    yaw = float(rng.uniform(0.0, 90.0))
+    out = {}
+    for eye, cam in cameras.items():
+        bg = _background(cam, rng)
+        images, masks = [], []
+        for t in range(len(traj.angles)):
+            scene = world.hand_scene(traj, t, subject, obj, yaw)
+            img, labels = render(scene, cam, bg, lighting)
+            img = img + rng.normal(0.0, noise_sd, img.shape)
+            images.append(np.clip(np.rint(img), 0, 255).astype(np.uint8)[..., ::-1])
+            masks.append(labels == HAND)
+        out[eye] = (np.array(images), np.array(masks))
+    return out
+
+
+@dataclass(frozen=True)
+class _Job:
+    index: int
+    kind: str  # "demo", "babble", "handle"
+    trial: str
+    object: str
+    grasp: str
+    subject: int
+    viewpoint: str
+    azimuth: float
+    elevation: float
+
+
+def _plan(config: SimulationConfig, rng: np.random.Generator) -> list[_Job]:
+    jobs = []
+    rig = config.rig
+    for obj, n in config.trials:
+        pi = np.array(world.AFFORDANCES[obj])
+        for v, az in enumerate(rig.viewpoints):
+            # Grasps allotted to the affordance, with the remainder drawn from it.
+            counts = np.floor(pi * n).astype(int)
+            extra = rng.choice(len(pi), n - counts.sum(), p=pi, replace=False)
+            counts[extra] += 1
+            grasps = [g for g, c in zip(world.GRASPS, counts, strict=True) for _ in range(c)]
+            for k, g in enumerate(grasps):
+                jobs.append(
+                    _Job(len(jobs), "demo", f"demo-{obj}-v{v}-t{k:02d}", obj, g,
+                         int(rng.integers(config.n_demonstrators)), f"v{v}", az, rig.elevation)
+                )  # fmt: skip
+    for i in range(config.n_babble):
+        handle = i < round(config.babble_with_object * config.n_babble)
+        obj = world.OBJECTS[rng.integers(len(world.OBJECTS))] if handle else ""
+        grasp = world.GRASPS[rng.integers(2)] if handle else ""
+        az = float(rng.uniform(0.0, 360.0))
+        el = float(rng.uniform(12.0, 65.0))
+        jobs.append(
+            _Job(len(jobs), "handle" if handle else "babble", f"self-{i:03d}", obj, grasp, -1,
+                 f"az{int(az):03d}", az, el)
+        )  # fmt: skip
+    return jobs
+
+
+def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str):
+    rng = np.random.default_rng(seed)
+    subject = subjects[job.subject]
+    obj = world.OBJECT_SPECS[job.object] if job.object else None
+    if job.kind == "babble":
+        traj = world.babble_trajectory(subject, rng, config.babble_frames)
+    else:
+        n = config.demo_frames if job.kind == "demo" else config.babble_frames
+        traj = world.grasp_trajectory(job.grasp, obj, subject, rng, n)
+        if job.kind == "handle":
+            # The learner explores: closure and orientation vary beyond a clean grasp.
+            explore = rng.normal(0.0, 6.0, traj.angles.shape[1])
+            traj = traj._replace(angles=clip_to_range(traj.angles + explore))
+    eyes = config.rig.cameras if job.kind == "demo" else config.rig.cameras[:1]
+    rig = world.RigConfig(**{**asdict(config.rig), "cameras": eyes})
+    cams = world.rig_cameras(rig, job.azimuth, job.elevation, rng)
+    views = _render_sequence(traj, subject, obj, cams, rng, config.noise_sd)
+
+    root_p = Path(root)
+    motor_rel = f"motor/{job.trial}.csv"
+    _write_motor(root_p / motor_rel, traj.angles)
+    rows = []
+    for eye, (images, masks) in views.items():
+        seq = f"{job.trial}-{eye}" if job.kind == "demo" else job.trial
+        frames_rel = f"frames/{seq}"
+        (root_p / frames_rel).mkdir(parents=True)
+        if config.write_masks:
+            (root_p / "truth" / "masks" / seq).mkdir(parents=True)
+        for t, (img, mask) in enumerate(zip(images, masks, strict=True)):
+            cv2.imwrite(str(root_p / frames_rel / f"{t:03d}.png"), img)
+            if config.write_masks:
+                cv2.imwrite(str(root_p / "truth" / "masks" / seq / f"{t:03d}.png"),
+                            mask.astype(np.uint8) * 255)  # fmt: skip
+        rows.append({
+            "sequence": seq, "frames": frames_rel, "motor": motor_rel,
+            "grasp": job.grasp if job.kind == "demo" else "",
+            "object": job.object, "viewpoint": job.viewpoint, "camera": eye,
+            "subject": subject.name, "azimuth": f"{job.azimuth:.1f}",
+            "elevation": f"{job.elevation:.1f}",
+        })  # fmt: skip
+    truth = {"trial": job.trial, "kind": job.kind, "grasp": job.grasp, "object": job.object,
+             "subject": subject.name, "sequences": [r["sequence"] for r in rows]}  # fmt: skip
+    return job.index, rows, truth
+
+
+def _write_motor(path: Path, angles: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(("time",) + GLOVE_CHANNELS)
+        for t, row in enumerate(angles):
+            w.writerow([f"{t / 15:.4f}"] + [f"{x:.3f}" for x in row])
+
+
+def _progress(done: int, total: int, label: str) -> None:
+    if sys.stderr.isatty() or done == total or done % max(total // 10, 1) == 0:
+        end = "\n" if done == total else ("\r" if sys.stderr.isatty() else "\n")
+        print(f"{label}: {done}/{total} trials", end=end, file=sys.stderr, flush=True)
+
+
+def simulate(
+    out: str | os.PathLike,
+    seed: int = 0,
+    config: SimulationConfig = SimulationConfig(),
+    workers: int | None = None,
+    force: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Simulates a recording into the folder `out` (written atomically).
+
+    **Arguments:**
+
+    - `out`: folder to create; refused if it exists, unless `force`.
+    - `seed`: the only source of randomness.
+    - `config`: the design.
+    - `workers`: processes (default: all cores); results do not depend on it.
+
+    **Returns:** the path of the recording.
+    """
+    out = Path(out)
+    if out.exists() and not force:
+        raise FileExistsError(f"{out}: already exists (pass force=True / --force to replace it)")
+    root_seq = np.random.SeedSequence(seed)
+    plan_seq, subj_seq, job_seq = root_seq.spawn(3)
+    plan_rng = np.random.default_rng(plan_seq)
+    subj_rngs = [np.random.default_rng(s) for s in subj_seq.spawn(config.n_demonstrators + 1)]
+    subjects = [world.make_subject(r, f"s{i + 1}") for i, r in enumerate(subj_rngs[:-1])]
+    subjects.append(world.make_subject(subj_rngs[-1], "self"))
+    jobs = _plan(config, plan_rng)
+    seeds = job_seq.spawn(len(jobs))
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        results = [None] * len(jobs)
+        workers = workers or os.cpu_count() or 1
+        args = [(j, s, subjects, config, str(tmp)) for j, s in zip(jobs, seeds, strict=True)]
+        if workers == 1:
+            for k, a in enumerate(args):
+                i, rows, truth = _run_job(*a)
+                results[i] = (rows, truth)
+                if progress:
+                    _progress(k + 1, len(jobs), "simulate")
+        else:
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+                futures = [pool.submit(_run_job, *a) for a in args]
+                for k, fut in enumerate(futures):
+                    i, rows, truth = fut.result()
+                    results[i] = (rows, truth)
+                    if progress:
+                        _progress(k + 1, len(jobs), "simulate")
+        _write_manifest(tmp / "manifest.csv", [r for rows, _ in results for r in rows])
+        _write_truth(tmp / "truth" / "truth.json", seed, config, subjects, [t for _, t in results])
+        if out.exists():
+            trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
+            out.rename(trash / out.name)
+            tmp.rename(out)
+            shutil.rmtree(trash)
+        else:
+            tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def _write_manifest(path: Path, rows: list[dict]) -> None:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=MANIFEST_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _write_truth(path: Path, seed, config, subjects, trials) -> None:
+    truth = {
+        "seed": seed,
+        "grasps": list(world.GRASPS),
+        "objects": list(world.OBJECTS),
+        "affordances": {o: list(p) for o, p in world.AFFORDANCES.items()},
+        "viewpoints": {f"v{i}": az for i, az in enumerate(config.rig.viewpoints)},
+        "config": json.loads(json.dumps(asdict(config))),
+        "subjects": {
+            s.name: {
+                "scale": s.shape.scale,
+                "skin_rgb": list(s.skin_rgb),
+                "tuck": s.tuck,
+                "noise_deg": s.noise_deg,
+                "side_deg": s.side_deg,
+            }
+            for s in subjects
+        },  # fmt: skip
+        "trials": trials,
+        "masks": "truth/masks/<sequence>/<frame>.png (255 = hand visible)",
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(truth, indent=1, sort_keys=True) + "\n")

@@ -1,0 +1,139 @@
+"""Visual features: segmentation against the renderer's own mask, the
+projection bounding box, PCA against reference implementations."""
+
+import collections
+
+import cv2
+import numpy as np
+import pytest
+from mirror_neurons.data.features import (
+    FeaturePipeline,
+    SegmentationConfig,
+    extract_raw,
+    fit_pca,
+    fit_pipeline,
+    mask_iou,
+    projection_bbox,
+    segment_skin,
+)
+from mirror_neurons.data.recording import frame_files, load_recording, read_frames
+from sklearn.decomposition import PCA as SkPCA
+
+
+def test_segmentation_iou_against_renderer_mask(tiny_recording):
+    rec = load_recording(tiny_recording)
+    by_view = collections.defaultdict(list)
+    for seq in rec.sequences:
+        masks = frame_files(tiny_recording / "truth" / "masks" / seq.sequence)
+        for img, mpath in zip(read_frames(seq), masks, strict=True):
+            truth = cv2.imread(str(mpath), cv2.IMREAD_GRAYSCALE) > 0
+            by_view[seq.viewpoint if seq.role == "demonstration" else "self"].append(
+                mask_iou(segment_skin(img, SegmentationConfig()).mask, truth)
+            )
+    all_iou = [x for v in by_view.values() for x in v]
+    assert np.mean(all_iou) >= 0.9
+    assert {f"v{i}" for i in range(6)} <= by_view.keys()
+    for view, ious in by_view.items():
+        assert np.mean(ious) >= 0.85, (view, np.mean(ious))
+
+
+def test_no_hand_is_reported_not_zeroed():
+    blank = np.full((96, 96, 3), (200, 120, 60), np.uint8)  # blue-ish, no skin
+    raw = extract_raw([blank, blank])
+    assert not raw.found.any()
+    assert np.isnan(raw.values).all()
+
+
+def test_projection_bbox_is_tight():
+    mask = np.zeros((50, 60), bool)
+    mask[10:20, 5:9] = True
+    mask[30, 40] = True
+    assert projection_bbox(mask) == (5, 10, 41, 31)
+    assert projection_bbox(np.zeros((4, 4), bool)) is None
+
+
+def test_crop_is_scale_normalised():
+    # The same hand drawn at two sizes gives nearly the same crop.
+    def draw(scale):
+        img = np.full((128, 128, 3), (200, 120, 60), np.uint8)
+        cv2.ellipse(
+            img, (64, 64), (int(20 * scale), int(12 * scale)), 0, 0, 360, (140, 170, 225), -1
+        )
+        return img
+
+    raw = extract_raw([draw(1.0), draw(2.5)])
+    assert raw.found.all()
+    assert np.abs(raw.values[0] - raw.values[1]).mean() < 0.05
+
+
+def _pca_data(rng, n=300, d=40):
+    latent = rng.normal(size=(n, 6)) * np.array([5, 4, 3, 2, 1, 0.5])
+    return latent @ rng.normal(size=(6, d)) + 0.1 * rng.normal(size=(n, d)) + 3.0
+
+
+def test_pca_reconstruction_error_decreases_and_matches_svd():
+    x = _pca_data(np.random.default_rng(0))
+    full = fit_pca(x, 40)
+    xc = x - x.mean(0)
+    _, s, vt = np.linalg.svd(xc, full_matrices=False)
+    errors = []
+    for k in range(1, 16):
+        pca = full.truncate(k)
+        ref = xc - xc @ vt[:k].T @ vt[:k]
+        ref_err = (ref**2).sum(1).mean()
+        err = pca.reconstruction_error(x)
+        assert err == pytest.approx(ref_err, rel=1e-9)
+        # ... which is also the discarded eigenvalues' sum.
+        assert err == pytest.approx((s[k:] ** 2).sum() / len(x), rel=1e-9)
+        errors.append(err)
+    assert all(a > b for a, b in zip(errors, errors[1:], strict=False))
+
+
+def test_pca_matches_scikit_learn():
+    x = _pca_data(np.random.default_rng(1))
+    ours = fit_pca(x, 5)
+    sk = SkPCA(5, svd_solver="full").fit(x)
+    np.testing.assert_allclose(ours.explained_variance, sk.explained_variance_, rtol=1e-8)
+    # Components agree up to sign.
+    dots = np.abs(np.sum(ours.components * sk.components_, axis=1))
+    np.testing.assert_allclose(dots, 1.0, atol=1e-8)
+    np.testing.assert_allclose(np.abs(ours.transform(x)), np.abs(sk.transform(x)), atol=1e-8)
+
+
+def test_pca_refuses_nan_rows():
+    x = _pca_data(np.random.default_rng(2))
+    x[3, 2] = np.nan
+    with pytest.raises(ValueError, match="NaN or infinite rows"):
+        fit_pca(x, 3)
+
+
+def test_pipeline_round_trips_without_pickle(tiny_recording, tmp_path):
+    rec = load_recording(tiny_recording)
+    frames = np.concatenate([read_frames(s) for s in rec.sequences[:10]])
+    pipe = fit_pipeline(frames, n_components=5)
+    pipe.save(tmp_path / "feat")
+    with np.load(tmp_path / "feat" / "pca.npz", allow_pickle=False) as z:
+        assert z["components"].shape == (5, 32 * 32)
+    loaded = FeaturePipeline.load(tmp_path / "feat")
+    a, fa = pipe(frames)
+    b, fb = loaded(frames)
+    np.testing.assert_array_equal(fa, fb)
+    np.testing.assert_allclose(a[fa], b[fb])
+
+
+def test_pipeline_refuses_missing_or_foreign_files(tiny_recording, tmp_path):
+    rec = load_recording(tiny_recording)
+    pipe = fit_pipeline(read_frames(rec.sequences[0]).repeat(3, axis=0), n_components=3)
+    pipe.save(tmp_path / "f")
+    (tmp_path / "f" / "pca.npz").unlink()
+    with pytest.raises(ValueError, match=r"pca.npz: missing from the feature pipeline"):
+        FeaturePipeline.load(tmp_path / "f")
+    pipe.save(tmp_path / "g")
+    text = (
+        (tmp_path / "g" / "features.json")
+        .read_text()
+        .replace('"format_version": 1', '"format_version": 9')
+    )
+    (tmp_path / "g" / "features.json").write_text(text)
+    with pytest.raises(ValueError, match=r"feature format 9 is not 1"):
+        FeaturePipeline.load(tmp_path / "g")

@@ -1,0 +1,245 @@
+"""The recording reader accepts what `simulate` writes and refuses every
+malformed case of `shared/spec/dataset.md` with a message naming the file,
+the row and the rule."""
+
+import csv
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+from mirror_neurons.data.hand import FLEXION_JOINTS
+from mirror_neurons.data.recording import RecordingError, load_recording, read_frames, read_motor
+
+
+def test_reads_what_simulate_writes(tiny_recording):
+    rec = load_recording(tiny_recording)
+    seq = rec.sequences[0]
+    frames = read_frames(seq)
+    assert frames.shape == (seq.n_frames, 128, 128, 3) and frames.dtype == np.uint8
+    assert read_motor(seq).shape == (seq.n_frames, 15)
+    assert seq.metadata.keys() == {"azimuth", "elevation"}  # unknown columns kept
+
+
+@pytest.fixture
+def small(tmp_path, tiny_recording):
+    """A two-sequence copy of the tiny recording, to break in each test."""
+    root = tmp_path / "rec"
+    rec = load_recording(tiny_recording)
+    seqs = [rec.sequences[0], rec.select(role="self")[0]]
+    rows = []
+    for s in seqs:
+        rel_frames = s.frames.relative_to(tiny_recording)
+        rel_motor = s.motor.relative_to(tiny_recording)
+        shutil.copytree(s.frames, root / rel_frames)
+        (root / rel_motor).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(s.motor, root / rel_motor)
+        rows.append({"sequence": s.sequence, "frames": str(rel_frames), "motor": str(rel_motor),
+                     "grasp": s.grasp or "", "object": s.object or "", "viewpoint": s.viewpoint,
+                     "camera": s.camera or "", "subject": s.subject or ""})  # fmt: skip
+    write_manifest(root, rows)
+    load_recording(root)  # the copy itself is valid
+    return root, rows
+
+
+def write_manifest(root, rows, header=None):
+    header = header or list(rows[0].keys())
+    with open(root / "manifest.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=header, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+
+
+def refused(root, pattern):
+    with pytest.raises(RecordingError, match=pattern):
+        load_recording(root)
+
+
+def test_missing_manifest(tmp_path):
+    (tmp_path / "r").mkdir()
+    refused(tmp_path / "r", r"r/manifest.csv: missing \(a recording needs a manifest.csv\)")
+
+
+def test_missing_required_column(small):
+    root, rows = small
+    write_manifest(root, rows, header=["sequence", "frames", "motor"])
+    refused(root, r"manifest.csv: header lacks required column 'viewpoint'")
+
+
+def test_missing_sequence(small):
+    root, rows = small
+    rows[1]["sequence"] = ""
+    write_manifest(root, rows)
+    refused(root, r"manifest.csv: row 2: 'sequence' is empty")
+
+
+def test_duplicated_sequence(small):
+    root, rows = small
+    rows[1]["sequence"] = rows[0]["sequence"]
+    write_manifest(root, rows)
+    refused(root, rf"manifest.csv: row 2: sequence '{rows[0]['sequence']}' duplicates row 1")
+
+
+def test_sequence_with_slash(small):
+    root, rows = small
+    rows[0]["sequence"] = "a/b"
+    write_manifest(root, rows)
+    refused(root, r"manifest.csv: row 1: sequence 'a/b' contains '/'")
+
+
+def test_path_that_does_not_exist(small):
+    root, rows = small
+    rows[1]["frames"] = "frames/nowhere"
+    write_manifest(root, rows)
+    refused(root, r"manifest.csv: row 2: frames path 'frames/nowhere' does not exist")
+
+
+def test_absolute_path(small, tmp_path):
+    root, rows = small
+    rows[0]["frames"] = str(root / rows[0]["frames"])
+    write_manifest(root, rows)
+    refused(root, r"row 1: frames path '.*' leaves the recording \(absolute path\)")
+
+
+def test_path_through_dotdot(small):
+    root, rows = small
+    rows[0]["motor"] = "../rec/" + rows[0]["motor"]
+    write_manifest(root, rows)
+    refused(root, r"row 1: motor path '\.\./rec/.*' leaves the recording \(through '\.\.'\)")
+
+
+def test_link_leaving_the_recording(small, tmp_path):
+    root, rows = small
+    outside = tmp_path / "outside"
+    shutil.copytree(root / rows[0]["frames"], outside)
+    (root / "frames" / "link").symlink_to(outside)
+    rows[0]["frames"] = "frames/link"
+    write_manifest(root, rows)
+    refused(root, r"row 1: frames path 'frames/link' leaves the recording \(link outside\)")
+
+
+def test_unreadable_image(small):
+    root, rows = small
+    (root / rows[1]["frames"] / "002.png").write_bytes(b"not a png at all")
+    write_manifest(root, rows)
+    refused(root, r"002.png: .*row 2: unreadable image")
+
+
+def test_non_colour_image(small):
+    root, rows = small
+    path = root / rows[0]["frames"] / "001.png"
+    cv2.imwrite(str(path), cv2.imread(str(path), cv2.IMREAD_GRAYSCALE))
+    refused(root, r"001.png: .*row 1: image is not 3-channel colour \(1 channel\(s\)\)")
+
+
+def test_frames_of_mixed_size(small):
+    root, rows = small
+    path = root / rows[0]["frames"] / "003.png"
+    cv2.imwrite(str(path), np.zeros((96, 128, 3), np.uint8))
+    refused(root, r"003.png: .*row 1: frame size 128x96 differs from the sequence's first frame "
+                  r"128x128 \(frames of mixed size\)")  # fmt: skip
+
+
+def test_frames_below_minimum_size(small):
+    root, rows = small
+    folder = root / rows[0]["frames"]
+    for f in folder.iterdir():
+        cv2.imwrite(str(f), np.zeros((32, 48, 3), np.uint8))
+    refused(root, r"row 1: frame size 48x32 is below the minimum 64x64")
+
+
+def test_not_images_nor_video(small):
+    root, rows = small
+    rows[0]["frames"] = rows[0]["motor"]
+    write_manifest(root, rows)
+    refused(root, r"row 1: frames '.*\.csv' is neither a folder of images nor a \.mp4/\.avi video")
+
+
+def _edit_motor(root, rel, edit):
+    path = root / rel
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(edit(lines)) + "\n")
+    return path
+
+
+def test_motor_row_count_differs_from_frames(small):
+    root, rows = small
+    _edit_motor(root, rows[0]["motor"], lambda l: l[:-1])
+    n = len(list((root / rows[0]["frames"]).iterdir()))
+    refused(root, rf"\.csv: row 1: motor file has {n - 1} rows of angles but the sequence has {n} "
+                  r"frames")  # fmt: skip
+
+
+def test_motor_lacks_a_joint(small):
+    root, rows = small
+
+    def drop(lines):
+        cells = [line.split(",") for line in lines]
+        k = cells[0].index("ring_pip")
+        return [",".join(c[:k] + c[k + 1 :]) for c in cells]
+
+    _edit_motor(root, rows[1]["motor"], drop)
+    refused(root, r"\.csv: row 2: motor file lacks joint column\(s\) ring_pip")
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [("abc", "'abc' is not a number"), ("nan", "value is NaN"), ("inf", "value is infinite"),
+     ("-Infinity", "value is infinite")],
+)  # fmt: skip
+def test_motor_bad_value(small, value, message):
+    root, rows = small
+
+    def poison(lines):
+        cells = [line.split(",") for line in lines]
+        k = cells[0].index("index_mcp")
+        cells[3][k] = value
+        return [",".join(c) for c in cells]
+
+    _edit_motor(root, rows[0]["motor"], poison)
+    refused(root, rf"\.csv: row 1: line 4, column index_mcp: {message}")
+
+
+def test_empty_viewpoint(small):
+    root, rows = small
+    rows[0]["viewpoint"] = ""
+    write_manifest(root, rows)
+    refused(root, r"manifest.csv: row 1: 'viewpoint' is empty")
+
+
+def test_row_with_wrong_field_count(small):
+    root, rows = small
+    with open(root / "manifest.csv", "a") as fh:
+        fh.write("extra,frames/x\n")
+    refused(root, r"manifest.csv: row 3: has 2 fields, the header has 8")
+
+
+def test_video_frames_are_read(small):
+    root, rows = small
+    frames = read_frames(load_recording(root).sequences[0])
+    path = root / "video.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 15, (128, 128))
+    if not writer.isOpened():
+        pytest.skip("this OpenCV build cannot write MJPG .avi")
+    for f in frames:
+        writer.write(f)
+    writer.release()
+    rows[0]["frames"] = "video.avi"
+    write_manifest(root, rows)
+    seq = load_recording(root).sequences[0]
+    video = read_frames(seq)
+    assert video.shape == frames.shape
+    assert np.abs(video.astype(int) - frames).mean() < 8.0  # lossy, but the same frames
+
+
+def test_object_none_is_empty_and_columns_are_free_order(small):
+    root, rows = small
+    rows[0]["object"] = "none"
+    header = list(reversed(list(rows[0].keys()))) + ["lab_note"]
+    for r in rows:
+        r["lab_note"] = "kept"
+    write_manifest(root, rows, header=header)
+    rec = load_recording(root)
+    assert rec.sequences[0].object is None
+    assert rec.sequences[0].metadata == {"lab_note": "kept"}
+    assert FLEXION_JOINTS[0] == "thumb_cmc"

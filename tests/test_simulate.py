@@ -1,0 +1,115 @@
+"""The simulated world: determinism, design, ground truth, kinematics."""
+
+import filecmp
+import json
+
+import numpy as np
+import pytest
+from mirror_neurons.data import world
+from mirror_neurons.data.hand import FLEXION_JOINTS, GLOVE_CHANNELS, HandShape, pose_hand
+from mirror_neurons.data.recording import load_recording, read_motor, summarize
+from mirror_neurons.data.simulate import SimulationConfig, simulate
+
+SMALL = SimulationConfig(trials=(("box", 2),), n_babble=2, demo_frames=4, babble_frames=4)
+
+
+def _same_tree(a, b) -> bool:
+    cmp = filecmp.dircmp(a, b)
+    stack = [cmp]
+    while stack:
+        c = stack.pop()
+        if c.left_only or c.right_only or c.diff_files or c.funny_files:
+            return False
+        # dircmp compares shallowly (stat); compare contents for real.
+        for name in c.common_files:
+            if not filecmp.cmp(f"{c.left}/{name}", f"{c.right}/{name}", shallow=False):
+                return False
+        stack.extend(c.subdirs.values())
+    return True
+
+
+def test_same_seed_gives_byte_identical_recordings_across_worker_counts(tmp_path):
+    a = simulate(tmp_path / "a", seed=11, config=SMALL, workers=1, progress=False)
+    b = simulate(tmp_path / "b", seed=11, config=SMALL, workers=2, progress=False)
+    assert _same_tree(a, b)
+
+
+def test_different_seeds_differ(tmp_path):
+    a = simulate(tmp_path / "a", seed=1, config=SMALL, workers=1, progress=False)
+    b = simulate(tmp_path / "b", seed=2, config=SMALL, workers=1, progress=False)
+    assert not _same_tree(a, b)
+    fa = (a / "frames" / "demo-box-v0-t00-left" / "000.png").read_bytes()
+    fb = (b / "frames" / "demo-box-v0-t00-left" / "000.png").read_bytes()
+    assert fa != fb
+
+
+def test_existing_output_is_refused_and_force_replaces(tmp_path):
+    out = simulate(tmp_path / "r", seed=1, config=SMALL, workers=1, progress=False)
+    with pytest.raises(FileExistsError, match="already exists"):
+        simulate(out, seed=1, config=SMALL, workers=1, progress=False)
+    simulate(out, seed=2, config=SMALL, workers=1, progress=False, force=True)
+    assert json.loads((out / "truth" / "truth.json").read_text())["seed"] == 2
+    assert [p.name for p in tmp_path.iterdir()] == ["r"]  # no temporary left behind
+
+
+def test_default_design_matches_the_study(tiny_recording):
+    # The default design: per viewpoint 12 box trials (6 per grasp), 6 per sphere, 2 eyes.
+    cfg = SimulationConfig()
+    box = dict(cfg.trials)["box"]
+    per_view = 2 * sum(n for _, n in cfg.trials)
+    assert box * 2 == 24  # Exp I-IV need 24 box sequences per viewpoint
+    assert per_view * len(cfg.rig.viewpoints) == 288
+    rec = load_recording(tiny_recording)
+    s = summarize(rec)
+    assert s["by_grasp_object"] == {
+        "power/box": 12, "power/large_sphere": 12,
+        "precision/box": 12, "precision/small_sphere": 12,
+    }  # fmt: skip
+    assert set(s["by_camera"]) == {"left", "right"}
+    assert s["by_role"]["self"] == 6
+    assert all(s.grasp is None for s in rec.select(role="self"))
+
+
+def test_truth_holds_affordances_and_glove_angles_within_range(tiny_recording):
+    truth = json.loads((tiny_recording / "truth" / "truth.json").read_text())
+    assert truth["affordances"] == {k: list(v) for k, v in world.AFFORDANCES.items()}
+    rec = load_recording(tiny_recording)
+    for seq in rec.sequences:
+        full = read_motor(seq, GLOVE_CHANNELS)
+        assert full.shape == (seq.n_frames, 23)
+        from mirror_neurons.data.hand import RANGE_HIGH, RANGE_LOW
+
+        assert (full >= RANGE_LOW - 1e-3).all() and (full <= RANGE_HIGH + 1e-3).all()
+        assert (tiny_recording / "truth" / "masks" / seq.sequence).is_dir()
+
+
+def test_power_grasp_flexes_more_on_small_than_large_objects():
+    rng = np.random.default_rng(0)
+    subject = world.make_subject(rng, "x")
+    zero = np.zeros(23)
+    flex = [FLEXION_JOINTS.index(j) for j in ("index_pip", "middle_pip", "ring_pip")]
+    small = world.fit_closure("power", subject, 0.025, zero)[flex].mean()
+    large = world.fit_closure("power", subject, 0.046, zero)[flex].mean()
+    assert small > large + 5.0
+
+
+def test_precision_grip_aperture_matches_the_object():
+    rng = np.random.default_rng(1)
+    subject = world.make_subject(rng, "x")
+    widths = []
+    for radius in (0.021, 0.029):
+        post = world.fit_closure("precision", subject, radius, np.zeros(23))
+        tips = pose_hand(post, subject.shape).fingertips
+        widths.append(np.linalg.norm(0.5 * (tips[1] + tips[2]) - tips[0]))
+        # The pads rest on the surface: aperture = diameter + about a finger's thickness.
+        assert 2 * radius + 0.005 < widths[-1] < 2 * radius + 0.02
+    assert widths[1] - widths[0] == pytest.approx(2 * 0.008, abs=1.5e-3)
+
+
+def test_flexion_moves_fingertips_towards_the_palm_side():
+    open_ = pose_hand(np.zeros(23), HandShape())
+    bent = np.zeros(23)
+    bent[GLOVE_CHANNELS.index("index_mcp")] = 90.0
+    closed = pose_hand(bent, HandShape())
+    assert closed.fingertips[1, 2] > open_.fingertips[1, 2] + 0.03  # +z is palmar
+    np.testing.assert_allclose(closed.fingertips[2], open_.fingertips[2])  # others still
