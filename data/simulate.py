@@ -15,16 +15,14 @@ import csv
 import json
 import multiprocessing
 import os
-import shutil
 import sys
-import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
-from mirror_neurons.data import world
+from mirror_neurons.data import atomic, world
 from mirror_neurons.data.hand import GLOVE_CHANNELS, clip_to_range
 from mirror_neurons.data.render import HAND, render, table_background
 
@@ -205,7 +203,7 @@ def simulate(
     **Returns:** the path of the recording.
     """
     out = Path(out)
-    if out.exists() and not force:
+    if out.exists() and not force:  # refuse before any work
         raise FileExistsError(f"{out}: already exists (pass force=True / --force to replace it)")
     root_seq = np.random.SeedSequence(seed)
     plan_seq, subj_seq, job_seq = root_seq.spawn(3)
@@ -216,39 +214,26 @@ def simulate(
     jobs = _plan(config, plan_rng)
     seeds = job_seq.spawn(len(jobs))
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with atomic.directory(out, force=force) as tmp:
         results = [None] * len(jobs)
         workers = workers or os.cpu_count() or 1
         args = [(j, s, subjects, config, str(tmp)) for j, s in zip(jobs, seeds, strict=True)]
         if workers == 1:
-            for k, a in enumerate(args):
-                i, rows, truth = _run_job(*a)
+            done = map(lambda a: _run_job(*a), args)
+            pool = None
+        else:
+            pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+            done = (f.result() for f in [pool.submit(_run_job, *a) for a in args])
+        try:
+            for k, (i, rows, truth) in enumerate(done):
                 results[i] = (rows, truth)
                 if progress:
                     _progress(k + 1, len(jobs), "simulate")
-        else:
-            ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                futures = [pool.submit(_run_job, *a) for a in args]
-                for k, fut in enumerate(futures):
-                    i, rows, truth = fut.result()
-                    results[i] = (rows, truth)
-                    if progress:
-                        _progress(k + 1, len(jobs), "simulate")
+        finally:
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
         _write_manifest(tmp / "manifest.csv", [r for rows, _ in results for r in rows])
         _write_truth(tmp / "truth" / "truth.json", seed, config, subjects, [t for _, t in results])
-        if out.exists():
-            trash = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
-            out.rename(trash / out.name)
-            tmp.rename(out)
-            shutil.rmtree(trash)
-        else:
-            tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 

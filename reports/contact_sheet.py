@@ -5,12 +5,11 @@ reader can see the simulated world."""
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import cv2
 import numpy as np
-from mirror_neurons.data import world
+from mirror_neurons.data import atomic, world
 from mirror_neurons.data.render import render
 from mirror_neurons.data.simulate import _background
 
@@ -56,14 +55,7 @@ def write_contact_sheet(path: str | os.PathLike, seed: int = 0, scale: int = 2) 
     path = Path(path)
     sheet = contact_sheet(seed)
     sheet = cv2.resize(sheet, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        if not cv2.imwrite(tmp, sheet):
-            raise OSError(f"{path}: could not write PNG")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    ok, png = cv2.imencode(".png", sheet)
+    if not ok:
+        raise OSError(f"{path}: could not encode PNG")
+    return atomic.write_bytes(path, png.tobytes())
