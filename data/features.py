@@ -183,8 +183,13 @@ class PCA:
         return float((r**2).sum(axis=1).mean())
 
     def truncate(self, k: int) -> PCA:
-        return PCA(self.mean, self.components[:k], self.explained_variance[:k],
-                   self.total_variance, self.n_samples)  # fmt: skip
+        return PCA(
+            self.mean,
+            self.components[:k],
+            self.explained_variance[:k],
+            self.total_variance,
+            self.n_samples,
+        )
 
 
 def fit_pca(x: Float[np.ndarray, "N D"], n_components: int = 15) -> PCA:
@@ -227,8 +232,12 @@ class FeaturePipeline:
             "total_variance": self.pca.total_variance,
             "n_samples": self.pca.n_samples,
         }
-        np.savez(folder / "pca.npz", mean=self.pca.mean, components=self.pca.components,
-                 explained_variance=self.pca.explained_variance)  # fmt: skip
+        np.savez(
+            folder / "pca.npz",
+            mean=self.pca.mean,
+            components=self.pca.components,
+            explained_variance=self.pca.explained_variance,
+        )
         (folder / "features.json").write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
 
     @classmethod
@@ -251,8 +260,13 @@ class FeaturePipeline:
         seg = SegmentationConfig(
             **{k: tuple(v) if isinstance(v, list) else v for k, v in seg.items()}
         )
-        pca = PCA(arrays["mean"], arrays["components"], arrays["explained_variance"],
-                  float(meta["total_variance"]), int(meta["n_samples"]))  # fmt: skip
+        pca = PCA(
+            arrays["mean"],
+            arrays["components"],
+            arrays["explained_variance"],
+            float(meta["total_variance"]),
+            int(meta["n_samples"]),
+        )
         return cls(seg, pca)
 
 

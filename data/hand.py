@@ -17,19 +17,34 @@ FINGERS = ("thumb", "index", "middle", "ring", "little")
 
 #: The 15 finger flexion joints the model uses (spec order).
 FLEXION_JOINTS = (
-    "thumb_cmc", "thumb_mcp", "thumb_ip",
-    "index_mcp", "index_pip", "index_dip",
-    "middle_mcp", "middle_pip", "middle_dip",
-    "ring_mcp", "ring_pip", "ring_dip",
-    "little_mcp", "little_pip", "little_dip",
-)  # fmt: skip
+    "thumb_cmc",
+    "thumb_mcp",
+    "thumb_ip",
+    "index_mcp",
+    "index_pip",
+    "index_dip",
+    "middle_mcp",
+    "middle_pip",
+    "middle_dip",
+    "ring_mcp",
+    "ring_pip",
+    "ring_dip",
+    "little_mcp",
+    "little_pip",
+    "little_dip",
+)
 
 #: Further glove channels: abductions, thumb rotation, palm arch, wrist.
 EXTRA_CHANNELS = (
-    "thumb_abduction", "thumb_rotation",
-    "index_abduction", "ring_abduction", "little_abduction",
-    "palm_arch", "wrist_flexion", "wrist_abduction",
-)  # fmt: skip
+    "thumb_abduction",
+    "thumb_rotation",
+    "index_abduction",
+    "ring_abduction",
+    "little_abduction",
+    "palm_arch",
+    "wrist_flexion",
+    "wrist_abduction",
+)
 
 #: All 23 channels of the simulated glove, in export order.
 GLOVE_CHANNELS = FLEXION_JOINTS + EXTRA_CHANNELS
@@ -37,16 +52,30 @@ CHANNEL_INDEX = {name: i for i, name in enumerate(GLOVE_CHANNELS)}
 
 #: Anatomical range of every channel, degrees (lower, upper).
 JOINT_RANGES = {
-    "thumb_cmc": (-10.0, 60.0), "thumb_mcp": (-10.0, 70.0), "thumb_ip": (-10.0, 85.0),
-    "index_mcp": (-15.0, 95.0), "index_pip": (0.0, 110.0), "index_dip": (0.0, 85.0),
-    "middle_mcp": (-15.0, 95.0), "middle_pip": (0.0, 110.0), "middle_dip": (0.0, 85.0),
-    "ring_mcp": (-15.0, 95.0), "ring_pip": (0.0, 110.0), "ring_dip": (0.0, 85.0),
-    "little_mcp": (-15.0, 95.0), "little_pip": (0.0, 110.0), "little_dip": (0.0, 85.0),
-    "thumb_abduction": (0.0, 70.0), "thumb_rotation": (0.0, 90.0),
-    "index_abduction": (-15.0, 25.0), "ring_abduction": (-15.0, 20.0),
-    "little_abduction": (-15.0, 35.0), "palm_arch": (0.0, 30.0),
-    "wrist_flexion": (-60.0, 60.0), "wrist_abduction": (-20.0, 30.0),
-}  # fmt: skip
+    "thumb_cmc": (-10.0, 60.0),
+    "thumb_mcp": (-10.0, 70.0),
+    "thumb_ip": (-10.0, 85.0),
+    "index_mcp": (-15.0, 95.0),
+    "index_pip": (0.0, 110.0),
+    "index_dip": (0.0, 85.0),
+    "middle_mcp": (-15.0, 95.0),
+    "middle_pip": (0.0, 110.0),
+    "middle_dip": (0.0, 85.0),
+    "ring_mcp": (-15.0, 95.0),
+    "ring_pip": (0.0, 110.0),
+    "ring_dip": (0.0, 85.0),
+    "little_mcp": (-15.0, 95.0),
+    "little_pip": (0.0, 110.0),
+    "little_dip": (0.0, 85.0),
+    "thumb_abduction": (0.0, 70.0),
+    "thumb_rotation": (0.0, 90.0),
+    "index_abduction": (-15.0, 25.0),
+    "ring_abduction": (-15.0, 20.0),
+    "little_abduction": (-15.0, 35.0),
+    "palm_arch": (0.0, 30.0),
+    "wrist_flexion": (-60.0, 60.0),
+    "wrist_abduction": (-20.0, 30.0),
+}
 RANGE_LOW = np.array([JOINT_RANGES[c][0] for c in GLOVE_CHANNELS])
 RANGE_HIGH = np.array([JOINT_RANGES[c][1] for c in GLOVE_CHANNELS])
 

@@ -15,6 +15,7 @@ from pathlib import Path, PurePosixPath
 
 import cv2
 import numpy as np
+
 from mirror_neurons.data.hand import FLEXION_JOINTS
 
 REQUIRED_COLUMNS = ("sequence", "frames", "viewpoint")
@@ -305,13 +306,20 @@ def load_recording(root: str | Path, check_frames: bool = True) -> Recording:
                 )
         sequences.append(
             SequenceInfo(
-                sequence=name, row=n, frames=frames, motor=motor,
-                grasp=_label(rec.get("grasp")), object=_label(rec.get("object"), none_word=True),
-                viewpoint=rec["viewpoint"], camera=_label(rec.get("camera")),
-                subject=_label(rec.get("subject")), n_frames=n_frames, size=size,
+                sequence=name,
+                row=n,
+                frames=frames,
+                motor=motor,
+                grasp=_label(rec.get("grasp")),
+                object=_label(rec.get("object"), none_word=True),
+                viewpoint=rec["viewpoint"],
+                camera=_label(rec.get("camera")),
+                subject=_label(rec.get("subject")),
+                n_frames=n_frames,
+                size=size,
                 metadata={k: v for k, v in rec.items() if k not in KNOWN_COLUMNS},
             )
-        )  # fmt: skip
+        )
     return Recording(root, tuple(sequences))
 
 

@@ -22,14 +22,23 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
 from mirror_neurons.data import atomic, world
 from mirror_neurons.data.hand import GLOVE_CHANNELS, clip_to_range
 from mirror_neurons.data.render import HAND, render, table_background
 
 MANIFEST_COLUMNS = (
-    "sequence", "frames", "motor", "grasp", "object", "viewpoint", "camera", "subject",
-    "azimuth", "elevation",
-)  # fmt: skip
+    "sequence",
+    "frames",
+    "motor",
+    "grasp",
+    "object",
+    "viewpoint",
+    "camera",
+    "subject",
+    "azimuth",
+    "elevation",
+)
 
 
 @dataclass(frozen=True)
@@ -107,9 +116,18 @@ def _plan(config: SimulationConfig, rng: np.random.Generator) -> list[_Job]:
             grasps = [g for g, c in zip(world.GRASPS, counts, strict=True) for _ in range(c)]
             for k, g in enumerate(grasps):
                 jobs.append(
-                    _Job(len(jobs), "demo", f"demo-{obj}-v{v}-t{k:02d}", obj, g,
-                         int(rng.integers(config.n_demonstrators)), f"v{v}", az, rig.elevation)
-                )  # fmt: skip
+                    _Job(
+                        len(jobs),
+                        "demo",
+                        f"demo-{obj}-v{v}-t{k:02d}",
+                        obj,
+                        g,
+                        int(rng.integers(config.n_demonstrators)),
+                        f"v{v}",
+                        az,
+                        rig.elevation,
+                    )
+                )
     for i in range(config.n_babble):
         handle = i < round(config.babble_with_object * config.n_babble)
         obj = world.OBJECTS[rng.integers(len(world.OBJECTS))] if handle else ""
@@ -117,9 +135,18 @@ def _plan(config: SimulationConfig, rng: np.random.Generator) -> list[_Job]:
         az = float(rng.uniform(0.0, 360.0))
         el = float(rng.uniform(12.0, 65.0))
         jobs.append(
-            _Job(len(jobs), "handle" if handle else "babble", f"self-{i:03d}", obj, grasp, -1,
-                 f"az{int(az):03d}", az, el)
-        )  # fmt: skip
+            _Job(
+                len(jobs),
+                "handle" if handle else "babble",
+                f"self-{i:03d}",
+                obj,
+                grasp,
+                -1,
+                f"az{int(az):03d}",
+                az,
+                el,
+            )
+        )
     return jobs
 
 
@@ -154,17 +181,32 @@ def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: st
         for t, (img, mask) in enumerate(zip(images, masks, strict=True)):
             cv2.imwrite(str(root_p / frames_rel / f"{t:03d}.png"), img)
             if config.write_masks:
-                cv2.imwrite(str(root_p / "truth" / "masks" / seq / f"{t:03d}.png"),
-                            mask.astype(np.uint8) * 255)  # fmt: skip
-        rows.append({
-            "sequence": seq, "frames": frames_rel, "motor": motor_rel,
-            "grasp": job.grasp if job.kind == "demo" else "",
-            "object": job.object, "viewpoint": job.viewpoint, "camera": eye,
-            "subject": subject.name, "azimuth": f"{job.azimuth:.1f}",
-            "elevation": f"{job.elevation:.1f}",
-        })  # fmt: skip
-    truth = {"trial": job.trial, "kind": job.kind, "grasp": job.grasp, "object": job.object,
-             "subject": subject.name, "sequences": [r["sequence"] for r in rows]}  # fmt: skip
+                cv2.imwrite(
+                    str(root_p / "truth" / "masks" / seq / f"{t:03d}.png"),
+                    mask.astype(np.uint8) * 255,
+                )
+        rows.append(
+            {
+                "sequence": seq,
+                "frames": frames_rel,
+                "motor": motor_rel,
+                "grasp": job.grasp if job.kind == "demo" else "",
+                "object": job.object,
+                "viewpoint": job.viewpoint,
+                "camera": eye,
+                "subject": subject.name,
+                "azimuth": f"{job.azimuth:.1f}",
+                "elevation": f"{job.elevation:.1f}",
+            }
+        )
+    truth = {
+        "trial": job.trial,
+        "kind": job.kind,
+        "grasp": job.grasp,
+        "object": job.object,
+        "subject": subject.name,
+        "sequences": [r["sequence"] for r in rows],
+    }
     return job.index, rows, truth
 
 
@@ -261,7 +303,7 @@ def _write_truth(path: Path, seed, config, subjects, trials) -> None:
                 "side_deg": s.side_deg,
             }
             for s in subjects
-        },  # fmt: skip
+        },
         "trials": trials,
         "masks": "truth/masks/<sequence>/<frame>.png (255 = hand visible)",
     }

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+
 from mirror_neurons.data.hand import (
     CHANNEL_INDEX,
     GLOVE_CHANNELS,
@@ -114,15 +115,33 @@ def _posture(**kw) -> np.ndarray:
 
 
 OPEN = _posture(
-    thumb_cmc=5, thumb_mcp=5, thumb_ip=5, fingers_mcp=12, fingers_pip=12, fingers_dip=6,
-    thumb_abduction=35, thumb_rotation=20, index_abduction=5, ring_abduction=5,
-    little_abduction=8, palm_arch=3,
-)  # fmt: skip
+    thumb_cmc=5,
+    thumb_mcp=5,
+    thumb_ip=5,
+    fingers_mcp=12,
+    fingers_pip=12,
+    fingers_dip=6,
+    thumb_abduction=35,
+    thumb_rotation=20,
+    index_abduction=5,
+    ring_abduction=5,
+    little_abduction=8,
+    palm_arch=3,
+)
 PRESHAPE = _posture(
-    thumb_cmc=0, thumb_mcp=0, thumb_ip=0, fingers_mcp=2, fingers_pip=5, fingers_dip=2,
-    thumb_abduction=60, thumb_rotation=45, index_abduction=12, ring_abduction=10,
-    little_abduction=16, palm_arch=5,
-)  # fmt: skip
+    thumb_cmc=0,
+    thumb_mcp=0,
+    thumb_ip=0,
+    fingers_mcp=2,
+    fingers_pip=5,
+    fingers_dip=2,
+    thumb_abduction=60,
+    thumb_rotation=45,
+    index_abduction=12,
+    ring_abduction=10,
+    little_abduction=16,
+    palm_arch=5,
+)
 
 
 def grasp_posture(grasp: str, closure: float, subject: Subject) -> np.ndarray:
@@ -130,19 +149,39 @@ def grasp_posture(grasp: str, closure: float, subject: Subject) -> np.ndarray:
     c = closure
     if grasp == "power":
         p = _posture(
-            fingers_mcp=20 + 55 * c, fingers_pip=25 + 70 * c, fingers_dip=15 + 45 * c,
-            thumb_cmc=15 + 30 * c, thumb_mcp=10 + 35 * c, thumb_ip=10 + 45 * c,
-            thumb_abduction=45, thumb_rotation=55, index_abduction=2, ring_abduction=2,
-            little_abduction=3, palm_arch=10 + 12 * c, wrist_flexion=10,
-        )  # fmt: skip
+            fingers_mcp=20 + 55 * c,
+            fingers_pip=25 + 70 * c,
+            fingers_dip=15 + 45 * c,
+            thumb_cmc=15 + 30 * c,
+            thumb_mcp=10 + 35 * c,
+            thumb_ip=10 + 45 * c,
+            thumb_abduction=45,
+            thumb_rotation=55,
+            index_abduction=2,
+            ring_abduction=2,
+            little_abduction=3,
+            palm_arch=10 + 12 * c,
+            wrist_flexion=10,
+        )
     elif grasp == "precision":
         p = _posture(
-            index_mcp=20 + 35 * c, index_pip=15 + 45 * c, index_dip=8 + 20 * c,
-            middle_mcp=22 + 35 * c, middle_pip=18 + 45 * c, middle_dip=8 + 20 * c,
-            thumb_cmc=10 + 25 * c, thumb_mcp=5 + 20 * c, thumb_ip=5 + 20 * c,
-            thumb_abduction=50, thumb_rotation=75, index_abduction=3, ring_abduction=4,
-            little_abduction=6, palm_arch=8, wrist_flexion=-15,
-        )  # fmt: skip
+            index_mcp=20 + 35 * c,
+            index_pip=15 + 45 * c,
+            index_dip=8 + 20 * c,
+            middle_mcp=22 + 35 * c,
+            middle_pip=18 + 45 * c,
+            middle_dip=8 + 20 * c,
+            thumb_cmc=10 + 25 * c,
+            thumb_mcp=5 + 20 * c,
+            thumb_ip=5 + 20 * c,
+            thumb_abduction=50,
+            thumb_rotation=75,
+            index_abduction=3,
+            ring_abduction=4,
+            little_abduction=6,
+            palm_arch=8,
+            wrist_flexion=-15,
+        )
         tucked = (55.0, 75.0, 40.0) if subject.tuck else (18.0, 22.0, 12.0)
         for f in ("ring", "little"):
             for j, v in zip(("mcp", "pip", "dip"), tucked, strict=True):
@@ -295,11 +334,15 @@ def babble_trajectory(subject: Subject, rng: np.random.Generator, n_frames: int 
                 for j, sc in zip(names, scale, strict=True):
                     k[CHANNEL_INDEX[f"{f}_{j}"]] = c * sc + rng.normal(0, 8)
             for ch, (lo, hi) in {
-                "thumb_abduction": (0, 70), "thumb_rotation": (0, 90),
-                "index_abduction": (-10, 20), "ring_abduction": (-10, 15),
-                "little_abduction": (-10, 30), "palm_arch": (0, 25),
-                "wrist_flexion": (-40, 40), "wrist_abduction": (-15, 25),
-            }.items():  # fmt: skip
+                "thumb_abduction": (0, 70),
+                "thumb_rotation": (0, 90),
+                "index_abduction": (-10, 20),
+                "ring_abduction": (-10, 15),
+                "little_abduction": (-10, 30),
+                "palm_arch": (0, 25),
+                "wrist_flexion": (-40, 40),
+                "wrist_abduction": (-15, 25),
+            }.items():
                 k[CHANNEL_INDEX[ch]] = rng.uniform(lo, hi)
         keys.append(clip_to_range(k))
     t = np.linspace(0.0, n_keys - 1, n_frames)
@@ -376,10 +419,11 @@ def rig_cameras(
     target = np.array(config.target) + rng.normal(0.0, 0.008, 3)
     sign = {"left": -0.5, "right": 0.5}
     return {
-        eye: look_at(target, az, el, config.distance, config.focal, config.size,
-                     sign[eye] * config.baseline)
+        eye: look_at(
+            target, az, el, config.distance, config.focal, config.size, sign[eye] * config.baseline
+        )
         for eye in config.cameras
-    }  # fmt: skip
+    }
 
 
 @dataclass(frozen=True)

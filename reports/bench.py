@@ -16,6 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
+
 from mirror_neurons.data.features import SegmentationConfig, extract_raw, frame_features
 from mirror_neurons.data.recording import frame_files, load_recording
 from mirror_neurons.data.simulate import SimulationConfig, simulate
@@ -47,8 +48,13 @@ def bench_features(files: list[Path], workers: int) -> dict:
 
     def decode_and_features():
         with ThreadPoolExecutor(workers) as pool:
-            list(pool.map(lambda f: frame_features(cv2.imread(str(f), cv2.IMREAD_COLOR), config),
-                          files, chunksize=32))  # fmt: skip
+            list(
+                pool.map(
+                    lambda f: frame_features(cv2.imread(str(f), cv2.IMREAD_COLOR), config),
+                    files,
+                    chunksize=32,
+                )
+            )
 
     t_dec = _best_of(decode)
     t_feat = _best_of(features)
@@ -81,8 +87,12 @@ def run_benchmarks(args) -> tuple[dict, str]:
         t_sim = time.perf_counter() - t0
         rec = load_recording(rec_path, check_frames=False)
         n_frames = sum(len(frame_files(s.frames)) for s in rec.sequences)
-        results["simulate"] = {"default_design": not args.skip_simulate, "seconds": t_sim,
-                               "frames": n_frames, "goal_seconds": 60.0}  # fmt: skip
+        results["simulate"] = {
+            "default_design": not args.skip_simulate,
+            "seconds": t_sim,
+            "frames": n_frames,
+            "goal_seconds": 60.0,
+        }
         lines.append(
             f"simulate ({'default' if not args.skip_simulate else 'small'} design): "
             f"{n_frames} frames in {t_sim:.1f} s ({n_frames / t_sim:.0f} frames/s); goal <= 60 s"

@@ -51,8 +51,9 @@ def cmd_simulate(args) -> None:
     )
     t0 = time.perf_counter()
     try:
-        out = simulate(args.out, seed=args.seed, config=config, workers=args.workers,
-                       force=args.force)  # fmt: skip
+        out = simulate(
+            args.out, seed=args.seed, config=config, workers=args.workers, force=args.force
+        )
     except FileExistsError as err:
         raise UsageError(str(err)) from None
     elapsed = time.perf_counter() - t0
@@ -63,10 +64,17 @@ def cmd_simulate(args) -> None:
 
 def _human_summary(title: str) -> Callable[[dict], str]:
     def fmt(s: dict) -> str:
-        parts = [title, f"  sequences {s['n_sequences']}, frames {s['n_frames']}, "
-                 f"with glove {s['with_motor']}, without {s['without_motor']}"]  # fmt: skip
-        sections = (("by_role", "by role"), ("by_grasp_object", "demonstrations"),
-                    ("by_viewpoint", "by viewpoint"), ("by_camera", "by camera"))  # fmt: skip
+        parts = [
+            title,
+            f"  sequences {s['n_sequences']}, frames {s['n_frames']}, "
+            f"with glove {s['with_motor']}, without {s['without_motor']}",
+        ]
+        sections = (
+            ("by_role", "by role"),
+            ("by_grasp_object", "demonstrations"),
+            ("by_viewpoint", "by viewpoint"),
+            ("by_camera", "by camera"),
+        )
         for key, name in sections:
             counts = s[key]
             if key == "by_viewpoint" and len(counts) > 12:
@@ -86,6 +94,173 @@ def cmd_inspect(args) -> None:
     summary = summarize(load_recording(args.recording))
     summary["valid"] = True
     _emit(args, summary, _human_summary(f"{args.recording}: valid recording (format version 1)"))
+
+
+def _viewpoints(text: str | None) -> tuple[str, ...] | None:
+    if text is None:
+        return None
+    vps = tuple(v.strip() for v in text.split(",") if v.strip())
+    if not vps:
+        raise UsageError("--viewpoints needs at least one viewpoint id, e.g. v0,v1")
+    return vps
+
+
+def _load_model(path):
+    from mirror_neurons.inference.store import ModelFileError, load_model
+
+    try:
+        return load_model(path)
+    except ModelFileError as err:
+        raise UsageError(str(err)) from None
+
+
+def cmd_fit(args) -> None:
+    import jax
+
+    from mirror_neurons.data.recording import load_recording
+    from mirror_neurons.inference.fit import FitConfig, fit
+    from mirror_neurons.inference.store import save_model
+
+    rec = load_recording(args.recording)
+    n_pca = args.pca if args.pca is not None else 15
+    try:
+        config = FitConfig(
+            features=args.features,
+            n_pca=n_pca,
+            viewpoints=_viewpoints(args.viewpoints),
+            inference=args.inference,
+            window=args.window or None,
+            n_components=args.components,
+            svi_steps=args.steps,
+            n_draws=args.draws,
+            nuts_warmup=args.warmup,
+            nuts_chains=args.chains,
+        )
+        fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
+    except ValueError as err:
+        raise UsageError(f"{args.recording}: {err}") from None
+    try:
+        save_model(fitted, args.out, force=args.force)
+    except FileExistsError as err:
+        raise UsageError(str(err)) from None
+    payload = {
+        "model": args.out,
+        "labels": {"grasps": list(fitted.labels.grasps), "objects": list(fitted.labels.objects)},
+        "diagnostics": fitted.diagnostics,
+    }
+    _emit(args, payload, _human_fit)
+
+
+def _human_fit(p: dict) -> str:
+    d = p["diagnostics"]
+    lines = [f"wrote {p['model']} ({d['inference']}, {d['seconds']:.1f} s)"]
+    lines.append("  affordance prior p(grasp | object), posterior mean:")
+    for obj, row in d["pi_mean"].items():
+        lines.append(f"    {obj:<14} " + "  ".join(f"{g} {v:.3f}" for g, v in row.items()))
+    lines.append("  modes per mixture (median over draws, weight >= 0.05):")
+    for cell, n in d["modes"].items():
+        lines.append(f"    {cell:<24} {n:g}")
+    if "map_train" in d:
+        m = d["map_train"]
+        lines.append(
+            f"  visuo-motor map, training frames: RMSE {m['rmse_deg']:.1f} deg "
+            f"(angle spread {m['angle_sd_deg']:.1f} deg)"
+        )
+    if "rhat_max" in d:
+        worst = max(d["rhat_max"].values())
+        lines.append(
+            f"  R-hat max {worst:.3f}, divergences {d.get('divergences', 0)}, "
+            f"min bulk ESS {min(d['ess_bulk_min'].values()):.0f}"
+        )
+    if "loss_per_frame" in d:
+        lines.append(f"  final loss per frame {d['loss_per_frame']:.3f}")
+    return "\n".join(lines)
+
+
+def cmd_recognize(args) -> None:
+    from mirror_neurons.data.recording import load_recording
+    from mirror_neurons.inference.evaluate import recognize_sequences
+
+    fitted = _load_model(args.model)
+    rec = load_recording(args.recording)
+    try:
+        result = recognize_sequences(fitted, list(rec.sequences), progress=True)
+    except ValueError as err:
+        raise UsageError(f"{args.recording}: {err}") from None
+    grasps = fitted.labels.grasps
+    rows = []
+    for i, s in enumerate(rec.sequences):
+        rows.append(
+            {
+                "sequence": s.sequence,
+                "decision": grasps[result.decision[i]],
+                "uncertain": bool(result.uncertain[i]),
+                "probability": {
+                    g: {
+                        "mean": float(result.mean[i, k]),
+                        "lower": float(result.lower[i, k]),
+                        "upper": float(result.upper[i, k]),
+                    }
+                    for k, g in enumerate(grasps)
+                },
+            }
+        )
+    payload = {
+        "model": args.model,
+        "recording": args.recording,
+        "interval": 0.94,
+        "grasps": list(grasps),
+        "sequences": rows,
+    }
+    _emit(args, payload, _human_recognize)
+
+
+def _human_recognize(p: dict) -> str:
+    lines = [
+        f"{'sequence':<40} {'decision':<10} "
+        + " ".join(f"p({g}) [94% interval]".ljust(28) for g in p["grasps"])
+    ]
+    for r in p["sequences"]:
+        cells = " ".join(
+            f"{r['probability'][g]['mean']:.3f} [{r['probability'][g]['lower']:.3f},"
+            f" {r['probability'][g]['upper']:.3f}]".ljust(28)
+            for g in p["grasps"]
+        )
+        flag = " (uncertain)" if r["uncertain"] else ""
+        lines.append(f"{r['sequence']:<40} {r['decision']:<10} {cells}{flag}")
+    return "\n".join(lines)
+
+
+def cmd_evaluate(args) -> None:
+    from mirror_neurons.data.recording import load_recording
+    from mirror_neurons.inference.evaluate import evaluate
+
+    fitted = _load_model(args.model)
+    rec = load_recording(args.recording)
+    try:
+        result = evaluate(fitted, rec, viewpoints=_viewpoints(args.viewpoints), progress=True)
+    except ValueError as err:
+        raise UsageError(f"{args.recording}: {err}") from None
+    _emit(args, result, _human_evaluate)
+
+
+def _human_evaluate(r: dict) -> str:
+    lines = [
+        f"accuracy {r['accuracy']:.3f} on {r['n_sequences']} sequences "
+        f"({r['uncertain']} uncertain); Brier {r['brier']:.3f}, log loss {r['log_loss']:.3f}, "
+        f"ECE {r['ece']:.3f}"
+    ]
+    lines.append("  confusion (rows truth, columns decision): " + ", ".join(r["grasps"]))
+    for g, row in zip(r["grasps"], r["confusion"], strict=True):
+        lines.append(f"    {g:<12} " + " ".join(f"{x:5d}" for x in row))
+    for key in ("per_viewpoint", "per_object"):
+        lines.append(
+            f"  {key.replace('_', ' ')}: "
+            + ", ".join(
+                f"{k} {v['accuracy']:.3f} (n={v['n_sequences']})" for k, v in r[key].items()
+            )
+        )
+    return "\n".join(lines)
 
 
 def cmd_contact_sheet(args) -> None:
@@ -109,8 +284,12 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="write a synthetic recording with known ground truth")
     s.add_argument("out")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--trials", type=int, default=12,
-                   help="box trials per viewpoint (spheres get half); default 12")  # fmt: skip
+    s.add_argument(
+        "--trials",
+        type=int,
+        default=12,
+        help="box trials per viewpoint (spheres get half); default 12",
+    )
     s.add_argument("--babble", type=int, default=160, help="self-observation sequences")
     s.add_argument("--frames", type=int, default=15, help="frames per demonstration")
     s.add_argument("--workers", type=int, default=None)
@@ -123,6 +302,37 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("recording")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_inspect)
+
+    s = sub.add_parser("fit", help="fit the joint model to a recording")
+    s.add_argument("recording")
+    s.add_argument("--out", required=True, help="model folder to write")
+    s.add_argument("--features", choices=("motor", "visual"), default="motor")
+    s.add_argument("--viewpoints", help="demonstration viewpoints to train on, e.g. v0,v1")
+    s.add_argument("--inference", choices=("svi", "nuts", "classical"), default="svi")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--pca", type=int, default=None, help="PCA components (default 15)")
+    s.add_argument("--window", type=int, default=8, help="last N frames per sequence (0: all)")
+    s.add_argument("--components", type=int, default=5, help="most mixture components per cell")
+    s.add_argument("--steps", type=int, default=4000, help="SVI steps")
+    s.add_argument("--draws", type=int, default=200, help="posterior draws (per chain)")
+    s.add_argument("--warmup", type=int, default=500, help="NUTS warm-up steps")
+    s.add_argument("--chains", type=int, default=4, help="NUTS chains")
+    s.add_argument("--force", action="store_true", help="replace the model folder if it exists")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_fit)
+
+    s = sub.add_parser("recognize", help="posterior grasp probabilities of each sequence")
+    s.add_argument("model")
+    s.add_argument("recording")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_recognize)
+
+    s = sub.add_parser("evaluate", help="score the model on labelled sequences")
+    s.add_argument("model")
+    s.add_argument("recording")
+    s.add_argument("--viewpoints", help="only these viewpoints, e.g. v1,v2")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_evaluate)
 
     s = sub.add_parser("contact-sheet", help="PNG of final grasp frames across viewpoints")
     s.add_argument("out")

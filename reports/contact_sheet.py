@@ -9,6 +9,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
 from mirror_neurons.data import atomic, world
 from mirror_neurons.data.render import render
 from mirror_neurons.data.simulate import _background
@@ -25,8 +26,12 @@ def contact_sheet(seed: int = 0, rig: world.RigConfig = world.RigConfig()) -> np
     rng = np.random.default_rng(seed)
     subject = world.make_subject(rng, "s1")
     rows = []
-    pairs = [(o, g) for o in world.OBJECTS for g, p in zip(world.GRASPS, world.AFFORDANCES[o],
-                                                            strict=True) if p > 0]  # fmt: skip
+    pairs = [
+        (o, g)
+        for o in world.OBJECTS
+        for g, p in zip(world.GRASPS, world.AFFORDANCES[o], strict=True)
+        if p > 0
+    ]
     lighting = world.LightingPool().draw(rng)
     for obj_name, grasp in pairs:
         obj = world.OBJECT_SPECS[obj_name]
@@ -34,8 +39,12 @@ def contact_sheet(seed: int = 0, rig: world.RigConfig = world.RigConfig()) -> np
         tiles = []
         for v, az in enumerate(rig.viewpoints):
             cam = world.rig_cameras(rig, az, rig.elevation, rng)["left"]
-            img, _ = render(world.hand_scene(traj, len(traj.angles) - 1, subject, obj, 20.0), cam,
-                            _background(cam, rng), lighting)  # fmt: skip
+            img, _ = render(
+                world.hand_scene(traj, len(traj.angles) - 1, subject, obj, 20.0),
+                cam,
+                _background(cam, rng),
+                lighting,
+            )
             tile = np.clip(img, 0, 255).astype(np.uint8)[..., ::-1]
             tiles.append(_label(tile, f"{grasp}/{obj_name} v{v}"))
         rows.append(np.concatenate(tiles, axis=1))

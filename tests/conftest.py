@@ -7,6 +7,7 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+
 from mirror_neurons.data.simulate import SimulationConfig, simulate  # noqa: E402
 
 #: A tiny design that still covers every object, grasp and viewpoint.

@@ -5,13 +5,29 @@ import subprocess
 import sys
 
 import cv2
+
 from mirror_neurons.reports.cli import main
 
 
 def test_simulate_then_inspect_json(tmp_path, capsys):
     out = tmp_path / "rec"
-    code = main(["simulate", str(out), "--seed", "5", "--trials", "1", "--babble", "2",
-                 "--frames", "3", "--workers", "1", "--json"])  # fmt: skip
+    code = main(
+        [
+            "simulate",
+            str(out),
+            "--seed",
+            "5",
+            "--trials",
+            "1",
+            "--babble",
+            "2",
+            "--frames",
+            "3",
+            "--workers",
+            "1",
+            "--json",
+        ]
+    )
     assert code == 0
     sim = json.loads(capsys.readouterr().out)
     assert sim["n_sequences"] == 6 * 3 * 2 + 2
@@ -30,8 +46,11 @@ def test_inspect_exit_2_names_file_row_and_rule(tiny_recording, tmp_path):
     lines = (bad / "manifest.csv").read_text().splitlines()
     lines[3] = lines[2]  # row 3 duplicates row 2
     (bad / "manifest.csv").write_text("\n".join(lines) + "\n")
-    proc = subprocess.run([sys.executable, "-m", "mirror_neurons.reports.cli", "inspect", str(bad)],
-                          capture_output=True, text=True)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "mirror_neurons.reports.cli", "inspect", str(bad)],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
     assert proc.stdout == ""
     assert proc.stderr.strip().endswith("duplicates row 2")

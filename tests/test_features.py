@@ -6,6 +6,8 @@ import collections
 import cv2
 import numpy as np
 import pytest
+from sklearn.decomposition import PCA as SkPCA
+
 from mirror_neurons.data.features import (
     FeaturePipeline,
     SegmentationConfig,
@@ -17,7 +19,6 @@ from mirror_neurons.data.features import (
     segment_skin,
 )
 from mirror_neurons.data.recording import frame_files, load_recording, read_frames
-from sklearn.decomposition import PCA as SkPCA
 
 
 def test_segmentation_iou_against_renderer_mask(tiny_recording):

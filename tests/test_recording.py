@@ -8,6 +8,7 @@ import shutil
 import cv2
 import numpy as np
 import pytest
+
 from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.data.recording import RecordingError, load_recording, read_frames, read_motor
 
@@ -34,9 +35,18 @@ def small(tmp_path, tiny_recording):
         shutil.copytree(s.frames, root / rel_frames)
         (root / rel_motor).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(s.motor, root / rel_motor)
-        rows.append({"sequence": s.sequence, "frames": str(rel_frames), "motor": str(rel_motor),
-                     "grasp": s.grasp or "", "object": s.object or "", "viewpoint": s.viewpoint,
-                     "camera": s.camera or "", "subject": s.subject or ""})  # fmt: skip
+        rows.append(
+            {
+                "sequence": s.sequence,
+                "frames": str(rel_frames),
+                "motor": str(rel_motor),
+                "grasp": s.grasp or "",
+                "object": s.object or "",
+                "viewpoint": s.viewpoint,
+                "camera": s.camera or "",
+                "subject": s.subject or "",
+            }
+        )
     write_manifest(root, rows)
     load_recording(root)  # the copy itself is valid
     return root, rows
@@ -136,8 +146,11 @@ def test_frames_of_mixed_size(small):
     root, rows = small
     path = root / rows[0]["frames"] / "003.png"
     cv2.imwrite(str(path), np.zeros((96, 128, 3), np.uint8))
-    refused(root, r"003.png: .*row 1: frame size 128x96 differs from the sequence's first frame "
-                  r"128x128 \(frames of mixed size\)")  # fmt: skip
+    refused(
+        root,
+        r"003.png: .*row 1: frame size 128x96 differs from the sequence's first frame "
+        r"128x128 \(frames of mixed size\)",
+    )
 
 
 def test_frames_below_minimum_size(small):
@@ -166,8 +179,11 @@ def test_motor_row_count_differs_from_frames(small):
     root, rows = small
     _edit_motor(root, rows[0]["motor"], lambda l: l[:-1])
     n = len(list((root / rows[0]["frames"]).iterdir()))
-    refused(root, rf"\.csv: row 1: motor file has {n - 1} rows of angles but the sequence has {n} "
-                  r"frames")  # fmt: skip
+    refused(
+        root,
+        rf"\.csv: row 1: motor file has {n - 1} rows of angles but the sequence has {n} "
+        r"frames",
+    )
 
 
 def test_motor_lacks_a_joint(small):
@@ -184,9 +200,13 @@ def test_motor_lacks_a_joint(small):
 
 @pytest.mark.parametrize(
     ("value", "message"),
-    [("abc", "'abc' is not a number"), ("nan", "value is NaN"), ("inf", "value is infinite"),
-     ("-Infinity", "value is infinite")],
-)  # fmt: skip
+    [
+        ("abc", "'abc' is not a number"),
+        ("nan", "value is NaN"),
+        ("inf", "value is infinite"),
+        ("-Infinity", "value is infinite"),
+    ],
+)
 def test_motor_bad_value(small, value, message):
     root, rows = small
 

@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+
 from mirror_neurons.data import world
 from mirror_neurons.data.hand import FLEXION_JOINTS, GLOVE_CHANNELS, HandShape, pose_hand
 from mirror_neurons.data.recording import load_recording, read_motor, summarize
@@ -62,9 +63,11 @@ def test_default_design_matches_the_study(tiny_recording):
     rec = load_recording(tiny_recording)
     s = summarize(rec)
     assert s["by_grasp_object"] == {
-        "power/box": 12, "power/large_sphere": 12,
-        "precision/box": 12, "precision/small_sphere": 12,
-    }  # fmt: skip
+        "power/box": 12,
+        "power/large_sphere": 12,
+        "precision/box": 12,
+        "precision/small_sphere": 12,
+    }
     assert set(s["by_camera"]) == {"left", "right"}
     assert s["by_role"]["self"] == 6
     assert all(s.grasp is None for s in rec.select(role="self"))

@@ -1,0 +1,245 @@
+"""The source study's classical route, as a point-estimate reference.
+
+- Likelihoods: a diagonal Gaussian mixture per (grasp, object) cell fitted
+  by EM, the number of components chosen by BIC.
+- Affordance prior: relative frequencies.
+- Visuo-motor map: the 15 per-joint 15-5-1 tanh networks trained by
+  full-batch backpropagation with momentum and an adaptive learning rate
+  ("bold driver": grow the rate while the error falls, halve it and undo
+  the step when it rises) on standardised data, stopping at a mean squared
+  error of 0.01 or after `max_epochs`.
+
+The result is a `FittedModel` with a single "draw", so recognition,
+evaluation and saving are shared with the Bayesian fits.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mirror_neurons.inference import fit as fitting
+from mirror_neurons.model.vmm import VMMWeights, vmm_forward
+
+LOG_2PI = np.log(2 * np.pi)
+
+
+class GMM(NamedTuple):
+    """A diagonal Gaussian mixture: `weights (K,)`, `means (K, D)`, `variances (K, D)`."""
+
+    weights: np.ndarray
+    means: np.ndarray
+    variances: np.ndarray
+
+    def log_resp(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """-> (log p(x_n) `(N,)`, log responsibilities `(N, K)`)."""
+        comp = -0.5 * (
+            ((x[:, None, :] - self.means[None]) ** 2 / self.variances[None]).sum(-1)
+            + np.log(self.variances).sum(-1)[None]
+            + x.shape[1] * LOG_2PI
+        )
+        joint = comp + np.log(self.weights)[None]
+        top = joint.max(axis=1, keepdims=True)
+        lse = top[:, 0] + np.log(np.exp(joint - top).sum(axis=1))
+        return lse, joint - lse[:, None]
+
+    def log_likelihood(self, x: np.ndarray) -> float:
+        return float(self.log_resp(x)[0].sum())
+
+    def n_parameters(self) -> int:
+        k, d = self.means.shape
+        return 2 * k * d + k - 1
+
+    def bic(self, x: np.ndarray) -> float:
+        return -2.0 * self.log_likelihood(x) + self.n_parameters() * np.log(len(x))
+
+
+def em(
+    x: np.ndarray,
+    init: GMM,
+    max_iter: int = 200,
+    tol: float = 1e-3,
+    reg_covar: float = 1e-6,
+) -> tuple[GMM, int]:
+    """EM for a diagonal mixture from `init`, as scikit-learn's
+    `GaussianMixture(covariance_type="diag")` does it: the first E-step on
+    the initial parameters, stop when the mean log-likelihood changes by
+    less than `tol`. Returns (mixture, iterations)."""
+    x = np.asarray(x, float)
+    gmm = init
+    lower = -np.inf
+    n_iter = 0
+    for it in range(1, max_iter + 1):
+        n_iter, prev = it, lower
+        lse, log_r = gmm.log_resp(x)
+        lower = lse.mean()  # the bound at the parameters before this M-step
+        r = np.exp(log_r)
+        nk = r.sum(axis=0) + 10 * np.finfo(float).eps
+        means = (r.T @ x) / nk[:, None]
+        variances = (r.T @ x**2) / nk[:, None] - 2 * means * (r.T @ x) / nk[:, None] + means**2
+        gmm = GMM(nk / len(x), means, variances + reg_covar)
+        if abs(lower - prev) < tol:
+            break
+    return gmm, n_iter
+
+
+def init_gmm(key, x: np.ndarray, k: int, reg_covar: float = 1e-6) -> GMM:
+    """k-means++ centres, per-cluster variances and frequencies."""
+    centres = fitting.kmeans_pp(key, x, k)
+    lab = ((x[:, None] - centres[None]) ** 2).sum(-1).argmin(1)
+    weights = np.array([(lab == j).mean() for j in range(k)])
+    weights = np.maximum(weights, 1.0 / len(x))
+    var = np.array([x[lab == j].var(0) if (lab == j).sum() > 1 else x.var(0) for j in range(k)])
+    return GMM(weights / weights.sum(), centres, var + reg_covar)
+
+
+def fit_gmm_bic(key, x: np.ndarray, max_components: int) -> tuple[GMM, dict[int, float]]:
+    """EM for K = 1..max_components; the K with the lowest BIC wins."""
+    best, bics = None, {}
+    keys = jax.random.split(key, max_components)
+    for k in range(1, max_components + 1):
+        if len(x) <= k:
+            break
+        gmm, _ = em(x, init_gmm(keys[k - 1], x, k))
+        bics[k] = gmm.bic(x)
+        if bics[k] <= min(bics.values()):
+            best = gmm
+    return best, bics
+
+
+class BackpropResult(NamedTuple):
+    weights: VMMWeights
+    mse: np.ndarray  # per epoch, standardised units
+    epochs: int
+
+
+def train_vmm_backprop(
+    key,
+    v: np.ndarray,
+    m: np.ndarray,
+    n_hidden: int = 5,
+    max_epochs: int = 1000,
+    target_mse: float = 0.01,
+    rate: float = 0.05,
+    momentum: float = 0.9,
+) -> BackpropResult:
+    """Full-batch backprop with momentum and a bold-driver learning rate,
+    for all joints at once (their networks share nothing but the loop)."""
+    n, d = v.shape
+    j = m.shape[1]
+    k1, k2 = jax.random.split(key)
+    w = VMMWeights(
+        jax.random.normal(k1, (j, n_hidden, d)) / jnp.sqrt(d),
+        jnp.zeros((j, n_hidden)),
+        jax.random.normal(k2, (j, n_hidden)) / jnp.sqrt(n_hidden),
+        jnp.zeros(j),
+    )
+    v, m = jnp.asarray(v), jnp.asarray(m)
+
+    def loss(w):
+        return jnp.mean((vmm_forward(w, v) - m) ** 2)
+
+    @jax.jit
+    def epoch(carry, _):
+        w, vel, lr, prev = carry
+        value, grad = jax.value_and_grad(loss)(w)
+        better = value <= prev
+        # Bold driver: on a rise undo the last step (keep w), halve the rate, drop momentum.
+        lr = jnp.where(better, lr * 1.05, lr * 0.5)
+        vel = jax.tree.map(lambda u, g: jnp.where(better, momentum * u - lr * g, 0.0), vel, grad)
+        w_new = jax.tree.map(lambda a, u: a + u, w, vel)
+        return (w_new, vel, lr, jnp.minimum(value, prev)), value
+
+    vel = jax.tree.map(jnp.zeros_like, w)
+    carry = (w, vel, jnp.asarray(rate), jnp.asarray(jnp.inf))
+    carry, history = jax.lax.scan(epoch, carry, None, length=max_epochs)
+    history = np.asarray(history)
+    hit = np.flatnonzero(history <= target_mse)
+    epochs = int(hit[0]) + 1 if hit.size else max_epochs
+    return BackpropResult(carry[0], history, epochs)
+
+
+def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.FittedModel:
+    """The study's route end to end (see the module docstring)."""
+    t0 = time.perf_counter()
+    data, model_config, labels, pipe, whiten, motor = fitting.prepare(recording, config, progress)
+    key_gmm, key_vmm = jax.random.split(key)
+    k_max = model_config.n_components
+    c, d = model_config.n_cells, model_config.n_dims
+    weights = np.zeros((c, k_max))
+    loc = np.zeros((c, k_max, d))
+    scale = np.ones((c, k_max, d))
+    chosen = {}
+    target = np.asarray(data.demo_v if config.features == "visual" else data.demo_m)
+    usable = np.asarray(data.demo_seen if config.features == "visual" else data.demo_glove)
+    for cell, kk in zip(range(c), jax.random.split(key_gmm, c), strict=True):
+        x = target[(np.asarray(data.demo_cell) == cell) & usable]
+        if len(x) < 2:
+            raise ValueError(f"cell {labels.cells[cell]} has {len(x)} usable frames: EM needs more")
+        gmm, bics = fit_gmm_bic(kk, x, k_max)
+        k = len(gmm.weights)
+        weights[cell, :k], loc[cell, :k], scale[cell, :k] = (
+            gmm.weights,
+            gmm.means,
+            np.sqrt(gmm.variances),
+        )
+        weights[cell, k:] = 1e-30  # unused slots carry no weight
+        g, o = labels.cells[cell]
+        chosen[f"{labels.grasps[g]}/{labels.objects[o]}"] = {"components": k, "bic": bics}
+    counts = np.zeros((model_config.n_objects, model_config.n_grasps))
+    np.add.at(counts, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), 1)
+    pi = counts / counts.sum(axis=1, keepdims=True)
+    rho = counts.sum(axis=1) / counts.sum()
+    draws = {"pi": pi, "rho": rho, "weights": weights, "loc": loc, "scale": scale}
+    diag: dict = {"inference": "classical", "bic": chosen}
+    if config.features == "motor":
+        sv = np.concatenate(
+            [
+                np.asarray(data.self_v),
+                np.asarray(data.demo_v)[np.asarray(data.demo_glove & data.demo_seen)],
+            ]
+        )
+        sm = np.concatenate(
+            [
+                np.asarray(data.self_m),
+                np.asarray(data.demo_m)[np.asarray(data.demo_glove & data.demo_seen)],
+            ]
+        )
+        res = train_vmm_backprop(key_vmm, sv, sm, model_config.n_hidden)
+        w = res.weights
+        resid = np.asarray(vmm_forward(w, jnp.asarray(sv))) - sm
+        draws |= {
+            "w1": np.transpose(np.asarray(w.w1), (2, 1, 0)),
+            "b1": np.asarray(w.b1).T,
+            "w2": np.asarray(w.w2).T,
+            "b2": np.asarray(w.b2),
+            "noise": resid.std(axis=0),
+        }
+        diag["backprop"] = {
+            "epochs": res.epochs,
+            "final_mse": float(res.mse[-1]),
+            "reached_target": bool(res.mse.min() <= 0.01),
+        }
+        if progress:
+            print(
+                f"backprop: {res.epochs} epochs, final MSE {res.mse[-1]:.3f} (target 0.01)",
+                file=sys.stderr,
+            )
+    draws = {k: np.asarray(v, np.float32)[None, None] for k, v in draws.items()}
+    fitted = fitting.FittedModel(config, model_config, labels, pipe, whiten, motor, draws, diag)
+    diag["seconds"] = time.perf_counter() - t0
+    diag["modes"] = {k: float(v["components"]) for k, v in chosen.items()}
+    diag["pi_mean"] = {
+        labels.objects[o]: dict(zip(labels.grasps, map(float, row), strict=True))
+        for o, row in enumerate(pi)
+    }
+    if config.features == "motor":
+        diag["map_train"] = fitting.map_error(
+            fitted, np.asarray(data.self_v), motor.invert(np.asarray(data.self_m))
+        )
+    return fitted

@@ -1,0 +1,207 @@
+"""From a recording to the standardised arrays the model conditions on.
+
+Visual features: the study's pipeline (`data.features`), PCA whitened by the
+training variance of each component. Motor states: the 15 flexion joints,
+standardised per joint. Frames where no hand was found keep a NaN feature
+row here and are masked out before anything reaches a sampler.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig, extract_raw, fit_pca
+from mirror_neurons.data.recording import Recording, SequenceInfo, read_frames, read_motor
+from mirror_neurons.model.joint import ModelData
+
+NO_OBJECT = "none"
+
+
+@dataclass(frozen=True)
+class Standardiser:
+    """Per-dimension affine standardisation: z = (x - mean) / sd."""
+
+    mean: np.ndarray
+    sd: np.ndarray
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return (np.asarray(x, float) - self.mean) / self.sd
+
+    def invert(self, z: np.ndarray) -> np.ndarray:
+        return np.asarray(z) * self.sd + self.mean
+
+    @classmethod
+    def fit(cls, x: np.ndarray) -> Standardiser:
+        x = np.asarray(x, float)
+        x = x[np.isfinite(x).all(axis=1)]
+        return cls(x.mean(axis=0), np.maximum(x.std(axis=0), 1e-6))
+
+
+class SequenceFeatures(NamedTuple):
+    """Per-sequence arrays: `v (T, D)` whitened visual features (NaN where no
+    hand), `found (T,)`, and `m (T, 15)` degrees or None (no glove)."""
+
+    v: np.ndarray
+    found: np.ndarray
+    m: np.ndarray | None
+
+
+def _progress(label: str, done: int, total: int) -> None:
+    if done == total or done % max(total // 5, 1) == 0:
+        print(f"{label}: {done}/{total} sequences", file=sys.stderr, flush=True)
+
+
+def raw_features(
+    sequences: list[SequenceInfo], config: SegmentationConfig, progress: bool = True
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Pre-PCA features of every sequence -> [(values (T, D), found (T,))]."""
+    out = []
+    for i, seq in enumerate(sequences):
+        raw = extract_raw(read_frames(seq), config)
+        out.append((raw.values, raw.found))
+        if progress:
+            _progress("features", i + 1, len(sequences))
+    return out
+
+
+def fit_features(
+    raws: list[tuple[np.ndarray, np.ndarray]], n_components: int, config: SegmentationConfig
+) -> tuple[FeaturePipeline, Standardiser]:
+    """PCA on the frames with a hand, then whitening of the components."""
+    values = np.concatenate([v[f] for v, f in raws])
+    if len(values) <= n_components:
+        raise ValueError(f"only {len(values)} frames with a hand found: too few for PCA")
+    pca = fit_pca(values, n_components)
+    whiten = Standardiser(np.zeros(n_components), np.sqrt(pca.explained_variance))
+    return FeaturePipeline(config, pca), whiten
+
+
+def project(
+    raws: list[tuple[np.ndarray, np.ndarray]], pipe: FeaturePipeline, whiten: Standardiser
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    out = []
+    for values, found in raws:
+        z = np.full((len(values), pipe.pca.n_components), np.nan)
+        if found.any():
+            z[found] = whiten(pipe.pca.transform(values[found]))
+        out.append((z, found))
+    return out
+
+
+def window(n_frames: int, size: int | None) -> slice:
+    """The last `size` frames of a sequence (all when None)."""
+    return slice(max(n_frames - size, 0) if size else 0, n_frames)
+
+
+@dataclass(frozen=True)
+class Labels:
+    """The grasp and object vocabularies and the cells seen in training."""
+
+    grasps: tuple[str, ...]
+    objects: tuple[str, ...]
+    cells: tuple[tuple[int, int], ...]
+
+    def object_index(self, name: str | None, where: str) -> int:
+        """Index of an object label; -1 (marginalise) when empty."""
+        if name is None:
+            return -1
+        if name not in self.objects:
+            raise ValueError(
+                f"{where}: object '{name}' was never seen when the model was fitted "
+                f"(known: {', '.join(self.objects)})"
+            )
+        return self.objects.index(name)
+
+    def grasp_index(self, name: str, where: str) -> int:
+        if name not in self.grasps:
+            raise ValueError(
+                f"{where}: grasp '{name}' was never seen when the model was fitted "
+                f"(known: {', '.join(self.grasps)})"
+            )
+        return self.grasps.index(name)
+
+
+def labels_of(demos: list[SequenceInfo]) -> Labels:
+    grasps = tuple(sorted({s.grasp for s in demos}))
+    objects = tuple(sorted({s.object or NO_OBJECT for s in demos}))
+    cells = tuple(
+        sorted({(grasps.index(s.grasp), objects.index(s.object or NO_OBJECT)) for s in demos})
+    )
+    return Labels(grasps, objects, cells)
+
+
+def build_model_data(
+    self_feats: list[SequenceFeatures],
+    demo_feats: list[SequenceFeatures],
+    demos: list[SequenceInfo],
+    labels: Labels,
+    motor: Standardiser | None,
+    window_size: int | None,
+    use_demo_glove: bool = True,
+) -> ModelData:
+    """Stacks standardised arrays for the model; frames without a hand are
+    masked, never passed on as NaN."""
+    d_in = (self_feats or demo_feats)[0].v.shape[1]
+    if self_feats:
+        sv = np.concatenate([f.v[f.found] for f in self_feats])
+        sm = np.concatenate([motor(f.m[f.found]) for f in self_feats])
+    else:
+        sv, sm = np.zeros((0, d_in)), np.zeros((0, 15))
+    cell_of = {c: i for i, c in enumerate(labels.cells)}
+    dv, dm, dc, dg, ds, sg, so = [], [], [], [], [], [], []
+    for seq, f in zip(demos, demo_feats, strict=True):
+        g = labels.grasps.index(seq.grasp)
+        o = labels.objects.index(seq.object or NO_OBJECT)
+        sg.append(g)
+        so.append(o)
+        w = window(len(f.v), window_size)
+        v = f.v[w]
+        seen = f.found[w]
+        glove = use_demo_glove and f.m is not None
+        dv.append(np.where(seen[:, None], v, 0.0))
+        dm.append(motor(f.m[w]) if glove and motor is not None else np.zeros((len(v), 15)))
+        dc.append(np.full(len(v), cell_of[(g, o)]))
+        dg.append(np.full(len(v), glove))
+        ds.append(seen)
+    data = ModelData(
+        self_v=sv,
+        self_m=sm,
+        seq_grasp=np.array(sg),
+        seq_object=np.array(so),
+        demo_v=np.concatenate(dv),
+        demo_m=np.concatenate(dm),
+        demo_cell=np.concatenate(dc),
+        demo_glove=np.concatenate(dg).astype(bool),
+        demo_seen=np.concatenate(ds).astype(bool),
+    )
+    for name, arr in data._asdict().items():
+        if not np.isfinite(np.asarray(arr, float)).all():
+            raise ValueError(f"model data '{name}' holds NaN or infinity")  # never reach a sampler
+    return data
+
+
+def sequence_features(
+    sequences: list[SequenceInfo],
+    projected: list[tuple[np.ndarray, np.ndarray]],
+    with_motor: bool,
+) -> list[SequenceFeatures]:
+    out = []
+    for seq, (v, found) in zip(sequences, projected, strict=True):
+        m = read_motor(seq) if with_motor and seq.motor is not None else None
+        out.append(SequenceFeatures(v, found, m))
+    return out
+
+
+def select_training(recording: Recording, viewpoints=None) -> tuple[list, list]:
+    """Self-observation rows (all viewpoints) and demonstration rows
+    (restricted to `viewpoints` when given)."""
+    selfs = recording.select(role="self")
+    demos = recording.select(role="demonstration", viewpoints=viewpoints)
+    if not demos:
+        where = f" from viewpoints {','.join(viewpoints)}" if viewpoints else ""
+        raise ValueError(f"{recording.root}: no demonstration rows{where} to fit on")
+    return selfs, demos

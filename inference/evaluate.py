@@ -1,0 +1,151 @@
+"""Recognising the sequences of a recording and scoring the decisions.
+
+Metrics: accuracy, multi-class Brier score, log loss, expected calibration
+error (ECE: 10 equal-width bins of the decision's probability, weighted by
+the share of sequences in each bin), the confusion matrix, and accuracy
+per viewpoint and per object.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from mirror_neurons.data.recording import Recording, SequenceInfo
+from mirror_neurons.inference import dataset as ds
+from mirror_neurons.inference.fit import FittedModel
+from mirror_neurons.inference.recognize import Recognition, grasp_log_posterior, summarise
+
+ECE_BINS = 10
+
+
+def sequence_inputs(
+    fitted: FittedModel,
+    sequences: list[SequenceInfo],
+    progress: bool = False,
+    window: int | None | str = "fit",
+):
+    """Window features of each sequence -> `(V (N, T, D), mask (N, T), object (N,))`.
+
+    `window="fit"` uses the window the model was fitted with; an int or None
+    overrides it (the temporal-integration study)."""
+    w = fitted.fit.window if window == "fit" else window
+    raws = ds.raw_features(sequences, fitted.pipeline.segmentation, progress)
+    proj = ds.project(raws, fitted.pipeline, fitted.whiten)
+    t_max = max((len(range(len(v))[ds.window(len(v), w)]) for v, _ in proj), default=1)
+    d = fitted.pipeline.pca.n_components
+    v_out = np.zeros((len(sequences), t_max, d))
+    m_out = np.zeros((len(sequences), t_max), bool)
+    for i, (v, found) in enumerate(proj):
+        sl = ds.window(len(v), w)
+        vv, ff = v[sl], found[sl]
+        v_out[i, : len(vv)] = np.where(ff[:, None], vv, 0.0)
+        m_out[i, : len(vv)] = ff
+    objs = np.array(
+        [fitted.labels.object_index(s.object, f"sequence '{s.sequence}'") for s in sequences],
+        dtype=int,
+    )
+    return v_out, m_out, objs
+
+
+def recognize_inputs(
+    fitted: FittedModel, v, mask, objs, prior_per_frame: bool = False, max_draws: int | None = None
+) -> Recognition:
+    draws = fitted.flat_draws()
+    if max_draws is not None:
+        draws = {k: x[:max_draws] for k, x in draws.items()}
+    logp = grasp_log_posterior(
+        fitted.model,
+        draws,
+        jnp.asarray(v, jnp.float32),
+        jnp.asarray(mask),
+        jnp.asarray(objs),
+        prior_per_frame,
+    )
+    return summarise(np.exp(np.asarray(logp)))
+
+
+def recognize_sequences(
+    fitted: FittedModel,
+    sequences: list[SequenceInfo],
+    progress=False,
+    prior_per_frame: bool = False,
+) -> Recognition:
+    """Posterior grasp probabilities of each sequence."""
+    if not sequences:
+        raise ValueError("no sequences to recognise")
+    return recognize_inputs(
+        fitted, *sequence_inputs(fitted, sequences, progress), prior_per_frame=prior_per_frame
+    )
+
+
+def scores(probs: np.ndarray, truth: np.ndarray, n_classes: int) -> dict:
+    """Accuracy, Brier, log loss, ECE and confusion of `(N, G)` probabilities."""
+    probs = np.clip(np.asarray(probs, float), 1e-12, 1.0)
+    truth = np.asarray(truth, int)
+    onehot = np.eye(n_classes)[truth]
+    decision = probs.argmax(axis=1)
+    conf = probs.max(axis=1)
+    correct = decision == truth
+    ece = 0.0
+    edges = np.linspace(0.0, 1.0, ECE_BINS + 1)
+    bins = np.clip(np.digitize(conf, edges[1:-1]), 0, ECE_BINS - 1)
+    for b in range(ECE_BINS):
+        sel = bins == b
+        if sel.any():
+            ece += sel.mean() * abs(correct[sel].mean() - conf[sel].mean())
+    confusion = np.zeros((n_classes, n_classes), int)
+    np.add.at(confusion, (truth, decision), 1)
+    return {
+        "accuracy": float(correct.mean()),
+        "n_sequences": int(len(truth)),
+        "brier": float(((probs - onehot) ** 2).sum(axis=1).mean()),
+        "log_loss": float(-np.log(probs[np.arange(len(truth)), truth]).mean()),
+        "ece": float(ece),
+        "confusion": confusion.tolist(),
+    }
+
+
+def evaluate(
+    fitted: FittedModel,
+    recording: Recording,
+    viewpoints=None,
+    objects=None,
+    progress: bool = False,
+    prior_per_frame: bool = False,
+) -> dict:
+    """Scores the model on the labelled sequences of a recording."""
+    seqs = [
+        s
+        for s in recording.select(role="demonstration", viewpoints=viewpoints)
+        if objects is None or s.object in objects
+    ]
+    if not seqs:
+        raise ValueError(
+            f"{recording.root}: no labelled sequences to evaluate"
+            + (f" in viewpoints {','.join(viewpoints)}" if viewpoints else "")
+        )
+    truth = np.array([fitted.labels.grasp_index(s.grasp, f"sequence '{s.sequence}'") for s in seqs])
+    rec = recognize_sequences(fitted, seqs, progress, prior_per_frame)
+    out = scores(rec.mean, truth, len(fitted.labels.grasps))
+    out["grasps"] = list(fitted.labels.grasps)
+    out["uncertain"] = int(rec.uncertain.sum())
+    for key, attr in (("per_viewpoint", "viewpoint"), ("per_object", "object")):
+        groups: dict[str, list[int]] = {}
+        for i, s in enumerate(seqs):
+            groups.setdefault(getattr(s, attr) or "", []).append(i)
+        out[key] = {
+            k: {"accuracy": float((rec.decision[ix] == truth[ix]).mean()), "n_sequences": len(ix)}
+            for k, ix in sorted(groups.items())
+        }
+    out["sequences"] = [
+        {
+            "sequence": s.sequence,
+            "truth": s.grasp,
+            "decision": fitted.labels.grasps[rec.decision[i]],
+            "p_truth": float(rec.mean[i, truth[i]]),
+            "uncertain": bool(rec.uncertain[i]),
+        }
+        for i, s in enumerate(seqs)
+    ]
+    return out

@@ -1,0 +1,404 @@
+"""Fitting the joint model: SVI (the fast default) or NUTS (the reference).
+
+Both condition one log density (`model.joint.grasp_model`) on
+self-observation and demonstrations together; nothing is fitted in stages.
+The study's classical route (EM + backprop) lives in `inference.classical`.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import numpyro
+from numpyro.infer import MCMC, NUTS, SVI, Predictive, Trace_ELBO, init_to_value
+
+from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
+from mirror_neurons.data.recording import Recording
+from mirror_neurons.inference import dataset as ds
+from mirror_neurons.inference.guide import mean_field_guide
+from mirror_neurons.model.joint import ModelConfig, ModelData, grasp_model
+from mirror_neurons.model.mixture import effective_components
+from mirror_neurons.model.vmm import VMMWeights, vmm_forward
+
+#: Thresholds that make the fit warn loudly.
+RHAT_MAX = 1.01
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """How to fit.
+
+    **Arguments:**
+
+    - `features`: `"motor"` (through the map) or `"visual"` (appearance only).
+    - `n_pca`: visual features (PCA components) per frame.
+    - `window`: the last N frames of a sequence that count (None: all).
+    - `n_components`: the most mixture components per (grasp, object) cell.
+    - `inference`: `"svi"` or `"nuts"`.
+    - `svi_steps`, `learning_rate`: Adam steps and step size for SVI.
+    - `n_draws`: posterior draws kept (per chain for NUTS).
+    - `use_demo_glove`: condition on demonstrators' glove data where worn; if
+      False the demonstrations' motor states are latent (as when observing
+      someone else) and only the map reaches them.
+    - `viewpoints`: demonstration viewpoints to train on (None: all).
+    """
+
+    features: str = "motor"
+    n_pca: int = 15
+    window: int | None = 8
+    n_components: int = 5
+    mode_concentration: float = 0.5
+    n_hidden: int = 5
+    inference: str = "svi"
+    svi_steps: int = 4000
+    learning_rate: float = 0.01
+    n_draws: int = 200
+    nuts_warmup: int = 500
+    nuts_chains: int = 4
+    use_demo_glove: bool = True
+    viewpoints: tuple[str, ...] | None = None
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+
+    def __post_init__(self):
+        if self.features not in ("motor", "visual"):
+            raise ValueError(f"features must be 'motor' or 'visual', not {self.features!r}")
+        if self.inference not in ("svi", "nuts", "classical"):
+            raise ValueError(f"inference must be svi, nuts or classical, not {self.inference!r}")
+        if self.window is not None and self.window < 1:
+            raise ValueError(f"window must be >= 1 frame, not {self.window}")
+
+
+@dataclass
+class FittedModel:
+    """A fitted model: everything recognition needs, and what the fit saw.
+
+    - `draws`: posterior draws by site, leading axes `(chain, draw)`.
+    - `diagnostics`: convergence and fit summaries (JSON-able).
+    """
+
+    fit: FitConfig
+    model: ModelConfig
+    labels: ds.Labels
+    pipeline: FeaturePipeline
+    whiten: ds.Standardiser
+    motor: ds.Standardiser | None
+    draws: dict[str, np.ndarray]
+    diagnostics: dict
+
+    def flat_draws(self) -> dict[str, jnp.ndarray]:
+        """Draws with chains merged: each site `(S, ...)`."""
+        return {k: jnp.asarray(v.reshape((-1,) + v.shape[2:])) for k, v in self.draws.items()}
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def prepare(recording: Recording, config: FitConfig, progress: bool = True):
+    """Features and standardised model data of the training rows."""
+    selfs, demos = ds.select_training(recording, config.viewpoints)
+    if config.features == "motor":
+        if not selfs:
+            raise ValueError(f"{recording.root}: no self-observation rows to learn the map from")
+        missing = [s.sequence for s in demos if s.motor is None]
+        if not config.use_demo_glove:
+            missing = []
+    else:
+        selfs = []  # the appearance-only baseline has no map to learn
+    labels = ds.labels_of(demos)
+    raws = ds.raw_features(selfs + demos, config.segmentation, progress)
+    pipe, whiten = ds.fit_features(raws, config.n_pca, config.segmentation)
+    proj = ds.project(raws, pipe, whiten)
+    self_feats = ds.sequence_features(selfs, proj[: len(selfs)], with_motor=True)
+    demo_feats = ds.sequence_features(
+        demos, proj[len(selfs) :], with_motor=config.features == "motor"
+    )
+    motor = None
+    if config.features == "motor":
+        glove = [f.m for f in self_feats + demo_feats if f.m is not None]
+        motor = ds.Standardiser.fit(np.concatenate(glove))
+        if missing and progress:
+            _log(f"fit: {len(missing)} demonstrations without glove: their motor states are latent")
+    data = ds.build_model_data(
+        self_feats,
+        demo_feats,
+        demos,
+        labels,
+        motor,
+        config.window,
+        use_demo_glove=config.use_demo_glove,
+    )
+    model_config = ModelConfig(
+        n_grasps=len(labels.grasps),
+        n_objects=len(labels.objects),
+        cells=labels.cells,
+        n_dims=15 if config.features == "motor" else config.n_pca,
+        n_inputs=config.n_pca,
+        features=config.features,
+        n_components=config.n_components,
+        mode_concentration=config.mode_concentration,
+        n_hidden=config.n_hidden,
+    )
+    return data, model_config, labels, pipe, whiten, motor
+
+
+def kmeans_pp(key, x: np.ndarray, k: int, iters: int = 20) -> np.ndarray:
+    """k-means with k-means++ seeding; `(k, D)` centres (used to initialise)."""
+    rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
+    x = np.asarray(x, float)
+    if len(x) < k:
+        x = np.concatenate([x, x[rng.integers(len(x), size=k - len(x))] + 1e-3])
+    centres = [x[rng.integers(len(x))]]
+    for _ in range(1, k):
+        d2 = np.min([((x - c) ** 2).sum(1) for c in centres], axis=0)
+        p = d2 / d2.sum() if d2.sum() > 0 else np.full(len(x), 1 / len(x))
+        centres.append(x[rng.choice(len(x), p=p)])
+    centres = np.array(centres)
+    for _ in range(iters):
+        lab = ((x[:, None] - centres[None]) ** 2).sum(-1).argmin(1)
+        for j in range(k):
+            if (lab == j).any():
+                centres[j] = x[lab == j].mean(0)
+    return centres
+
+
+def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
+    """Starting point: k-means centres for each cell's components, broad
+    scales, uniform weights and Glorot-scaled random map weights (an all-zero
+    start would leave the hidden units identical)."""
+    k_means, k_w1, k_w2 = jax.random.split(key, 3)
+    c, k, d = config.n_cells, config.n_components, config.n_dims
+    if config.features == "visual":
+        target, usable = np.asarray(data.demo_v), np.asarray(data.demo_seen)
+    else:
+        target, usable = np.asarray(data.demo_m), np.asarray(data.demo_glove)
+    fallback = np.asarray(data.self_m) if config.features == "motor" else target
+    locs = []
+    for cell, kk in zip(range(c), jax.random.split(k_means, c), strict=True):
+        # Cells without glove frames start from generic postures of one's own hand.
+        x = target[(np.asarray(data.demo_cell) == cell) & usable]
+        locs.append(kmeans_pp(kk, x if len(x) else fallback, k))
+    init = {
+        "pi": jnp.full((config.n_objects, config.n_grasps), 1.0 / config.n_grasps),
+        "rho": jnp.full(config.n_objects, 1.0 / config.n_objects),
+        "weights": jnp.full((c, k), 1.0 / k),
+        "loc": jnp.asarray(np.array(locs)),
+        "scale": jnp.full((c, k, d), 0.5),
+    }
+    if config.features == "motor":
+        j, h, din = 15, config.n_hidden, config.n_inputs
+        init |= {
+            "w1": jax.random.normal(k_w1, (din, h, j)) / jnp.sqrt(din),
+            "b1": jnp.zeros((h, j)),
+            "w2": jax.random.normal(k_w2, (h, j)) / jnp.sqrt(h),
+            "b2": jnp.zeros(j),
+            "noise": jnp.full(j, 0.5),
+        }
+    return init
+
+
+def _to_arrays(data: ModelData) -> ModelData:
+    return ModelData(*(jnp.asarray(x) for x in data))
+
+
+def fit_svi(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress: bool = True):
+    """Mean-field SVI; returns (draws with a chain axis, diagnostics)."""
+    key_init, key_svi, key_draw = jax.random.split(key, 3)
+    data = _to_arrays(data)
+    guide = mean_field_guide(config, initial_values(key_init, config, data))
+    optim = numpyro.optim.ClippedAdam(step_size=fit.learning_rate, clip_norm=100.0)
+    svi = SVI(grasp_model, guide, optim, Trace_ELBO())
+    n_frames = int(data.self_v.shape[0] + data.demo_v.shape[0])
+    t0 = time.perf_counter()
+    state = jax.jit(lambda k: svi.init(k, config, data))(key_svi)
+    n_chunks = min(10, fit.svi_steps)
+    sizes = [fit.svi_steps // n_chunks + (i < fit.svi_steps % n_chunks) for i in range(n_chunks)]
+
+    @partial(jax.jit, static_argnums=(1,))
+    def run_chunk(state, n):
+        # A scan keeps the whole chunk inside one compiled loop.
+        return jax.lax.scan(lambda st, _: svi.update(st, config, data), state, None, length=n)
+
+    losses = []
+    for i, n in enumerate(sizes):
+        state, chunk_losses = run_chunk(state, n)
+        losses.append(np.asarray(chunk_losses))
+        if progress:
+            done = sum(sizes[: i + 1])
+            recent = float(losses[-1].mean())
+            _log(f"svi: step {done}/{fit.svi_steps}, loss/frame {recent / n_frames:.3f}")
+    losses = np.concatenate(losses)
+    if not np.isfinite(losses[-1]):
+        raise FloatingPointError("SVI diverged: the final loss is not finite")
+    params = svi.get_params(state)
+    draws = Predictive(guide, params=params, num_samples=fit.n_draws)(key_draw, config, data)
+    draws = {k: np.asarray(v)[None] for k, v in draws.items()}  # (chain=1, draw, ...)
+    tail = losses[-max(len(losses) // 10, 1) :]
+    diag = {
+        "inference": "svi",
+        "steps": fit.svi_steps,
+        "seconds": time.perf_counter() - t0,
+        "final_loss": float(tail.mean()),
+        "loss_per_frame": float(tail.mean() / n_frames),
+        # A flat tail means converged; a large relative drop means keep going.
+        "tail_relative_change": float((tail[0] - tail[-1]) / abs(tail.mean())),
+    }
+    return draws, diag
+
+
+def fit_nuts(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress: bool = True):
+    """NUTS with several chains; returns (draws (chain, draw, ...), diagnostics)."""
+
+    key_init, key_run = jax.random.split(key)
+    data = _to_arrays(data)
+    kernel = NUTS(
+        grasp_model,
+        init_strategy=init_to_value(values=initial_values(key_init, config, data)),
+        target_accept_prob=0.85,
+    )
+    mcmc = MCMC(
+        kernel,
+        num_warmup=fit.nuts_warmup,
+        num_samples=fit.n_draws,
+        num_chains=fit.nuts_chains,
+        chain_method="sequential",
+        progress_bar=progress and sys.stderr.isatty(),
+    )
+    t0 = time.perf_counter()
+    mcmc.run(key_run, config, data)
+    draws = {k: np.asarray(v) for k, v in mcmc.get_samples(group_by_chain=True).items()}
+    divergences = int(np.asarray(mcmc.get_extra_fields(group_by_chain=True)["diverging"]).sum())
+    diag = {
+        "inference": "nuts",
+        "seconds": time.perf_counter() - t0,
+        "chains": fit.nuts_chains,
+        "divergences": divergences,
+    }
+    diag |= convergence(draws)
+    return draws, diag
+
+
+def convergence(draws: dict[str, np.ndarray]) -> dict:
+    """R-hat and bulk/tail ESS (arviz) of label-invariant summaries: the
+    affordance prior, the object prior, the sorted mixture weights and the
+    map's noise (hidden units and components are exchangeable, so their raw
+    coordinates are not identified)."""
+    import arviz as az
+
+    invariant = {
+        "pi": draws["pi"],
+        "rho": draws["rho"],
+        "weights_sorted": np.sort(draws["weights"], axis=-1)[..., ::-1],
+    }
+    if "noise" in draws:
+        invariant["noise"] = draws["noise"]
+    tree = az.from_dict({"posterior": invariant})
+    rhat = az.rhat(tree)
+    ess_bulk = az.ess(tree, method="bulk")
+    ess_tail = az.ess(tree, method="tail")
+    out = {"rhat_max": {}, "ess_bulk_min": {}, "ess_tail_min": {}}
+    for name in invariant:
+        out["rhat_max"][name] = float(np.nanmax(rhat["posterior"][name].values))
+        out["ess_bulk_min"][name] = float(np.nanmin(ess_bulk["posterior"][name].values))
+        out["ess_tail_min"][name] = float(np.nanmin(ess_tail["posterior"][name].values))
+    return out
+
+
+def warn_on_diagnostics(diag: dict) -> list[str]:
+    """Loud warnings for R-hat above 1.01 or any divergence; returns them."""
+    msgs = []
+    for name, r in diag.get("rhat_max", {}).items():
+        if r > RHAT_MAX:
+            msgs.append(f"R-hat of {name} is {r:.3f} > {RHAT_MAX}: chains disagree")
+    if diag.get("divergences", 0):
+        msgs.append(f"{diag['divergences']} divergent transitions: the posterior is not trusted")
+    for m in msgs:
+        warnings.warn(m, RuntimeWarning, stacklevel=2)
+        _log(f"WARNING: {m}")
+    return msgs
+
+
+def map_error(fitted: FittedModel, v: np.ndarray, m_deg: np.ndarray) -> dict:
+    """The map's error in degrees on frames with known angles: RMSE of the
+    posterior-mean prediction, per joint and overall."""
+    pred = predict_motor(fitted, v)  # (S, N, J) degrees
+    err = pred.mean(axis=0) - m_deg
+    per_joint = np.sqrt((err**2).mean(axis=0))
+    return {
+        "rmse_deg": float(np.sqrt((err**2).mean())),
+        "per_joint_rmse_deg": per_joint.tolist(),
+        "angle_sd_deg": float(m_deg.std(axis=0).mean()),
+    }
+
+
+def predict_motor(fitted: FittedModel, v: np.ndarray) -> np.ndarray:
+    """Posterior predictive of the map: `(S, N, 15)` degrees for each draw."""
+    d = fitted.flat_draws()
+    weights = VMMWeights(
+        jnp.transpose(d["w1"], (0, 3, 2, 1)),
+        jnp.swapaxes(d["b1"], 1, 2),
+        jnp.swapaxes(d["w2"], 1, 2),
+        d["b2"],
+    )
+    y = jax.vmap(lambda w: vmm_forward(w, jnp.asarray(v)))(weights)
+    return np.asarray(fitted.motor.invert(np.asarray(y)))
+
+
+def modes(fitted: FittedModel, threshold: float = 0.05) -> dict[str, float]:
+    """Median over draws of the number of components holding >= `threshold`
+    of each cell's weight."""
+    w = fitted.flat_draws()["weights"]  # (S, C, K)
+    n = np.asarray(effective_components(w, threshold))
+    out = {}
+    for c, (g, o) in enumerate(fitted.labels.cells):
+        out[f"{fitted.labels.grasps[g]}/{fitted.labels.objects[o]}"] = float(np.median(n[:, c]))
+    return out
+
+
+def fit(
+    recording: Recording,
+    config: FitConfig = FitConfig(),
+    *,
+    key: jax.Array,
+    progress: bool = True,
+) -> FittedModel:
+    """Fits the joint model to a recording.
+
+    **Arguments:**
+
+    - `recording`: babbling rows train the map; demonstration rows (in
+      `config.viewpoints` when given) the affordance prior and likelihoods.
+    - `config`: how.
+    - `key`: the PRNG key; the same key gives the same fit.
+    """
+    if config.inference == "classical":
+        from mirror_neurons.inference.classical import fit_classical
+
+        return fit_classical(recording, config, key=key, progress=progress)
+    data, model_config, labels, pipe, whiten, motor = prepare(recording, config, progress)
+    if progress:
+        _log(
+            f"fit: {len(data.seq_grasp)} demonstrations, {data.demo_v.shape[0]} demo frames, "
+            f"{data.self_v.shape[0]} self-observation frames; {config.inference}"
+        )
+    runner = fit_svi if config.inference == "svi" else fit_nuts
+    draws, diag = runner(key, model_config, data, config, progress)
+    fitted = FittedModel(config, model_config, labels, pipe, whiten, motor, draws, diag)
+    diag["modes"] = modes(fitted)
+    diag["pi_mean"] = {
+        labels.objects[o]: dict(zip(labels.grasps, map(float, row), strict=True))
+        for o, row in enumerate(draws["pi"].mean(axis=(0, 1)))
+    }
+    if config.features == "motor":
+        sv, sm = np.asarray(data.self_v), motor.invert(np.asarray(data.self_m))
+        diag["map_train"] = map_error(fitted, sv, sm)
+    if config.inference == "nuts":
+        diag["warnings"] = warn_on_diagnostics(diag)
+    return fitted

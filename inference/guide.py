@@ -1,0 +1,72 @@
+"""A mean-field Gaussian guide over the unconstrained latent sites.
+
+It does what numpyro's `AutoNormal` does, but is a plain function of its
+parameters with no hidden state, so `SVI.init` can be jit-compiled:
+`AutoNormal` sets itself up by running the model op by op, which costs
+seconds of XLA compilation per fit on a CPU.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax.numpy as jnp
+import numpyro
+import numpyro.distributions as dist
+from numpyro.distributions.transforms import biject_to
+
+from mirror_neurons.model.joint import ModelConfig
+
+
+def latent_sites(config: ModelConfig, n_joints: int = 15) -> dict[str, tuple[tuple, object]]:
+    """Shape and support of every latent site of `grasp_model`."""
+    o, g, c, k, d = (
+        config.n_objects,
+        config.n_grasps,
+        config.n_cells,
+        config.n_components,
+        config.n_dims,
+    )
+    sites = {
+        "pi": ((o, g), dist.constraints.simplex),
+        "rho": ((o,), dist.constraints.simplex),
+        "weights": ((c, k), dist.constraints.simplex),
+        "loc": ((c, k, d), dist.constraints.real),
+        "scale": ((c, k, d), dist.constraints.positive),
+    }
+    if config.features == "motor":
+        h, din, j = config.n_hidden, config.n_inputs, n_joints
+        sites |= {
+            "noise": ((j,), dist.constraints.positive),
+            "b2": ((j,), dist.constraints.real),
+            "b1": ((h, j), dist.constraints.real),
+            "w2": ((h, j), dist.constraints.real),
+            "w1": ((din, h, j), dist.constraints.real),
+        }
+    return sites
+
+
+def mean_field_guide(config: ModelConfig, init_values: dict, init_scale: float = 0.05) -> Callable:
+    """A guide `q(z) = prod_sites Normal(loc, scale)` pushed through each
+    site's bijection to its support, started at `init_values`."""
+    sites = latent_sites(config)
+    transforms = {name: biject_to(support) for name, (_, support) in sites.items()}
+    init_unconstrained = {
+        name: transforms[name].inv(jnp.asarray(init_values[name])) for name in sites
+    }
+
+    def guide(model_config, data, n_joints: int = 15):
+        for name, t in transforms.items():
+            u0 = init_unconstrained[name]
+            loc = numpyro.param(f"{name}_loc", u0)
+            scale = numpyro.param(
+                f"{name}_scale",
+                jnp.full(u0.shape, init_scale),
+                constraint=dist.constraints.positive,
+            )
+            # Event dims match the model's: one for simplex sites, none otherwise
+            # (the model's plates are batch dims here).
+            base = dist.Normal(loc, scale).to_event(1 if t.domain.event_dim else 0)
+            numpyro.sample(name, dist.TransformedDistribution(base, t))
+
+    return guide

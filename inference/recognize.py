@@ -1,0 +1,114 @@
+"""Recognition: the posterior probability of each grasp for each sequence,
+for every posterior draw, vectorised and jit-compiled across both.
+
+For a sequence with frames t in the window and object o,
+
+    p(g | frames, o) ∝ pi[o, g] * prod_t p(frame_t | g, o)
+
+(naive Bayes over frames, the prior counted once). With an empty object,
+o is marginalised under the object prior rho. The study's own formula
+multiplies the prior into every frame, which counts the same prior
+knowledge T times and drowns the evidence for objects whose affordance is
+not certain; it is offered as `prior_per_frame=True`, not as the default.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.scipy.special import logsumexp
+from jaxtyping import Array, Bool, Float, Int
+
+from mirror_neurons.model.joint import ModelConfig, frame_cell_loglik
+
+#: Credible mass of the reported intervals (the spec's 94 %).
+INTERVAL = 0.94
+
+
+def pooling(config: ModelConfig) -> np.ndarray:
+    """log weights `(G, O, C)` mapping cells to every (grasp, object) pair.
+
+    A pair seen in training uses its own mixture; an unseen pair (e.g. a power
+    grasp on the small sphere) borrows the mixtures of the same grasp on the
+    other objects, equally weighted, rather than an untrained prior mixture.
+    """
+    g_n, o_n = config.n_grasps, config.n_objects
+    out = np.full((g_n, o_n, config.n_cells), -np.inf)
+    for g in range(g_n):
+        own = [c for c, (cg, _) in enumerate(config.cells) if cg == g]
+        for o in range(o_n):
+            if (g, o) in config.cells:
+                out[g, o, config.cells.index((g, o))] = 0.0
+            elif own:
+                out[g, o, own] = -np.log(len(own))
+    return out
+
+
+@partial(jax.jit, static_argnames=("config", "prior_per_frame"))
+def grasp_log_posterior(
+    config: ModelConfig,
+    draws: dict,
+    v: Float[Array, "N T D"],
+    mask: Bool[Array, "N T"],
+    obj: Int[Array, " N"],
+    prior_per_frame: bool = False,
+) -> Float[Array, "S N G"]:
+    """log p(g | frames, object) for every draw, sequence and grasp.
+
+    **Arguments:**
+
+    - `draws`: posterior draws, each site with a leading draw axis `S`.
+    - `v`: whitened visual features of the window (zeros where masked).
+    - `mask`: which frames count (a hand was found, inside the window).
+    - `obj`: object index, or -1 to marginalise the object.
+    """
+    n, t, d = v.shape
+    pool = jnp.asarray(pooling(config))
+
+    def one(params):
+        cell_ll = frame_cell_loglik(config, params, v.reshape(n * t, d)).reshape(n, t, -1)
+        pair_ll = logsumexp(cell_ll[:, :, None, None, :] + pool, axis=-1)  # (N, T, G, O)
+        seq_ll = jnp.sum(jnp.where(mask[:, :, None, None], pair_ll, 0.0), axis=1)  # (N, G, O)
+        log_pi = jnp.log(params["pi"]).T  # (G, O)
+        times = mask.sum(axis=1)[:, None, None] if prior_per_frame else 1.0
+        joint = seq_ll + times * log_pi[None]  # (N, G, O)
+        known = jnp.take_along_axis(joint, jnp.maximum(obj, 0)[:, None, None], axis=2)[..., 0]
+        unknown = logsumexp(joint + jnp.log(params["rho"])[None, None, :], axis=2)
+        logp = jnp.where((obj >= 0)[:, None], known, unknown)
+        return logp - logsumexp(logp, axis=1, keepdims=True)
+
+    return jax.vmap(one)(draws)
+
+
+class Recognition(NamedTuple):
+    """Per-sequence result.
+
+    - `mean`: `(N, G)` posterior mean of p(g | frames, object).
+    - `lower`, `upper`: `(N, G)` 94 % equal-tailed interval over draws.
+    - `decision`: `(N,)` MAP grasp index (argmax of the mean).
+    - `uncertain`: `(N,)` whether the decision's interval straddles the
+      decision boundary (more than 3 % of draws would decide otherwise).
+    - `draws`: `(S, N, G)` the probabilities per draw.
+    """
+
+    mean: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    decision: np.ndarray
+    uncertain: np.ndarray
+    draws: np.ndarray
+
+
+def summarise(probs: np.ndarray) -> Recognition:
+    """Posterior summary of `(S, N, G)` grasp probabilities."""
+    probs = np.asarray(probs)
+    mean = probs.mean(axis=0)
+    tail = (1.0 - INTERVAL) / 2.0
+    lower, upper = np.quantile(probs, [tail, 1.0 - tail], axis=0)
+    decision = mean.argmax(axis=1)
+    flips = (probs.argmax(axis=2) != decision[None]).mean(axis=0)
+    return Recognition(mean, lower, upper, decision, flips > tail, probs)

@@ -1,0 +1,230 @@
+"""The joint generative model of canonical and mirror neurons, in numpyro.
+
+Indices: objects o, grasps g, cells c = (g, o) pairs seen in training,
+mixture components k, joints j, frames n.
+
+- Canonical neurons: pi[o] ~ Dirichlet(affordance_concentration),
+  grasp[s] ~ Categorical(pi[object[s]]); an object prior rho ~ Dirichlet
+  lets a sequence with no object label be recognised by marginalising it.
+- Likelihoods: each cell c has a diagonal Gaussian mixture over the motor
+  state m (or, for the appearance-only baseline, over the visual features
+  v) with weights ~ Dirichlet(mode_concentration / K): a sparse prior, so
+  the number of modes the data need emerges from the fit. Component
+  assignments are marginalised exactly.
+- Mirror neurons: a Bayesian visuo-motor map f (one 15-5-1 tanh network per
+  joint, batched), whose output is a noisy measurement of m:
+  f(v) ~ N(m, noise_j). Where the glove was worn, m is observed; where it
+  was not, m is latent and integrated out analytically (each mixture
+  component convolved with the measurement noise), so the map and the
+  mixtures inform each other in one log density.
+
+With every `obs` left as None the grasp, object and glove sites are
+generative (see `inference.fit.simulate_prior` and the tests).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpyro
+import numpyro.distributions as dist
+from jaxtyping import Array, Bool, Float, Int
+
+from mirror_neurons.model.mixture import cell_logpdf, mixture_logpdf
+from mirror_neurons.model.vmm import VMMWeights, vmm_forward
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes and priors of the joint model.
+
+    **Arguments:**
+
+    - `features`: `"motor"` (classify in motor space through the map) or
+      `"visual"` (the appearance-only baseline: mixtures on v, no map).
+    - `n_components`: the most mixture components per cell (K).
+    - `mode_concentration`: total Dirichlet concentration over the K
+      weights; below 1 it is sparse and switches surplus components off.
+    - `affordance_concentration`: Dirichlet concentration of each pi[o].
+    - `n_hidden`: hidden tanh units per joint network.
+    - `loc_scale`: prior scale of mixture means (data are standardised).
+    - `scale_loc`, `scale_sd`: log-normal prior of mixture standard deviations.
+    - `weight_scale`: prior scale of the map's weights (times 1/sqrt(fan-in)).
+    - `noise_scale`: half-normal prior scale of the map's per-joint noise.
+    """
+
+    n_grasps: int
+    n_objects: int
+    cells: tuple[tuple[int, int], ...]  # (grasp, object) of each cell
+    n_dims: int  # dimension the mixtures live in
+    n_inputs: int  # visual features fed to the map
+    features: str = "motor"
+    n_components: int = 5
+    mode_concentration: float = 0.5
+    affordance_concentration: float = 1.0
+    n_hidden: int = 5
+    loc_scale: float = 2.0
+    scale_loc: float = -1.0
+    scale_sd: float = 0.75
+    weight_scale: float = 1.0
+    noise_scale: float = 0.5
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.cells)
+
+
+class ModelData(NamedTuple):
+    """Everything the model conditions on (all standardised).
+
+    Self-observation frames (glove on, no label) train the map:
+    - `self_v`: `(Nb, D_in)`, `self_m`: `(Nb, J)`.
+    Demonstration sequences (the affordance prior and the object prior):
+    - `seq_grasp`, `seq_object`: `(S,)` ints.
+    Demonstration frames (the likelihoods; the window of each sequence):
+    - `demo_v`: `(F, D_in)`, `demo_m`: `(F, J)` (zeros where no glove),
+      `demo_cell`: `(F,)` cell index, `demo_glove`: `(F,)` bool,
+      `demo_seen`: `(F,)` bool, whether a hand was found in the frame.
+    """
+
+    self_v: Float[Array, "Nb Din"]
+    self_m: Float[Array, "Nb J"]
+    seq_grasp: Int[Array, " S"]
+    seq_object: Int[Array, " S"]
+    demo_v: Float[Array, "F Din"]
+    demo_m: Float[Array, "F J"]
+    demo_cell: Int[Array, " F"]
+    demo_glove: Bool[Array, " F"]
+    demo_seen: Bool[Array, " F"]
+
+
+def sample_priors(config: ModelConfig, n_joints: int):
+    """Samples every global site -> (pi, rho, mixture params, map weights, noise)."""
+    g, o, c, k, d = (
+        config.n_grasps,
+        config.n_objects,
+        config.n_cells,
+        config.n_components,
+        config.n_dims,
+    )
+    with numpyro.plate("objects", o, dim=-1):
+        pi = numpyro.sample(
+            "pi", dist.Dirichlet(jnp.full(g, config.affordance_concentration))
+        )  # (O, G)
+    rho = numpyro.sample("rho", dist.Dirichlet(jnp.ones(o)))  # (O,)
+    with numpyro.plate("cells", c, dim=-1):
+        weights = numpyro.sample(
+            "weights", dist.Dirichlet(jnp.full(k, config.mode_concentration / k))
+        )  # (C, K)
+    with (
+        numpyro.plate("cells_", c, dim=-3),
+        numpyro.plate("components", k, dim=-2),
+        numpyro.plate("dims", d, dim=-1),
+    ):
+        loc = numpyro.sample("loc", dist.Normal(0.0, config.loc_scale))  # (C, K, D)
+        scale = numpyro.sample("scale", dist.LogNormal(config.scale_loc, config.scale_sd))
+    assert pi.shape[-2:] == (o, g) and weights.shape[-2:] == (c, k)
+    assert loc.shape[-3:] == (c, k, d) and scale.shape == loc.shape
+    if config.features != "motor":
+        return pi, rho, (weights, loc, scale), None, None
+
+    j, h, din = n_joints, config.n_hidden, config.n_inputs
+    ws = config.weight_scale
+    with numpyro.plate("joints", j, dim=-1):
+        noise = numpyro.sample("noise", dist.HalfNormal(config.noise_scale))  # (J,)
+        b2 = numpyro.sample("b2", dist.Normal(0.0, 1.0))
+        with numpyro.plate("hidden", h, dim=-2):
+            b1 = numpyro.sample("b1", dist.Normal(0.0, 1.0))  # (H, J)
+            w2 = numpyro.sample("w2", dist.Normal(0.0, ws / jnp.sqrt(h)))  # (H, J)
+            with numpyro.plate("inputs", din, dim=-3):
+                w1 = numpyro.sample("w1", dist.Normal(0.0, ws / jnp.sqrt(din)))  # (Din, H, J)
+    assert w1.shape[-3:] == (din, h, j) and noise.shape[-1:] == (j,)
+    weights_vmm = VMMWeights(
+        w1=jnp.transpose(w1, (2, 1, 0)), b1=b1.T, w2=w2.T, b2=b2
+    )  # (J, H, Din), (J, H), (J, H), (J,)
+    return pi, rho, (weights, loc, scale), weights_vmm, noise
+
+
+def grasp_model(config: ModelConfig, data: ModelData, n_joints: int = 15) -> None:
+    """The joint log density over self-observation and demonstrations.
+
+    **Arguments:**
+
+    - `config`: sizes and priors.
+    - `data`: standardised arrays (see `ModelData`); `seq_grasp` may be None
+      to sample grasps from the affordance prior.
+    - `n_joints`: motor dimension J.
+    """
+    pi, rho, (weights, loc, scale), vmm, noise = sample_priors(config, n_joints)
+    log_w = jnp.log(weights)
+
+    s = data.seq_object.shape[0]
+    with numpyro.plate("sequences", s, dim=-1):
+        obj = numpyro.sample("object", dist.Categorical(rho), obs=data.seq_object)
+        numpyro.sample("grasp", dist.Categorical(pi[obj]), obs=data.seq_grasp)
+
+    cell = data.demo_cell
+    f = data.demo_cell.shape[0]
+    if config.features == "visual":
+        # Appearance only: the mixtures explain the visual features directly.
+        with numpyro.plate("demo_frames", f, dim=-1), numpyro.handlers.mask(mask=data.demo_seen):
+            numpyro.sample(
+                "visual",
+                dist.MixtureSameFamily(
+                    dist.Categorical(logits=log_w[cell]),
+                    dist.Independent(dist.Normal(loc[cell], scale[cell]), 1),
+                ),
+                obs=data.demo_v,
+            )
+        return
+
+    # The map learns from watching one's own hand: f(v) measures m.
+    nb = data.self_v.shape[0]
+    with numpyro.plate("self_frames", nb, dim=-2), numpyro.plate("joints_obs", n_joints, dim=-1):
+        numpyro.sample(
+            "self_motor", dist.Normal(vmm_forward(vmm, data.self_v), noise), obs=data.self_m
+        )
+
+    with numpyro.plate("demo_frames", f, dim=-1):
+        # Glove worn: m observed under its cell's mixture, and measured by the map.
+        with numpyro.handlers.mask(mask=data.demo_glove):
+            numpyro.sample(
+                "demo_motor",
+                dist.MixtureSameFamily(
+                    dist.Categorical(logits=log_w[cell]),
+                    dist.Independent(dist.Normal(loc[cell], scale[cell]), 1),
+                ),
+                obs=data.demo_m,
+            )
+        y = vmm_forward(vmm, data.demo_v)  # (F, J)
+        measured = dist.Normal(y, noise).log_prob(data.demo_m).sum(-1)
+        # No glove: m is latent, integrated out against the mixture.
+        marginal = mixture_logpdf(y, log_w[cell], loc[cell], scale[cell], noise**2)
+        seen = data.demo_seen
+        numpyro.factor(
+            "demo_map",
+            jnp.where(data.demo_glove & seen, measured, 0.0)
+            + jnp.where(~data.demo_glove & seen, marginal, 0.0),
+        )
+
+
+def frame_cell_loglik(
+    config: ModelConfig,
+    params: dict,
+    v: Float[Array, "N Din"],
+) -> Float[Array, "N C"]:
+    """log p(frame | cell) for one posterior draw: in motor space through the
+    map (m integrated out), or directly on v for the visual baseline."""
+    log_w = jnp.log(params["weights"])
+    if config.features == "visual":
+        return cell_logpdf(v, log_w, params["loc"], params["scale"])
+    vmm = VMMWeights(
+        w1=jnp.transpose(params["w1"], (2, 1, 0)),
+        b1=params["b1"].T,
+        w2=params["w2"].T,
+        b2=params["b2"],
+    )
+    y = vmm_forward(vmm, v)
+    return cell_logpdf(y, log_w, params["loc"], params["scale"], params["noise"] ** 2)

@@ -1,0 +1,57 @@
+"""Diagonal Gaussian mixtures, marginalised exactly with logsumexp.
+
+`mixture_logpdf` optionally adds a per-dimension variance to every
+component: that is the analytic convolution of the mixture with the
+visuo-motor map's Gaussian measurement noise, which marginalises a latent
+motor state m out of p(f(v) | m) p(m | grasp, object).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jax.scipy.special import logsumexp
+from jaxtyping import Array, Float
+
+LOG_2PI = 1.8378770664093453
+
+
+def component_logpdf(
+    x: Float[Array, "N D"],
+    loc: Float[Array, "N K D"] | Float[Array, "K D"],
+    var: Float[Array, "N K D"] | Float[Array, "K D"],
+) -> Float[Array, "N K"]:
+    """log N(x | loc_k, diag(var_k)) for every frame and component."""
+    diff = x[..., None, :] - loc
+    return -0.5 * jnp.sum(diff**2 / var + jnp.log(var) + LOG_2PI, axis=-1)
+
+
+def mixture_logpdf(
+    x: Float[Array, "N D"],
+    log_weights: Float[Array, "N K"] | Float[Array, " K"],
+    loc: Float[Array, "N K D"] | Float[Array, "K D"],
+    scale: Float[Array, "N K D"] | Float[Array, "K D"],
+    extra_var: Float[Array, " D"] | None = None,
+) -> Float[Array, " N"]:
+    """log sum_k w_k N(x | loc_k, diag(scale_k**2 + extra_var))."""
+    var = scale**2 if extra_var is None else scale**2 + extra_var
+    return logsumexp(log_weights + component_logpdf(x, loc, var), axis=-1)
+
+
+def cell_logpdf(
+    x: Float[Array, "N D"],
+    log_weights: Float[Array, "C K"],
+    loc: Float[Array, "C K D"],
+    scale: Float[Array, "C K D"],
+    extra_var: Float[Array, " D"] | None = None,
+) -> Float[Array, "N C"]:
+    """Mixture log density of every frame under every cell's mixture."""
+    var = scale**2 if extra_var is None else scale**2 + extra_var
+    diff = x[:, None, None, :] - loc[None]
+    comp = -0.5 * jnp.sum(diff**2 / var + jnp.log(var) + LOG_2PI, axis=-1)  # (N, C, K)
+    return logsumexp(log_weights[None] + comp, axis=-1)
+
+
+def effective_components(weights: Float[Array, "... K"], threshold: float = 0.05) -> Array:
+    """Number of components holding at least `threshold` of the weight
+    (label-invariant, so safe to summarise across chains)."""
+    return jnp.sum(weights >= threshold, axis=-1)
