@@ -11,20 +11,20 @@ import sys
 import time
 import warnings
 from dataclasses import dataclass, field
-from functools import partial
+from functools import lru_cache, partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import numpyro
-from numpyro.infer import MCMC, NUTS, SVI, Predictive, Trace_ELBO, init_to_value
+from numpyro.infer import MCMC, NUTS, SVI, Trace_ELBO, init_to_value
 
 from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
 from mirror_neurons.data.recording import Recording
 from mirror_neurons.inference import dataset as ds
-from mirror_neurons.inference.guide import mean_field_guide
+from mirror_neurons.inference.guide import mean_field_guide, sample_guide
 from mirror_neurons.model.joint import ModelConfig, ModelData, grasp_model
-from mirror_neurons.model.mixture import effective_components
+from mirror_neurons.model.mixture import count_modes
 from mirror_neurons.model.vmm import VMMWeights, vmm_forward
 
 #: Thresholds that make the fit warn loudly.
@@ -208,37 +208,53 @@ def _to_arrays(data: ModelData) -> ModelData:
     return ModelData(*(jnp.asarray(x) for x in data))
 
 
+@lru_cache(maxsize=16)
+def _svi_program(config: ModelConfig, learning_rate: float, chunk: int):
+    """Compiled SVI init / chunk-of-steps / draw functions for one model
+    configuration, reused by every fit of the same shapes and settings."""
+    guide = mean_field_guide(config)
+    optim = numpyro.optim.ClippedAdam(step_size=learning_rate, clip_norm=100.0)
+    svi = SVI(grasp_model, guide, optim, Trace_ELBO())
+
+    @jax.jit
+    def init(key, data, init_values):
+        return svi.init(key, config, data, init_values)
+
+    @jax.jit
+    def run_chunk(state, data, init_values):
+        # A scan keeps the whole chunk inside one compiled loop.
+        step = lambda st, _: svi.update(st, config, data, init_values)  # noqa: E731
+        return jax.lax.scan(step, state, None, length=chunk)
+
+    @partial(jax.jit, static_argnums=(2,))
+    def draw(state, key, n):
+        return sample_guide(config, svi.get_params(state), key, n)
+
+    return init, run_chunk, draw
+
+
 def fit_svi(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress: bool = True):
     """Mean-field SVI; returns (draws with a chain axis, diagnostics)."""
     key_init, key_svi, key_draw = jax.random.split(key, 3)
     data = _to_arrays(data)
-    guide = mean_field_guide(config, initial_values(key_init, config, data))
-    optim = numpyro.optim.ClippedAdam(step_size=fit.learning_rate, clip_norm=100.0)
-    svi = SVI(grasp_model, guide, optim, Trace_ELBO())
+    init_values = initial_values(key_init, config, data)
+    n_chunks = 10 if fit.svi_steps >= 10 and fit.svi_steps % 10 == 0 else 1
+    init, run_chunk, draw = _svi_program(config, fit.learning_rate, fit.svi_steps // n_chunks)
     n_frames = int(data.self_v.shape[0] + data.demo_v.shape[0])
     t0 = time.perf_counter()
-    state = jax.jit(lambda k: svi.init(k, config, data))(key_svi)
-    n_chunks = min(10, fit.svi_steps)
-    sizes = [fit.svi_steps // n_chunks + (i < fit.svi_steps % n_chunks) for i in range(n_chunks)]
-
-    @partial(jax.jit, static_argnums=(1,))
-    def run_chunk(state, n):
-        # A scan keeps the whole chunk inside one compiled loop.
-        return jax.lax.scan(lambda st, _: svi.update(st, config, data), state, None, length=n)
-
+    state = init(key_svi, data, init_values)
     losses = []
-    for i, n in enumerate(sizes):
-        state, chunk_losses = run_chunk(state, n)
+    for i in range(n_chunks):
+        state, chunk_losses = run_chunk(state, data, init_values)
         losses.append(np.asarray(chunk_losses))
         if progress:
-            done = sum(sizes[: i + 1])
+            done = (i + 1) * (fit.svi_steps // n_chunks)
             recent = float(losses[-1].mean())
             _log(f"svi: step {done}/{fit.svi_steps}, loss/frame {recent / n_frames:.3f}")
     losses = np.concatenate(losses)
     if not np.isfinite(losses[-1]):
         raise FloatingPointError("SVI diverged: the final loss is not finite")
-    params = svi.get_params(state)
-    draws = Predictive(guide, params=params, num_samples=fit.n_draws)(key_draw, config, data)
+    draws = draw(state, key_draw, fit.n_draws)
     draws = {k: np.asarray(v)[None] for k, v in draws.items()}  # (chain=1, draw, ...)
     tail = losses[-max(len(losses) // 10, 1) :]
     diag = {
@@ -272,7 +288,7 @@ def fit_nuts(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress
         progress_bar=progress and sys.stderr.isatty(),
     )
     t0 = time.perf_counter()
-    mcmc.run(key_run, config, data)
+    mcmc.run(key_run, config, data, None)
     draws = {k: np.asarray(v) for k, v in mcmc.get_samples(group_by_chain=True).items()}
     divergences = int(np.asarray(mcmc.get_extra_fields(group_by_chain=True)["diverging"]).sum())
     diag = {
@@ -352,10 +368,11 @@ def predict_motor(fitted: FittedModel, v: np.ndarray) -> np.ndarray:
 
 
 def modes(fitted: FittedModel, threshold: float = 0.05) -> dict[str, float]:
-    """Median over draws of the number of components holding >= `threshold`
-    of each cell's weight."""
-    w = fitted.flat_draws()["weights"]  # (S, C, K)
-    n = np.asarray(effective_components(w, threshold))
+    """Median over draws of the number of modes of each cell's mixture
+    (`model.mixture.count_modes`: components with >= `threshold` weight,
+    overlapping ones merged)."""
+    d = fitted.flat_draws()
+    n = count_modes(d["weights"], d["loc"], d["scale"], threshold)  # (S, C)
     out = {}
     for c, (g, o) in enumerate(fitted.labels.cells):
         out[f"{fitted.labels.grasps[g]}/{fitted.labels.objects[o]}"] = float(np.median(n[:, c]))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import jax
 import jax.numpy as jnp
 import numpyro
 import numpyro.distributions as dist
@@ -46,18 +47,16 @@ def latent_sites(config: ModelConfig, n_joints: int = 15) -> dict[str, tuple[tup
     return sites
 
 
-def mean_field_guide(config: ModelConfig, init_values: dict, init_scale: float = 0.05) -> Callable:
+def mean_field_guide(config: ModelConfig, init_scale: float = 0.05) -> Callable:
     """A guide `q(z) = prod_sites Normal(loc, scale)` pushed through each
-    site's bijection to its support, started at `init_values`."""
-    sites = latent_sites(config)
-    transforms = {name: biject_to(support) for name, (_, support) in sites.items()}
-    init_unconstrained = {
-        name: transforms[name].inv(jnp.asarray(init_values[name])) for name in sites
-    }
+    site's bijection to its support. It takes the model's arguments plus
+    `init`, the constrained starting values of every site, so that one
+    compiled fit serves any data and starting point of the same shapes."""
+    transforms = {name: biject_to(support) for name, (_, support) in latent_sites(config).items()}
 
-    def guide(model_config, data, n_joints: int = 15):
+    def guide(model_config, data, init):
         for name, t in transforms.items():
-            u0 = init_unconstrained[name]
+            u0 = t.inv(jnp.asarray(init[name]))
             loc = numpyro.param(f"{name}_loc", u0)
             scale = numpyro.param(
                 f"{name}_scale",
@@ -70,3 +69,15 @@ def mean_field_guide(config: ModelConfig, init_values: dict, init_scale: float =
             numpyro.sample(name, dist.TransformedDistribution(base, t))
 
     return guide
+
+
+def sample_guide(config: ModelConfig, params: dict, key, n: int) -> dict:
+    """`n` draws of every site from the fitted guide, `(n, ...)` each."""
+    out = {}
+    sites = latent_sites(config)
+    for k, name in zip(jax.random.split(key, len(sites)), sites, strict=True):
+        t = biject_to(sites[name][1])
+        loc, scale = params[f"{name}_loc"], params[f"{name}_scale"]
+        u = loc + scale * jax.random.normal(k, (n,) + loc.shape)
+        out[name] = t(u)
+    return out

@@ -147,7 +147,7 @@ def sample_priors(config: ModelConfig, n_joints: int):
     return pi, rho, (weights, loc, scale), weights_vmm, noise
 
 
-def grasp_model(config: ModelConfig, data: ModelData, n_joints: int = 15) -> None:
+def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) -> None:
     """The joint log density over self-observation and demonstrations.
 
     **Arguments:**
@@ -155,8 +155,9 @@ def grasp_model(config: ModelConfig, data: ModelData, n_joints: int = 15) -> Non
     - `config`: sizes and priors.
     - `data`: standardised arrays (see `ModelData`); `seq_grasp` may be None
       to sample grasps from the affordance prior.
-    - `n_joints`: motor dimension J.
+    - `init`: ignored here; the guide takes its starting point from it.
     """
+    n_joints = data.self_m.shape[1] if data.self_m.ndim == 2 else 15
     pi, rho, (weights, loc, scale), vmm, noise = sample_priors(config, n_joints)
     log_w = jnp.log(weights)
 
@@ -182,10 +183,14 @@ def grasp_model(config: ModelConfig, data: ModelData, n_joints: int = 15) -> Non
 
     # The map learns from watching one's own hand: f(v) measures m.
     nb = data.self_v.shape[0]
-    with numpyro.plate("self_frames", nb, dim=-2), numpyro.plate("joints_obs", n_joints, dim=-1):
-        numpyro.sample(
-            "self_motor", dist.Normal(vmm_forward(vmm, data.self_v), noise), obs=data.self_m
-        )
+    if nb:  # a fit may rest on demonstrators' gloves alone
+        with (
+            numpyro.plate("self_frames", nb, dim=-2),
+            numpyro.plate("joints_obs", n_joints, dim=-1),
+        ):
+            numpyro.sample(
+                "self_motor", dist.Normal(vmm_forward(vmm, data.self_v), noise), obs=data.self_m
+            )
 
     with numpyro.plate("demo_frames", f, dim=-1):
         # Glove worn: m observed under its cell's mixture, and measured by the map.

@@ -9,6 +9,7 @@ motor state m out of p(f(v) | m) p(m | grasp, object).
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 from jax.scipy.special import logsumexp
 from jaxtyping import Array, Float
 
@@ -49,6 +50,44 @@ def cell_logpdf(
     diff = x[:, None, None, :] - loc[None]
     comp = -0.5 * jnp.sum(diff**2 / var + jnp.log(var) + LOG_2PI, axis=-1)  # (N, C, K)
     return logsumexp(log_weights[None] + comp, axis=-1)
+
+
+def count_modes(
+    weights: np.ndarray, loc: np.ndarray, scale: np.ndarray, threshold: float = 0.05
+) -> np.ndarray:
+    """Number of modes of each mixture, label-invariant.
+
+    Components holding less than `threshold` of the weight are dropped; the
+    rest are grouped when their means are closer than two (root-mean-square)
+    standard deviations in the standardised distance, the separation below
+    which two equal Gaussians make a single mode. Surplus components that
+    duplicate one cluster therefore count once.
+
+    **Arguments:** `weights (..., K)`, `loc (..., K, D)`, `scale (..., K, D)`.
+    **Returns:** `(...)` integer mode counts.
+    """
+    weights, loc, scale = (np.asarray(a, float) for a in (weights, loc, scale))
+    flat_w = weights.reshape(-1, weights.shape[-1])
+    flat_l = loc.reshape(-1, *loc.shape[-2:])
+    flat_s = scale.reshape(-1, *scale.shape[-2:])
+    out = np.zeros(len(flat_w), int)
+    for i, (w, mu, sd) in enumerate(zip(flat_w, flat_l, flat_s, strict=True)):
+        keep = np.flatnonzero(w >= threshold)
+        parent = {k: k for k in keep}
+
+        def root(k):
+            while parent[k] != k:
+                k = parent[k]
+            return k
+
+        for a in keep:
+            for b in keep:
+                if a < b:
+                    pooled = np.sqrt((sd[a] ** 2 + sd[b] ** 2) / 2.0)
+                    if np.linalg.norm((mu[a] - mu[b]) / pooled) < 2.0:
+                        parent[root(b)] = root(a)
+        out[i] = len({root(k) for k in keep})
+    return out.reshape(weights.shape[:-1])
 
 
 def effective_components(weights: Float[Array, "... K"], threshold: float = 0.05) -> Array:

@@ -1,0 +1,390 @@
+"""The joint model: shapes, gradients, coupling, and recovery of known truth."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from numpyro import handlers
+from numpyro.infer import Trace_ELBO
+from numpyro.infer.util import log_density
+from scipy import stats
+
+from mirror_neurons.inference.fit import FitConfig, fit_svi, initial_values
+from mirror_neurons.inference.guide import mean_field_guide
+from mirror_neurons.inference.recognize import grasp_log_posterior, pooling, summarise
+from mirror_neurons.model.joint import ModelConfig, ModelData, frame_cell_loglik, grasp_model
+from mirror_neurons.model.mixture import cell_logpdf, count_modes, mixture_logpdf
+from mirror_neurons.model.vmm import VMMWeights, vmm_forward
+
+CELLS = ((0, 0), (0, 2), (1, 1), (1, 2))  # power: large, box; precision: small, box
+
+
+def tiny_config(features="motor", k=3, d=4, din=3, h=2):
+    return ModelConfig(
+        n_grasps=2,
+        n_objects=3,
+        cells=CELLS,
+        n_dims=d if features == "visual" else 15,
+        n_inputs=din,
+        features=features,
+        n_components=k,
+        n_hidden=h,
+    )
+
+
+def tiny_data(rng, config, nb=7, s=5, t=3, glove=True):
+    f = s * t
+    din = config.n_inputs
+    d = config.n_dims
+    cell = np.repeat(rng.integers(0, config.n_cells, s), t)
+    g = np.array([config.cells[c][0] for c in cell[::t]])
+    o = np.array([config.cells[c][1] for c in cell[::t]])
+    return ModelData(
+        self_v=jnp.asarray(rng.normal(size=(nb, din)), jnp.float32),
+        self_m=jnp.asarray(rng.normal(size=(nb, 15)), jnp.float32),
+        seq_grasp=jnp.asarray(g),
+        seq_object=jnp.asarray(o),
+        demo_v=jnp.asarray(
+            rng.normal(size=(f, din if config.features == "motor" else d)), jnp.float32
+        ),
+        demo_m=jnp.asarray(rng.normal(size=(f, 15)), jnp.float32),
+        demo_cell=jnp.asarray(cell),
+        demo_glove=jnp.full(f, glove),
+        demo_seen=jnp.ones(f, bool),
+    )
+
+
+def _trace(cfg, data):
+    """The model's trace, taken abstractly (no op-by-op compilation)."""
+    out = {}
+
+    def run():
+        tr = handlers.trace(handlers.seed(grasp_model, 0)).get_trace(cfg, data)
+        out.update(tr)
+        return 0
+
+    jax.eval_shape(run)
+    return out
+
+
+def test_trace_shapes_of_every_site():
+    cfg = tiny_config()
+    data = tiny_data(np.random.default_rng(0), cfg)
+    tr = _trace(cfg, data)
+    shapes = {k: v["value"].shape for k, v in tr.items() if v["type"] == "sample"}
+    assert shapes == {
+        "pi": (3, 2),
+        "rho": (3,),
+        "weights": (4, 3),
+        "loc": (4, 3, 15),
+        "scale": (4, 3, 15),
+        "noise": (15,),
+        "b2": (15,),
+        "b1": (2, 15),
+        "w2": (2, 15),
+        "w1": (3, 2, 15),
+        "object": (5,),
+        "grasp": (5,),
+        "self_motor": (7, 15),
+        "demo_motor": (15, 15),
+        "demo_map": (15, 0),  # the coupling factor: one log term per demo frame
+    }
+    assert tr["demo_map"]["fn"].batch_shape == (15,)
+    vis = tiny_config("visual")
+    tr = _trace(vis, tiny_data(np.random.default_rng(0), vis))
+    assert tr["visual"]["value"].shape == (15, 4)
+    assert "w1" not in tr and "self_motor" not in tr  # no map in the appearance-only model
+
+
+def test_elbo_gradient_is_finite():
+    cfg = tiny_config()
+    data = tiny_data(np.random.default_rng(1), cfg, glove=False)
+    init = initial_values(jax.random.PRNGKey(0), cfg, data)
+    guide = mean_field_guide(cfg)
+    params = {}
+    params = jax.jit(
+        lambda: {
+            k: v["value"]
+            for k, v in _trace_guide(guide, cfg, data, init).items()
+            if v["type"] == "param"
+        }
+    )()
+
+    def loss(p):
+        return Trace_ELBO().loss(jax.random.PRNGKey(2), p, grasp_model, guide, cfg, data, init)
+
+    value, grad = jax.jit(jax.value_and_grad(loss))(params)
+    assert np.isfinite(value)
+    assert all(np.isfinite(np.asarray(g)).all() for g in jax.tree.leaves(grad))
+
+
+def _trace_guide(guide, cfg, data, init):
+    return handlers.trace(handlers.seed(guide, 0)).get_trace(cfg, data, init)
+
+
+def _log_joint(cfg, data, values):
+    return float(jax.jit(lambda v: log_density(grasp_model, (cfg, data), {}, v)[0])(values))
+
+
+def test_missing_glove_frames_couple_map_and_mixtures():
+    cfg = tiny_config()
+    rng = np.random.default_rng(2)
+    data = tiny_data(rng, cfg, glove=False)
+    values = {k: v for k, v in initial_values(jax.random.PRNGKey(1), cfg, data).items()}
+    base = _log_joint(cfg, data, values)
+    # A different map changes how well the no-glove frames fit the mixtures ...
+    moved = dict(values, b2=values["b2"] + 0.5)
+    other = data._replace(self_v=data.self_v[:0], self_m=data.self_m[:0])
+    assert _log_joint(cfg, other, moved) != pytest.approx(_log_joint(cfg, other, values))
+    # ... and moving a mixture mean changes how the map's outputs are scored.
+    shifted = dict(values, loc=values["loc"] + 0.3)
+    assert _log_joint(cfg, other, shifted) != pytest.approx(_log_joint(cfg, other, values))
+    # With the glove worn, the mixtures see m itself: the map's term is separate.
+    glove = data._replace(demo_glove=jnp.ones_like(data.demo_glove))
+    d1 = _log_joint(cfg, glove, shifted) - _log_joint(cfg, glove, values)
+    glove2 = glove._replace(demo_v=glove.demo_v + 1.0)
+    d2 = _log_joint(cfg, glove2, shifted) - _log_joint(cfg, glove2, values)
+    assert d1 == pytest.approx(d2, rel=1e-5)
+    assert np.isfinite(base)
+
+
+def test_mixture_logpdf_matches_scipy():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(6, 3))
+    w = np.array([0.2, 0.5, 0.3])
+    loc = rng.normal(size=(3, 3))
+    scale = rng.uniform(0.5, 2.0, size=(3, 3))
+    extra = np.array([0.1, 0.2, 0.3])
+    ref = np.log(
+        sum(
+            w[k] * stats.multivariate_normal(loc[k], np.diag(scale[k] ** 2 + extra)).pdf(x)
+            for k in range(3)
+        )
+    )
+    ours = mixture_logpdf(
+        jnp.asarray(x), jnp.log(w), jnp.asarray(loc), jnp.asarray(scale), jnp.asarray(extra)
+    )
+    np.testing.assert_allclose(ours, ref, rtol=1e-5)
+    cells = cell_logpdf(
+        jnp.asarray(x),
+        jnp.log(w)[None].repeat(2, 0),
+        jnp.asarray(loc)[None].repeat(2, 0),
+        jnp.asarray(scale)[None].repeat(2, 0),
+        jnp.asarray(extra),
+    )
+    np.testing.assert_allclose(cells[:, 1], ref, rtol=1e-5)
+
+
+def test_vmm_is_fifteen_independent_networks():
+    rng = np.random.default_rng(4)
+    w = VMMWeights(
+        *(jnp.asarray(rng.normal(size=s)) for s in [(15, 5, 15), (15, 5), (15, 5), (15,)])
+    )
+    v = jnp.asarray(rng.normal(size=(8, 15)))
+    out = vmm_forward(w, v)
+    for j in (0, 7, 14):
+        ref = np.tanh(np.asarray(v) @ np.asarray(w.w1[j]).T + np.asarray(w.b1[j])) @ np.asarray(
+            w.w2[j]
+        ) + float(w.b2[j])
+        np.testing.assert_allclose(out[:, j], ref, rtol=1e-5)
+
+
+def _visual_data(rng, cells_modes, n_seq=60, t=4, d=2, pi=None):
+    """Sequences whose frames come from planted mixtures with known modes."""
+    # Planted modes at least 4 units apart (noise 0.3): unambiguously distinct.
+    ring = 4.0 * np.stack([np.cos(np.arange(6)), np.sin(np.arange(6))], 1)[:, :d]
+    centres = {c: ring[rng.permutation(6)[:m]] for c, m in cells_modes.items()}
+    cfg_cells = tuple(sorted(cells_modes))
+    seqs = []
+    for o in range(3):
+        p = pi[o] if pi is not None else None
+        for _ in range(n_seq):
+            options = [c for c in cfg_cells if c[1] == o]
+            if p is not None:
+                g = rng.choice(2, p=p)
+                c = (g, o) if (g, o) in cells_modes else options[0]
+            else:
+                c = options[rng.integers(len(options))]
+            seqs.append(c)
+    v, cell = [], []
+    for c in seqs:
+        k = rng.integers(len(centres[c]), size=t)
+        v.append(centres[c][k] + 0.3 * rng.normal(size=(t, d)))
+        cell += [cfg_cells.index(c)] * t
+    f = len(cell)
+    data = ModelData(
+        self_v=jnp.zeros((0, d)),
+        self_m=jnp.zeros((0, 15)),
+        seq_grasp=jnp.asarray([c[0] for c in seqs]),
+        seq_object=jnp.asarray([c[1] for c in seqs]),
+        demo_v=jnp.asarray(np.concatenate(v), jnp.float32),
+        demo_m=jnp.zeros((f, 15)),
+        demo_cell=jnp.asarray(cell),
+        demo_glove=jnp.zeros(f, bool),
+        demo_seen=jnp.ones(f, bool),
+    )
+    cfg = ModelConfig(
+        n_grasps=2,
+        n_objects=3,
+        cells=cfg_cells,
+        n_dims=d,
+        n_inputs=d,
+        features="visual",
+        n_components=5,
+        mode_concentration=0.5,
+    )
+    return cfg, data
+
+
+def test_recovers_planted_numbers_of_modes():
+    rng = np.random.default_rng(5)
+    planted = {(0, 0): 1, (1, 1): 2, (0, 2): 3, (1, 2): 2}
+    cfg, data = _visual_data(rng, planted, n_seq=40, t=6)
+    draws, _ = fit_svi(
+        jax.random.PRNGKey(0), cfg, data, FitConfig(svi_steps=3000, n_draws=100), progress=False
+    )
+    n_modes = np.median(count_modes(draws["weights"][0], draws["loc"][0], draws["scale"][0]), 0)
+    assert dict(zip(cfg.cells, n_modes.tolist(), strict=True)) == planted
+
+
+def test_recovers_affordance_prior_within_005():
+    rng = np.random.default_rng(6)
+    truth = np.array([[0.8, 0.2], [0.1, 0.9], [0.5, 0.5]])
+    planted = {(0, 0): 1, (1, 0): 1, (0, 1): 1, (1, 1): 1, (0, 2): 1, (1, 2): 1}
+    cfg, data = _visual_data(rng, planted, n_seq=300, t=2, pi=truth)
+    draws, _ = fit_svi(
+        jax.random.PRNGKey(1), cfg, data, FitConfig(svi_steps=2000, n_draws=200), progress=False
+    )
+    est = draws["pi"][0].mean(0)
+    counts = np.zeros((3, 2))
+    np.add.at(counts, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), 1)
+    assert np.abs(est - truth).max() < 0.05
+    # ... and agrees with the exact conjugate posterior mean (Dirichlet(1 + counts)).
+    np.testing.assert_allclose(est, (counts + 1) / (counts + 1).sum(1, keepdims=True), atol=0.01)
+
+
+def test_affordance_intervals_are_calibrated_sbc():
+    """Simulation-based calibration: ranks of true pi among posterior draws
+    are uniform, and 90 % intervals cover about 90 % of the time."""
+    rng = np.random.default_rng(7)
+    planted = {(0, 0): 1, (1, 0): 1, (0, 1): 1, (1, 1): 1, (0, 2): 1, (1, 2): 1}
+    ranks, covered = [], []
+    for rep in range(40):
+        truth = rng.dirichlet(np.ones(2), size=3)
+        cfg, data = _visual_data(rng, planted, n_seq=12, t=1, pi=truth)
+        draws, _ = fit_svi(
+            jax.random.PRNGKey(rep),
+            cfg,
+            data,
+            FitConfig(svi_steps=1000, n_draws=99),
+            progress=False,
+        )
+        p = draws["pi"][0][:, :, 0]  # (draws, objects) p(power | object)
+        ranks += list((p < truth[:, 0]).sum(0))
+        lo, hi = np.quantile(p, [0.05, 0.95], axis=0)
+        covered += list((lo <= truth[:, 0]) & (truth[:, 0] <= hi))
+    hist = np.histogram(ranks, bins=5, range=(0, 100))[0]
+    assert stats.chisquare(hist).pvalue > 0.001, hist
+    assert 0.8 <= np.mean(covered) <= 0.98
+
+
+def test_recovers_a_known_map():
+    """Ground truth from a known 15-5-1 network: the fitted map predicts
+    held-out frames at about the noise level, and learns that noise."""
+    rng = np.random.default_rng(8)
+    true = VMMWeights(
+        jnp.asarray(rng.normal(size=(15, 5, 15)) / np.sqrt(15)),
+        jnp.asarray(rng.normal(size=(15, 5)) * 0.3),
+        jnp.asarray(rng.normal(size=(15, 5))),
+        jnp.asarray(rng.normal(size=15) * 0.3),
+    )
+    v = rng.normal(size=(1500, 15))
+    m = np.asarray(vmm_forward(true, jnp.asarray(v))) + 0.1 * rng.normal(size=(1500, 15))
+    cfg = ModelConfig(n_grasps=2, n_objects=3, cells=CELLS, n_dims=15, n_inputs=15)
+    data = ModelData(
+        self_v=jnp.asarray(v[:1200], jnp.float32),
+        self_m=jnp.asarray(m[:1200], jnp.float32),
+        seq_grasp=jnp.asarray([0, 0, 1, 1]),
+        seq_object=jnp.asarray([0, 2, 1, 2]),
+        demo_v=jnp.asarray(v[1200:1204], jnp.float32),
+        demo_m=jnp.asarray(m[1200:1204], jnp.float32),
+        demo_cell=jnp.asarray([0, 1, 2, 3]),
+        demo_glove=jnp.ones(4, bool),
+        demo_seen=jnp.ones(4, bool),
+    )
+    draws, _ = fit_svi(
+        jax.random.PRNGKey(2),
+        cfg,
+        data,
+        FitConfig(svi_steps=4000, n_draws=50, learning_rate=0.01),
+        progress=False,
+    )
+    d = {k: jnp.asarray(x[0]) for k, x in draws.items()}
+    w = VMMWeights(
+        jnp.transpose(d["w1"], (0, 3, 2, 1)),
+        jnp.swapaxes(d["b1"], 1, 2),
+        jnp.swapaxes(d["w2"], 1, 2),
+        d["b2"],
+    )
+    pred = np.asarray(jax.vmap(lambda ww: vmm_forward(ww, jnp.asarray(v[1200:])))(w)).mean(0)
+    rmse = np.sqrt(((pred - m[1200:]) ** 2).mean())
+    assert rmse < 0.2  # noise 0.1; the targets' spread is about 1
+    assert m[1200:].std() > 0.6
+    noise = np.asarray(d["noise"].mean(0))
+    assert abs(np.median(noise) - 0.1) < 0.02  # per-joint noise is learned ...
+    assert noise.max() < 0.2  # ... though a joint's network can settle in a worse optimum
+
+
+def test_recognition_uses_prior_once_and_marginalises_unknown_objects():
+    cfg = ModelConfig(
+        n_grasps=2,
+        n_objects=2,
+        cells=((0, 0), (1, 0), (1, 1)),
+        n_dims=1,
+        n_inputs=1,
+        features="visual",
+        n_components=1,
+    )
+    draws = {
+        "pi": jnp.asarray([[[0.3, 0.7], [0.0 + 1e-9, 1.0 - 1e-9]]]),
+        "rho": jnp.asarray([[0.5, 0.5]]),
+        "weights": jnp.ones((1, 3, 1)),
+        "loc": jnp.asarray([[[[-1.0]], [[1.0]], [[1.0]]]]),
+        "scale": jnp.ones((1, 3, 1, 1)),
+    }
+    v = jnp.asarray([[[0.5], [0.2]]])
+    mask = jnp.ones((1, 2), bool)
+    lp = np.asarray(grasp_log_posterior(cfg, draws, v, mask, jnp.asarray([0])))[0, 0]
+    ll = [stats.norm(-1, 1).logpdf([0.5, 0.2]).sum(), stats.norm(1, 1).logpdf([0.5, 0.2]).sum()]
+    ref = np.log([0.3, 0.7]) + ll
+    np.testing.assert_allclose(lp, ref - np.logaddexp(*ref), atol=1e-5)
+    per_frame = np.asarray(grasp_log_posterior(cfg, draws, v, mask, jnp.asarray([0]), True))[0, 0]
+    ref2 = 2 * np.log([0.3, 0.7]) + ll
+    np.testing.assert_allclose(per_frame, ref2 - np.logaddexp(*ref2), atol=1e-5)
+    # Unknown object: sum over objects of rho * pi * likelihood; object 1 has no
+    # power cell, so it borrows the power mixture of object 0.
+    assert pooling(cfg)[0, 1].tolist() == [0.0, -np.inf, -np.inf]
+    unk = np.asarray(grasp_log_posterior(cfg, draws, v, mask, jnp.asarray([-1])))[0, 0]
+    joint = np.array([[0.5 * 0.3, 0.5 * 0.7], [0.5 * 1e-9, 0.5 * (1 - 1e-9)]]) * np.exp(ll)
+    ref3 = np.log(joint.sum(0) / joint.sum())
+    np.testing.assert_allclose(unk, ref3, atol=1e-4)
+    r = summarise(np.exp(np.stack([lp, lp])[:, None, :]))
+    assert r.decision.tolist() == [int(np.argmax(lp))]
+
+
+def test_frame_loglik_of_motor_model_convolves_the_map_noise():
+    cfg = tiny_config(k=1, din=2, h=1)
+    rng = np.random.default_rng(9)
+    params = {
+        "weights": jnp.ones((4, 1)),
+        "loc": jnp.zeros((4, 1, 15)),
+        "scale": jnp.ones((4, 1, 15)),
+        "noise": jnp.full(15, 0.5),
+        "w1": jnp.zeros((2, 1, 15)),
+        "b1": jnp.zeros((1, 15)),
+        "w2": jnp.zeros((1, 15)),
+        "b2": jnp.full(15, 0.3),
+    }
+    ll = frame_cell_loglik(cfg, params, jnp.asarray(rng.normal(size=(3, 2))))
+    ref = stats.norm(0, np.sqrt(1 + 0.25)).logpdf(0.3) * 15
+    np.testing.assert_allclose(ll, ref, rtol=1e-5)
