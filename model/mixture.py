@@ -52,6 +52,12 @@ def cell_logpdf(
     return logsumexp(log_weights[None] + comp, axis=-1)
 
 
+def _root(parent: dict, k):
+    while parent[k] != k:
+        k = parent[k]
+    return k
+
+
 def count_modes(
     weights: np.ndarray, loc: np.ndarray, scale: np.ndarray, threshold: float = 0.05
 ) -> np.ndarray:
@@ -74,19 +80,13 @@ def count_modes(
     for i, (w, mu, sd) in enumerate(zip(flat_w, flat_l, flat_s, strict=True)):
         keep = np.flatnonzero(w >= threshold)
         parent = {k: k for k in keep}
-
-        def root(k):
-            while parent[k] != k:
-                k = parent[k]
-            return k
-
         for a in keep:
             for b in keep:
                 if a < b:
                     pooled = np.sqrt((sd[a] ** 2 + sd[b] ** 2) / 2.0)
                     if np.linalg.norm((mu[a] - mu[b]) / pooled) < 2.0:
-                        parent[root(b)] = root(a)
-        out[i] = len({root(k) for k in keep})
+                        parent[_root(parent, b)] = _root(parent, a)
+        out[i] = len({_root(parent, k) for k in keep})
     return out.reshape(weights.shape[:-1])
 
 
