@@ -316,14 +316,19 @@ def convergence(draws: dict[str, np.ndarray]) -> dict:
     if "noise" in draws:
         invariant["noise"] = draws["noise"]
     tree = az.from_dict({"posterior": invariant})
-    rhat = az.rhat(tree)
-    ess_bulk = az.ess(tree, method="bulk")
-    ess_tail = az.ess(tree, method="tail")
+
+    def node(result):
+        # arviz 1.x returns the posterior group itself (or a tree holding it).
+        return result["posterior"] if "posterior" in getattr(result, "children", {}) else result
+
+    rhat = node(az.rhat(tree))
+    ess_bulk = node(az.ess(tree, method="bulk"))
+    ess_tail = node(az.ess(tree, method="tail"))
     out = {"rhat_max": {}, "ess_bulk_min": {}, "ess_tail_min": {}}
     for name in invariant:
-        out["rhat_max"][name] = float(np.nanmax(rhat["posterior"][name].values))
-        out["ess_bulk_min"][name] = float(np.nanmin(ess_bulk["posterior"][name].values))
-        out["ess_tail_min"][name] = float(np.nanmin(ess_tail["posterior"][name].values))
+        out["rhat_max"][name] = float(np.nanmax(rhat[name].values))
+        out["ess_bulk_min"][name] = float(np.nanmin(ess_bulk[name].values))
+        out["ess_tail_min"][name] = float(np.nanmin(ess_tail[name].values))
     return out
 
 

@@ -30,5 +30,5 @@ def tiny_recording(tmp_path_factory):
 def _strict_warnings():
     with warnings.catch_warnings():
         warnings.filterwarnings("error", module=r"mirror_neurons\..*")
-        np.seterr(all="warn")
+        np.seterr(all="warn", under="ignore")  # underflow to 0 in exp() is harmless
         yield

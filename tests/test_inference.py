@@ -1,0 +1,302 @@
+"""Inference routes: EM against scikit-learn, backprop, NUTS diagnostics,
+model folders, and the fit / recognize / evaluate commands end to end."""
+
+import json
+import shutil
+
+import jax
+import numpy as np
+import pytest
+from sklearn.mixture import GaussianMixture
+
+from mirror_neurons.data.recording import load_recording
+from mirror_neurons.inference.classical import em, fit_gmm_bic, init_gmm, train_vmm_backprop
+from mirror_neurons.inference.evaluate import evaluate, recognize_sequences, scores
+from mirror_neurons.inference.fit import FitConfig, convergence, fit, warn_on_diagnostics
+from mirror_neurons.inference.store import ModelFileError, load_model, save_model
+from mirror_neurons.model.vmm import VMMWeights, vmm_forward
+from mirror_neurons.reports.cli import main
+
+
+def _blobs(rng, n=400, k=3, d=4):
+    centres = rng.normal(0, 3, size=(k, d))
+    lab = rng.integers(k, size=n)
+    return centres[lab] + rng.normal(size=(n, d)) * rng.uniform(0.5, 1.5, size=(k, d))[lab]
+
+
+@pytest.mark.parametrize("k", [1, 2, 4])
+def test_em_matches_scikit_learn_from_the_same_start(k):
+    rng = np.random.default_rng(k)
+    x = _blobs(rng)
+    init = init_gmm(jax.random.PRNGKey(k), x, k)
+    ours, n_iter = em(x, init, max_iter=500, tol=1e-3)
+    sk = GaussianMixture(
+        k,
+        covariance_type="diag",
+        weights_init=init.weights,
+        means_init=init.means,
+        precisions_init=1.0 / init.variances,
+        max_iter=500,
+        tol=1e-3,
+        reg_covar=1e-6,
+    ).fit(x)
+    ll_ours = ours.log_likelihood(x)
+    ll_sk = sk.score(x) * len(x)
+    assert abs(ll_ours - ll_sk) / abs(ll_sk) < 1e-3
+    assert n_iter == sk.n_iter_
+    np.testing.assert_allclose(ours.bic(x), sk.bic(x), rtol=1e-6)
+    np.testing.assert_allclose(np.sort(ours.weights), np.sort(sk.weights_), atol=1e-6)
+
+
+def test_bic_choice_agrees_with_scikit_learn():
+    rng = np.random.default_rng(11)
+    x = _blobs(rng, n=600, k=3, d=3)
+    best, bics = fit_gmm_bic(jax.random.PRNGKey(0), x, 6)
+    sk_bics = {}
+    for k in range(1, 7):
+        init = init_gmm(jax.random.split(jax.random.PRNGKey(0), 6)[k - 1], x, k)
+        sk = GaussianMixture(
+            k,
+            covariance_type="diag",
+            weights_init=init.weights,
+            means_init=init.means,
+            precisions_init=1 / init.variances,
+            max_iter=200,
+            tol=1e-3,
+        ).fit(x)
+        sk_bics[k] = sk.bic(x)
+    assert min(bics, key=bics.get) == min(sk_bics, key=sk_bics.get) == len(best.weights) == 3
+    for k in bics:
+        assert bics[k] == pytest.approx(sk_bics[k], rel=1e-4)
+
+
+def test_backprop_reaches_the_studys_error_on_a_learnable_map():
+    rng = np.random.default_rng(12)
+    true = VMMWeights(
+        *(
+            np.asarray(rng.normal(size=s)) * c
+            for s, c in [((15, 5, 15), 0.25), ((15, 5), 0.3), ((15, 5), 1.0), ((15,), 0.3)]
+        )
+    )
+    v = rng.normal(size=(800, 15)).astype(np.float32)
+    m = np.asarray(vmm_forward(true, v))
+    m = (m - m.mean(0)) / m.std(0)
+    res = train_vmm_backprop(jax.random.PRNGKey(0), v, m, max_epochs=1000)
+    assert res.mse[-1] < res.mse[0] / 10
+    assert res.mse.min() <= 0.01 and res.epochs < 1000  # the study: 0.01 in < 1000 epochs
+
+
+def test_convergence_diagnostics_flag_disagreeing_chains():
+    rng = np.random.default_rng(13)
+    good = {
+        "pi": rng.dirichlet([5, 5], size=(4, 200, 3)),
+        "rho": rng.dirichlet([3, 3, 3], size=(4, 200)),
+        "weights": rng.dirichlet([1, 1], size=(4, 200, 2)),
+    }
+    d = convergence(good)
+    assert max(d["rhat_max"].values()) < 1.01
+    bad = dict(good, pi=good["pi"] + np.arange(4)[:, None, None, None] * 0.1)
+    d_bad = convergence(bad)
+    assert d_bad["rhat_max"]["pi"] > 1.1
+    with pytest.warns(RuntimeWarning) as record:
+        msgs = warn_on_diagnostics(d_bad | {"divergences": 3})
+    assert [str(w.message) for w in record] == msgs
+    assert msgs[0].startswith("R-hat of pi is ")
+    assert msgs[-1] == "3 divergent transitions: the posterior is not trusted"
+
+
+def test_scores_against_hand_computed_values():
+    probs = np.array([[0.9, 0.1], [0.4, 0.6], [0.2, 0.8], [0.7, 0.3]])
+    truth = np.array([0, 0, 1, 1])
+    s = scores(probs, truth, 2)
+    assert s["accuracy"] == 0.5
+    assert s["confusion"] == [[1, 1], [1, 1]]
+    assert s["brier"] == pytest.approx(np.mean([0.02, 0.72, 0.08, 0.98]))
+    assert s["log_loss"] == pytest.approx(-np.mean(np.log([0.9, 0.4, 0.8, 0.3])))
+    # bins of confidence: 0.9 (right), 0.6 (wrong), 0.8 (right), 0.7 (wrong)
+    assert s["ece"] == pytest.approx(0.25 * (0.1 + 0.6 + 0.2 + 0.7))
+
+
+QUICK = dict(svi_steps=300, n_draws=20, n_pca=5, n_components=2, window=4)
+
+
+@pytest.fixture(scope="module")
+def fitted_motor(tiny_recording):
+    rec = load_recording(tiny_recording)
+    return fit(
+        rec, FitConfig(**QUICK, viewpoints=("v0", "v1")), key=jax.random.PRNGKey(0), progress=False
+    )
+
+
+def test_fit_recognize_round_trip_through_a_model_folder(fitted_motor, tiny_recording, tmp_path):
+    rec = load_recording(tiny_recording)
+    path = save_model(fitted_motor, tmp_path / "m")
+    loaded = load_model(path)
+    seqs = rec.select(role="demonstration", viewpoints={"v2"})
+    a = recognize_sequences(fitted_motor, seqs)
+    b = recognize_sequences(loaded, seqs)
+    np.testing.assert_allclose(a.mean, b.mean, rtol=1e-5)
+    assert a.mean.shape == (len(seqs), 2)
+    np.testing.assert_allclose(a.mean.sum(1), 1.0, rtol=1e-5)
+    assert (a.lower <= a.mean + 1e-6).all() and (a.mean <= a.upper + 1e-6).all()
+    assert fitted_motor.diagnostics["map_train"]["rmse_deg"] > 0
+    with pytest.raises(FileExistsError, match="already exists"):
+        save_model(fitted_motor, path)
+
+
+def test_model_folder_refuses_missing_tampered_or_foreign(fitted_motor, tmp_path):
+    path = save_model(fitted_motor, tmp_path / "m")
+    broken = shutil.copytree(path, tmp_path / "missing")
+    (broken / "features" / "pca.npz").unlink()
+    with pytest.raises(ModelFileError, match=r"features/pca.npz: missing from the model folder"):
+        load_model(broken)
+    tampered = shutil.copytree(path, tmp_path / "tampered")
+    with open(tampered / "posterior.nc", "ab") as fh:
+        fh.write(b"\0")
+    with pytest.raises(ModelFileError, match=r"posterior.nc: changed since the model was written"):
+        load_model(tampered)
+    foreign = shutil.copytree(path, tmp_path / "foreign")
+    meta = json.loads((foreign / "model.json").read_text())
+    meta["package_version"] = "7.0.0"
+    (foreign / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelFileError, match=r"written by mirror-neurons 7.0.0, incompatible"):
+        load_model(foreign)
+    meta["format_version"] = 99
+    (foreign / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelFileError, match=r"model format 99 cannot be read"):
+        load_model(foreign)
+    with pytest.raises(ModelFileError, match=r"model.json: missing"):
+        load_model(tmp_path)
+
+
+def test_unseen_labels_are_refused(fitted_motor, tiny_recording, tmp_path):
+    bad = shutil.copytree(tiny_recording, tmp_path / "rec")
+    text = (bad / "manifest.csv").read_text().replace(",box,", ",teapot,", 1)
+    (bad / "manifest.csv").write_text(text)
+    rec = load_recording(bad)
+    seq = next(s for s in rec.sequences if s.object == "teapot")
+    with pytest.raises(ValueError, match=r"object 'teapot' was never seen when the model was fit"):
+        recognize_sequences(fitted_motor, [seq])
+    # An empty object is marginalised, not refused.
+    text = (bad / "manifest.csv").read_text().replace(",teapot,", ",,", 1)
+    (bad / "manifest.csv").write_text(text)
+    seq = next(s for s in load_recording(bad).sequences if s.sequence == seq.sequence)
+    assert seq.object is None
+    assert recognize_sequences(fitted_motor, [seq]).mean.shape == (1, 2)
+
+
+def test_frames_without_a_hand_never_reach_the_sampler(tiny_recording, tmp_path):
+    import cv2
+
+    bad = shutil.copytree(tiny_recording, tmp_path / "rec")
+    rec = load_recording(bad)
+    demo = rec.select(role="demonstration", viewpoints={"v0"})[0]
+    blank = np.full((128, 128, 3), (200, 120, 60), np.uint8)  # no skin at all
+    for f in sorted(demo.frames.iterdir())[-2:]:
+        cv2.imwrite(str(f), blank)
+    from mirror_neurons.inference.fit import prepare
+
+    data, *_ = prepare(load_recording(bad), FitConfig(**QUICK, viewpoints=("v0",)), progress=False)
+    for name, arr in data._asdict().items():
+        assert np.isfinite(np.asarray(arr, float)).all(), name
+    assert not np.asarray(data.demo_seen).all()  # the blank frames are masked
+
+
+def test_nuts_runs_and_reports_diagnostics(tiny_recording):
+    import warnings
+
+    rec = load_recording(tiny_recording)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fitted = fit(
+            rec,
+            FitConfig(
+                features="visual",
+                inference="nuts",
+                n_pca=3,
+                n_components=2,
+                window=3,
+                nuts_warmup=60,
+                n_draws=40,
+                nuts_chains=2,
+                viewpoints=("v0",),
+            ),
+            key=jax.random.PRNGKey(1),
+            progress=False,
+        )
+    d = fitted.diagnostics
+    # Short chains may not converge: every warning raised is also recorded.
+    ours = [
+        str(w.message)
+        for w in caught
+        if issubclass(w.category, RuntimeWarning)
+        and ("R-hat" in str(w.message) or "divergent" in str(w.message))
+    ]
+    assert ours == d["warnings"]
+    assert fitted.draws["pi"].shape[:2] == (2, 40)
+    assert set(d["rhat_max"]) == {"pi", "rho", "weights_sorted"}
+    assert isinstance(d["divergences"], int)
+    assert "warnings" in d
+
+
+def test_classical_route_fits_and_recognises(tiny_recording):
+    rec = load_recording(tiny_recording)
+    fitted = fit(
+        rec,
+        FitConfig(**QUICK, inference="classical", viewpoints=("v0", "v1")),
+        key=jax.random.PRNGKey(0),
+        progress=False,
+    )
+    assert fitted.draws["w1"].shape[:2] == (1, 1)
+    assert fitted.diagnostics["pi_mean"]["small_sphere"] == {"power": 0.0, "precision": 1.0}
+    res = evaluate(fitted, rec, viewpoints=("v0", "v1"))
+    assert res["n_sequences"] == 16 and 0.0 <= res["accuracy"] <= 1.0
+
+
+def test_cli_fit_recognize_evaluate(tiny_recording, tmp_path, capsys):
+    model = tmp_path / "model"
+    args = [
+        "fit",
+        str(tiny_recording),
+        "--out",
+        str(model),
+        "--viewpoints",
+        "v0",
+        "--steps",
+        "200",
+        "--draws",
+        "10",
+        "--pca",
+        "5",
+        "--components",
+        "2",
+        "--window",
+        "4",
+        "--json",
+    ]
+    assert main(args) == 0
+    fitted = json.loads(capsys.readouterr().out)
+    assert fitted["labels"]["grasps"] == ["power", "precision"]
+    assert main(["recognize", str(model), str(tiny_recording), "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    first = rec["sequences"][0]
+    assert set(first) == {"sequence", "decision", "uncertain", "probability"}
+    assert set(first["probability"]["power"]) == {"mean", "lower", "upper"}
+    assert (
+        main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1,v2", "--json"]) == 0
+    )
+    ev = json.loads(capsys.readouterr().out)
+    assert {
+        "accuracy",
+        "n_sequences",
+        "brier",
+        "ece",
+        "log_loss",
+        "confusion",
+        "per_viewpoint",
+    } <= set(ev)
+    assert set(ev["per_viewpoint"]) == {"v1", "v2"}
+    assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v9"]) == 2
+    assert "no labelled sequences" in capsys.readouterr().err
+    assert main(["recognize", str(tmp_path), str(tiny_recording)]) == 2
+    assert "model.json: missing" in capsys.readouterr().err
