@@ -7,6 +7,7 @@ The study's classical route (EM + backprop) lives in `inference.classical`.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 import warnings
@@ -29,6 +30,8 @@ from mirror_neurons.model.vmm import VMMWeights, vmm_forward
 
 #: Thresholds that make the fit warn loudly.
 RHAT_MAX = 1.01
+#: SVI steps per compiled chunk.
+SVI_CHUNK = 250
 
 
 @dataclass(frozen=True)
@@ -57,7 +60,7 @@ class FitConfig:
     mode_concentration: float = 0.5
     n_hidden: int = 5
     inference: str = "svi"
-    svi_steps: int = 4000
+    svi_steps: int = 3000
     learning_rate: float = 0.01
     n_draws: int = 200
     nuts_warmup: int = 500
@@ -238,17 +241,20 @@ def fit_svi(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress:
     key_init, key_svi, key_draw = jax.random.split(key, 3)
     data = _to_arrays(data)
     init_values = initial_values(key_init, config, data)
-    n_chunks = 10 if fit.svi_steps >= 10 and fit.svi_steps % 10 == 0 else 1
-    init, run_chunk, draw = _svi_program(config, fit.learning_rate, fit.svi_steps // n_chunks)
+    # A fixed chunk length lets every fit of these shapes reuse one compiled loop.
+    chunk = math.gcd(fit.svi_steps, SVI_CHUNK)
+    n_chunks = fit.svi_steps // chunk
+    init, run_chunk, draw = _svi_program(config, fit.learning_rate, chunk)
     n_frames = int(data.self_v.shape[0] + data.demo_v.shape[0])
     t0 = time.perf_counter()
     state = init(key_svi, data, init_values)
     losses = []
+    report = max(n_chunks // 10, 1)
     for i in range(n_chunks):
         state, chunk_losses = run_chunk(state, data, init_values)
         losses.append(np.asarray(chunk_losses))
-        if progress:
-            done = (i + 1) * (fit.svi_steps // n_chunks)
+        if progress and ((i + 1) % report == 0 or i + 1 == n_chunks):
+            done = (i + 1) * chunk
             recent = float(losses[-1].mean())
             _log(f"svi: step {done}/{fit.svi_steps}, loss/frame {recent / n_frames:.3f}")
     losses = np.concatenate(losses)

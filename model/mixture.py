@@ -45,10 +45,16 @@ def cell_logpdf(
     scale: Float[Array, "C K D"],
     extra_var: Float[Array, " D"] | None = None,
 ) -> Float[Array, "N C"]:
-    """Mixture log density of every frame under every cell's mixture."""
+    """Mixture log density of every frame under every cell's mixture.
+
+    The quadratic form is expanded into two matrix products, so no
+    `(N, C, K, D)` array is ever formed: recognition is matmul-bound."""
     var = scale**2 if extra_var is None else scale**2 + extra_var
-    diff = x[:, None, None, :] - loc[None]
-    comp = -0.5 * jnp.sum(diff**2 / var + jnp.log(var) + LOG_2PI, axis=-1)  # (N, C, K)
+    prec = 1.0 / var  # (C, K, D)
+    c, k, d = loc.shape
+    quad = (x**2) @ prec.reshape(c * k, d).T - 2.0 * x @ (loc * prec).reshape(c * k, d).T
+    const = jnp.sum(loc**2 * prec + jnp.log(var) + LOG_2PI, axis=-1).reshape(c * k)
+    comp = (-0.5 * (quad + const)).reshape(x.shape[0], c, k)
     return logsumexp(log_weights[None] + comp, axis=-1)
 
 

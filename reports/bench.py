@@ -3,7 +3,13 @@ same run (never as timed unit tests).
 
 - simulation of the default recording (goal: <= 60 s on 2 cores);
 - feature extraction against OpenCV merely decoding the same PNG frames
-  (the floor): goal >= 2,000 frames/s.
+  (the floor): goal >= 2,000 frames/s;
+- the Bayesian joint fit (SVI) against the classical route on the same
+  prepared data: scikit-learn GaussianMixture with BIC plus 15
+  MLPRegressors, and our own EM + backprop (goal: SVI <= 2x classical);
+- recognition throughput, frames/s of grasp posteriors over all posterior
+  draws, against scikit-learn scoring the same frames with per-cell
+  GaussianMixtures (goal: >= 5x faster, and >= 10,000 frames/s).
 """
 
 from __future__ import annotations
@@ -109,6 +115,135 @@ def run_benchmarks(args) -> tuple[dict, str]:
             f"  features cost {feat['features_cost_vs_decode']:.2f}x decoding; whole pipeline "
             f"{feat['pipeline_cost_vs_decode']:.2f}x decoding",
         ]
+        if not args.skip_model:
+            model_results, model_lines = bench_model(rec, workers)
+            results |= model_results
+            lines += model_lines
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return results, "\n".join(lines)
+
+
+def _sklearn_classical(data, model_config, seed: int = 0) -> None:
+    """The classical peer: GaussianMixture (diag, BIC over K) per cell and one
+    MLPRegressor (5 tanh units) per joint, trained on the same arrays."""
+    import warnings
+
+    import numpy as np
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.mixture import GaussianMixture
+    from sklearn.neural_network import MLPRegressor
+
+    cells = np.asarray(data.demo_cell)
+    x = np.asarray(data.demo_m)
+    usable = np.asarray(data.demo_glove)
+    for c in range(model_config.n_cells):
+        xc = x[(cells == c) & usable]
+        fits = [
+            GaussianMixture(k, covariance_type="diag", random_state=seed).fit(xc)
+            for k in range(1, model_config.n_components + 1)
+        ]
+        min(fits, key=lambda g: g.bic(xc))
+    seen = np.asarray(data.demo_glove & data.demo_seen)
+    v = np.concatenate([np.asarray(data.self_v), np.asarray(data.demo_v)[seen]])
+    m = np.concatenate([np.asarray(data.self_m), np.asarray(data.demo_m)[seen]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        for j in range(m.shape[1]):
+            MLPRegressor(
+                hidden_layer_sizes=(model_config.n_hidden,),
+                activation="tanh",
+                solver="sgd",
+                momentum=0.9,
+                learning_rate="adaptive",
+                max_iter=1000,
+                tol=1e-4,
+                random_state=seed,
+            ).fit(v, m[:, j])
+
+
+def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
+    import jax
+    import numpy as np
+
+    from mirror_neurons.inference.classical import fit_classical
+    from mirror_neurons.inference.evaluate import recognize_inputs, sequence_inputs
+    from mirror_neurons.inference.fit import FitConfig, FittedModel, fit_svi, prepare
+
+    config = FitConfig(viewpoints=("v0",))
+    data, model_config, labels, pipe, whiten, motor = prepare(rec, config, progress=False)
+    # Warm the compiled SVI program once so that both sides are timed at steady state.
+    fit_svi(
+        jax.random.PRNGKey(1),
+        model_config,
+        data,
+        FitConfig(svi_steps=10, n_draws=2),
+        progress=False,
+    )
+    t0 = time.perf_counter()
+    draws, _ = fit_svi(jax.random.PRNGKey(0), model_config, data, config, progress=False)
+    t_svi = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    _sklearn_classical(data, model_config)
+    t_sk = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fit_classical(rec, config, key=jax.random.PRNGKey(0), progress=False)
+    t_ours = time.perf_counter() - t0  # includes its own feature extraction
+    fitted = FittedModel(config, model_config, labels, pipe, whiten, motor, draws, {})
+
+    seqs = rec.select(role="demonstration")
+    v, mask, objs = sequence_inputs(fitted, seqs)
+    n_frames = int(mask.sum())
+    n_draws = fitted.flat_draws()["pi"].shape[0]
+    timings = {}
+    for k in (n_draws, 100, 1):
+        recognize_inputs(fitted, v, mask, objs, max_draws=k)  # compile
+        timings[k] = _best_of(lambda k=k: recognize_inputs(fitted, v, mask, objs, max_draws=k))
+    t_rec = timings[n_draws]
+    # Peer: scikit-learn scores the same frames under per-cell mixtures.
+    from sklearn.mixture import GaussianMixture
+
+    frames = v[mask]
+    gmms = [
+        GaussianMixture(5, covariance_type="diag", random_state=0).fit(
+            np.asarray(data.demo_m)[np.asarray(data.demo_cell) == c]
+        )
+        for c in range(model_config.n_cells)
+    ]
+    t_sk_rec = _best_of(
+        lambda: [g.predict_proba(frames) for g in gmms] + [g.score_samples(frames) for g in gmms]
+    )
+    res = {
+        "fit": {
+            "svi_seconds": t_svi,
+            "svi_steps": config.svi_steps,
+            "sklearn_classical_seconds": t_sk,
+            "ours_classical_seconds": t_ours,
+            "svi_vs_sklearn": t_svi / t_sk,
+            "goal_ratio": 2.0,
+        },
+        "recognition": {
+            "frames": n_frames,
+            "draws": int(n_draws),
+            "seconds": t_rec,
+            "frames_per_second": n_frames / t_rec,
+            "sklearn_frames_per_second": n_frames / t_sk_rec,
+            "speedup_vs_sklearn": t_sk_rec / t_rec,
+            "goal_speedup": 5.0,
+            "goal_frames_per_second": 10000.0,
+        },
+    }
+    lines = [
+        f"joint fit on {data.self_v.shape[0]} self + {data.demo_v.shape[0]} demo frames:",
+        f"  SVI ({config.svi_steps} steps)          {t_svi:7.1f} s",
+        f"  scikit-learn GMM+15 MLP       {t_sk:7.1f} s   SVI/classical {t_svi / t_sk:.2f}x "
+        "(goal <= 2x)",
+        f"  our EM + backprop (+features) {t_ours:7.1f} s",
+        f"recognition of {len(seqs)} sequences ({n_frames} frames), {n_draws} posterior draws:",
+        *[f"  ours, {k:3d} draws {n_frames / t:9.0f} frames/s" for k, t in timings.items()],
+        f"  scikit-learn    {n_frames / t_sk_rec:9.0f} frames/s (per-cell GMM scores, one point "
+        "estimate, no map)",
+        f"  ours with {n_draws} draws: {t_sk_rec / t_rec:.2f}x scikit-learn's speed; with one "
+        f"draw {t_sk_rec / timings[1]:.2f}x (goals: >= 10000 frames/s, >= 5x)",
+    ]
+    return res, lines

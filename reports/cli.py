@@ -313,7 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--pca", type=int, default=None, help="PCA components (default 15)")
     s.add_argument("--window", type=int, default=8, help="last N frames per sequence (0: all)")
     s.add_argument("--components", type=int, default=5, help="most mixture components per cell")
-    s.add_argument("--steps", type=int, default=4000, help="SVI steps")
+    s.add_argument("--steps", type=int, default=3000, help="SVI steps")
     s.add_argument("--draws", type=int, default=200, help="posterior draws (per chain)")
     s.add_argument("--warmup", type=int, default=500, help="NUTS warm-up steps")
     s.add_argument("--chains", type=int, default=4, help="NUTS chains")
@@ -342,7 +342,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("bench", help="speed benchmarks, printed as ratios against peers")
     s.add_argument("--frames", type=int, default=3000, help="frames for the feature benchmark")
-    s.add_argument("--skip-simulate", action="store_true")
+    s.add_argument("--skip-simulate", action="store_true", help="a small recording instead")
+    s.add_argument("--skip-model", action="store_true", help="only the data benchmarks")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_bench)
     return p

@@ -69,7 +69,7 @@ def test_contact_sheet(tmp_path, capsys):
 
 
 def test_bench_small_runs(capsys):
-    assert main(["bench", "--skip-simulate", "--frames", "64", "--json"]) == 0
+    assert main(["bench", "--skip-simulate", "--skip-model", "--frames", "64", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["features"]["frames"] == 64
     assert res["features"]["decode_fps"] > 0
