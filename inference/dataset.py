@@ -149,10 +149,11 @@ def build_model_data(
     if self_feats:
         sv = np.concatenate([f.v[f.found] for f in self_feats])
         sm = np.concatenate([motor(f.m[f.found]) for f in self_feats])
+        s_seq = np.concatenate([np.full(f.found.sum(), i) for i, f in enumerate(self_feats)])
     else:
-        sv, sm = np.zeros((0, d_in)), np.zeros((0, 15))
+        sv, sm, s_seq = np.zeros((0, d_in)), np.zeros((0, 15)), np.zeros(0, int)
     cell_of = {c: i for i, c in enumerate(labels.cells)}
-    dv, dm, dc, dg, ds, sg, so = [], [], [], [], [], [], []
+    dv, dm, dc, dg, ds, sg, so, dq = [], [], [], [], [], [], [], []
     for seq, f in zip(demos, demo_feats, strict=True):
         g = labels.grasps.index(seq.grasp)
         o = labels.objects.index(seq.object or NO_OBJECT)
@@ -167,6 +168,7 @@ def build_model_data(
         dc.append(np.full(len(v), cell_of[(g, o)]))
         dg.append(np.full(len(v), glove))
         ds.append(seen)
+        dq.append(np.full(len(v), len(sg) - 1))
     data = ModelData(
         self_v=sv,
         self_m=sm,
@@ -177,6 +179,8 @@ def build_model_data(
         demo_cell=np.concatenate(dc),
         demo_glove=np.concatenate(dg).astype(bool),
         demo_seen=np.concatenate(ds).astype(bool),
+        self_seq=s_seq,
+        demo_seq=np.concatenate(dq),
     )
     for name, arr in data._asdict().items():
         if not np.isfinite(np.asarray(arr, float)).all():

@@ -24,9 +24,8 @@ from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
 from mirror_neurons.data.recording import Recording
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.guide import mean_field_guide, sample_guide
-from mirror_neurons.model.joint import ModelConfig, ModelData, grasp_model
+from mirror_neurons.model.joint import ModelConfig, ModelData, grasp_model, motor_estimate
 from mirror_neurons.model.mixture import count_modes
-from mirror_neurons.model.vmm import VMMWeights, vmm_forward
 
 #: Thresholds that make the fit warn loudly.
 RHAT_MAX = 1.01
@@ -203,12 +202,13 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
             "w2": jax.random.normal(k_w2, (h, j)) / jnp.sqrt(h),
             "b2": jnp.zeros(j),
             "noise": jnp.full(j, 0.5),
+            "offset": jnp.full(j, 0.2),
         }
     return init
 
 
 def _to_arrays(data: ModelData) -> ModelData:
-    return ModelData(*(jnp.asarray(x) for x in data))
+    return ModelData(*(None if x is None else jnp.asarray(x) for x in data))
 
 
 @lru_cache(maxsize=16)
@@ -319,8 +319,9 @@ def convergence(draws: dict[str, np.ndarray]) -> dict:
         "rho": draws["rho"],
         "weights_sorted": np.sort(draws["weights"], axis=-1)[..., ::-1],
     }
-    if "noise" in draws:
-        invariant["noise"] = draws["noise"]
+    for name in ("noise", "offset"):
+        if name in draws:
+            invariant[name] = draws[name]
     tree = az.from_dict({"posterior": invariant})
 
     def node(result):
@@ -366,17 +367,9 @@ def map_error(fitted: FittedModel, v: np.ndarray, m_deg: np.ndarray) -> dict:
 
 
 def predict_motor(fitted: FittedModel, v: np.ndarray) -> np.ndarray:
-    """Posterior predictive of the map: `(S, N, 15)` degrees for each draw."""
-    d = fitted.flat_draws()
-    weights = VMMWeights(
-        jnp.transpose(d["w1"], (0, 3, 2, 1)),
-        jnp.swapaxes(d["b1"], 1, 2),
-        jnp.swapaxes(d["w2"], 1, 2),
-        d["b2"],
-    )
-    y = jax.vmap(lambda w: vmm_forward(w, jnp.asarray(v)))(weights)
+    """Posterior predictive mean of the map: `(S, N, 15)` degrees for each draw."""
+    y = jax.vmap(lambda p: motor_estimate(p, jnp.asarray(v)))(fitted.flat_draws())
     return np.asarray(fitted.motor.invert(np.asarray(y)))
-
 
 def modes(fitted: FittedModel, threshold: float = 0.05) -> dict[str, float]:
     """Median over draws of the number of modes of each cell's mixture

@@ -23,10 +23,14 @@ import numpy as np
 from jax.scipy.special import logsumexp
 from jaxtyping import Array, Bool, Float, Int
 
-from mirror_neurons.model.joint import ModelConfig, frame_cell_loglik
+from mirror_neurons.model.joint import ModelConfig, frame_cell_loglik, motor_estimate
+from mirror_neurons.model.mixture import cell_logpdf
 
 #: Credible mass of the reported intervals (the spec's 94 %).
 INTERVAL = 0.94
+#: Standard-normal nodes over which a sequence's shared map offset is
+#: integrated (a fixed, seeded set: recognition is deterministic).
+OFFSET_NODES = np.random.default_rng(20261214).standard_normal((16, 15))
 
 
 def pooling(config: ModelConfig) -> np.ndarray:
@@ -68,11 +72,29 @@ def grasp_log_posterior(
     """
     n, t, d = v.shape
     pool = jnp.asarray(pooling(config))
+    motor = config.features == "motor"
+    z = jnp.asarray(OFFSET_NODES) if motor else jnp.zeros((1, 1))
 
     def one(params):
-        cell_ll = frame_cell_loglik(config, params, v.reshape(n * t, d)).reshape(n, t, -1)
-        pair_ll = logsumexp(cell_ll[:, :, None, None, :] + pool, axis=-1)  # (N, T, G, O)
-        seq_ll = jnp.sum(jnp.where(mask[:, :, None, None], pair_ll, 0.0), axis=1)  # (N, G, O)
+        flat = v.reshape(n * t, d)
+        if motor:
+            # The map's error is partly shared by a sequence's frames: integrate
+            # that offset out (fixed Gauss-Hermite-like nodes), frames independent
+            # given it. Without it naive Bayes counts one error T times.
+            y = motor_estimate(params, flat)
+            shifts = z * params["offset"]  # (L, J)
+            log_w = jnp.log(params["weights"])
+            cell_ll = jax.vmap(
+                lambda sh: cell_logpdf(
+                    y - sh, log_w, params["loc"], params["scale"], params["noise"] ** 2
+                )
+            )(shifts)  # (L, N*T, C)
+        else:
+            cell_ll = frame_cell_loglik(config, params, flat)[None]
+        cell_ll = cell_ll.reshape(cell_ll.shape[0], n, t, -1)
+        pair_ll = logsumexp(cell_ll[:, :, :, None, None, :] + pool, axis=-1)  # (L, N, T, G, O)
+        per_node = jnp.sum(jnp.where(mask[None, :, :, None, None], pair_ll, 0.0), axis=2)
+        seq_ll = logsumexp(per_node, axis=0) - jnp.log(per_node.shape[0])  # (N, G, O)
         log_pi = jnp.log(params["pi"]).T  # (G, O)
         times = mask.sum(axis=1)[:, None, None] if prior_per_frame else 1.0
         joint = seq_ll + times * log_pi[None]  # (N, G, O)

@@ -33,7 +33,7 @@ import numpyro.distributions as dist
 from jaxtyping import Array, Bool, Float, Int
 
 from mirror_neurons.model.mixture import cell_logpdf, mixture_logpdf
-from mirror_neurons.model.vmm import VMMWeights, vmm_forward
+from mirror_neurons.model.vmm import VMMWeights, shared_error_loglik, vmm_forward
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,7 @@ class ModelConfig:
     - `scale_loc`, `scale_sd`: log-normal prior of mixture standard deviations.
     - `weight_scale`: prior scale of the map's weights (times 1/sqrt(fan-in)).
     - `noise_scale`: half-normal prior scale of the map's per-joint noise.
+    - `offset_scale`: half-normal prior scale of the error a sequence shares.
     """
 
     n_grasps: int
@@ -70,6 +71,7 @@ class ModelConfig:
     scale_sd: float = 0.75
     weight_scale: float = 1.0
     noise_scale: float = 0.5
+    offset_scale: float = 0.5
 
     @property
     def n_cells(self) -> int:
@@ -98,6 +100,8 @@ class ModelData(NamedTuple):
     demo_cell: Int[Array, " F"]
     demo_glove: Bool[Array, " F"]
     demo_seen: Bool[Array, " F"]
+    self_seq: Int[Array, " Nb"] | None = None
+    demo_seq: Int[Array, " F"] | None = None
 
 
 def sample_priors(config: ModelConfig, n_joints: int):
@@ -128,12 +132,14 @@ def sample_priors(config: ModelConfig, n_joints: int):
     assert pi.shape[-2:] == (o, g) and weights.shape[-2:] == (c, k)
     assert loc.shape[-3:] == (c, k, d) and scale.shape == loc.shape
     if config.features != "motor":
-        return pi, rho, (weights, loc, scale), None, None
+        return pi, rho, (weights, loc, scale), None, (None, None)
 
     j, h, din = n_joints, config.n_hidden, config.n_inputs
     ws = config.weight_scale
     with numpyro.plate("joints", j, dim=-1):
         noise = numpyro.sample("noise", dist.HalfNormal(config.noise_scale))  # (J,)
+        # The part of the map's error a whole sequence shares (same view, same hand).
+        offset = numpyro.sample("offset", dist.HalfNormal(config.offset_scale))  # (J,)
         b2 = numpyro.sample("b2", dist.Normal(0.0, 1.0))
         with numpyro.plate("hidden", h, dim=-2):
             b1 = numpyro.sample("b1", dist.Normal(0.0, 1.0))  # (H, J)
@@ -144,7 +150,7 @@ def sample_priors(config: ModelConfig, n_joints: int):
     weights_vmm = VMMWeights(
         w1=jnp.transpose(w1, (2, 1, 0)), b1=b1.T, w2=w2.T, b2=b2
     )  # (J, H, Din), (J, H), (J, H), (J,)
-    return pi, rho, (weights, loc, scale), weights_vmm, noise
+    return pi, rho, (weights, loc, scale), weights_vmm, (noise, offset)
 
 
 def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) -> None:
@@ -158,7 +164,7 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
     - `init`: ignored here; the guide takes its starting point from it.
     """
     n_joints = data.self_m.shape[1] if data.self_m.ndim == 2 else 15
-    pi, rho, (weights, loc, scale), vmm, noise = sample_priors(config, n_joints)
+    pi, rho, (weights, loc, scale), vmm, (noise, offset) = sample_priors(config, n_joints)
     log_w = jnp.log(weights)
 
     s = data.seq_object.shape[0]
@@ -184,13 +190,9 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
     # The map learns from watching one's own hand: f(v) measures m.
     nb = data.self_v.shape[0]
     if nb:  # a fit may rest on demonstrators' gloves alone
-        with (
-            numpyro.plate("self_frames", nb, dim=-2),
-            numpyro.plate("joints_obs", n_joints, dim=-1),
-        ):
-            numpyro.sample(
-                "self_motor", dist.Normal(vmm_forward(vmm, data.self_v), noise), obs=data.self_m
-            )
+        seq = data.self_seq if data.self_seq is not None else jnp.arange(nb)
+        resid = data.self_m - vmm_forward(vmm, data.self_v)
+        numpyro.factor("self_motor", shared_error_loglik(resid, seq, noise, offset))
 
     with numpyro.plate("demo_frames", f, dim=-1):
         # Glove worn: m observed under its cell's mixture, and measured by the map.
@@ -204,32 +206,45 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
                 obs=data.demo_m,
             )
         y = vmm_forward(vmm, data.demo_v)  # (F, J)
-        measured = dist.Normal(y, noise).log_prob(data.demo_m).sum(-1)
-        # No glove: m is latent, integrated out against the mixture.
+        # No glove: m is latent, integrated out against the mixture (frame by
+        # frame: the offset a sequence shares is left out of the fit here).
         marginal = mixture_logpdf(y, log_w[cell], loc[cell], scale[cell], noise**2)
-        seen = data.demo_seen
-        numpyro.factor(
-            "demo_map",
-            jnp.where(data.demo_glove & seen, measured, 0.0)
-            + jnp.where(~data.demo_glove & seen, marginal, 0.0),
-        )
+        numpyro.factor("demo_map", jnp.where(~data.demo_glove & data.demo_seen, marginal, 0.0))
+    # Glove worn: the map's error is measured, shared within each sequence.
+    seq = data.demo_seq if data.demo_seq is not None else jnp.arange(f)
+    numpyro.factor(
+        "demo_map_glove",
+        shared_error_loglik(data.demo_m - y, seq, noise, offset, data.demo_glove & data.demo_seen),
+    )
+
+
+def _vmm_of(params: dict) -> VMMWeights:
+    return VMMWeights(
+        w1=jnp.transpose(params["w1"], (2, 1, 0)),
+        b1=params["b1"].T,
+        w2=params["w2"].T,
+        b2=params["b2"],
+    )
+
+
+def motor_estimate(params: dict, v: Float[Array, "N Din"]) -> Float[Array, "N J"]:
+    """The map's output f(v) for one posterior draw (standardised motor units)."""
+    return vmm_forward(_vmm_of(params), v)
 
 
 def frame_cell_loglik(
     config: ModelConfig,
     params: dict,
     v: Float[Array, "N Din"],
+    shift: Float[Array, " J"] | None = None,
 ) -> Float[Array, "N C"]:
     """log p(frame | cell) for one posterior draw: in motor space through the
-    map (m integrated out), or directly on v for the visual baseline."""
+    map (m integrated out; `shift` is subtracted from the map's output, the
+    offset a sequence shares), or directly on v for the visual baseline."""
     log_w = jnp.log(params["weights"])
     if config.features == "visual":
         return cell_logpdf(v, log_w, params["loc"], params["scale"])
-    vmm = VMMWeights(
-        w1=jnp.transpose(params["w1"], (2, 1, 0)),
-        b1=params["b1"].T,
-        w2=params["w2"].T,
-        b2=params["b2"],
-    )
-    y = vmm_forward(vmm, v)
+    y = motor_estimate(params, v)
+    if shift is not None:
+        y = y - shift
     return cell_logpdf(y, log_w, params["loc"], params["scale"], params["noise"] ** 2)

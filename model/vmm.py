@@ -9,8 +9,11 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float, Int
+
+LOG_2PI = 1.8378770664093453
 
 
 class VMMWeights(NamedTuple):
@@ -38,3 +41,35 @@ def vmm_forward(weights: VMMWeights, v: Float[Array, "N D"]) -> Float[Array, "N 
 def n_weights(n_joints: int, n_hidden: int, n_inputs: int) -> int:
     """Number of parameters of the batched map."""
     return n_joints * (n_hidden * n_inputs + 2 * n_hidden + 1)
+
+
+def shared_error_loglik(
+    residual: Float[Array, "N J"],
+    sequence: Int[Array, " N"],
+    noise: Float[Array, " J"],
+    offset: Float[Array, " J"],
+    mask: Bool[Array, " N"] | None = None,
+) -> Float[Array, ""]:
+    """log density of the map's errors when frames of a sequence share one.
+
+    Within a sequence s, residual[t, j] = b[s, j] + e[t, j] with the shared
+    offset b ~ N(0, offset_j**2) and e ~ N(0, noise_j**2): per joint the
+    residuals are jointly Gaussian with covariance noise**2 I + offset**2 11'.
+    The closed form (Sherman-Morrison) needs only per-sequence sums.
+
+    **Arguments:**
+
+    - `residual`: `(N, J)` motor state minus the map's output.
+    - `sequence`: `(N,)` sequence index of every frame, in `[0, N)`.
+    - `mask`: `(N,)` frames that count (default all).
+    """
+    n = residual.shape[0]
+    w = jnp.ones(n) if mask is None else mask.astype(residual.dtype)
+    s1 = jax.ops.segment_sum(residual * w[:, None], sequence, num_segments=n)  # (S, J)
+    s2 = jax.ops.segment_sum(residual**2 * w[:, None], sequence, num_segments=n)
+    t = jax.ops.segment_sum(w, sequence, num_segments=n)[:, None]  # (S, 1)
+    a, b = noise**2, offset**2
+    denom = a + t * b
+    logdet = (t - 1.0) * jnp.log(a) + jnp.log(denom)  # 0 for empty segments
+    quad = (s2 - b * s1**2 / denom) / a
+    return -0.5 * jnp.sum(t * LOG_2PI + logdet + quad)

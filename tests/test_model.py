@@ -14,7 +14,7 @@ from mirror_neurons.inference.guide import mean_field_guide
 from mirror_neurons.inference.recognize import grasp_log_posterior, pooling, summarise
 from mirror_neurons.model.joint import ModelConfig, ModelData, frame_cell_loglik, grasp_model
 from mirror_neurons.model.mixture import cell_logpdf, count_modes, mixture_logpdf
-from mirror_neurons.model.vmm import VMMWeights, vmm_forward
+from mirror_neurons.model.vmm import VMMWeights, shared_error_loglik, vmm_forward
 
 CELLS = ((0, 0), (0, 2), (1, 1), (1, 2))  # power: large, box; precision: small, box
 
@@ -79,17 +79,22 @@ def test_trace_shapes_of_every_site():
         "loc": (4, 3, 15),
         "scale": (4, 3, 15),
         "noise": (15,),
+        "offset": (15,),
         "b2": (15,),
         "b1": (2, 15),
         "w2": (2, 15),
         "w1": (3, 2, 15),
         "object": (5,),
         "grasp": (5,),
-        "self_motor": (7, 15),
         "demo_motor": (15, 15),
-        "demo_map": (15, 0),  # the coupling factor: one log term per demo frame
+        # factors: the map on self-observation and on gloved demonstrations (one
+        # term each, sequences sharing errors), and the no-glove coupling per frame
+        "self_motor": (0,),
+        "demo_map_glove": (0,),
+        "demo_map": (15, 0),
     }
     assert tr["demo_map"]["fn"].batch_shape == (15,)
+    assert tr["self_motor"]["fn"].batch_shape == ()
     vis = tiny_config("visual")
     tr = _trace(vis, tiny_data(np.random.default_rng(0), vis))
     assert tr["visual"]["value"].shape == (15, 4)
@@ -173,6 +178,24 @@ def test_mixture_logpdf_matches_scipy():
         jnp.asarray(extra),
     )
     np.testing.assert_allclose(cells[:, 1], ref, rtol=1e-5)
+
+
+def test_shared_error_loglik_matches_scipy():
+    rng = np.random.default_rng(14)
+    r = rng.normal(size=(7, 3))
+    seq = np.array([0, 0, 0, 3, 3, 5, 5])
+    mask = np.array([1, 1, 0, 1, 1, 1, 1], bool)
+    noise, offset = np.array([0.5, 1.0, 0.8]), np.array([0.3, 0.1, 0.9])
+    ref = 0.0
+    for s_id in np.unique(seq):
+        rows = np.flatnonzero((seq == s_id) & mask)
+        for j in range(3):
+            cov = noise[j] ** 2 * np.eye(len(rows)) + offset[j] ** 2
+            ref += stats.multivariate_normal(np.zeros(len(rows)), cov).logpdf(r[rows, j])
+    ours = shared_error_loglik(
+        jnp.asarray(r), jnp.asarray(seq), jnp.asarray(noise), jnp.asarray(offset), jnp.asarray(mask)
+    )
+    assert float(ours) == pytest.approx(ref, rel=1e-5)
 
 
 def test_vmm_is_fifteen_independent_networks():
