@@ -219,7 +219,6 @@ def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.F
             "w2": np.asarray(w.w2).T,
             "b2": np.asarray(w.b2),
             "noise": resid.std(axis=0),
-            "offset": np.zeros(resid.shape[1]),  # the study's frames are independent
         }
         diag["backprop"] = {
             "epochs": res.epochs,

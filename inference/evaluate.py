@@ -138,6 +138,8 @@ def evaluate(
             k: {"accuracy": float((rec.decision[ix] == truth[ix]).mean()), "n_sequences": len(ix)}
             for k, ix in sorted(groups.items())
         }
+    if fitted.fit.features == "motor":
+        out["map_error"] = map_error_by_view(fitted, seqs)
     out["sequences"] = [
         {
             "sequence": s.sequence,
@@ -149,3 +151,34 @@ def evaluate(
         for i, s in enumerate(seqs)
     ]
     return out
+
+
+def map_error_by_view(fitted: FittedModel, sequences: list[SequenceInfo]) -> dict:
+    """The map's RMSE in degrees (posterior-mean prediction against the glove)
+    on the frames of labelled sequences that carry motor data: overall, per
+    viewpoint, and per frame position counted back from the last frame."""
+    from mirror_neurons.data.recording import read_motor
+    from mirror_neurons.inference.fit import predict_motor
+
+    with_glove = [s for s in sequences if s.motor is not None]
+    if not with_glove:
+        return {}
+    raws = ds.raw_features(with_glove, fitted.pipeline.segmentation, progress=False)
+    proj = ds.project(raws, fitted.pipeline, fitted.whiten)
+    sq_err, views, back = [], [], []
+    for seq, (v, found) in zip(with_glove, proj, strict=True):
+        if not found.any():
+            continue
+        pred = predict_motor(fitted, v[found]).mean(axis=0)
+        err = ((pred - read_motor(seq)[found]) ** 2).mean(axis=1)
+        sq_err.append(err)
+        views += [seq.viewpoint] * len(err)
+        back.append((len(v) - 1 - np.flatnonzero(found)).astype(int))
+    sq_err, back, views = np.concatenate(sq_err), np.concatenate(back), np.array(views)
+    return {
+        "rmse_deg": float(np.sqrt(sq_err.mean())),
+        "per_viewpoint": {v: float(np.sqrt(sq_err[views == v].mean())) for v in sorted(set(views))},
+        "per_frame_from_end": {
+            int(k): float(np.sqrt(sq_err[back == k].mean())) for k in sorted(set(back.tolist()))
+        },
+    }

@@ -58,6 +58,7 @@ class FitConfig:
     n_components: int = 5
     mode_concentration: float = 0.5
     n_hidden: int = 5
+    shared_offset: bool = False
     inference: str = "svi"
     svi_steps: int = 3000
     learning_rate: float = 0.01
@@ -147,6 +148,7 @@ def prepare(recording: Recording, config: FitConfig, progress: bool = True):
         n_components=config.n_components,
         mode_concentration=config.mode_concentration,
         n_hidden=config.n_hidden,
+        shared_offset=config.shared_offset,
     )
     return data, model_config, labels, pipe, whiten, motor
 
@@ -202,8 +204,9 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
             "w2": jax.random.normal(k_w2, (h, j)) / jnp.sqrt(h),
             "b2": jnp.zeros(j),
             "noise": jnp.full(j, 0.5),
-            "offset": jnp.full(j, 0.2),
         }
+        if config.shared_offset:
+            init["offset"] = jnp.full(j, 0.2)
     return init
 
 
@@ -370,6 +373,7 @@ def predict_motor(fitted: FittedModel, v: np.ndarray) -> np.ndarray:
     """Posterior predictive mean of the map: `(S, N, 15)` degrees for each draw."""
     y = jax.vmap(lambda p: motor_estimate(p, jnp.asarray(v)))(fitted.flat_draws())
     return np.asarray(fitted.motor.invert(np.asarray(y)))
+
 
 def modes(fitted: FittedModel, threshold: float = 0.05) -> dict[str, float]:
     """Median over draws of the number of modes of each cell's mixture

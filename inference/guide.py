@@ -39,12 +39,13 @@ def latent_sites(config: ModelConfig, n_joints: int = 15) -> dict[str, tuple[tup
         h, din, j = config.n_hidden, config.n_inputs, n_joints
         sites |= {
             "noise": ((j,), dist.constraints.positive),
-            "offset": ((j,), dist.constraints.positive),
             "b2": ((j,), dist.constraints.real),
             "b1": ((h, j), dist.constraints.real),
             "w2": ((h, j), dist.constraints.real),
             "w1": ((din, h, j), dist.constraints.real),
         }
+        if config.shared_offset:
+            sites["offset"] = ((j,), dist.constraints.positive)
     return sites
 
 

@@ -73,7 +73,7 @@ def grasp_log_posterior(
     n, t, d = v.shape
     pool = jnp.asarray(pooling(config))
     motor = config.features == "motor"
-    z = jnp.asarray(OFFSET_NODES) if motor else jnp.zeros((1, 1))
+    z = jnp.asarray(OFFSET_NODES) if config.shared_offset else jnp.zeros((1, 15))
 
     def one(params):
         flat = v.reshape(n * t, d)
@@ -82,7 +82,7 @@ def grasp_log_posterior(
             # that offset out (fixed Gauss-Hermite-like nodes), frames independent
             # given it. Without it naive Bayes counts one error T times.
             y = motor_estimate(params, flat)
-            shifts = z * params["offset"]  # (L, J)
+            shifts = z * params["offset"] if config.shared_offset else z  # (L, J)
             log_w = jnp.log(params["weights"])
             cell_ll = jax.vmap(
                 lambda sh: cell_logpdf(

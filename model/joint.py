@@ -53,7 +53,9 @@ class ModelConfig:
     - `scale_loc`, `scale_sd`: log-normal prior of mixture standard deviations.
     - `weight_scale`: prior scale of the map's weights (times 1/sqrt(fan-in)).
     - `noise_scale`: half-normal prior scale of the map's per-joint noise.
-    - `offset_scale`: half-normal prior scale of the error a sequence shares.
+    - `shared_offset`: model a per-sequence offset of the map's error, shared
+      by the sequence's frames (off by default: see README, it measured worse).
+    - `offset_scale`: half-normal prior scale of that offset.
     """
 
     n_grasps: int
@@ -72,6 +74,7 @@ class ModelConfig:
     weight_scale: float = 1.0
     noise_scale: float = 0.5
     offset_scale: float = 0.5
+    shared_offset: bool = False
 
     @property
     def n_cells(self) -> int:
@@ -139,7 +142,11 @@ def sample_priors(config: ModelConfig, n_joints: int):
     with numpyro.plate("joints", j, dim=-1):
         noise = numpyro.sample("noise", dist.HalfNormal(config.noise_scale))  # (J,)
         # The part of the map's error a whole sequence shares (same view, same hand).
-        offset = numpyro.sample("offset", dist.HalfNormal(config.offset_scale))  # (J,)
+        offset = (
+            numpyro.sample("offset", dist.HalfNormal(config.offset_scale))  # (J,)
+            if config.shared_offset
+            else jnp.zeros(j)
+        )
         b2 = numpyro.sample("b2", dist.Normal(0.0, 1.0))
         with numpyro.plate("hidden", h, dim=-2):
             b1 = numpyro.sample("b1", dist.Normal(0.0, 1.0))  # (H, J)

@@ -135,6 +135,7 @@ def cmd_fit(args) -> None:
             n_draws=args.draws,
             nuts_warmup=args.warmup,
             nuts_chains=args.chains,
+            shared_offset=args.shared_offset,
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
     except ValueError as err:
@@ -253,6 +254,12 @@ def _human_evaluate(r: dict) -> str:
     lines.append("  confusion (rows truth, columns decision): " + ", ".join(r["grasps"]))
     for g, row in zip(r["grasps"], r["confusion"], strict=True):
         lines.append(f"    {g:<12} " + " ".join(f"{x:5d}" for x in row))
+    if r.get("map_error"):
+        me = r["map_error"]
+        lines.append(
+            f"  visuo-motor map RMSE {me['rmse_deg']:.1f} deg; by viewpoint: "
+            + ", ".join(f"{k} {v:.1f}" for k, v in me["per_viewpoint"].items())
+        )
     for key in ("per_viewpoint", "per_object"):
         lines.append(
             f"  {key.replace('_', ' ')}: "
@@ -313,6 +320,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--pca", type=int, default=None, help="PCA components (default 15)")
     s.add_argument("--window", type=int, default=8, help="last N frames per sequence (0: all)")
     s.add_argument("--components", type=int, default=5, help="most mixture components per cell")
+    s.add_argument(
+        "--shared-offset",
+        action="store_true",
+        help="model a per-sequence offset of the map's error (experimental)",
+    )
     s.add_argument("--steps", type=int, default=3000, help="SVI steps")
     s.add_argument("--draws", type=int, default=200, help="posterior draws (per chain)")
     s.add_argument("--warmup", type=int, default=500, help="NUTS warm-up steps")

@@ -1,5 +1,7 @@
 """The joint model: shapes, gradients, coupling, and recovery of known truth."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -79,7 +81,6 @@ def test_trace_shapes_of_every_site():
         "loc": (4, 3, 15),
         "scale": (4, 3, 15),
         "noise": (15,),
-        "offset": (15,),
         "b2": (15,),
         "b1": (2, 15),
         "w2": (2, 15),
@@ -95,6 +96,10 @@ def test_trace_shapes_of_every_site():
     }
     assert tr["demo_map"]["fn"].batch_shape == (15,)
     assert tr["self_motor"]["fn"].batch_shape == ()
+    shared = dataclasses.replace(cfg, shared_offset=True)
+    assert _trace(shared, tiny_data(np.random.default_rng(0), shared))["offset"]["value"].shape == (
+        15,
+    )
     vis = tiny_config("visual")
     tr = _trace(vis, tiny_data(np.random.default_rng(0), vis))
     assert tr["visual"]["value"].shape == (15, 4)

@@ -1,0 +1,61 @@
+"""End to end on the default simulated recording (slow: run with `make test-slow`).
+
+The study's Table 2 says appearance-only classification works on the
+training viewpoint only, while classification in motor space through the
+visuo-motor map transfers to new viewpoints. The first half reproduces;
+the second, in this world, does not (see README): that claim is kept as a
+strict expected failure, so the day the map becomes strong enough this
+test turns red and the documentation must change with it.
+"""
+
+import jax
+import pytest
+
+from mirror_neurons.data.recording import load_recording
+from mirror_neurons.data.simulate import simulate
+from mirror_neurons.inference.evaluate import evaluate
+from mirror_neurons.inference.fit import FitConfig, fit
+
+pytestmark = pytest.mark.slow
+NEW = ("v1", "v2", "v3", "v4")
+
+
+@pytest.fixture(scope="module")
+def default_recording(tmp_path_factory):
+    return load_recording(simulate(tmp_path_factory.mktemp("e2e") / "rec", seed=0, progress=False))
+
+
+@pytest.fixture(scope="module")
+def fits(default_recording):
+    key = jax.random.PRNGKey(0)
+    motor = fit(default_recording, FitConfig(viewpoints=("v0",)), key=key, progress=False)
+    visual = fit(
+        default_recording,
+        FitConfig(features="visual", n_pca=5, viewpoints=("v0",)),
+        key=key,
+        progress=False,
+    )
+    return motor, visual
+
+
+def test_appearance_only_works_on_its_viewpoint_and_fails_on_new_ones(fits, default_recording):
+    _, visual = fits
+    train = evaluate(visual, default_recording, viewpoints=("v0",), objects=("box",))
+    test = evaluate(visual, default_recording, viewpoints=NEW, objects=("box",))
+    assert train["accuracy"] >= 0.99  # study: 100 %
+    assert test["accuracy"] <= 0.75  # study: 30 %
+
+
+def test_motor_route_fits_its_training_viewpoint(fits, default_recording):
+    motor, _ = fits
+    train = evaluate(motor, default_recording, viewpoints=("v0",))
+    assert train["accuracy"] >= 0.95
+    assert motor.diagnostics["pi_mean"]["box"]["power"] == pytest.approx(0.5, abs=0.1)
+
+
+@pytest.mark.xfail(strict=True, reason="the map does not transfer across viewpoints here")
+def test_study_claim_motor_route_transfers_to_new_viewpoints(fits, default_recording):
+    motor, visual = fits
+    m = evaluate(motor, default_recording, viewpoints=NEW)
+    v = evaluate(visual, default_recording, viewpoints=NEW)
+    assert m["accuracy"] >= 0.95 and m["accuracy"] > v["accuracy"] + 0.2
