@@ -73,3 +73,13 @@ def test_bench_small_runs(capsys):
     res = json.loads(capsys.readouterr().out)
     assert res["features"]["frames"] == 64
     assert res["features"]["decode_fps"] > 0
+
+
+def test_map_transfer_table(tiny_recording, capsys):
+    from mirror_neurons.reports.map_transfer import main as transfer_main
+
+    assert transfer_main([str(tiny_recording), "--window", "4"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].startswith("| train | test | linear (ridge) | MLP 128-64 |")
+    assert len(lines) == 2 + 4  # header, rule, four experiments
+    assert all(float(c) > 0 for c in lines[2].strip("|").split("|")[2:])
