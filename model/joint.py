@@ -160,6 +160,13 @@ def sample_priors(config: ModelConfig, n_joints: int):
     return pi, rho, (weights, loc, scale), weights_vmm, (noise, offset)
 
 
+def _frame_mixture(log_w, loc, scale) -> dist.Distribution:
+    """Each frame's cell mixture, components marginalised: `(F,)` batch, `(D,)` event."""
+    return dist.MixtureSameFamily(
+        dist.Categorical(logits=log_w), dist.Independent(dist.Normal(loc, scale), 1)
+    )
+
+
 def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) -> None:
     """The joint log density over self-observation and demonstrations.
 
@@ -186,10 +193,7 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         with numpyro.plate("demo_frames", f, dim=-1), numpyro.handlers.mask(mask=data.demo_seen):
             numpyro.sample(
                 "visual",
-                dist.MixtureSameFamily(
-                    dist.Categorical(logits=log_w[cell]),
-                    dist.Independent(dist.Normal(loc[cell], scale[cell]), 1),
-                ),
+                _frame_mixture(log_w[cell], loc[cell], scale[cell]),
                 obs=data.demo_v,
             )
         return
@@ -206,10 +210,7 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         with numpyro.handlers.mask(mask=data.demo_glove):
             numpyro.sample(
                 "demo_motor",
-                dist.MixtureSameFamily(
-                    dist.Categorical(logits=log_w[cell]),
-                    dist.Independent(dist.Normal(loc[cell], scale[cell]), 1),
-                ),
+                _frame_mixture(log_w[cell], loc[cell], scale[cell]),
                 obs=data.demo_m,
             )
         y = vmm_forward(vmm, data.demo_v)  # (F, J)
