@@ -16,10 +16,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	@touch $(STAMP)
 
-# The main job. Until `mirror reproduce` lands this simulates the default
-# recording (the study's design) and prints what it holds.
+# The main job: the study's four experiments over 5 seeds, and the report.
 reproduce: $(STAMP)
-	$(VENV)/bin/mirror simulate $(OUT)/recording --seed 0 --force
+	$(VENV)/bin/mirror reproduce --out $(OUT)/reproduce
 
 simulate: $(STAMP)
 	$(VENV)/bin/mirror simulate $(OUT)/recording --seed 0

@@ -121,10 +121,18 @@ def evaluate(
         if objects is None or s.object in objects
     ]
     if not seqs:
-        raise ValueError(
-            f"{recording.root}: no labelled sequences to evaluate"
-            + (f" in viewpoints {','.join(viewpoints)}" if viewpoints else "")
-        )
+        where = f" in viewpoints {','.join(viewpoints)}" if viewpoints else ""
+        raise ValueError(f"{recording.root}: no labelled sequences to evaluate{where}")
+    return evaluate_sequences(fitted, seqs, progress, prior_per_frame)
+
+
+def evaluate_sequences(
+    fitted: FittedModel,
+    seqs: list[SequenceInfo],
+    progress: bool = False,
+    prior_per_frame: bool = False,
+) -> dict:
+    """Scores the model on labelled sequences (see the module docstring)."""
     truth = np.array([fitted.labels.grasp_index(s.grasp, f"sequence '{s.sequence}'") for s in seqs])
     rec = recognize_sequences(fitted, seqs, progress, prior_per_frame)
     out = scores(rec.mean, truth, len(fitted.labels.grasps))

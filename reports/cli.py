@@ -270,6 +270,32 @@ def _human_evaluate(r: dict) -> str:
     return "\n".join(lines)
 
 
+def cmd_reproduce(args) -> None:
+    from dataclasses import replace
+
+    from mirror_neurons.reports.reproduce import TINY, ReproduceConfig, reproduce
+
+    if args.repeats < 1:
+        raise UsageError("--repeats must be >= 1")
+    base = TINY if args.tiny else ReproduceConfig()
+    config = replace(base, seeds=tuple(args.seed + k for k in range(args.repeats)))
+    summary = reproduce(args.out, config)
+    _emit(args, summary, lambda s: _human_reproduce(s, args.out))
+
+
+def _human_reproduce(s: dict, out: str) -> str:
+    lines = [
+        f"wrote {out}/report.md, {out}/results.json and {out}/figures/",
+        f"{'':6} {'train':>7} {'test':>13} {'study':>6}",
+    ]
+    for name, e in s["experiments"].items():
+        lines.append(
+            f"Exp {name:<3} {e['train_accuracy']:7.3f} {e['test_accuracy']:7.3f} ± "
+            f"{e['test_accuracy_sd']:.3f} {e['study']['test_accuracy']:6.2f}"
+        )
+    return "\n".join(lines)
+
+
 def cmd_contact_sheet(args) -> None:
     from mirror_neurons.reports.contact_sheet import write_contact_sheet
 
@@ -345,6 +371,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--viewpoints", help="only these viewpoints, e.g. v1,v2")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_evaluate)
+
+    s = sub.add_parser("reproduce", help="the study's four experiments end to end, with a report")
+    s.add_argument("--out", default="out/reproduce")
+    s.add_argument("--seed", type=int, default=0, help="first seed")
+    s.add_argument("--repeats", type=int, default=5, help="seeds to repeat over (K)")
+    s.add_argument("--tiny", action="store_true", help="a tiny configuration (for tests)")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_reproduce)
 
     s = sub.add_parser("contact-sheet", help="PNG of final grasp frames across viewpoints")
     s.add_argument("out")

@@ -1,0 +1,200 @@
+"""The reproduction report: `results.json`, `report.md` and figures (PNG).
+
+Every number and figure comes from the run's own results; the study's
+numbers are the only ones typed in, and are labelled as the study's.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from mirror_neurons.data import atomic
+
+REQUIRED_KEYS = ("train_accuracy", "test_accuracy", "n_train", "n_test", "modes")
+
+
+def validate_results(results: dict) -> None:
+    """Checks `results.json` against the schema of `shared/spec/cli.md`."""
+    exps = results.get("experiments")
+    if not isinstance(exps, dict) or set(exps) != {"I", "II", "III", "IV"}:
+        raise ValueError("results.json: 'experiments' must hold exactly I, II, III and IV")
+    for name, e in exps.items():
+        for key in REQUIRED_KEYS:
+            if key not in e:
+                raise ValueError(f"results.json: experiment {name} lacks '{key}'")
+        for key in ("train_accuracy", "test_accuracy"):
+            if not 0.0 <= e[key] <= 1.0:
+                raise ValueError(f"results.json: experiment {name} {key} {e[key]} not in [0, 1]")
+        if not (isinstance(e["n_train"], int) and isinstance(e["n_test"], int)):
+            raise ValueError(f"results.json: experiment {name} n_train / n_test must be integers")
+        if not isinstance(e["modes"], dict):
+            raise ValueError(f"results.json: experiment {name} 'modes' must map cells to counts")
+
+
+def _figure_table2(summary: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(summary["experiments"])
+    ours = [summary["experiments"][n]["test_accuracy"] for n in names]
+    sd = [summary["experiments"][n]["test_accuracy_sd"] for n in names]
+    study = [summary["experiments"][n]["study"]["test_accuracy"] for n in names]
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=110)
+    ax.bar(x - 0.2, study, 0.4, label="study (its Table 2)", color="#bbbbbb")
+    ax.bar(
+        x + 0.2,
+        ours,
+        0.4,
+        yerr=sd,
+        capsize=4,
+        label="this run (mean ± sd over seeds)",
+        color="#3b75af",
+    )
+    for xi, e in zip(x, names, strict=True):
+        for acc in summary["experiments"][e]["test_accuracy_by_seed"]:
+            ax.plot(xi + 0.2, acc, "k.", ms=3)
+    ax.set_xticks(x, [f"Exp {n}\n{summary['experiments'][n]['features']}" for n in names])
+    ax.set_ylim(0, 1.05)
+    ax.axhline(0.5, color="k", lw=0.5, ls=":")
+    ax.set_ylabel("test accuracy (box)")
+    ax.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _figure_map_error(results: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    iv = [r for r in results if r["experiment"] == "IV" and r.get("map_error")]
+    if not iv:
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.2), dpi=110)
+    views = sorted(iv[0]["map_error"]["per_viewpoint"])
+    vals = np.array([[r["map_error"]["per_viewpoint"][v] for v in views] for r in iv])
+    axes[0].bar(views, vals.mean(0), yerr=vals.std(0), capsize=4, color="#3b75af")
+    axes[0].set_ylabel("map RMSE (deg)")
+    axes[0].set_title("by test viewpoint", fontsize=9)
+    frames = sorted(iv[0]["map_error"]["per_frame_from_end"], key=int)
+    vals = np.array([[r["map_error"]["per_frame_from_end"][f] for f in frames] for r in iv])
+    axes[1].plot([-int(f) for f in frames], vals.mean(0), "o-", color="#3b75af")
+    axes[1].set_xlabel("frame, counted back from the completed grasp (0)")
+    axes[1].set_title("by frame (closed, occluded hand at 0)", fontsize=9)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _save(fig, path: Path) -> None:
+    import io
+
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic.write_bytes(path, buf.getvalue())
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.3f}"
+
+
+def markdown(summary: dict, results: list[dict]) -> str:
+    """The report's text."""
+    exps = summary["experiments"]
+    k = len(summary["seeds"])
+    lines = [
+        "# Reproduction of the study's Table 2",
+        "",
+        f"Simulated recordings, {k} seed(s) ({', '.join(map(str, summary['seeds']))}); object: "
+        f"{summary['object']} (the ambiguous one, as in the study). Each cell: mean ± sd over "
+        "seeds. `study` columns are the study's own numbers; everything else was measured in "
+        "this run.",
+        "",
+        "| | features | train views | n train | n test | train acc. | test acc. | study test "
+        "| 94 % interval of the test rate (seed 1) | ECE | modes per mixture |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, e in exps.items():
+        lo, hi = e["test_rate_interval_94_by_seed"][0]
+        modes = ", ".join(f"{c} {m:.1f}" for c, m in e["modes"].items())
+        views = ", ".join(e["train_viewpoints"])
+        lines.append(
+            f"| Exp {name} | {e['features']} ({e['n_pca']} PCA) | {views} "
+            f"| {e['n_train']} | {e['n_test']} | {_fmt(e['train_accuracy'])} ± "
+            f"{e['train_accuracy_sd']:.3f} | {_fmt(e['test_accuracy'])} ± "
+            f"{e['test_accuracy_sd']:.3f} | {e['study']['test_accuracy']:.2f} | "
+            f"[{lo:.2f}, {hi:.2f}] | {e['ece']:.3f} | {modes} |"
+        )
+    lines += ["", "![Table 2](figures/table2.png)", ""]
+    lines += _reading(exps)
+    if any(r["experiment"] == "IV" and r.get("map_error") for r in results):
+        iv = [r for r in results if r["experiment"] == "IV"]
+        rmse = np.mean([r["map_error"]["rmse_deg"] for r in iv])
+        lines += [
+            "## The visuo-motor map",
+            "",
+            f"Exp IV's map error on the test sequences: {rmse:.1f}° RMSE (posterior-mean "
+            "prediction against the glove), by viewpoint and by frame:",
+            "",
+            "![map error](figures/map_error.png)",
+            "",
+        ]
+    lines += [
+        "## How to read this report",
+        "",
+        "- *test acc.*: share of test sequences whose MAP grasp is right; the 94 % interval is "
+        "the posterior of the rate given that seed's decisions (uniform prior).",
+        "- *ECE*: expected calibration error, 10 equal-width bins of the decision's probability.",
+        "- *modes*: median over posterior draws of the number of modes of each (grasp, object) "
+        "mixture (components with >= 5 % weight, overlapping ones merged).",
+        "",
+        "Not yet in this report (open work): the study's Figures 2 and 5, reliability diagrams, "
+        "posterior predictive checks, the model comparison by the grasp label's predictive log "
+        "score, and the effects of temporal integration and of the affordance prior.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _reading(exps: dict) -> list[str]:
+    """A few sentences computed from the numbers (no verdict typed in)."""
+    out = ["## What the numbers say", ""]
+    if "I" in exps and "II" in exps:
+        out.append(
+            f"- Appearance only: {exps['I']['test_accuracy']:.2f} on the training viewpoint "
+            f"(Exp I) against {exps['II']['test_accuracy']:.2f} on new ones (Exp II); the study "
+            "saw 1.00 and 0.30."
+        )
+    if "III" in exps:
+        out.append(
+            f"- Training on four viewpoints (Exp III): {exps['III']['test_accuracy']:.2f} "
+            "(study 0.80)."
+        )
+    if "IV" in exps and "II" in exps:
+        gain = exps["IV"]["test_accuracy"] - exps["II"]["test_accuracy"]
+        verdict = "holds" if exps["IV"]["test_accuracy"] >= 0.9 and gain > 0.2 else "does not hold"
+        out.append(
+            f"- Motor space through the map (Exp IV): {exps['IV']['test_accuracy']:.2f} on new "
+            f"viewpoints, {gain:+.2f} against appearance only; the study's claim (0.97) "
+            f"{verdict} in this run."
+        )
+    out.append("")
+    return out
+
+
+def write_report(out: Path, summary: dict, results: list[dict]) -> None:
+    """Writes `results.json`, `report.md` and `figures/` under `out`."""
+    validate_results(summary)
+    figures = out / "figures"
+    _figure_table2(summary, figures / "table2.png")
+    _figure_map_error(results, figures / "map_error.png")
+    atomic.write_text(out / "results.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
+    atomic.write_text(out / "report.md", markdown(summary, results))

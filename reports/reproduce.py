@@ -1,0 +1,267 @@
+"""`mirror reproduce`: the source study's four experiments (its Table 2)
+end to end on simulated recordings, repeated over seeds, with a report.
+
+Each (seed, experiment) result is written atomically to
+`OUT/runs/seed<S>/<E>.json` as soon as it exists, so an interrupted run
+picks up where it stopped. The recordings are kept in `OUT/recordings/`.
+
+The experiments use the ambiguous object, the box, where both grasps occur
+(as the study did). Trials, not sequences, are split between training and
+test, so the two eyes of one trial never fall on both sides.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from mirror_neurons.data import atomic
+from mirror_neurons.data.recording import Recording, SequenceInfo, load_recording
+from mirror_neurons.data.simulate import SimulationConfig, simulate
+from mirror_neurons.inference.evaluate import evaluate_sequences
+from mirror_neurons.inference.fit import FitConfig, fit
+
+#: The study's Table 2 (its own numbers, typed in, labelled as such).
+STUDY = {
+    "I": {
+        "features": "5 PCA (visual)",
+        "n_train": 16,
+        "n_test": 8,
+        "train_viewpoints": 1,
+        "test_viewpoints": "1 (same)",
+        "test_accuracy": 1.00,
+    },
+    "II": {
+        "features": "5 PCA (visual)",
+        "n_train": 24,
+        "n_test": 96,
+        "train_viewpoints": 1,
+        "test_viewpoints": "4 (new)",
+        "test_accuracy": 0.30,
+    },
+    "III": {
+        "features": "5 PCA (visual)",
+        "n_train": 64,
+        "n_test": 32,
+        "train_viewpoints": 4,
+        "test_viewpoints": "4",
+        "test_accuracy": 0.80,
+    },
+    "IV": {
+        "features": "15 motor (via the VMM)",
+        "n_train": 24,
+        "n_test": 96,
+        "train_viewpoints": 1,
+        "test_viewpoints": "4 (new)",
+        "test_accuracy": 0.97,
+    },
+}
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One row of Table 2.
+
+    - `train_fraction`: share of each training viewpoint's trials (per grasp)
+      used for training; with `test_views` None the rest of those trials are
+      the test set, otherwise every trial of `test_views` is.
+    """
+
+    name: str
+    features: str
+    n_pca: int
+    train_views: tuple[str, ...]
+    train_fraction: float
+    test_views: tuple[str, ...] | None
+
+
+EXPERIMENTS = (
+    Experiment("I", "visual", 5, ("v0",), 2 / 3, None),
+    Experiment("II", "visual", 5, ("v0",), 1.0, ("v1", "v2", "v3", "v4")),
+    Experiment("III", "visual", 5, ("v0", "v1", "v2", "v3"), 2 / 3, None),
+    Experiment("IV", "motor", 15, ("v0",), 1.0, ("v1", "v2", "v3", "v4")),
+)
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """The whole run: seeds, the simulated design, the fit."""
+
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    fit: FitConfig = field(default_factory=FitConfig)
+    object: str = "box"
+
+
+#: A configuration small enough for CI (same code paths, tiny counts).
+TINY = ReproduceConfig(
+    seeds=(0,),
+    simulation=SimulationConfig(
+        trials=(("small_sphere", 1), ("large_sphere", 1), ("box", 6)),
+        n_babble=12,
+        demo_frames=6,
+        babble_frames=8,
+        write_masks=False,
+    ),
+    fit=FitConfig(svi_steps=250, n_draws=20, window=4, n_components=2),
+)
+
+
+def _log(msg: str) -> None:
+    print(f"reproduce: {msg}", file=sys.stderr, flush=True)
+
+
+def trial_of(seq: SequenceInfo) -> str:
+    """The trial a sequence belongs to (its two eyes share one)."""
+    name = seq.sequence
+    return name.rsplit("-", 1)[0] if seq.camera and name.endswith(f"-{seq.camera}") else name
+
+
+def split(recording: Recording, exp: Experiment, obj: str, rng: np.random.Generator):
+    """-> (training sequences, test sequences) of `exp`, balanced by grasp."""
+    demos = [s for s in recording.select(role="demonstration") if s.object == obj]
+    train, test = [], []
+    for view in exp.train_views:
+        for grasp in sorted({s.grasp for s in demos}):
+            trials = sorted(
+                {trial_of(s) for s in demos if s.viewpoint == view and s.grasp == grasp}
+            )
+            chosen = set(rng.permutation(trials)[: round(exp.train_fraction * len(trials))])
+            for s in demos:
+                if s.viewpoint == view and s.grasp == grasp:
+                    (train if trial_of(s) in chosen else test).append(s)
+    if exp.test_views is not None:
+        test = [s for s in demos if s.viewpoint in exp.test_views]
+    return train, test
+
+
+def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfig, seed: int):
+    """Fits one experiment and scores it -> a JSON-able result."""
+    rng = np.random.default_rng([seed, EXPERIMENTS.index(exp)])
+    train, test = split(recording, exp, config.object, rng)
+    rows = train + (list(recording.select(role="self")) if exp.features == "motor" else [])
+    sub = Recording(recording.root, tuple(rows))
+    fit_cfg = replace(config.fit, features=exp.features, n_pca=exp.n_pca, viewpoints=None)
+    t0 = time.perf_counter()
+    fitted = fit(sub, fit_cfg, key=jax.random.PRNGKey(seed), progress=False)
+    train_scores = evaluate_sequences(fitted, train)
+    test_scores = evaluate_sequences(fitted, test)
+    n_test = len(test)
+    k = round(test_scores["accuracy"] * n_test)
+    # The posterior of the test rate given these n_test decisions (uniform prior).
+    draws = rng.beta(1 + k, 1 + n_test - k, 4000)
+    result = {
+        "experiment": exp.name,
+        "seed": seed,
+        "features": exp.features,
+        "n_pca": exp.n_pca,
+        "train_viewpoints": list(exp.train_views),
+        "test_viewpoints": sorted({s.viewpoint for s in test}),
+        "n_train": len(train),
+        "n_test": n_test,
+        "train_accuracy": train_scores["accuracy"],
+        "test_accuracy": test_scores["accuracy"],
+        "test_rate_interval_94": [float(np.quantile(draws, 0.03)), float(np.quantile(draws, 0.97))],
+        "modes": fitted.diagnostics["modes"],
+        "pi_mean": fitted.diagnostics["pi_mean"],
+        "test": {
+            k2: test_scores[k2]
+            for k2 in (
+                "brier",
+                "ece",
+                "log_loss",
+                "confusion",
+                "per_viewpoint",
+                "uncertain",
+                "grasps",
+            )
+        },
+        "map_error": test_scores.get("map_error", {}),
+        "map_train": fitted.diagnostics.get("map_train", {}),
+        "seconds": time.perf_counter() - t0,
+    }
+    return result
+
+
+def _recording(out: Path, seed: int, config: ReproduceConfig) -> Recording:
+    path = out / "recordings" / f"seed{seed}"
+    if not (path / "manifest.csv").exists():
+        _log(f"seed {seed}: simulating the recording")
+        simulate(path, seed=seed, config=config.simulation, force=path.exists(), progress=False)
+    return load_recording(path, check_frames=False)
+
+
+def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> dict:
+    """Runs every experiment for every seed (resuming), then writes the report."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    total = len(config.seeds) * len(EXPERIMENTS)
+    done = 0
+    t0 = time.perf_counter()
+    for seed in config.seeds:
+        recording = None
+        for exp in EXPERIMENTS:
+            path = out / "runs" / f"seed{seed}" / f"{exp.name}.json"
+            done += 1
+            if path.exists():
+                results.append(json.loads(path.read_text()))
+                _log(f"[{done}/{total}] seed {seed} experiment {exp.name}: done before, kept")
+                continue
+            recording = recording or _recording(out, seed, config)
+            res = run_experiment(recording, exp, config, seed)
+            atomic.write_text(path, json.dumps(res, indent=1, sort_keys=True) + "\n")
+            results.append(res)
+            _log(
+                f"[{done}/{total}] seed {seed} experiment {exp.name}: train "
+                f"{res['train_accuracy']:.3f}, test {res['test_accuracy']:.3f} "
+                f"({res['seconds']:.0f} s; {time.perf_counter() - t0:.0f} s so far)"
+            )
+    summary = summarise(results, config)
+    from mirror_neurons.reports.report import write_report
+
+    write_report(out, summary, results)
+    return summary
+
+
+def summarise(results: list[dict], config: ReproduceConfig) -> dict:
+    """Mean and spread over seeds of every experiment (results.json)."""
+    experiments = {}
+    for exp in EXPERIMENTS:
+        rs = [r for r in results if r["experiment"] == exp.name]
+        if not rs:
+            continue
+        test = np.array([r["test_accuracy"] for r in rs])
+        train = np.array([r["train_accuracy"] for r in rs])
+        modes = {cell: float(np.mean([r["modes"][cell] for r in rs])) for cell in rs[0]["modes"]}
+        experiments[exp.name] = {
+            "features": exp.features,
+            "n_pca": exp.n_pca,
+            "train_viewpoints": rs[0]["train_viewpoints"],
+            "test_viewpoints": rs[0]["test_viewpoints"],
+            "n_train": rs[0]["n_train"],
+            "n_test": rs[0]["n_test"],
+            "train_accuracy": float(train.mean()),
+            "train_accuracy_sd": float(train.std()),
+            "test_accuracy": float(test.mean()),
+            "test_accuracy_sd": float(test.std()),
+            "test_accuracy_by_seed": test.tolist(),
+            "test_rate_interval_94_by_seed": [r["test_rate_interval_94"] for r in rs],
+            "ece": float(np.mean([r["test"]["ece"] for r in rs])),
+            "brier": float(np.mean([r["test"]["brier"] for r in rs])),
+            "log_loss": float(np.mean([r["test"]["log_loss"] for r in rs])),
+            "modes": modes,
+            "study": STUDY[exp.name],
+        }
+    return {
+        "experiments": experiments,
+        "seeds": list(config.seeds),
+        "object": config.object,
+        "config": json.loads(json.dumps(asdict(config), default=str)),
+    }

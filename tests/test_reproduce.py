@@ -1,0 +1,58 @@
+"""`mirror reproduce` in a tiny configuration: a complete, valid report, and resume."""
+
+import json
+
+import pytest
+
+from mirror_neurons.reports.cli import main
+from mirror_neurons.reports.report import validate_results
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce") / "out"
+    assert main(["reproduce", "--out", str(out), "--tiny", "--repeats", "1"]) == 0
+    return out
+
+
+def test_report_is_complete_and_valid(tiny_run):
+    results = json.loads((tiny_run / "results.json").read_text())
+    validate_results(results)
+    exps = results["experiments"]
+    assert exps["I"]["n_train"] == 8 and exps["I"]["n_test"] == 4  # 2/3 of 6 trials x 2 eyes
+    assert exps["II"]["n_test"] == 4 * 12 and exps["IV"]["n_test"] == 4 * 12
+    assert exps["III"]["n_train"] == 4 * 8
+    assert exps["IV"]["features"] == "motor" and exps["I"]["n_pca"] == 5
+    report = (tiny_run / "report.md").read_text()
+    assert "| Exp IV | motor (15 PCA)" in report
+    assert "study's claim (0.97)" in report
+    for fig in ("table2.png", "map_error.png"):
+        assert (tiny_run / "figures" / fig).stat().st_size > 1000
+
+
+def test_resume_keeps_finished_experiments(tiny_run, capsys):
+    before = json.loads((tiny_run / "results.json").read_text())
+    (tiny_run / "runs" / "seed0" / "III.json").unlink()
+    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("done before, kept") == 3
+    assert "experiment III: train" in err
+    after = json.loads((tiny_run / "results.json").read_text())
+    for name in ("I", "II", "IV"):
+        assert after["experiments"][name] == before["experiments"][name]
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (lambda r: r["experiments"].pop("II"), "must hold exactly I, II, III and IV"),
+        (lambda r: r["experiments"]["I"].pop("modes"), "experiment I lacks 'modes'"),
+        (lambda r: r["experiments"]["IV"].update(test_accuracy=1.5), "test_accuracy 1.5 not in"),
+        (lambda r: r["experiments"]["III"].update(n_test=3.0), "n_train / n_test must be integ"),
+    ],
+)
+def test_results_schema_is_checked(tiny_run, mutate, message):
+    results = json.loads((tiny_run / "results.json").read_text())
+    mutate(results)
+    with pytest.raises(ValueError, match=message):
+        validate_results(results)
