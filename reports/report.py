@@ -120,7 +120,8 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "this run.",
         "",
         "| | features | train views | n train | n test | train acc. | test acc. | study test "
-        "| 94 % interval of the test rate (seed 1) | ECE | modes per mixture |",
+        f"| 94 % interval of the test rate (seed {summary['seeds'][0]}) | ECE "
+        "| modes per mixture |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, e in exps.items():
