@@ -61,8 +61,9 @@ def recognize_inputs(
         jnp.asarray(mask),
         jnp.asarray(objs),
         prior_per_frame,
+        normalise=False,
     )
-    return summarise(np.exp(np.asarray(logp)))
+    return summarise(np.asarray(logp))
 
 
 def recognize_sequences(
@@ -131,10 +132,15 @@ def evaluate_sequences(
     seqs: list[SequenceInfo],
     progress: bool = False,
     prior_per_frame: bool = False,
+    keep: list | None = None,
 ) -> dict:
-    """Scores the model on labelled sequences (see the module docstring)."""
+    """Scores the model on labelled sequences (see the module docstring).
+
+    `keep`, a list, receives the `Recognition` (per-draw probabilities)."""
     truth = np.array([fitted.labels.grasp_index(s.grasp, f"sequence '{s.sequence}'") for s in seqs])
     rec = recognize_sequences(fitted, seqs, progress, prior_per_frame)
+    if keep is not None:
+        keep.append(rec)
     out = scores(rec.mean, truth, len(fitted.labels.grasps))
     out["grasps"] = list(fitted.labels.grasps)
     out["uncertain"] = int(rec.uncertain.sum())
@@ -153,7 +159,9 @@ def evaluate_sequences(
             "sequence": s.sequence,
             "truth": s.grasp,
             "decision": fitted.labels.grasps[rec.decision[i]],
+            "viewpoint": s.viewpoint,
             "p_truth": float(rec.mean[i, truth[i]]),
+            "p_decision": float(rec.mean[i, rec.decision[i]]),
             "uncertain": bool(rec.uncertain[i]),
         }
         for i, s in enumerate(seqs)

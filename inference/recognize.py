@@ -52,7 +52,7 @@ def pooling(config: ModelConfig) -> np.ndarray:
     return out
 
 
-@partial(jax.jit, static_argnames=("config", "prior_per_frame"))
+@partial(jax.jit, static_argnames=("config", "prior_per_frame", "normalise"))
 def grasp_log_posterior(
     config: ModelConfig,
     draws: dict,
@@ -60,6 +60,7 @@ def grasp_log_posterior(
     mask: Bool[Array, "N T"],
     obj: Int[Array, " N"],
     prior_per_frame: bool = False,
+    normalise: bool = True,
 ) -> Float[Array, "S N G"]:
     """log p(g | frames, object) for every draw, sequence and grasp.
 
@@ -69,6 +70,9 @@ def grasp_log_posterior(
     - `v`: whitened visual features of the window (zeros where masked).
     - `mask`: which frames count (a hand was found, inside the window).
     - `obj`: object index, or -1 to marginalise the object.
+    - `normalise`: False returns log p(g, frames | object) up to a constant per
+      sequence, so that the caller can normalise in float64 (a confident
+      posterior's log probability is below float32's resolution near 0).
     """
     n, t, d = v.shape
     pool = jnp.asarray(pooling(config))
@@ -101,7 +105,7 @@ def grasp_log_posterior(
         known = jnp.take_along_axis(joint, jnp.maximum(obj, 0)[:, None, None], axis=2)[..., 0]
         unknown = logsumexp(joint + jnp.log(params["rho"])[None, None, :], axis=2)
         logp = jnp.where((obj >= 0)[:, None], known, unknown)
-        return logp - logsumexp(logp, axis=1, keepdims=True)
+        return logp - logsumexp(logp, axis=1, keepdims=True) if normalise else logp
 
     return jax.vmap(one)(draws)
 
@@ -115,6 +119,7 @@ class Recognition(NamedTuple):
     - `uncertain`: `(N,)` whether the decision's interval straddles the
       decision boundary (more than 3 % of draws would decide otherwise).
     - `draws`: `(S, N, G)` the probabilities per draw.
+    - `log_draws`: `(S, N, G)` their logarithms, float64.
     """
 
     mean: np.ndarray
@@ -123,14 +128,19 @@ class Recognition(NamedTuple):
     decision: np.ndarray
     uncertain: np.ndarray
     draws: np.ndarray
+    log_draws: np.ndarray
 
 
-def summarise(probs: np.ndarray) -> Recognition:
-    """Posterior summary of `(S, N, G)` grasp probabilities."""
-    probs = np.asarray(probs)
+def summarise(log_probs: np.ndarray) -> Recognition:
+    """Posterior summary of `(S, N, G)` grasp log probabilities (normalised
+    here, in float64, if they are not yet)."""
+    lp = np.asarray(log_probs, np.float64)
+    top = lp.max(axis=2, keepdims=True)
+    lp = lp - (top + np.log(np.exp(lp - top).sum(axis=2, keepdims=True)))
+    probs = np.exp(lp)
     mean = probs.mean(axis=0)
     tail = (1.0 - INTERVAL) / 2.0
     lower, upper = np.quantile(probs, [tail, 1.0 - tail], axis=0)
     decision = mean.argmax(axis=1)
     flips = (probs.argmax(axis=2) != decision[None]).mean(axis=0)
-    return Recognition(mean, lower, upper, decision, flips > tail, probs)
+    return Recognition(mean, lower, upper, decision, flips > tail, probs, lp)

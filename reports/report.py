@@ -92,6 +92,64 @@ def _figure_map_error(results: list[dict], path: Path) -> None:
     _save(fig, path)
 
 
+def _figure_calibration(results: list[dict], path: Path) -> None:
+    """Reliability diagram (10 equal-width bins of the decision's probability,
+    pooled over seeds) and the histogram of decision probabilities."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.4), dpi=110)
+    edges = np.linspace(0.5, 1.0, 6)
+    for name in ("I", "II", "III", "IV"):
+        seqs = [q for r in results if r["experiment"] == name for q in r.get("test_sequences", [])]
+        if not seqs:
+            continue
+        conf = np.array([q["p_decision"] for q in seqs])
+        correct = np.array([q["decision"] == q["truth"] for q in seqs])
+        b = np.clip(np.digitize(conf, edges[1:-1]), 0, len(edges) - 2)
+        xs = [conf[b == k].mean() for k in range(len(edges) - 1) if (b == k).any()]
+        ys = [correct[b == k].mean() for k in range(len(edges) - 1) if (b == k).any()]
+        axes[0].plot(xs, ys, "o-", label=f"Exp {name}")
+        axes[1].hist(
+            conf,
+            bins=np.linspace(0.5, 1.0, 11),
+            histtype="step",
+            lw=1.5,
+            label=f"Exp {name} ({sum(q['uncertain'] for q in seqs)} uncertain)",
+        )
+    axes[0].plot([0.5, 1], [0.5, 1], "k:", lw=0.8)
+    axes[0].set_xlabel("probability of the decision")
+    axes[0].set_ylabel("share correct")
+    axes[0].set_title("reliability (test sequences, all seeds)", fontsize=9)
+    axes[0].legend(fontsize=7)
+    axes[1].set_xlabel("probability of the decision")
+    axes[1].set_ylabel("sequences")
+    axes[1].set_title("decision uncertainty", fontsize=9)
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _figure_temporal(summary: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=110)
+    for name, e in summary["experiments"].items():
+        ws = sorted(e["temporal"], key=int)
+        ax.plot([int(w) for w in ws], [e["temporal"][w] for w in ws], "o-", label=f"Exp {name}")
+    ax.set_xlabel("last N frames integrated (naive Bayes)")
+    ax.set_ylabel("test accuracy (mean over seeds)")
+    ax.set_ylim(0, 1.05)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
 def _save(fig, path: Path) -> None:
     import io
 
@@ -150,6 +208,27 @@ def markdown(summary: dict, results: list[dict]) -> str:
             "",
         ]
     lines += [
+        "## Calibration and decision uncertainty",
+        "",
+        "![calibration](figures/calibration.png)",
+        "",
+        "## Temporal integration",
+        "",
+        "Accuracy against the number of final frames integrated (the fit used the last "
+        f"{summary['config']['fit']['window']}):",
+        "",
+        "| | " + " | ".join(f"N={w}" for w in next(iter(exps.values()))["temporal"]) + " |",
+        "|---|" + "---|" * len(next(iter(exps.values()))["temporal"]),
+        *[
+            f"| Exp {n} | " + " | ".join(f"{v:.3f}" for v in e["temporal"].values()) + " |"
+            for n, e in exps.items()
+        ],
+        "",
+        "![temporal integration](figures/temporal.png)",
+        "",
+    ]
+    lines += _comparison(summary.get("comparison", {}))
+    lines += [
         "## How to read this report",
         "",
         "- *test acc.*: share of test sequences whose MAP grasp is right; the 94 % interval is "
@@ -158,11 +237,47 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "- *modes*: median over posterior draws of the number of modes of each (grasp, object) "
         "mixture (components with >= 5 % weight, overlapping ones merged).",
         "",
-        "Not yet in this report (open work): the study's Figures 2 and 5, reliability diagrams, "
-        "posterior predictive checks, the model comparison by the grasp label's predictive log "
-        "score, and the effects of temporal integration and of the affordance prior.",
+        "Not yet in this report (open work): the study's Figures 2 and 5, posterior predictive "
+        "checks, the effect of the affordance prior, and the shown images of uncertain sequences.",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _comparison(comp: dict) -> list[str]:
+    rows = comp.get("per_seed", [])
+    if not rows:
+        return []
+    out = [
+        "## Model comparison: motor against appearance only",
+        "",
+        "On the same held-out sequences (Exp IV against Exp II), by the grasp label's "
+        "predictive log score, log p(grasp | frames, object): the held-out sum directly, and "
+        "arviz-stats `compare` on it as a log-likelihood (an ELPD of the features themselves "
+        "would not compare the models, which explain different data). The direct sum, "
+        "sum_i log mean_s p_s(grasp_i), is the held-out ELPD itself; `compare` applies PSIS-LOO, "
+        "which treats these scores as in-sample and so estimates sum_i -log mean_s 1/p_s, "
+        "dominated by the draws that give the true grasp the least probability. Where the two "
+        "disagree, the direct column is the one to trust.",
+        "",
+        "| seed | n | held-out log score, motor | visual | arviz elpd_diff (dse) of the worse |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows:
+        cmp = r["arviz_compare"]
+        if "error" in cmp:
+            verdict = f"not computed ({cmp['error']})"
+        else:
+            models = {k: v for k, v in cmp.items() if isinstance(v, dict)}
+            worse = min(models, key=lambda k: models[k]["elpd"])
+            verdict = f"{worse}: {cmp[worse]['elpd_diff']:.1f} ({cmp[worse]['dse']:.1f})"
+            if cmp.get("pareto_k_above_0.5"):
+                verdict += "; Pareto k > 0.5 for some sequences"
+        out.append(
+            f"| {r['seed']} | {r['n_sequences']} | "
+            f"{r['heldout_log_score']['motor (Exp IV)']:.1f} | "
+            f"{r['heldout_log_score']['visual (Exp II)']:.1f} | {verdict} |"
+        )
+    return out + [""]
 
 
 def _reading(exps: dict) -> list[str]:
@@ -197,5 +312,7 @@ def write_report(out: Path, summary: dict, results: list[dict]) -> None:
     figures = out / "figures"
     _figure_table2(summary, figures / "table2.png")
     _figure_map_error(results, figures / "map_error.png")
+    _figure_calibration(results, figures / "calibration.png")
+    _figure_temporal(summary, figures / "temporal.png")
     atomic.write_text(out / "results.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
     atomic.write_text(out / "report.md", markdown(summary, results))

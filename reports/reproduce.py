@@ -12,9 +12,11 @@ test, so the two eyes of one trial never fall on both sides.
 
 from __future__ import annotations
 
+import io
 import json
 import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -24,7 +26,11 @@ import numpy as np
 from mirror_neurons.data import atomic
 from mirror_neurons.data.recording import Recording, SequenceInfo, load_recording
 from mirror_neurons.data.simulate import SimulationConfig, simulate
-from mirror_neurons.inference.evaluate import evaluate_sequences
+from mirror_neurons.inference.evaluate import (
+    evaluate_sequences,
+    recognize_inputs,
+    sequence_inputs,
+)
 from mirror_neurons.inference.fit import FitConfig, fit
 
 #: The study's Table 2 (its own numbers, typed in, labelled as such).
@@ -81,6 +87,9 @@ class Experiment:
     test_views: tuple[str, ...] | None
 
 
+#: Frames counted back from the completed grasp, for the temporal-integration study.
+TEMPORAL_WINDOWS = (1, 2, 4, 8, 12, 15)
+
 EXPERIMENTS = (
     Experiment("I", "visual", 5, ("v0",), 2 / 3, None),
     Experiment("II", "visual", 5, ("v0",), 1.0, ("v1", "v2", "v3", "v4")),
@@ -109,7 +118,7 @@ TINY = ReproduceConfig(
         babble_frames=8,
         write_masks=False,
     ),
-    fit=FitConfig(svi_steps=250, n_draws=20, window=4, n_components=2),
+    fit=FitConfig(svi_steps=250, n_draws=100, window=4, n_components=2),
 )
 
 
@@ -151,7 +160,15 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     t0 = time.perf_counter()
     fitted = fit(sub, fit_cfg, key=jax.random.PRNGKey(seed), progress=False)
     train_scores = evaluate_sequences(fitted, train)
-    test_scores = evaluate_sequences(fitted, test)
+    kept: list = []
+    test_scores = evaluate_sequences(fitted, test, keep=kept)
+    truth = np.array([fitted.labels.grasps.index(s.grasp) for s in test])
+    # The grasp label's predictive log score per draw and held-out sequence.
+    log_score = kept[0].log_draws[:, np.arange(len(test)), truth]
+    temporal = {}
+    for w in TEMPORAL_WINDOWS:
+        r = recognize_inputs(fitted, *sequence_inputs(fitted, test, window=w))
+        temporal[str(w)] = float((r.decision == truth).mean())
     n_test = len(test)
     k = round(test_scores["accuracy"] * n_test)
     # The posterior of the test rate given these n_test decisions (uniform prior).
@@ -184,9 +201,11 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         },
         "map_error": test_scores.get("map_error", {}),
         "map_train": fitted.diagnostics.get("map_train", {}),
+        "temporal": temporal,
+        "test_sequences": test_scores["sequences"],
         "seconds": time.perf_counter() - t0,
     }
-    return result
+    return result, log_score
 
 
 def _recording(out: Path, seed: int, config: ReproduceConfig) -> Recording:
@@ -215,7 +234,14 @@ def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> d
                 _log(f"[{done}/{total}] seed {seed} experiment {exp.name}: done before, kept")
                 continue
             recording = recording or _recording(out, seed, config)
-            res = run_experiment(recording, exp, config, seed)
+            res, log_score = run_experiment(recording, exp, config, seed)
+            buf = io.BytesIO()
+            np.savez(
+                buf,
+                log_score=log_score,
+                sequences=np.array([r["sequence"] for r in res["test_sequences"]]),
+            )
+            atomic.write_bytes(path.with_suffix(".npz"), buf.getvalue())
             atomic.write_text(path, json.dumps(res, indent=1, sort_keys=True) + "\n")
             results.append(res)
             _log(
@@ -226,8 +252,77 @@ def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> d
     summary = summarise(results, config)
     from mirror_neurons.reports.report import write_report
 
+    summary["comparison"] = compare_models(out, config.seeds)
     write_report(out, summary, results)
     return summary
+
+
+def compare_models(out: Path, seeds) -> dict:
+    """Motor (Exp IV) against appearance only (Exp II) on the same held-out
+    sequences, by the grasp label's predictive log score log p(grasp |
+    frames, object): the held-out ELPD directly, and arviz-stats `compare`
+    on it as a log-likelihood (an ELPD of the features themselves would not
+    compare the models, which explain different data)."""
+    import arviz as az
+
+    per_seed = []
+    for seed in seeds:
+        files = {e: out / "runs" / f"seed{seed}" / f"{e}.npz" for e in ("II", "IV")}
+        if not all(f.exists() for f in files.values()):
+            continue
+        data = {}
+        for e, f in files.items():
+            with np.load(f, allow_pickle=False) as z:
+                data[e] = (z["log_score"], z["sequences"])
+        if list(data["II"][1]) != list(data["IV"][1]):
+            continue  # not the same test sequences
+        trees = {
+            name: az.from_dict(
+                {
+                    "posterior": {"draw_index": np.arange(ls.shape[0])[None] * 1.0},
+                    "log_likelihood": {"grasp": ls[None]},
+                }
+            )
+            for name, (ls, _) in (("motor (Exp IV)", data["IV"]), ("visual (Exp II)", data["II"]))
+        }
+        constant = {
+            name: int((ls.std(axis=0) == 0).sum())
+            for name, (ls, _) in (("motor (Exp IV)", data["IV"]), ("visual (Exp II)", data["II"]))
+        }
+        try:
+            if any(constant.values()):
+                raise ValueError(
+                    "PSIS-LOO needs log scores that vary over draws; they are constant (certain "
+                    "to float64 precision) for "
+                    + ", ".join(f"{n} sequences of {k}" for k, n in constant.items() if n)
+                )
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                table = az.compare(trees)
+            khat_warning = any("Pareto" in str(w.message) for w in caught)
+            arviz = {
+                name: {
+                    k: float(table.loc[name, k])
+                    for k in ("elpd", "se", "elpd_diff", "dse", "weight")
+                }
+                for name in table.index
+            }
+            arviz["pareto_k_above_0.5"] = khat_warning  # PSIS unreliable for some sequences
+        except ValueError as err:  # e.g. too few draws for PSIS tails
+            arviz = {"error": str(err)}
+        direct = {
+            name: float(np.sum(np.log(np.mean(np.exp(ls), axis=0))))
+            for name, (ls, _) in (("motor (Exp IV)", data["IV"]), ("visual (Exp II)", data["II"]))
+        }
+        per_seed.append(
+            {
+                "seed": seed,
+                "n_sequences": int(data["IV"][0].shape[1]),
+                "heldout_log_score": direct,
+                "arviz_compare": arviz,
+            }
+        )
+    return {"per_seed": per_seed}
 
 
 def summarise(results: list[dict], config: ReproduceConfig) -> dict:
@@ -257,6 +352,9 @@ def summarise(results: list[dict], config: ReproduceConfig) -> dict:
             "brier": float(np.mean([r["test"]["brier"] for r in rs])),
             "log_loss": float(np.mean([r["test"]["log_loss"] for r in rs])),
             "modes": modes,
+            "temporal": {
+                w: float(np.mean([r["temporal"][w] for r in rs])) for w in rs[0]["temporal"]
+            },
             "study": STUDY[exp.name],
         }
     return {

@@ -396,7 +396,7 @@ def test_recognition_uses_prior_once_and_marginalises_unknown_objects():
     joint = np.array([[0.5 * 0.3, 0.5 * 0.7], [0.5 * 1e-9, 0.5 * (1 - 1e-9)]]) * np.exp(ll)
     ref3 = np.log(joint.sum(0) / joint.sum())
     np.testing.assert_allclose(unk, ref3, atol=1e-4)
-    r = summarise(np.exp(np.stack([lp, lp])[:, None, :]))
+    r = summarise(np.stack([lp, lp])[:, None, :])
     assert r.decision.tolist() == [int(np.argmax(lp))]
 
 

@@ -26,7 +26,10 @@ def test_report_is_complete_and_valid(tiny_run):
     report = (tiny_run / "report.md").read_text()
     assert "| Exp IV | motor (15 PCA)" in report
     assert "study's claim (0.97)" in report
-    for fig in ("table2.png", "map_error.png"):
+    assert "## Model comparison" in report and "## Temporal integration" in report
+    assert results["comparison"]["per_seed"][0]["n_sequences"] == exps["IV"]["n_test"]
+    assert set(exps["IV"]["temporal"]) == {"1", "2", "4", "8", "12", "15"}
+    for fig in ("table2.png", "map_error.png", "calibration.png", "temporal.png"):
         assert (tiny_run / "figures" / fig).stat().st_size > 1000
 
 
