@@ -150,6 +150,96 @@ def _figure_temporal(summary: dict, path: Path) -> None:
     _save(fig, path)
 
 
+FIGURE2_JOINT = "index_pip"
+
+
+def _figure_reconstruction(results: list[dict], path: Path) -> bool:
+    """The study's Figure 2: one joint over several test trials, the glove
+    against the map's estimate with its 90 % band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mirror_neurons.data.hand import FLEXION_JOINTS
+
+    recs = next((r["reconstruction"] for r in results if r.get("reconstruction")), [])
+    recs = [r for r in recs if r["mean"]]
+    if not recs:
+        return False
+    j = FLEXION_JOINTS.index(FIGURE2_JOINT)
+    fig, ax = plt.subplots(figsize=(8, 3.2), dpi=110)
+    t0 = 0
+    for k, r in enumerate(recs):
+        glove = np.array(r["glove"])[:, j]
+        mean, lo, hi = (np.array(r[key], float)[:, j] for key in ("mean", "lower", "upper"))
+        t = np.arange(t0, t0 + len(glove))
+        ax.fill_between(
+            t, lo, hi, color="#3b75af", alpha=0.25, lw=0, label="map, 90 % band" if k == 0 else None
+        )
+        ax.plot(t, mean, color="#3b75af", label="map, posterior mean" if k == 0 else None)
+        ax.plot(t, glove, "k", lw=1.5, label="glove (truth)" if k == 0 else None)
+        top = max(np.nanmax(hi), glove.max()) + 3
+        ax.text(t0 + 1, top, f"{r['grasp']}, {r['viewpoint']}", fontsize=7)
+        t0 += len(glove) + 2
+    ax.set_xlabel("frames of successive test trials")
+    ax.set_ylabel(f"{FIGURE2_JOINT} (deg)")
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    _save(fig, path)
+    return True
+
+
+def _figure_imitation(results: list[dict], path: Path) -> bool:
+    """The study's Figure 5: the observed final frame beside the hand rendered
+    from the glove and from the map's estimate (same canonical view)."""
+    import cv2
+
+    from mirror_neurons.data import world
+    from mirror_neurons.data.hand import FLEXION_JOINTS, GLOVE_CHANNELS, clip_to_range
+    from mirror_neurons.data.recording import frame_files
+    from mirror_neurons.data.render import render, table_background
+
+    recs = next((r["reconstruction"] for r in results if r.get("reconstruction")), [])
+    recs = [r for r in recs if r["mean"] and r["found"][-1]]
+    if not recs:
+        return False
+    rng = np.random.default_rng(0)
+    subject = world.make_subject(rng, "view")
+    cam = world.look_at(np.array([0.0, 0.0, 0.06]), 20.0, 35.0, 0.5, 175.0, 128)
+    bg = table_background(cam, (128, 130, 126), (168, 178, 196))
+    rot = world.grasp_orientation("power", 270.0, np.random.default_rng(1))
+    base = world._posture(thumb_abduction=45, thumb_rotation=55)
+
+    def draw(flex):
+        angles = base.copy()
+        angles[[GLOVE_CHANNELS.index(n) for n in FLEXION_JOINTS]] = flex
+        traj = world.Trajectory(
+            clip_to_range(angles)[None],
+            rot[None],
+            (np.array([0.0, 0.05, 0.06]) - rot @ np.array([0.06, 0, 0]))[None],
+        )
+        img, _ = render(world.hand_scene(traj, 0, subject, None), cam, bg)
+        return np.ascontiguousarray(np.clip(img, 0, 255).astype(np.uint8)[..., ::-1])
+
+    rows = []
+    for r in recs:
+        observed = cv2.imread(str(frame_files(Path(r["frames"]))[-1]))
+        observed = cv2.resize(observed, (128, 128))
+        tiles = [observed, draw(np.array(r["glove"])[-1]), draw(np.array(r["mean"])[-1])]
+        for tile, label in zip(tiles, ("observed", "glove", "map"), strict=True):
+            cv2.putText(
+                tile, label, (3, 11), cv2.FONT_HERSHEY_SIMPLEX, 0.33, (20, 20, 20), 1, cv2.LINE_AA
+            )
+        rows.append(np.concatenate(tiles, axis=1))
+    sheet = cv2.resize(
+        np.concatenate(rows, axis=0), None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST
+    )
+    ok, png = cv2.imencode(".png", sheet)
+    atomic.write_bytes(path, png.tobytes())
+    return ok
+
+
 def _save(fig, path: Path) -> None:
     import io
 
@@ -206,6 +296,17 @@ def markdown(summary: dict, results: list[dict]) -> str:
             "",
             "![map error](figures/map_error.png)",
             "",
+            f"The study's Figure 2: {FIGURE2_JOINT} over test trials of Exp IV (first seed), the "
+            "glove against the map's posterior mean and 90 % band:",
+            "",
+            "![reconstruction](figures/reconstruction.png)",
+            "",
+            "The study's Figure 5 (imitation): each test trial's final frame, then the hand "
+            "rendered in one canonical view from the glove's and from the map's 15 flexion "
+            "angles (the other glove channels fixed):",
+            "",
+            "![imitation](figures/imitation.png)",
+            "",
         ]
     lines += [
         "## Calibration and decision uncertainty",
@@ -237,8 +338,8 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "- *modes*: median over posterior draws of the number of modes of each (grasp, object) "
         "mixture (components with >= 5 % weight, overlapping ones merged).",
         "",
-        "Not yet in this report (open work): the study's Figures 2 and 5, posterior predictive "
-        "checks, the effect of the affordance prior, and the shown images of uncertain sequences.",
+        "Not yet in this report (open work): posterior predictive checks, the effect of the "
+        "affordance prior, and the images of uncertain sequences.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -314,5 +415,7 @@ def write_report(out: Path, summary: dict, results: list[dict]) -> None:
     _figure_map_error(results, figures / "map_error.png")
     _figure_calibration(results, figures / "calibration.png")
     _figure_temporal(summary, figures / "temporal.png")
+    _figure_reconstruction(results, figures / "reconstruction.png")
+    _figure_imitation(results, figures / "imitation.png")
     atomic.write_text(out / "results.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
     atomic.write_text(out / "report.md", markdown(summary, results))

@@ -203,9 +203,56 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         "map_train": fitted.diagnostics.get("map_train", {}),
         "temporal": temporal,
         "test_sequences": test_scores["sequences"],
+        "reconstruction": reconstruction(fitted, test) if exp.features == "motor" else [],
         "seconds": time.perf_counter() - t0,
     }
     return result, log_score
+
+
+def reconstruction(fitted, test: list[SequenceInfo], per_grasp: int = 2) -> list[dict]:
+    """The map's estimate of every joint over a few test trials, with its 90 %
+    band over posterior draws, beside the glove (the study's Figures 2 and 5)."""
+    from mirror_neurons.data.recording import read_motor
+    from mirror_neurons.inference import dataset as ds
+    from mirror_neurons.inference.fit import predict_motor
+
+    chosen = []
+    for grasp in fitted.labels.grasps:
+        # One eye per trial, from as many viewpoints as there are.
+        pool = [s for s in test if s.grasp == grasp and s.motor is not None]
+        picks: list[SequenceInfo] = []
+        for new_view_only in (True, False):
+            for s in pool:
+                fresh = s.viewpoint not in {p.viewpoint for p in picks}
+                if (
+                    len(picks) < per_grasp
+                    and trial_of(s) not in {trial_of(p) for p in picks}
+                    and (fresh or not new_view_only)
+                ):
+                    picks.append(s)
+        chosen += picks
+    out = []
+    raws = ds.raw_features(chosen, fitted.pipeline.segmentation, progress=False)
+    for seq, (v, found) in zip(
+        chosen, ds.project(raws, fitted.pipeline, fitted.whiten), strict=True
+    ):
+        pred = np.full((fitted.flat_draws()["pi"].shape[0], len(v), 15), np.nan)
+        if found.any():
+            pred[:, found] = predict_motor(fitted, v[found])
+        out.append(
+            {
+                "sequence": seq.sequence,
+                "grasp": seq.grasp,
+                "viewpoint": seq.viewpoint,
+                "frames": str(seq.frames),
+                "glove": read_motor(seq).tolist(),
+                "mean": np.nanmean(pred, axis=0).tolist() if found.any() else [],
+                "lower": np.nanquantile(pred, 0.05, axis=0).tolist() if found.any() else [],
+                "upper": np.nanquantile(pred, 0.95, axis=0).tolist() if found.any() else [],
+                "found": found.tolist(),
+            }
+        )
+    return out
 
 
 def _recording(out: Path, seed: int, config: ReproduceConfig) -> Recording:
@@ -242,8 +289,9 @@ def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> d
                 sequences=np.array([r["sequence"] for r in res["test_sequences"]]),
             )
             atomic.write_bytes(path.with_suffix(".npz"), buf.getvalue())
-            atomic.write_text(path, json.dumps(res, indent=1, sort_keys=True) + "\n")
-            results.append(res)
+            text = json.dumps(res, indent=1, sort_keys=True) + "\n"
+            atomic.write_text(path, text)
+            results.append(json.loads(text))  # as a resumed run will read it back
             _log(
                 f"[{done}/{total}] seed {seed} experiment {exp.name}: train "
                 f"{res['train_accuracy']:.3f}, test {res['test_accuracy']:.3f} "
