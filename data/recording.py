@@ -185,15 +185,21 @@ def read_frames(seq: SequenceInfo) -> np.ndarray:
     return np.stack(_read_video(seq.frames, f"sequence '{seq.sequence}'"))
 
 
-def read_motor_table(path: Path, where: str) -> tuple[list[str], np.ndarray]:
-    """A motor CSV -> (column names, `(rows, columns)` float array), validated."""
+def _read_csv(path: Path, what: str) -> list[list[str]]:
+    """All rows of a UTF-8 CSV (a byte-order mark is allowed); refuses an empty one."""
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
             rows = list(csv.reader(fh))
     except UnicodeDecodeError as err:
-        raise RecordingError(f"{path}: {where}: motor file is not UTF-8 ({err.reason})") from None
+        raise RecordingError(f"{what} is not UTF-8 ({err.reason})") from None
     if not rows:
-        raise RecordingError(f"{path}: {where}: motor file is empty (needs a header row)")
+        raise RecordingError(f"{what} is empty (needs a header row)")
+    return rows
+
+
+def read_motor_table(path: Path, where: str) -> tuple[list[str], np.ndarray]:
+    """A motor CSV -> (column names, `(rows, columns)` float array), validated."""
+    rows = _read_csv(path, f"{path}: {where}: motor file")
     header = [h.strip() for h in rows[0]]
     missing = [j for j in FLEXION_JOINTS if j not in header]
     if missing:
@@ -256,13 +262,7 @@ def load_recording(root: str | Path, check_frames: bool = True) -> Recording:
         raise RecordingError(f"{root}: not a folder (a recording is a folder with a manifest.csv)")
     if not manifest.is_file():
         raise RecordingError(f"{manifest}: missing (a recording needs a manifest.csv)")
-    try:
-        with open(manifest, newline="", encoding="utf-8-sig") as fh:
-            rows = list(csv.reader(fh))
-    except UnicodeDecodeError as err:
-        raise RecordingError(f"{manifest}: not UTF-8 ({err.reason})") from None
-    if not rows:
-        raise RecordingError(f"{manifest}: empty (needs a header row)")
+    rows = _read_csv(manifest, str(manifest))
     header = [h.strip() for h in rows[0]]
     for col in REQUIRED_COLUMNS:
         if col not in header:
