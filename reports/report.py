@@ -329,6 +329,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "",
     ]
     lines += _comparison(summary.get("comparison", {}))
+    lines += _affordance(summary.get("affordance"))
     lines += [
         "## How to read this report",
         "",
@@ -338,8 +339,8 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "- *modes*: median over posterior draws of the number of modes of each (grasp, object) "
         "mixture (components with >= 5 % weight, overlapping ones merged).",
         "",
-        "Not yet in this report (open work): posterior predictive checks, the effect of the "
-        "affordance prior, and the images of uncertain sequences.",
+        "Not yet in this report (open work): posterior predictive checks and the images of "
+        "uncertain sequences.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -377,6 +378,48 @@ def _comparison(comp: dict) -> list[str]:
             f"| {r['seed']} | {r['n_sequences']} | "
             f"{r['heldout_log_score']['motor (Exp IV)']:.1f} | "
             f"{r['heldout_log_score']['visual (Exp II)']:.1f} | {verdict} |"
+        )
+    return out + [""]
+
+
+def _affordance(a: dict | None) -> list[str]:
+    if not a:
+        return []
+    out = [
+        "## The affordance prior (canonical neurons)",
+        "",
+        f"Exp IV's design on all three objects (seed {a['seed']}: {a['n_train']} demonstrations "
+        f"from v0, {a['n_test']} test sequences from v1–v4). The learned p(grasp | object), "
+        "posterior mean, against the simulator's truth (largest error "
+        f"{a['pi_max_abs_error']:.3f}; with n demonstrations of an object that affords one "
+        "grasp, the exact posterior mean of the other under the Dirichlet(1, 1) prior is "
+        "1/(n + 2): "
+        + ", ".join(f"{o} n={n}: {1 / (n + 2):.3f}" for o, n in a["n_train_by_object"].items())
+        + "):",
+        "",
+        "| object | p(power) learned | true | p(precision) learned | true |",
+        "|---|---|---|---|---|",
+    ]
+    for o, row in a["pi_learned"].items():
+        t = a["pi_true"].get(o, {})
+        out.append(
+            f"| {o} | {row.get('power', float('nan')):.3f} | {t.get('power', float('nan'))}"
+            f" | {row.get('precision', float('nan')):.3f} | "
+            f"{t.get('precision', float('nan'))} |"
+        )
+    out += [
+        "",
+        "Test accuracy with the learned prior and with a flat one (0.5 / 0.5):",
+        "",
+        "| | all | " + " | ".join(a["with_prior"]["per_object"]) + " |",
+        "|---|---|" + "---|" * len(a["with_prior"]["per_object"]),
+    ]
+    for key, label in (("with_prior", "learned prior"), ("flat_prior", "flat prior")):
+        r = a[key]
+        out.append(
+            f"| {label} | {r['accuracy']:.3f} | "
+            + " | ".join(f"{v['accuracy']:.3f}" for v in r["per_object"].values())
+            + " |"
         )
     return out + [""]
 

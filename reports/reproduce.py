@@ -209,6 +209,50 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     return result, log_score
 
 
+def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -> dict:
+    """Canonical neurons at work: Exp IV's design on all three objects, scored
+    on the new viewpoints with the learned affordance prior and with a flat
+    one, and the learned prior against the simulator's truth."""
+    from mirror_neurons.data.world import AFFORDANCES, GRASPS
+
+    train = recording.select(role="demonstration", viewpoints={"v0"})
+    rows = train + recording.select(role="self")
+    fitted = fit(
+        Recording(recording.root, tuple(rows)),
+        replace(config.fit, features="motor", n_pca=15, viewpoints=None),
+        key=jax.random.PRNGKey(seed),
+        progress=False,
+    )
+    test = recording.select(role="demonstration", viewpoints={"v1", "v2", "v3", "v4"})
+    with_prior = evaluate_sequences(fitted, test)
+    flat = dict(fitted.draws)
+    flat["pi"] = np.full_like(flat["pi"], 1.0 / flat["pi"].shape[-1])
+    flat_model = replace(fitted, draws=flat)
+    without = evaluate_sequences(flat_model, test)
+    truth = {o: dict(zip(GRASPS, p, strict=True)) for o, p in AFFORDANCES.items()}
+    learned = fitted.diagnostics["pi_mean"]
+    error = max(abs(learned[o][g] - truth[o][g]) for o in learned for g in learned[o])
+    return {
+        "seed": seed,
+        "n_train": len(train),
+        "n_train_by_object": {o: sum(s.object == o for s in train) for o in learned},
+        "n_test": len(test),
+        "pi_learned": learned,
+        "pi_true": truth,
+        "pi_max_abs_error": float(error),
+        "with_prior": {
+            "accuracy": with_prior["accuracy"],
+            "per_object": with_prior["per_object"],
+            "ece": with_prior["ece"],
+        },
+        "flat_prior": {
+            "accuracy": without["accuracy"],
+            "per_object": without["per_object"],
+            "ece": without["ece"],
+        },
+    }
+
+
 def reconstruction(fitted, test: list[SequenceInfo], per_grasp: int = 2) -> list[dict]:
     """The map's estimate of every joint over a few test trials, with its 90 %
     band over posterior draws, beside the glove (the study's Figures 2 and 5)."""
@@ -297,10 +341,17 @@ def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> d
                 f"{res['train_accuracy']:.3f}, test {res['test_accuracy']:.3f} "
                 f"({res['seconds']:.0f} s; {time.perf_counter() - t0:.0f} s so far)"
             )
-    summary = summarise(results, config)
     from mirror_neurons.reports.report import write_report
 
+    summary = summarise(results, config)
     summary["comparison"] = compare_models(out, config.seeds)
+    first = config.seeds[0]
+    path = out / "runs" / f"seed{first}" / "affordance.json"
+    if not path.exists():
+        _log(f"seed {first}: the affordance prior on all objects")
+        res = affordance_study(_recording(out, first, config), config, first)
+        atomic.write_text(path, json.dumps(res, indent=1, sort_keys=True) + "\n")
+    summary["affordance"] = json.loads(path.read_text())
     write_report(out, summary, results)
     return summary
 

@@ -27,6 +27,11 @@ def test_report_is_complete_and_valid(tiny_run):
     assert "| Exp IV | motor (15 PCA)" in report
     assert "study's claim (0.97)" in report
     assert "## Model comparison" in report and "## Temporal integration" in report
+    aff = results["affordance"]
+    assert set(aff["pi_learned"]) == {"box", "large_sphere", "small_sphere"}
+    # 2 demonstrations per sphere: the exact posterior mean of its impossible grasp is 1/4.
+    assert aff["pi_learned"]["small_sphere"]["power"] == pytest.approx(0.25, abs=0.05)
+    assert {"with_prior", "flat_prior"} <= set(aff)
     assert results["comparison"]["per_seed"][0]["n_sequences"] == exps["IV"]["n_test"]
     assert set(exps["IV"]["temporal"]) == {"1", "2", "4", "8", "12", "15"}
     for fig in ("table2.png", "map_error.png", "calibration.png", "temporal.png"):
