@@ -7,6 +7,7 @@ numbers are the only ones typed in, and are labelled as the study's.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -240,6 +241,38 @@ def _figure_imitation(results: list[dict], path: Path) -> bool:
     return ok
 
 
+def _figure_ppc(out: Path, seed: int, experiment: str, path: Path) -> bool:
+    """Posterior predictive check (arviz-plots `plot_ppc_dist`) of the
+    experiment's training features, one panel per (grasp, object) cell."""
+    import arviz as az
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    f = out / "runs" / f"seed{seed}" / f"{experiment}.npz"
+    if not f.exists():
+        return False
+    with np.load(f, allow_pickle=False) as z:
+        cells = [k[4:] for k in z.files if k.startswith("obs_")]
+        if not cells:
+            return False
+        obs = {c.replace("__", " on "): z[f"obs_{c}"] for c in cells}
+        rep = {c.replace("__", " on "): z[f"rep_{c}"][None] for c in cells}
+    tree = az.from_dict({"posterior_predictive": rep, "observed_data": obs})
+    pc = az.plot_ppc_dist(tree, num_samples=min(50, next(iter(rep.values())).shape[1]))
+    # PlotCollection saves to a path only: write beside the target, then rename.
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    try:
+        pc.savefig(tmp, dpi=100)
+        os.replace(tmp, path)
+    finally:
+        plt.close("all")
+        tmp.unlink(missing_ok=True)
+    return True
+
+
 def _save(fig, path: Path) -> None:
     import io
 
@@ -328,6 +361,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "![temporal integration](figures/temporal.png)",
         "",
     ]
+    lines += _ppc(summary, results)
     lines += _comparison(summary.get("comparison", {}))
     lines += _affordance(summary.get("affordance"))
     lines += [
@@ -339,8 +373,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "- *modes*: median over posterior draws of the number of modes of each (grasp, object) "
         "mixture (components with >= 5 % weight, overlapping ones merged).",
         "",
-        "Not yet in this report (open work): posterior predictive checks and the images of "
-        "uncertain sequences.",
+        "Not yet in this report (open work): the images of uncertain sequences.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -380,6 +413,30 @@ def _comparison(comp: dict) -> list[str]:
             f"{r['heldout_log_score']['visual (Exp II)']:.1f} | {verdict} |"
         )
     return out + [""]
+
+
+def _ppc(summary: dict, results: list[dict]) -> list[str]:
+    first = summary["seeds"][0]
+    rows = {r["experiment"]: r for r in results if r["seed"] == first and r.get("ppc_pvalues")}
+    if not rows:
+        return []
+    out = [
+        "## Posterior predictive checks",
+        "",
+        f"Replicated training features (seed {first}) from the fitted mixtures against the data, "
+        "per (grasp, object): the statistic is each frame's mean standardised flexion (motor, "
+        "the hand's closure) or its first PCA component (visual). Posterior predictive "
+        "p-values of the statistic's mean and sd; near 0 or 1 the mixture misses that feature "
+        "of the data.",
+        "",
+        "| experiment | cell | p(mean) | p(sd) |",
+        "|---|---|---|---|",
+    ]
+    for e, r in rows.items():
+        for cell, p in r["ppc_pvalues"].items():
+            out.append(f"| {e} | {cell.replace('__', '/')} | {p['mean']:.2f} | {p['sd']:.2f} |")
+    out += ["", "![PPC, Exp IV](figures/ppc_IV.png)", "", "![PPC, Exp II](figures/ppc_II.png)", ""]
+    return out
 
 
 def _affordance(a: dict | None) -> list[str]:
@@ -460,5 +517,7 @@ def write_report(out: Path, summary: dict, results: list[dict]) -> None:
     _figure_temporal(summary, figures / "temporal.png")
     _figure_reconstruction(results, figures / "reconstruction.png")
     _figure_imitation(results, figures / "imitation.png")
+    for e in ("II", "IV"):
+        _figure_ppc(out, summary["seeds"][0], e, figures / f"ppc_{e}.png")
     atomic.write_text(out / "results.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
     atomic.write_text(out / "report.md", markdown(summary, results))

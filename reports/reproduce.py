@@ -206,7 +206,9 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         "reconstruction": reconstruction(fitted, test) if exp.features == "motor" else [],
         "seconds": time.perf_counter() - t0,
     }
-    return result, log_score
+    ppc = predictive_check(fitted, train, seed)
+    result["ppc_pvalues"] = {k[len("obs_") :]: v for k, v in _ppc_pvalues(ppc).items()}
+    return result, log_score, ppc
 
 
 def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -> dict:
@@ -251,6 +253,65 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
             "ece": without["ece"],
         },
     }
+
+
+PPC_DRAWS = 100
+
+
+def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, np.ndarray]:
+    """Replicated training features from the fitted mixtures against the data,
+    per (grasp, object) cell: the statistic is each frame's mean standardised
+    flexion (motor; the hand's closure) or its first PCA component (visual).
+    Returns `obs_<cell> (n,)` and `rep_<cell> (draws, n)`."""
+    from mirror_neurons.data.recording import read_motor
+    from mirror_neurons.inference import dataset as ds
+
+    w = fitted.fit.window
+    if fitted.fit.features == "motor":
+        motors = [read_motor(s) for s in train]
+        feats = [fitted.motor(m[ds.window(len(m), w)]) for m in motors]
+    else:
+        raws = ds.raw_features(train, fitted.pipeline.segmentation, progress=False)
+        feats = [
+            v[ds.window(len(v), w)][f[ds.window(len(v), w)]]
+            for v, f in ds.project(raws, fitted.pipeline, fitted.whiten)
+        ]
+    stat = (lambda x: x.mean(axis=1)) if fitted.fit.features == "motor" else (lambda x: x[:, 0])
+    d = {k: np.asarray(v) for k, v in fitted.flat_draws().items()}
+    n_draws = min(PPC_DRAWS, d["weights"].shape[0])
+    rng = np.random.default_rng([seed, 7])
+    out = {}
+    for c, (g, o) in enumerate(fitted.labels.cells):
+        name = f"{fitted.labels.grasps[g]}/{fitted.labels.objects[o]}".replace("/", "__")
+        x = [
+            f
+            for f, s in zip(feats, train, strict=True)
+            if (s.grasp, s.object) == (fitted.labels.grasps[g], fitted.labels.objects[o])
+        ]
+        if not x:
+            continue
+        x = np.concatenate(x)
+        rep = np.empty((n_draws, len(x)))
+        for s_i in range(n_draws):
+            wts = d["weights"][s_i, c] / d["weights"][s_i, c].sum()
+            k = rng.choice(len(wts), size=len(x), p=wts)
+            sample = d["loc"][s_i, c, k] + d["scale"][s_i, c, k] * rng.standard_normal(x.shape)
+            rep[s_i] = stat(sample)
+        out[f"obs_{name}"], out[f"rep_{name}"] = stat(x), rep
+    return out
+
+
+def _ppc_pvalues(ppc: dict) -> dict:
+    """Posterior predictive p-values of the mean and the sd of the statistic."""
+    out = {}
+    for key in ppc:
+        if key.startswith("obs_"):
+            obs, rep = ppc[key], ppc["rep_" + key[4:]]
+            out[key] = {
+                "mean": float((rep.mean(1) >= obs.mean()).mean()),
+                "sd": float((rep.std(1) >= obs.std()).mean()),
+            }
+    return out
 
 
 def reconstruction(fitted, test: list[SequenceInfo], per_grasp: int = 2) -> list[dict]:
@@ -325,12 +386,13 @@ def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> d
                 _log(f"[{done}/{total}] seed {seed} experiment {exp.name}: done before, kept")
                 continue
             recording = recording or _recording(out, seed, config)
-            res, log_score = run_experiment(recording, exp, config, seed)
+            res, log_score, ppc = run_experiment(recording, exp, config, seed)
             buf = io.BytesIO()
             np.savez(
                 buf,
                 log_score=log_score,
                 sequences=np.array([r["sequence"] for r in res["test_sequences"]]),
+                **ppc,
             )
             atomic.write_bytes(path.with_suffix(".npz"), buf.getvalue())
             text = json.dumps(res, indent=1, sort_keys=True) + "\n"

@@ -34,7 +34,17 @@ def test_report_is_complete_and_valid(tiny_run):
     assert {"with_prior", "flat_prior"} <= set(aff)
     assert results["comparison"]["per_seed"][0]["n_sequences"] == exps["IV"]["n_test"]
     assert set(exps["IV"]["temporal"]) == {"1", "2", "4", "8", "12", "15"}
-    for fig in ("table2.png", "map_error.png", "calibration.png", "temporal.png"):
+    assert "## Posterior predictive checks" in report
+    for fig in (
+        "table2.png",
+        "map_error.png",
+        "calibration.png",
+        "temporal.png",
+        "reconstruction.png",
+        "imitation.png",
+        "ppc_II.png",
+        "ppc_IV.png",
+    ):
         assert (tiny_run / "figures" / fig).stat().st_size > 1000
 
 
