@@ -273,6 +273,60 @@ def _figure_ppc(out: Path, seed: int, experiment: str, path: Path) -> bool:
     return True
 
 
+def _figure_uncertain(out: Path, results: list[dict], path: Path, most: int = 12) -> int:
+    """The final frames of the test sequences whose decision is uncertain
+    (first seed, Exp IV then Exp II), labelled with truth and probability."""
+    import cv2
+
+    from mirror_neurons.data.recording import frame_files, load_recording
+
+    first = min(r["seed"] for r in results)
+    picks = []
+    for e in ("IV", "II"):
+        r = next((r for r in results if r["seed"] == first and r["experiment"] == e), None)
+        for q in (r or {}).get("test_sequences", []):
+            if q["uncertain"] and len(picks) < most:
+                picks.append((e, q))
+    root = out / "recordings" / f"seed{first}"
+    if not picks or not (root / "manifest.csv").exists():
+        return 0
+    rec = load_recording(root, check_frames=False)
+    tiles = []
+    for e, q in picks:
+        img = cv2.resize(cv2.imread(str(frame_files(rec[q["sequence"]].frames)[-1])), (128, 128))
+        cv2.putText(
+            img,
+            f"Exp {e}: {q['truth']}",
+            (3, 11),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.33,
+            (20, 20, 20),
+            1,
+            cv2.LINE_AA,
+        )
+        cv2.putText(
+            img,
+            f"p(truth) {q['p_truth']:.2f}",
+            (3, 123),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.33,
+            (20, 20, 20),
+            1,
+            cv2.LINE_AA,
+        )
+        tiles.append(img)
+    while len(tiles) % 6:
+        tiles.append(np.full_like(tiles[0], 255))
+    sheet = np.concatenate(
+        [np.concatenate(tiles[i : i + 6], axis=1) for i in range(0, len(tiles), 6)], axis=0
+    )
+    ok, png = cv2.imencode(
+        ".png", cv2.resize(sheet, None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST)
+    )
+    atomic.write_bytes(path, png.tobytes())
+    return len(picks)
+
+
 def _save(fig, path: Path) -> None:
     import io
 
@@ -346,6 +400,11 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "",
         "![calibration](figures/calibration.png)",
         "",
+        "Final frames of test sequences (first seed) whose decision is uncertain — more than "
+        "3 % of posterior draws would decide otherwise:",
+        "",
+        "![uncertain sequences](figures/uncertain.png)",
+        "",
         "## Temporal integration",
         "",
         "Accuracy against the number of final frames integrated (the fit used the last "
@@ -373,7 +432,8 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "- *modes*: median over posterior draws of the number of modes of each (grasp, object) "
         "mixture (components with >= 5 % weight, overlapping ones merged).",
         "",
-        "Not yet in this report (open work): the images of uncertain sequences.",
+        "Every figure and number here comes from this run; the study's numbers are typed in "
+        "and labelled as the study's.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -519,5 +579,6 @@ def write_report(out: Path, summary: dict, results: list[dict]) -> None:
     _figure_imitation(results, figures / "imitation.png")
     for e in ("II", "IV"):
         _figure_ppc(out, summary["seeds"][0], e, figures / f"ppc_{e}.png")
+    _figure_uncertain(out, results, figures / "uncertain.png")
     atomic.write_text(out / "results.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
     atomic.write_text(out / "report.md", markdown(summary, results))

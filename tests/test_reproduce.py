@@ -35,6 +35,9 @@ def test_report_is_complete_and_valid(tiny_run):
     assert results["comparison"]["per_seed"][0]["n_sequences"] == exps["IV"]["n_test"]
     assert set(exps["IV"]["temporal"]) == {"1", "2", "4", "8", "12", "15"}
     assert "## Posterior predictive checks" in report
+    runs = [json.loads(p.read_text()) for p in (tiny_run / "runs" / "seed0").glob("I*.json")]
+    if any(q["uncertain"] for r in runs for q in r["test_sequences"]):
+        assert (tiny_run / "figures" / "uncertain.png").exists()
     for fig in (
         "table2.png",
         "map_error.png",
