@@ -371,6 +371,20 @@ def markdown(summary: dict, results: list[dict]) -> str:
             f"[{lo:.2f}, {hi:.2f}] | {e['ece']:.3f} | {modes} |"
         )
     lines += ["", "![Table 2](figures/table2.png)", ""]
+    lines += [
+        "Scores of the test decisions (mean over seeds) and confusion matrices summed over "
+        "seeds (rows: truth, columns: decision; " + " / ".join(_grasps(results)) + "):",
+        "",
+        "| | Brier | log loss | ECE | confusion |",
+        "|---|---|---|---|---|",
+    ]
+    for name, e in exps.items():
+        conf = np.sum([r["test"]["confusion"] for r in results if r["experiment"] == name], 0)
+        rows = "; ".join(" ".join(str(int(x)) for x in row) for row in conf)
+        lines.append(
+            f"| Exp {name} | {e['brier']:.3f} | {e['log_loss']:.3f} | {e['ece']:.3f} | {rows} |"
+        )
+    lines.append("")
     lines += _reading(exps)
     if any(r["experiment"] == "IV" and r.get("map_error") for r in results):
         iv = [r for r in results if r["experiment"] == "IV"]
@@ -539,6 +553,10 @@ def _affordance(a: dict | None) -> list[str]:
             + " |"
         )
     return out + [""]
+
+
+def _grasps(results: list[dict]) -> list[str]:
+    return next((r["test"]["grasps"] for r in results if r.get("test")), [])
 
 
 def _reading(exps: dict) -> list[str]:
