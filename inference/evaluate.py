@@ -19,19 +19,30 @@ from mirror_neurons.inference.recognize import Recognition, grasp_log_posterior,
 ECE_BINS = 10
 
 
+def project_sequences(
+    fitted: FittedModel, sequences: list[SequenceInfo], progress: bool = False
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The model's whitened visual features of every frame of each sequence ->
+    `[(v (T, D), found (T,))]`: the expensive step, done once and shared."""
+    raws = ds.raw_features(sequences, fitted.pipeline.segmentation, progress)
+    return ds.project(raws, fitted.pipeline, fitted.whiten)
+
+
 def sequence_inputs(
     fitted: FittedModel,
     sequences: list[SequenceInfo],
     progress: bool = False,
     window: int | None | str = "fit",
+    proj: list | None = None,
 ):
     """Window features of each sequence -> `(V (N, T, D), mask (N, T), object (N,))`.
 
     `window="fit"` uses the window the model was fitted with; an int or None
-    overrides it (the temporal-integration study)."""
+    overrides it (the temporal-integration study). `proj`, from
+    `project_sequences`, saves extracting the features again."""
     w = fitted.fit.window if window == "fit" else window
-    raws = ds.raw_features(sequences, fitted.pipeline.segmentation, progress)
-    proj = ds.project(raws, fitted.pipeline, fitted.whiten)
+    if proj is None:
+        proj = project_sequences(fitted, sequences, progress)
     t_max = max((len(range(len(v))[ds.window(len(v), w)]) for v, _ in proj), default=1)
     d = fitted.pipeline.pca.n_components
     v_out = np.zeros((len(sequences), t_max, d))
@@ -138,7 +149,10 @@ def evaluate_sequences(
 
     `keep`, a list, receives the `Recognition` (per-draw probabilities)."""
     truth = np.array([fitted.labels.grasp_index(s.grasp, f"sequence '{s.sequence}'") for s in seqs])
-    rec = recognize_sequences(fitted, seqs, progress, prior_per_frame)
+    proj = project_sequences(fitted, seqs, progress)
+    rec = recognize_inputs(
+        fitted, *sequence_inputs(fitted, seqs, proj=proj), prior_per_frame=prior_per_frame
+    )
     if keep is not None:
         keep.append(rec)
     out = scores(rec.mean, truth, len(fitted.labels.grasps))
@@ -153,7 +167,7 @@ def evaluate_sequences(
             for k, ix in sorted(groups.items())
         }
     if fitted.fit.features == "motor":
-        out["map_error"] = map_error_by_view(fitted, seqs)
+        out["map_error"] = map_error_by_view(fitted, seqs, proj)
     out["sequences"] = [
         {
             "sequence": s.sequence,
@@ -169,20 +183,22 @@ def evaluate_sequences(
     return out
 
 
-def map_error_by_view(fitted: FittedModel, sequences: list[SequenceInfo]) -> dict:
+def map_error_by_view(
+    fitted: FittedModel, sequences: list[SequenceInfo], proj: list | None = None
+) -> dict:
     """The map's RMSE in degrees (posterior-mean prediction against the glove)
     on the frames of labelled sequences that carry motor data: overall, per
     viewpoint, and per frame position counted back from the last frame."""
     from mirror_neurons.data.recording import read_motor
     from mirror_neurons.inference.fit import predict_motor
 
-    with_glove = [s for s in sequences if s.motor is not None]
-    if not with_glove:
+    if proj is None:
+        proj = project_sequences(fitted, sequences)
+    pairs = [(s, p) for s, p in zip(sequences, proj, strict=True) if s.motor is not None]
+    if not pairs:
         return {}
-    raws = ds.raw_features(with_glove, fitted.pipeline.segmentation, progress=False)
-    proj = ds.project(raws, fitted.pipeline, fitted.whiten)
     sq_err, views, back = [], [], []
-    for seq, (v, found) in zip(with_glove, proj, strict=True):
+    for seq, (v, found) in pairs:
         if not found.any():
             continue
         pred = predict_motor(fitted, v[found]).mean(axis=0)

@@ -94,9 +94,3 @@ def count_modes(
                         parent[_root(parent, b)] = _root(parent, a)
         out[i] = len({_root(parent, k) for k in keep})
     return out.reshape(weights.shape[:-1])
-
-
-def effective_components(weights: Float[Array, "... K"], threshold: float = 0.05) -> Array:
-    """Number of components holding at least `threshold` of the weight
-    (label-invariant, so safe to summarise across chains)."""
-    return jnp.sum(weights >= threshold, axis=-1)

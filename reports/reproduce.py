@@ -28,6 +28,7 @@ from mirror_neurons.data.recording import Recording, SequenceInfo, load_recordin
 from mirror_neurons.data.simulate import SimulationConfig, simulate
 from mirror_neurons.inference.evaluate import (
     evaluate_sequences,
+    project_sequences,
     recognize_inputs,
     sequence_inputs,
 )
@@ -166,8 +167,9 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     # The grasp label's predictive log score per draw and held-out sequence.
     log_score = kept[0].log_draws[:, np.arange(len(test)), truth]
     temporal = {}
+    proj = project_sequences(fitted, test)  # once, for every window
     for w in TEMPORAL_WINDOWS:
-        r = recognize_inputs(fitted, *sequence_inputs(fitted, test, window=w))
+        r = recognize_inputs(fitted, *sequence_inputs(fitted, test, window=w, proj=proj))
         temporal[str(w)] = float((r.decision == truth).mean())
     n_test = len(test)
     k = round(test_scores["accuracy"] * n_test)
@@ -271,10 +273,9 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
         motors = [read_motor(s) for s in train]
         feats = [fitted.motor(m[ds.window(len(m), w)]) for m in motors]
     else:
-        raws = ds.raw_features(train, fitted.pipeline.segmentation, progress=False)
         feats = [
             v[ds.window(len(v), w)][f[ds.window(len(v), w)]]
-            for v, f in ds.project(raws, fitted.pipeline, fitted.whiten)
+            for v, f in project_sequences(fitted, train)
         ]
     stat = (lambda x: x.mean(axis=1)) if fitted.fit.features == "motor" else (lambda x: x[:, 0])
     d = {k: np.asarray(v) for k, v in fitted.flat_draws().items()}
@@ -318,7 +319,6 @@ def reconstruction(fitted, test: list[SequenceInfo], per_grasp: int = 2) -> list
     """The map's estimate of every joint over a few test trials, with its 90 %
     band over posterior draws, beside the glove (the study's Figures 2 and 5)."""
     from mirror_neurons.data.recording import read_motor
-    from mirror_neurons.inference import dataset as ds
     from mirror_neurons.inference.fit import predict_motor
 
     chosen = []
@@ -337,10 +337,7 @@ def reconstruction(fitted, test: list[SequenceInfo], per_grasp: int = 2) -> list
                     picks.append(s)
         chosen += picks
     out = []
-    raws = ds.raw_features(chosen, fitted.pipeline.segmentation, progress=False)
-    for seq, (v, found) in zip(
-        chosen, ds.project(raws, fitted.pipeline, fitted.whiten), strict=True
-    ):
+    for seq, (v, found) in zip(chosen, project_sequences(fitted, chosen), strict=True):
         pred = np.full((fitted.flat_draws()["pi"].shape[0], len(v), 15), np.nan)
         if found.any():
             pred[:, found] = predict_motor(fitted, v[found])
