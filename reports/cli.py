@@ -8,6 +8,7 @@ the file and the rule broken), 1 on anything else.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -105,6 +106,17 @@ def _viewpoints(text: str | None) -> tuple[str, ...] | None:
     return vps
 
 
+@contextlib.contextmanager
+def _bad_input(path: str):
+    """A ValueError raised about a recording's content is bad input (exit 2)."""
+    try:
+        yield
+    except ValueError as err:
+        if isinstance(err, (RecordingError, UsageError)):
+            raise
+        raise UsageError(f"{path}: {err}") from None
+
+
 def _load_model(path):
     from mirror_neurons.inference.store import ModelFileError, load_model
 
@@ -123,7 +135,7 @@ def cmd_fit(args) -> None:
 
     rec = load_recording(args.recording)
     n_pca = args.pca if args.pca is not None else 15
-    try:
+    with _bad_input(args.recording):
         config = FitConfig(
             features=args.features,
             n_pca=n_pca,
@@ -138,8 +150,6 @@ def cmd_fit(args) -> None:
             shared_offset=args.shared_offset,
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
-    except ValueError as err:
-        raise UsageError(f"{args.recording}: {err}") from None
     try:
         save_model(fitted, args.out, force=args.force)
     except FileExistsError as err:
@@ -184,10 +194,8 @@ def cmd_recognize(args) -> None:
 
     fitted = _load_model(args.model)
     rec = load_recording(args.recording)
-    try:
+    with _bad_input(args.recording):
         result = recognize_sequences(fitted, list(rec.sequences), progress=True)
-    except ValueError as err:
-        raise UsageError(f"{args.recording}: {err}") from None
     grasps = fitted.labels.grasps
     rows = []
     for i, s in enumerate(rec.sequences):
@@ -238,10 +246,8 @@ def cmd_evaluate(args) -> None:
 
     fitted = _load_model(args.model)
     rec = load_recording(args.recording)
-    try:
+    with _bad_input(args.recording):
         result = evaluate(fitted, rec, viewpoints=_viewpoints(args.viewpoints), progress=True)
-    except ValueError as err:
-        raise UsageError(f"{args.recording}: {err}") from None
     _emit(args, result, _human_evaluate)
 
 

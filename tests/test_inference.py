@@ -10,7 +10,7 @@ import pytest
 from sklearn.mixture import GaussianMixture
 
 from mirror_neurons.data.recording import load_recording
-from mirror_neurons.inference.classical import em, fit_gmm_bic, init_gmm, train_vmm_backprop
+from mirror_neurons.inference.classical import GMM, em, fit_gmm_bic, init_gmm, train_vmm_backprop
 from mirror_neurons.inference.evaluate import evaluate, recognize_sequences, scores
 from mirror_neurons.inference.fit import FitConfig, convergence, fit, warn_on_diagnostics
 from mirror_neurons.inference.store import ModelFileError, load_model, save_model
@@ -24,22 +24,27 @@ def _blobs(rng, n=400, k=3, d=4):
     return centres[lab] + rng.normal(size=(n, d)) * rng.uniform(0.5, 1.5, size=(k, d))[lab]
 
 
+def _sklearn_from(init: GMM, max_iter: int) -> GaussianMixture:
+    """scikit-learn's diagonal mixture started exactly where ours starts."""
+    return GaussianMixture(
+        len(init.weights),
+        covariance_type="diag",
+        weights_init=init.weights,
+        means_init=init.means,
+        precisions_init=1.0 / init.variances,
+        max_iter=max_iter,
+        tol=1e-3,
+        reg_covar=1e-6,
+    )
+
+
 @pytest.mark.parametrize("k", [1, 2, 4])
 def test_em_matches_scikit_learn_from_the_same_start(k):
     rng = np.random.default_rng(k)
     x = _blobs(rng)
     init = init_gmm(jax.random.PRNGKey(k), x, k)
     ours, n_iter = em(x, init, max_iter=500, tol=1e-3)
-    sk = GaussianMixture(
-        k,
-        covariance_type="diag",
-        weights_init=init.weights,
-        means_init=init.means,
-        precisions_init=1.0 / init.variances,
-        max_iter=500,
-        tol=1e-3,
-        reg_covar=1e-6,
-    ).fit(x)
+    sk = _sklearn_from(init, max_iter=500).fit(x)
     ll_ours = ours.log_likelihood(x)
     ll_sk = sk.score(x) * len(x)
     assert abs(ll_ours - ll_sk) / abs(ll_sk) < 1e-3
@@ -55,15 +60,7 @@ def test_bic_choice_agrees_with_scikit_learn():
     sk_bics = {}
     for k in range(1, 7):
         init = init_gmm(jax.random.split(jax.random.PRNGKey(0), 6)[k - 1], x, k)
-        sk = GaussianMixture(
-            k,
-            covariance_type="diag",
-            weights_init=init.weights,
-            means_init=init.means,
-            precisions_init=1 / init.variances,
-            max_iter=200,
-            tol=1e-3,
-        ).fit(x)
+        sk = _sklearn_from(init, max_iter=200).fit(x)
         sk_bics[k] = sk.bic(x)
     assert min(bics, key=bics.get) == min(sk_bics, key=sk_bics.get) == len(best.weights) == 3
     for k in bics:
