@@ -1,16 +1,26 @@
-"""How far does a map from appearance features to joint angles transfer?
+"""How far does a map from appearance features to joint angles transfer,
+and how much of the grasp decision does its error cost?
 
 A diagnostic table, independent of the Bayesian model: maps fitted with
 scikit-learn (a test-only dependency) on the study's features, scored in
 degrees of RMSE on the last `window` frames of demonstrations, against the
-spread of those angles (the error of always predicting their mean).
+spread of those angles (the error of always predicting their mean). The
+last column is the grasp decided from the MLP map's angles by Exp IV's
+classifier in motor space: one diagonal Gaussian per (grasp, object) on
+the glove angles of viewpoint v0's demonstrations, widened by the map's
+error on its own training frames, naive Bayes over the window's frames and
+the grasps' relative frequency as the prior. It is scored on the test
+sequences of the box, the object of Table 2 (both grasps occur on it).
 
     python -m mirror_neurons.reports.map_transfer RECORDING [--window 8]
 
-Rows: trained on self-observation; trained on demonstrations of three
-viewpoints and tested on the other three (the best any map of these
-features could hope for across viewpoints); trained and tested within one
-viewpoint (on alternate trials).
+Rows: the glove itself (no map: the classifier's ceiling); trained on
+self-observation, with and without v0's demonstrations (Exp IV's data),
+tested on v1-v4; trained on demonstrations of three viewpoints and tested
+on the other three; the oracle, whose map has also seen the even trials of
+v1-v4 and is tested on their odd trials (the best these features allow at
+the test viewpoints); trained and tested within one viewpoint (alternate
+trials).
 """
 
 from __future__ import annotations
@@ -18,6 +28,7 @@ from __future__ import annotations
 import argparse
 import sys
 import warnings
+from typing import NamedTuple
 
 import numpy as np
 
@@ -25,20 +36,72 @@ from mirror_neurons.data.features import SegmentationConfig, fit_pca
 from mirror_neurons.data.recording import load_recording, read_motor
 from mirror_neurons.inference import dataset as ds
 
+NEW_VIEWS = ("v1", "v2", "v3", "v4")
 
-def _stack(seqs, raws, window=None):
-    x, m, meta = [], [], []
-    for s, (v, found) in zip(seqs, raws, strict=True):
+
+class Frames(NamedTuple):
+    """Frames with a hand: raw features `x`, glove `m`, and per frame the
+    viewpoint, trial number, sequence index, grasp and object."""
+
+    x: np.ndarray
+    m: np.ndarray
+    view: np.ndarray
+    trial: np.ndarray
+    seq: np.ndarray
+    grasp: np.ndarray
+    obj: np.ndarray
+
+    def __getitem__(self, sel):  # row selection on every field
+        return Frames(*(f[sel] for f in self))
+
+
+def _trial_number(name: str) -> int:
+    return int(name.rsplit("-t", 1)[-1].split("-")[0]) if "-t" in name else 0
+
+
+def _stack(seqs, raws, window=None, first_seq: int = 0) -> Frames:
+    parts = []
+    for i, (s, (v, found)) in enumerate(zip(seqs, raws, strict=True)):
         sl = ds.window(len(v), window)
         keep = found[sl]
-        x.append(v[sl][keep])
-        m.append(read_motor(s)[sl][keep])
-        meta += [(s.viewpoint, s.sequence)] * int(keep.sum())
-    return np.concatenate(x), np.concatenate(m), meta
+        n = int(keep.sum())
+        parts.append(
+            (v[sl][keep], read_motor(s)[sl][keep], [s.viewpoint] * n,
+             [_trial_number(s.sequence)] * n, [first_seq + i] * n,
+             [s.grasp or ""] * n, [s.object or ""] * n)
+        )  # fmt: skip
+    return Frames(*(np.concatenate([np.asarray(p[k]) for p in parts]) for k in range(7)))
 
 
-def _rmse(pred, truth):
+def _rmse(pred, truth) -> float:
     return float(np.sqrt(((pred - truth) ** 2).mean()))
+
+
+def grasp_accuracy(
+    reference: Frames, test: Frames, pred: np.ndarray, error_var: np.ndarray, obj: str = "box"
+) -> float | None:
+    """Exp IV's classifier on predicted angles -> accuracy over the test
+    sequences of `obj` (None unless both grasps of it are in `reference`)."""
+    correct = total = 0
+    for o in [obj]:
+        grasps = sorted(set(reference.grasp[reference.obj == o]))
+        if len(grasps) < 2:
+            continue
+        cells = []
+        for g in grasps:
+            r = reference[(reference.obj == o) & (reference.grasp == g)]
+            n_seq = len(np.unique(r.seq))
+            cells.append((r.m.mean(0), r.m.var(0) + error_var, np.log(n_seq)))
+        for s in np.unique(test.seq[test.obj == o]):
+            rows = test.seq == s
+            y = pred[rows]
+            ll = [
+                lp - 0.5 * np.sum((y - mu) ** 2 / var + np.log(2 * np.pi * var))
+                for mu, var, lp in cells
+            ]
+            correct += grasps[int(np.argmax(ll))] == test.grasp[rows][0]
+            total += 1
+    return correct / total if total else None
 
 
 def transfer_table(recording, window: int = 8, n_pca: int = 15, seed: int = 0) -> list[dict]:
@@ -49,44 +112,68 @@ def transfer_table(recording, window: int = 8, n_pca: int = 15, seed: int = 0) -
     cfg = SegmentationConfig()
     selfs = recording.select(role="self")
     demos = [s for s in recording.select(role="demonstration") if s.motor is not None]
-    xs, ms, _ = _stack(selfs, ds.raw_features(selfs, cfg, progress=False))
-    xd, md, meta = _stack(demos, ds.raw_features(demos, cfg, progress=False), window)
-    views = np.array([v for v, _ in meta])
-    trials = np.array([int(n.rsplit("-t", 1)[-1].split("-")[0]) if "-t" in n else 0
-                       for _, n in meta])  # fmt: skip
+    own = _stack(selfs, ds.raw_features(selfs, cfg, progress=False), first_seq=len(demos))
+    demo = _stack(demos, ds.raw_features(demos, cfg, progress=False), window)
+    reference = demo[demo.view == "v0"]
 
     def models():
-        yield "linear (ridge)", Ridge(1.0)
-        yield "MLP 128-64", MLPRegressor(hidden_layer_sizes=(128, 64), max_iter=300, alpha=1e-2,
-                                         early_stopping=True, random_state=seed)  # fmt: skip
+        yield "linear (ridge)", Ridge(alpha=1.0)
+        yield "MLP 128-64", MLPRegressor(hidden_layer_sizes=(128, 64), max_iter=300,
+                                         alpha=1e-2, early_stopping=True,
+                                         random_state=seed)  # fmt: skip
 
-    def score(x_tr, m_tr, x_te, m_te):
-        pca = fit_pca(x_tr, n_pca)
+    def score(train: Frames, test: Frames):
+        pca = fit_pca(train.x, n_pca)
         w = np.sqrt(pca.explained_variance)
-        mu, sd = m_tr.mean(0), m_tr.std(0) + 1e-9
+        mu, sd = train.m.mean(0), train.m.std(0) + 1e-9
         out = {}
         for name, model in models():
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ConvergenceWarning)
-                model.fit(pca.transform(x_tr) / w, (m_tr - mu) / sd)
-            out[name] = _rmse(model.predict(pca.transform(x_te) / w) * sd + mu, m_te)
-        out["spread (predict the mean)"] = _rmse(m_te.mean(0), m_te)
+                model.fit(pca.transform(train.x) / w, (train.m - mu) / sd)
+            pred = model.predict(pca.transform(test.x) / w) * sd + mu
+            out[name] = _rmse(pred, test.m)
+        fitted = model.predict(pca.transform(train.x) / w) * sd + mu
+        out["spread (predict the mean)"] = _rmse(test.m.mean(0), test.m)
+        out["box grasp accuracy (MLP map)"] = grasp_accuracy(
+            reference, test, pred, ((fitted - train.m) ** 2).mean(0)
+        )
         return out
 
-    rows = [{"train": "self-observation (all viewpoints)", "test": "all demonstrations",
-             **score(xs, ms, xd, md)}]  # fmt: skip
-    uniq = sorted(set(views))
-    half = set(uniq[::2])
-    tr = np.isin(views, list(half))
-    rows.append({"train": f"demonstrations {','.join(sorted(half))}",
-                 "test": f"demonstrations {','.join(sorted(set(uniq) - half))}",
-                 **score(xd[tr], md[tr], xd[~tr], md[~tr])})  # fmt: skip
+    def joined(*parts: Frames) -> Frames:
+        return Frames(*(np.concatenate(f) for f in zip(*parts, strict=True)))
+
+    new = demo[np.isin(demo.view, NEW_VIEWS)]
+    spread = _rmse(new.m.mean(0), new.m)
+    zero = np.zeros(new.m.shape[1])
+    rows = [
+        {"train": "none: the glove's own angles", "test": "demonstrations v1-v4",
+         "linear (ridge)": 0.0, "MLP 128-64": 0.0, "spread (predict the mean)": spread,
+         "box grasp accuracy (MLP map)": grasp_accuracy(reference, new, new.m, zero)},
+        {"train": "self-observation (all viewpoints)", "test": "demonstrations v1-v4",
+         **score(own, new)},
+        {"train": "self-observation + demonstrations v0", "test": "demonstrations v1-v4",
+         **score(joined(own, reference), new)},
+    ]  # fmt: skip
+    uniq = sorted(set(demo.view))
+    half = uniq[::2]
+    tr = np.isin(demo.view, half)
+    rows.append({"train": f"demonstrations {','.join(half)}",
+                 "test": f"demonstrations {','.join(v for v in uniq if v not in half)}",
+                 **score(demo[tr], demo[~tr])})  # fmt: skip
+    even = new.trial % 2 == 0
+    rows.append({"train": "oracle: self + v0 + even trials of v1-v4", "test": "odd trials of v1-v4",
+                 **score(joined(own, reference, new[even]), new[~even])})  # fmt: skip
     for v in uniq[:2]:
-        sel = views == v
-        a, b = sel & (trials % 2 == 0), sel & (trials % 2 == 1)
+        sel = demo.view == v
+        a, b = sel & (demo.trial % 2 == 0), sel & (demo.trial % 2 == 1)
         rows.append({"train": f"{v}, even trials", "test": f"{v}, odd trials",
-                     **score(xd[a], md[a], xd[b], md[b])})  # fmt: skip
+                     **score(demo[a], demo[b])})  # fmt: skip
     return rows
+
+
+def _cell(column: str, x: float | None) -> str:
+    return "–" if x is None else f"{x:.3f}" if "accuracy" in column else f"{x:.1f}"
 
 
 def main(argv=None) -> int:
@@ -103,7 +190,7 @@ def main(argv=None) -> int:
     print("| train | test | " + " | ".join(cols) + " |")
     print("|---|---|" + "---|" * len(cols))
     for r in rows:
-        print(f"| {r['train']} | {r['test']} | " + " | ".join(f"{r[c]:.1f}" for c in cols) + " |")
+        print(f"| {r['train']} | {r['test']} | " + " | ".join(_cell(c, r[c]) for c in cols) + " |")
     return 0
 
 

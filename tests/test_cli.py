@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import cv2
+import numpy as np
 
 from mirror_neurons.reports.cli import main
 
@@ -81,5 +82,35 @@ def test_map_transfer_table(tiny_recording, capsys):
     assert transfer_main([str(tiny_recording), "--window", "4"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[0].startswith("| train | test | linear (ridge) | MLP 128-64 |")
-    assert len(lines) == 2 + 4  # header, rule, four experiments
-    assert all(float(c) > 0 for c in lines[2].strip("|").split("|")[2:])
+    assert lines[0].endswith("| box grasp accuracy (MLP map) |")
+    assert len(lines) == 2 + 7  # header, rule, the glove and six maps
+    glove = lines[2].strip("|").split("|")
+    assert [float(c) for c in glove[2:4]] == [0.0, 0.0]  # no map, no error
+    for line in lines[3:]:
+        cells = line.strip("|").split("|")[2:]
+        assert all(float(c) > 0 for c in cells[:3])
+        assert cells[3].strip() == "–" or 0.0 <= float(cells[3]) <= 1.0
+
+
+def test_map_transfer_classifier_decides_by_the_nearer_grasp():
+    from mirror_neurons.reports.map_transfer import Frames, grasp_accuracy
+
+    rng = np.random.default_rng(0)
+
+    def frames(n_seq, per_seq, flip=False):
+        grasp = np.repeat(np.arange(n_seq) % 2, per_seq)
+        m = rng.normal(0.0, 1.0, (len(grasp), 3)) + 6.0 * grasp[:, None]
+        names = np.array(["power", "precision"])
+        labels = names[1 - grasp] if flip else names[grasp]
+        return Frames(m, m, np.full(len(grasp), "v0"), np.zeros(len(grasp), int),
+                      np.repeat(np.arange(n_seq), per_seq), labels,
+                      np.full(len(grasp), "box"))  # fmt: skip
+
+    ref, test = frames(10, 8), frames(12, 8)
+    zero = np.zeros(3)
+    assert grasp_accuracy(ref, test, test.m, zero) == 1.0
+    assert grasp_accuracy(ref, frames(12, 8, flip=True), test.m, zero) == 0.0
+    # A map error as large as the gap between the grasps makes it a coin toss.
+    noisy = test.m + rng.normal(0.0, 30.0, test.m.shape)
+    assert 0.2 < grasp_accuracy(ref, test, noisy, np.full(3, 900.0)) < 0.8
+    assert grasp_accuracy(ref, test, test.m, zero, obj="small_sphere") is None
