@@ -189,9 +189,17 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
         # Cells without glove frames start from generic postures of one's own hand.
         x = target[(np.asarray(data.demo_cell) == cell) & usable]
         locs.append(kmeans_pp(kk, x if len(x) else fallback, k))
+    # The simplex sites start at their conjugate posterior means given the labels
+    # (SVI then moves them with everything else): from the uniform point, a few
+    # hundred Adam steps do not reach an affordance near 0 or 1.
+    a = config.affordance_concentration
+    pairs = np.zeros((config.n_objects, config.n_grasps))
+    if data.seq_grasp is not None:
+        np.add.at(pairs, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), 1.0)
+    objects = np.bincount(np.asarray(data.seq_object), minlength=config.n_objects)
     init = {
-        "pi": jnp.full((config.n_objects, config.n_grasps), 1.0 / config.n_grasps),
-        "rho": jnp.full(config.n_objects, 1.0 / config.n_objects),
+        "pi": jnp.asarray((pairs + a) / (pairs.sum(1, keepdims=True) + a * config.n_grasps)),
+        "rho": jnp.asarray((objects + 1.0) / (objects.sum() + config.n_objects)),
         "weights": jnp.full((c, k), 1.0 / k),
         "loc": jnp.asarray(np.array(locs)),
         "scale": jnp.full((c, k, d), 0.5),

@@ -538,6 +538,27 @@ def _affordance(a: dict | None) -> list[str]:
             f" | {row.get('precision', float('nan')):.3f} | "
             f"{t.get('precision', float('nan'))} |"
         )
+    every = a.get("all_viewpoints")
+    if every:
+        out += [
+            "",
+            f"The prior does not depend on the viewpoint. Learned from the {every['n_train']} "
+            "demonstrations of every viewpoint (a recovery test only; the scores below use "
+            f"the prior from v0), its largest error is {every['pi_max_abs_error']:.3f} (exact "
+            "posterior: "
+            + ", ".join(
+                f"{o} n={n}: {1 / (n + 2):.3f}" for o, n in every["n_train_by_object"].items()
+            )
+            + "):",
+            "",
+            "| object | p(power) learned, every viewpoint | true |",
+            "|---|---|---|",
+        ]
+        for o, row in every["pi_learned"].items():
+            out.append(
+                f"| {o} | {row.get('power', float('nan')):.3f} | "
+                f"{a['pi_true'].get(o, {}).get('power', float('nan'))} |"
+            )
     out += [
         "",
         "Test accuracy with the learned prior and with a flat one (0.5 / 0.5):",

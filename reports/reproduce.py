@@ -234,8 +234,22 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
     flat_model = replace(fitted, draws=flat)
     without = evaluate_sequences(flat_model, test)
     truth = {o: dict(zip(GRASPS, p, strict=True)) for o, p in AFFORDANCES.items()}
+
+    def error(learned):
+        return float(max(abs(learned[o][g] - truth[o][g]) for o in learned for g in learned[o]))
+
     learned = fitted.diagnostics["pi_mean"]
-    error = max(abs(learned[o][g] - truth[o][g]) for o in learned for g in learned[o])
+    # The prior does not depend on the viewpoint: learned from every viewpoint's
+    # demonstrations it is a recovery test with more data (pi rests on the labels
+    # alone, so the quick appearance-only fit serves). Not used for the scores above.
+    every = recording.select(role="demonstration")
+    fitted_all = fit(
+        Recording(recording.root, tuple(every)),
+        replace(config.fit, features="visual", n_pca=5, viewpoints=None),
+        key=jax.random.PRNGKey(seed),
+        progress=False,
+    )
+    learned_all = fitted_all.diagnostics["pi_mean"]
     return {
         "seed": seed,
         "n_train": len(train),
@@ -243,7 +257,13 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
         "n_test": len(test),
         "pi_learned": learned,
         "pi_true": truth,
-        "pi_max_abs_error": float(error),
+        "pi_max_abs_error": error(learned),
+        "all_viewpoints": {
+            "n_train": len(every),
+            "n_train_by_object": {o: sum(s.object == o for s in every) for o in learned_all},
+            "pi_learned": learned_all,
+            "pi_max_abs_error": error(learned_all),
+        },
         "with_prior": {
             "accuracy": with_prior["accuracy"],
             "per_object": with_prior["per_object"],
