@@ -24,7 +24,13 @@ from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
 from mirror_neurons.data.recording import Recording
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.guide import mean_field_guide, sample_guide
-from mirror_neurons.model.joint import ModelConfig, ModelData, grasp_model, motor_estimate
+from mirror_neurons.model.joint import (
+    ModelConfig,
+    ModelData,
+    grasp_model,
+    map_shapes,
+    motor_estimate,
+)
 from mirror_neurons.model.mixture import count_modes
 
 #: Thresholds that make the fit warn loudly.
@@ -58,6 +64,8 @@ class FitConfig:
     n_components: int = 5
     mode_concentration: float = 0.5
     n_hidden: int = 5
+    map_layers: tuple[int, ...] = ()
+    self_batch: int | None = None
     shared_offset: bool = False
     inference: str = "svi"
     svi_steps: int = 3000
@@ -74,6 +82,10 @@ class FitConfig:
             raise ValueError(f"features must be 'motor' or 'visual', not {self.features!r}")
         if self.inference not in ("svi", "nuts", "classical"):
             raise ValueError(f"inference must be svi, nuts or classical, not {self.inference!r}")
+        if self.map_layers and self.inference == "classical":
+            raise ValueError("the classical route trains the study's per-joint networks only")
+        if self.self_batch is not None and self.self_batch < 1:
+            raise ValueError(f"self_batch must be >= 1 frame, not {self.self_batch}")
         if self.window is not None and self.window < 1:
             raise ValueError(f"window must be >= 1 frame, not {self.window}")
 
@@ -149,6 +161,8 @@ def prepare(recording: Recording, config: FitConfig, progress: bool = True):
         mode_concentration=config.mode_concentration,
         n_hidden=config.n_hidden,
         shared_offset=config.shared_offset,
+        map_layers=tuple(config.map_layers),
+        self_batch=config.self_batch,
     )
     return data, model_config, labels, pipe, whiten, motor
 
@@ -204,7 +218,13 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
         "loc": jnp.asarray(np.array(locs)),
         "scale": jnp.full((c, k, d), 0.5),
     }
-    if config.features == "motor":
+    if config.features == "motor" and config.map_layers:
+        init["noise"] = jnp.full(15, 0.5)
+        keys = jax.random.split(k_w1, len(config.map_layers) + 1)
+        for i, ((fan_in, fan_out), kk) in enumerate(zip(map_shapes(config), keys, strict=True)):
+            init[f"map{i}_w"] = jax.random.normal(kk, (fan_in, fan_out)) / jnp.sqrt(fan_in)
+            init[f"map{i}_b"] = jnp.zeros(fan_out)
+    elif config.features == "motor":
         j, h, din = 15, config.n_hidden, config.n_inputs
         init |= {
             "w1": jax.random.normal(k_w1, (din, h, j)) / jnp.sqrt(din),

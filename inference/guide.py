@@ -16,7 +16,7 @@ import numpyro
 import numpyro.distributions as dist
 from numpyro.distributions.transforms import biject_to
 
-from mirror_neurons.model.joint import ModelConfig
+from mirror_neurons.model.joint import ModelConfig, map_shapes
 
 
 def latent_sites(config: ModelConfig, n_joints: int = 15) -> dict[str, tuple[tuple, object]]:
@@ -35,7 +35,12 @@ def latent_sites(config: ModelConfig, n_joints: int = 15) -> dict[str, tuple[tup
         "loc": ((c, k, d), dist.constraints.real),
         "scale": ((c, k, d), dist.constraints.positive),
     }
-    if config.features == "motor":
+    if config.features == "motor" and config.map_layers:
+        sites["noise"] = ((n_joints,), dist.constraints.positive)
+        for i, (fan_in, fan_out) in enumerate(map_shapes(config, n_joints)):
+            sites[f"map{i}_b"] = ((fan_out,), dist.constraints.real)
+            sites[f"map{i}_w"] = ((fan_in, fan_out), dist.constraints.real)
+    elif config.features == "motor":
         h, din, j = config.n_hidden, config.n_inputs, n_joints
         sites |= {
             "noise": ((j,), dist.constraints.positive),

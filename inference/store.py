@@ -133,6 +133,7 @@ def load_model(folder: str | os.PathLike) -> FittedModel:
             **{k: _tuples(v) for k, v in fit_cfg["segmentation"].items()}
         )
         fit_cfg["viewpoints"] = _tuples(fit_cfg["viewpoints"])
+        fit_cfg["map_layers"] = _tuples(fit_cfg.get("map_layers", []))
         model_cfg = {k: _tuples(v) for k, v in meta["model"].items()}
         labels = Labels(**{k: _tuples(v) for k, v in meta["labels"].items()})
         whiten = Standardiser(np.array(meta["whiten"]["mean"]), np.array(meta["whiten"]["sd"]))

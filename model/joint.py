@@ -17,6 +17,9 @@ mixture components k, joints j, frames n.
   was not, m is latent and integrated out analytically (each mixture
   component convolved with the measurement noise), so the map and the
   mixtures inform each other in one log density.
+  The study's per-joint networks are the default; `map_layers` swaps in
+  one deeper network shared by the joints (ours), and `self_batch` fits
+  the self-observation on a random subsample per SVI step.
 
 With every `obs` left as None the grasp, object and glove sites are
 generative (see `inference.fit.simulate_prior` and the tests).
@@ -33,7 +36,13 @@ import numpyro.distributions as dist
 from jaxtyping import Array, Bool, Float, Int
 
 from mirror_neurons.model.mixture import cell_logpdf, mixture_logpdf
-from mirror_neurons.model.vmm import VMMWeights, shared_error_loglik, vmm_forward
+from mirror_neurons.model.vmm import (
+    DeepWeights,
+    VMMWeights,
+    frame_loglik,
+    map_forward,
+    shared_error_loglik,
+)
 
 
 @dataclass(frozen=True)
@@ -56,6 +65,12 @@ class ModelConfig:
     - `shared_offset`: model a per-sequence offset of the map's error, shared
       by the sequence's frames (off by default: see README, it measured worse).
     - `offset_scale`: half-normal prior scale of that offset.
+    - `map_layers`: hidden widths of one shared tanh network over all joints
+      (ours, e.g. `(64, 32)`); empty: the study's per-joint networks of
+      `n_hidden` units.
+    - `self_batch`: self-observation frames per SVI step, a random subsample
+      whose log density is scaled up to all of them (None: every frame).
+      Needs `shared_offset=False` (frames are then independent given the map).
     """
 
     n_grasps: int
@@ -75,6 +90,8 @@ class ModelConfig:
     noise_scale: float = 0.5
     offset_scale: float = 0.5
     shared_offset: bool = False
+    map_layers: tuple[int, ...] = ()
+    self_batch: int | None = None
 
     @property
     def n_cells(self) -> int:
@@ -147,6 +164,9 @@ def sample_priors(config: ModelConfig, n_joints: int):
             if config.shared_offset
             else jnp.zeros(j)
         )
+    if config.map_layers:
+        return pi, rho, (weights, loc, scale), _deep_map(config, j), (noise, offset)
+    with numpyro.plate("joints", j, dim=-1):
         b2 = numpyro.sample("b2", dist.Normal(0.0, 1.0))
         with numpyro.plate("hidden", h, dim=-2):
             b1 = numpyro.sample("b1", dist.Normal(0.0, 1.0))  # (H, J)
@@ -158,6 +178,27 @@ def sample_priors(config: ModelConfig, n_joints: int):
         w1=jnp.transpose(w1, (2, 1, 0)), b1=b1.T, w2=w2.T, b2=b2
     )  # (J, H, Din), (J, H), (J, H), (J,)
     return pi, rho, (weights, loc, scale), weights_vmm, (noise, offset)
+
+
+def map_shapes(config: ModelConfig, n_joints: int = 15) -> list[tuple[int, int]]:
+    """(fan-in, fan-out) of every layer of the shared map."""
+    dims = (config.n_inputs, *config.map_layers, n_joints)
+    return list(zip(dims[:-1], dims[1:], strict=True))
+
+
+def _deep_map(config: ModelConfig, n_joints: int) -> DeepWeights:
+    """Priors of the shared map: weights N(0, weight_scale / sqrt(fan-in)),
+    biases N(0, 1); sites `map{i}_w (fan-in, fan-out)` and `map{i}_b`."""
+    layers = []
+    for i, (fan_in, fan_out) in enumerate(map_shapes(config, n_joints)):
+        with numpyro.plate(f"map{i}_out", fan_out, dim=-1):
+            b = numpyro.sample(f"map{i}_b", dist.Normal(0.0, 1.0))
+            with numpyro.plate(f"map{i}_in", fan_in, dim=-2):
+                w = numpyro.sample(
+                    f"map{i}_w", dist.Normal(0.0, config.weight_scale / jnp.sqrt(fan_in))
+                )
+        layers.append((w, b))
+    return DeepWeights(tuple(layers))
 
 
 def _frame_mixture(log_w, loc, scale) -> dist.Distribution:
@@ -200,9 +241,15 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
 
     # The map learns from watching one's own hand: f(v) measures m.
     nb = data.self_v.shape[0]
-    if nb:  # a fit may rest on demonstrators' gloves alone
+    batch = config.self_batch
+    if nb and batch and batch < nb and not config.shared_offset:
+        # A random subsample per SVI step; the plate scales it up to all nb frames.
+        with numpyro.plate("self_frames", nb, subsample_size=batch) as idx:
+            resid = data.self_m[idx] - map_forward(vmm, data.self_v[idx])
+            numpyro.factor("self_motor", frame_loglik(resid, noise))
+    elif nb:  # a fit may rest on demonstrators' gloves alone
         seq = data.self_seq if data.self_seq is not None else jnp.arange(nb)
-        resid = data.self_m - vmm_forward(vmm, data.self_v)
+        resid = data.self_m - map_forward(vmm, data.self_v)
         numpyro.factor("self_motor", shared_error_loglik(resid, seq, noise, offset))
 
     with numpyro.plate("demo_frames", f, dim=-1):
@@ -213,7 +260,7 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
                 _frame_mixture(log_w[cell], loc[cell], scale[cell]),
                 obs=data.demo_m,
             )
-        y = vmm_forward(vmm, data.demo_v)  # (F, J)
+        y = map_forward(vmm, data.demo_v)  # (F, J)
         # No glove: m is latent, integrated out against the mixture (frame by
         # frame: the offset a sequence shares is left out of the fit here).
         marginal = mixture_logpdf(y, log_w[cell], loc[cell], scale[cell], noise**2)
@@ -226,7 +273,10 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
     )
 
 
-def _vmm_of(params: dict) -> VMMWeights:
+def _vmm_of(params: dict) -> VMMWeights | DeepWeights:
+    if "map0_w" in params:
+        n = sum(1 for k in params if k.startswith("map") and k.endswith("_w"))
+        return DeepWeights(tuple((params[f"map{i}_w"], params[f"map{i}_b"]) for i in range(n)))
     return VMMWeights(
         w1=jnp.transpose(params["w1"], (2, 1, 0)),
         b1=params["b1"].T,
@@ -237,7 +287,7 @@ def _vmm_of(params: dict) -> VMMWeights:
 
 def motor_estimate(params: dict, v: Float[Array, "N Din"]) -> Float[Array, "N J"]:
     """The map's output f(v) for one posterior draw (standardised motor units)."""
-    return vmm_forward(_vmm_of(params), v)
+    return map_forward(_vmm_of(params), v)
 
 
 def frame_cell_loglik(

@@ -1,8 +1,13 @@
-"""The visuo-motor map: one small network per finger joint, batched.
+"""The visuo-motor map: one small network per finger joint, batched, or one
+deeper network shared by all joints.
 
 The source study trains 15 separate networks, each with 15 inputs, 5 tanh
 hidden units and 1 output. Stacking their weights on a leading joint axis
-gives one batched network whose forward pass is two einsums.
+gives one batched network whose forward pass is two matrix products.
+
+The shared map (`DeepWeights`) is ours: tanh layers common to every joint,
+so that the joints' outputs share what the hidden units learn about the
+hand (fingers flex together), then one linear output per joint.
 """
 
 from __future__ import annotations
@@ -36,6 +41,32 @@ def vmm_forward(weights: VMMWeights, v: Float[Array, "N D"]) -> Float[Array, "N 
     pre = v @ weights.w1.reshape(j * h, d).T + weights.b1.reshape(j * h)
     hidden = jnp.tanh(pre).reshape(v.shape[0], j, h)
     return jnp.sum(hidden * weights.w2, axis=-1) + weights.b2
+
+
+class DeepWeights(NamedTuple):
+    """Weights of one shared tanh network: `layers[i] = (w (D_i, D_i+1), b (D_i+1,))`,
+    the last layer linear. Leading batch dimensions are not allowed."""
+
+    layers: tuple[tuple[Array, Array], ...]
+
+
+def deep_forward(weights: DeepWeights, v: Float[Array, "N D"]) -> Float[Array, "N J"]:
+    """Motor estimate of the shared map, in standardised motor units."""
+    h = v
+    for w, b in weights.layers[:-1]:
+        h = jnp.tanh(h @ w + b)
+    w, b = weights.layers[-1]
+    return h @ w + b
+
+
+def map_forward(weights: VMMWeights | DeepWeights, v: Float[Array, "N D"]) -> Float[Array, "N J"]:
+    """Either map's output f(v)."""
+    return deep_forward(weights, v) if isinstance(weights, DeepWeights) else vmm_forward(weights, v)
+
+
+def frame_loglik(residual: Float[Array, "N J"], noise: Float[Array, " J"]) -> Float[Array, " N"]:
+    """log N(residual | 0, diag(noise**2)) of every frame (no shared offset)."""
+    return -0.5 * jnp.sum((residual / noise) ** 2 + 2.0 * jnp.log(noise) + LOG_2PI, axis=-1)
 
 
 def n_weights(n_joints: int, n_hidden: int, n_inputs: int) -> int:

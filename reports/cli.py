@@ -97,6 +97,16 @@ def cmd_inspect(args) -> None:
     _emit(args, summary, _human_summary(f"{args.recording}: valid recording (format version 1)"))
 
 
+def _widths(text: str) -> tuple[int, ...]:
+    try:
+        widths = tuple(int(w) for w in text.split(",") if w.strip())
+    except ValueError:
+        raise UsageError(f"--map-layers: {text!r} is not a list of widths like 64,32") from None
+    if any(w < 1 for w in widths):
+        raise UsageError(f"--map-layers: every width must be >= 1, not {text!r}")
+    return widths
+
+
 def _viewpoints(text: str | None) -> tuple[str, ...] | None:
     if text is None:
         return None
@@ -148,6 +158,8 @@ def cmd_fit(args) -> None:
             nuts_warmup=args.warmup,
             nuts_chains=args.chains,
             shared_offset=args.shared_offset,
+            map_layers=_widths(args.map_layers),
+            self_batch=args.self_batch,
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
     try:
@@ -356,6 +368,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--shared-offset",
         action="store_true",
         help="model a per-sequence offset of the map's error (experimental)",
+    )
+    s.add_argument(
+        "--map-layers",
+        default="",
+        help="hidden widths of one shared map over all joints, e.g. 64,32 "
+        "(default: the study's 15-5-1 network per joint)",
+    )
+    s.add_argument(
+        "--self-batch",
+        type=int,
+        default=None,
+        help="self-observation frames per SVI step (default: all)",
     )
     s.add_argument("--steps", type=int, default=3000, help="SVI steps")
     s.add_argument("--draws", type=int, default=200, help="posterior draws (per chain)")

@@ -297,3 +297,21 @@ def test_cli_fit_recognize_evaluate(tiny_recording, tmp_path, capsys):
     assert "no labelled sequences" in capsys.readouterr().err
     assert main(["recognize", str(tmp_path), str(tiny_recording)]) == 2
     assert "model.json: missing" in capsys.readouterr().err
+
+
+def test_cli_fits_the_shared_map_on_subsamples_and_reloads_it(tiny_recording, tmp_path, capsys):
+    model = tmp_path / "shared"
+    args = ["fit", str(tiny_recording), "--out", str(model), "--viewpoints", "v0",
+            "--steps", "100", "--draws", "8", "--pca", "5", "--components", "2",
+            "--window", "4", "--map-layers", "8,4", "--self-batch", "16", "--json"]  # fmt: skip
+    assert main(args) == 0
+    capsys.readouterr()
+    loaded = load_model(model)
+    assert loaded.fit.map_layers == (8, 4) and loaded.model.map_layers == (8, 4)
+    assert loaded.draws["map2_w"].shape[-2:] == (4, 15)
+    assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1", "--json"]) == 0
+    assert 0.0 <= json.loads(capsys.readouterr().out)["accuracy"] <= 1.0
+    bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--map-layers", "8,x"]
+    assert main(bad) == 2
+    assert "--map-layers: '8,x' is not a list of widths like 64,32" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

@@ -14,7 +14,13 @@ from scipy import stats
 from mirror_neurons.inference.fit import FitConfig, fit_svi, initial_values
 from mirror_neurons.inference.guide import mean_field_guide
 from mirror_neurons.inference.recognize import grasp_log_posterior, pooling, summarise
-from mirror_neurons.model.joint import ModelConfig, ModelData, frame_cell_loglik, grasp_model
+from mirror_neurons.model.joint import (
+    ModelConfig,
+    ModelData,
+    frame_cell_loglik,
+    grasp_model,
+    motor_estimate,
+)
 from mirror_neurons.model.mixture import cell_logpdf, count_modes, mixture_logpdf
 from mirror_neurons.model.vmm import VMMWeights, shared_error_loglik, vmm_forward
 
@@ -416,3 +422,84 @@ def test_frame_loglik_of_motor_model_convolves_the_map_noise():
     ll = frame_cell_loglik(cfg, params, jnp.asarray(rng.normal(size=(3, 2))))
     ref = stats.norm(0, np.sqrt(1 + 0.25)).logpdf(0.3) * 15
     np.testing.assert_allclose(ll, ref, rtol=1e-5)
+
+
+def test_shared_map_sites_and_forward_match_numpy():
+    cfg = dataclasses.replace(tiny_config(), map_layers=(4, 3))
+    data = tiny_data(np.random.default_rng(3), cfg)
+    tr = _trace(cfg, data)
+    shapes = {
+        k: v["value"].shape for k, v in tr.items() if k.startswith("map") and v["type"] == "sample"
+    }
+    assert shapes == {
+        "map0_w": (3, 4),
+        "map0_b": (4,),
+        "map1_w": (4, 3),
+        "map1_b": (3,),
+        "map2_w": (3, 15),
+        "map2_b": (15,),
+    }
+    assert "w1" not in tr and tr["noise"]["value"].shape == (15,)
+    init = initial_values(jax.random.PRNGKey(0), cfg, data)
+    v = np.random.default_rng(4).normal(size=(6, 3))
+    h = np.tanh(np.tanh(v @ init["map0_w"] + init["map0_b"]) @ init["map1_w"] + init["map1_b"])
+    expected = h @ init["map2_w"] + init["map2_b"]
+    np.testing.assert_allclose(motor_estimate(init, jnp.asarray(v)), expected, rtol=1e-5)
+
+
+def test_self_observation_subsample_is_scaled_to_every_frame():
+    cfg = dataclasses.replace(tiny_config(), self_batch=3)
+    data = tiny_data(np.random.default_rng(5), cfg, nb=12)
+    site = _trace(cfg, data)["self_motor"]
+    assert site["fn"].batch_shape == (3,) and site["scale"] == pytest.approx(12 / 3)
+    # Averaged over subsamples, the scaled term is the full self-observation density.
+    init = initial_values(jax.random.PRNGKey(1), cfg, data)
+    full = dataclasses.replace(cfg, self_batch=None)
+
+    def self_term(c, seed):
+        tr = handlers.trace(handlers.seed(handlers.substitute(grasp_model, init), seed)).get_trace(
+            c, data
+        )
+        s = tr["self_motor"]
+        return jnp.sum(s["fn"].log_prob(s["value"])) * (s["scale"] or 1.0)
+
+    exact = float(jax.jit(lambda: self_term(full, 0))())
+    estimates = jax.jit(jax.vmap(lambda k: self_term(cfg, k)))(
+        jax.random.split(jax.random.PRNGKey(2), 400)
+    )
+    assert float(estimates.mean()) == pytest.approx(exact, rel=0.02)
+    assert float(estimates.std()) > 0  # it is a subsample, not the whole
+    with pytest.raises(ValueError, match="self_batch must be >= 1"):
+        FitConfig(self_batch=0)
+    with pytest.raises(ValueError, match="classical route"):
+        FitConfig(map_layers=(8,), inference="classical")
+
+
+def test_recovers_a_known_shared_map_from_subsamples():
+    """A planted 15-16-15 tanh network, fitted with 256 of 1,200 frames per step."""
+    rng = np.random.default_rng(9)
+    w1, b1 = rng.normal(size=(15, 16)) / np.sqrt(15), rng.normal(size=16) * 0.3
+    w2, b2 = rng.normal(size=(16, 15)) / 2.0, rng.normal(size=15) * 0.3
+    v = rng.normal(size=(1500, 15))
+    m = np.tanh(v @ w1 + b1) @ w2 + b2 + 0.1 * rng.normal(size=(1500, 15))
+    cfg = ModelConfig(n_grasps=2, n_objects=3, cells=CELLS, n_dims=15, n_inputs=15,
+                      map_layers=(16,), self_batch=256)  # fmt: skip
+    data = ModelData(
+        self_v=jnp.asarray(v[:1200], jnp.float32),
+        self_m=jnp.asarray(m[:1200], jnp.float32),
+        seq_grasp=jnp.asarray([0, 0, 1, 1]),
+        seq_object=jnp.asarray([0, 2, 1, 2]),
+        demo_v=jnp.asarray(v[1200:1204], jnp.float32),
+        demo_m=jnp.asarray(m[1200:1204], jnp.float32),
+        demo_cell=jnp.asarray([0, 1, 2, 3]),
+        demo_glove=jnp.ones(4, bool),
+        demo_seen=jnp.ones(4, bool),
+    )
+    draws, _ = fit_svi(jax.random.PRNGKey(3), cfg, data,
+                       FitConfig(svi_steps=4000, n_draws=50), progress=False)  # fmt: skip
+    d = {k: jnp.asarray(x[0]) for k, x in draws.items()}
+    pred = np.asarray(jax.vmap(lambda p: motor_estimate(p, jnp.asarray(v[1200:])))(d)).mean(0)
+    rmse = np.sqrt(((pred - m[1200:]) ** 2).mean())
+    assert m[1200:].std() > 0.6
+    assert rmse < 0.2  # noise 0.1
+    assert abs(np.median(np.asarray(d["noise"].mean(0))) - 0.1) < 0.03
