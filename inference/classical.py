@@ -167,7 +167,9 @@ def train_vmm_backprop(
 def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.FittedModel:
     """The study's route end to end (see the module docstring)."""
     t0 = time.perf_counter()
-    data, model_config, labels, pipe, whiten, motor = fitting.prepare(recording, config, progress)
+    data, model_config, labels, pipe, whiten, motor, _ = fitting.prepare(
+        recording, config, progress
+    )
     key_gmm, key_vmm = jax.random.split(key)
     k_max = model_config.n_components
     c, d = model_config.n_cells, model_config.n_dims
@@ -243,3 +245,53 @@ def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.F
             fitted, np.asarray(data.self_v), motor.invert(np.asarray(data.self_m))
         )
     return fitted
+
+
+def heldout_components(
+    key, cells: list[tuple[np.ndarray, np.ndarray]], max_components: int, folds: int = 3
+) -> tuple[int, list[int]]:
+    """The number of components that best predicts held-out *trials*.
+
+    Frames of one trial (and the two eyes that share its glove) are close to
+    copies of each other, so a mixture fitted to frames as if independent
+    finds a mode per trial, and BIC or a sparse prior on the weights counts
+    every frame as new evidence for it. Scoring whole trials left out does
+    not: for every cell `(x (N, D), trial (N,))`, EM on the other trials'
+    frames, then the log density per frame of each held-out trial. A cell's
+    choice is the smallest K within one standard error (over its held-out
+    trials) of the best mean: more modes must earn their place.
+
+    **Returns:** (the largest choice over cells, every cell's choice).
+    """
+    keys = jax.random.split(key, len(cells))
+    choices = [
+        _heldout_k(kk, x, trial, max_components, folds)
+        for kk, (x, trial) in zip(keys, cells, strict=True)
+    ]
+    return max(choices), choices
+
+
+def _heldout_k(key, x: np.ndarray, trial: np.ndarray, max_components: int, folds: int) -> int:
+    groups = np.unique(trial)
+    fold = {g: i % folds for i, g in enumerate(groups)}
+    f_of = np.array([fold[t] for t in trial])
+    per_trial: dict[int, list[float]] = {}
+    for k in range(1, max_components + 1):
+        values = []
+        for f in range(min(folds, len(groups))):
+            train = x[f_of != f]
+            if len(train) <= k:
+                continue
+            gmm, _ = em(train, init_gmm(jax.random.fold_in(key, k * folds + f), train, k, 1e-3),
+                        reg_covar=1e-3)  # fmt: skip
+            values += [float(gmm.log_resp(x[trial == g])[0].mean()) for g in groups
+                       if fold[g] == f]  # fmt: skip
+        if values:
+            per_trial[k] = values
+    if not per_trial:
+        return 1
+    means = {k: float(np.mean(v)) for k, v in per_trial.items()}
+    best = max(means, key=means.get)
+    spread = per_trial[best]
+    se = float(np.std(spread, ddof=1) / np.sqrt(len(spread))) if len(spread) > 1 else 0.0
+    return min(k for k in means if means[k] >= means[best] - se)

@@ -50,6 +50,18 @@ class SequenceFeatures(NamedTuple):
     m: np.ndarray | None
 
 
+def trial_of(seq: SequenceInfo) -> str:
+    """The trial a sequence belongs to by name (its two eyes share one)."""
+    name = seq.sequence
+    return name.rsplit("-", 1)[0] if seq.camera and name.endswith(f"-{seq.camera}") else name
+
+
+def trial_key(seq: SequenceInfo) -> str:
+    """What a sequence shares with the other eye of its trial: the glove
+    file, or else its name without the camera suffix."""
+    return str(seq.motor) if seq.motor else trial_of(seq)
+
+
 def _progress(label: str, done: int, total: int) -> None:
     if done == total or done % max(total // 5, 1) == 0:
         print(f"{label}: {done}/{total} sequences", file=sys.stderr, flush=True)

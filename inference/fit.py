@@ -56,6 +56,10 @@ class FitConfig:
       False the demonstrations' motor states are latent (as when observing
       someone else) and only the map reaches them.
     - `viewpoints`: demonstration viewpoints to train on (None: all).
+    - `heldout_components`: choose the most components K in
+      1..`n_components` by how well mixtures predict held-out demonstration
+      trials (`classical.heldout_components`); the sparse prior on the weights
+      then works within it. False: K = `n_components`, the prior alone.
     """
 
     features: str = "motor"
@@ -75,6 +79,7 @@ class FitConfig:
     nuts_chains: int = 4
     use_demo_glove: bool = True
     viewpoints: tuple[str, ...] | None = None
+    heldout_components: bool = True
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
 
     def __post_init__(self):
@@ -150,6 +155,13 @@ def prepare(recording: Recording, config: FitConfig, progress: bool = True):
         config.window,
         use_demo_glove=config.use_demo_glove,
     )
+    selection = {}
+    n_components = config.n_components
+    if config.heldout_components and config.inference != "classical" and n_components > 1:
+        n_components, per_cell = _heldout_components(data, demos, config)
+        selection = {"heldout_components_per_cell": per_cell}
+        if progress:
+            _log(f"fit: {n_components} components at most per cell (held-out trials)")
     model_config = ModelConfig(
         n_grasps=len(labels.grasps),
         n_objects=len(labels.objects),
@@ -157,14 +169,29 @@ def prepare(recording: Recording, config: FitConfig, progress: bool = True):
         n_dims=15 if config.features == "motor" else config.n_pca,
         n_inputs=config.n_pca,
         features=config.features,
-        n_components=config.n_components,
+        n_components=n_components,
         mode_concentration=config.mode_concentration,
         n_hidden=config.n_hidden,
         shared_offset=config.shared_offset,
         map_layers=tuple(config.map_layers),
         self_batch=config.self_batch,
     )
-    return data, model_config, labels, pipe, whiten, motor
+    return data, model_config, labels, pipe, whiten, motor, selection
+
+
+def _heldout_components(data: ModelData, demos, config: FitConfig) -> tuple[int, list[int]]:
+    from mirror_neurons.inference.classical import heldout_components
+
+    motor = config.features == "motor"
+    x = np.asarray(data.demo_m if motor else data.demo_v)
+    usable = np.asarray(data.demo_glove if motor else data.demo_seen)
+    trial = np.array([ds.trial_key(s) for s in demos])[np.asarray(data.demo_seq)]
+    cell = np.asarray(data.demo_cell)
+    cells = [(x[(cell == c) & usable], trial[(cell == c) & usable]) for c in np.unique(cell)]
+    cells = [c for c in cells if len(c[0])]
+    if not cells:
+        return config.n_components, []
+    return heldout_components(jax.random.PRNGKey(0), cells, config.n_components)
 
 
 def kmeans_pp(key, x: np.ndarray, k: int, iters: int = 20) -> np.ndarray:
@@ -435,7 +462,9 @@ def fit(
         from mirror_neurons.inference.classical import fit_classical
 
         return fit_classical(recording, config, key=key, progress=progress)
-    data, model_config, labels, pipe, whiten, motor = prepare(recording, config, progress)
+    data, model_config, labels, pipe, whiten, motor, selection = prepare(
+        recording, config, progress
+    )
     if progress:
         _log(
             f"fit: {len(data.seq_grasp)} demonstrations, {data.demo_v.shape[0]} demo frames, "
@@ -445,6 +474,8 @@ def fit(
     draws, diag = runner(key, model_config, data, config, progress)
     fitted = FittedModel(config, model_config, labels, pipe, whiten, motor, draws, diag)
     diag["modes"] = modes(fitted)
+    diag["n_components"] = model_config.n_components
+    diag |= selection
     diag["pi_mean"] = {
         labels.objects[o]: dict(zip(labels.grasps, map(float, row), strict=True))
         for o, row in enumerate(draws["pi"].mean(axis=(0, 1)))

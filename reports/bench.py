@@ -171,7 +171,7 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     from mirror_neurons.inference.fit import FitConfig, FittedModel, fit_svi, prepare
 
     config = FitConfig(viewpoints=("v0",))
-    data, model_config, labels, pipe, whiten, motor = prepare(rec, config, progress=False)
+    data, model_config, labels, pipe, whiten, motor, _ = prepare(rec, config, progress=False)
     # Warm the compiled SVI program once so that both sides are timed at steady state.
     fit_svi(
         jax.random.PRNGKey(1),

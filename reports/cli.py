@@ -159,6 +159,7 @@ def cmd_fit(args) -> None:
             nuts_chains=args.chains,
             shared_offset=args.shared_offset,
             map_layers=_widths(args.map_layers),
+            heldout_components=not args.all_components,
             self_batch=args.self_batch,
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
@@ -364,6 +365,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--pca", type=int, default=None, help="PCA components (default 15)")
     s.add_argument("--window", type=int, default=8, help="last N frames per sequence (0: all)")
     s.add_argument("--components", type=int, default=5, help="most mixture components per cell")
+    s.add_argument(
+        "--all-components",
+        action="store_true",
+        help="keep --components as K (default: the K in 1..--components that best "
+        "predicts held-out trials)",
+    )
     s.add_argument(
         "--shared-offset",
         action="store_true",

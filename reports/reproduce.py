@@ -26,6 +26,7 @@ import numpy as np
 from mirror_neurons.data import atomic
 from mirror_neurons.data.recording import Recording, SequenceInfo, load_recording
 from mirror_neurons.data.simulate import SimulationConfig, simulate
+from mirror_neurons.inference.dataset import trial_of
 from mirror_neurons.inference.evaluate import (
     evaluate_sequences,
     project_sequences,
@@ -125,12 +126,6 @@ TINY = ReproduceConfig(
 
 def _log(msg: str) -> None:
     print(f"reproduce: {msg}", file=sys.stderr, flush=True)
-
-
-def trial_of(seq: SequenceInfo) -> str:
-    """The trial a sequence belongs to (its two eyes share one)."""
-    name = seq.sequence
-    return name.rsplit("-", 1)[0] if seq.camera and name.endswith(f"-{seq.camera}") else name
 
 
 def split(recording: Recording, exp: Experiment, obj: str, rng: np.random.Generator):

@@ -10,7 +10,14 @@ import pytest
 from sklearn.mixture import GaussianMixture
 
 from mirror_neurons.data.recording import load_recording
-from mirror_neurons.inference.classical import GMM, em, fit_gmm_bic, init_gmm, train_vmm_backprop
+from mirror_neurons.inference.classical import (
+    GMM,
+    em,
+    fit_gmm_bic,
+    heldout_components,
+    init_gmm,
+    train_vmm_backprop,
+)
 from mirror_neurons.inference.evaluate import evaluate, recognize_sequences, scores
 from mirror_neurons.inference.fit import FitConfig, convergence, fit, warn_on_diagnostics
 from mirror_neurons.inference.store import ModelFileError, load_model, save_model
@@ -315,3 +322,26 @@ def test_cli_fits_the_shared_map_on_subsamples_and_reloads_it(tiny_recording, tm
     assert main(bad) == 2
     assert "--map-layers: '8,x' is not a list of widths like 64,32" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def _trials(rng, centres, n_trials, frames=8, spread=1.0, jitter=0.05):
+    """Trials whose frames are near-copies of one posture drawn around a centre."""
+    x, trial = [], []
+    for t in range(n_trials):
+        posture = centres[t % len(centres)] + spread * rng.normal(size=centres.shape[1])
+        x.append(posture + jitter * rng.normal(size=(frames, centres.shape[1])))
+        trial += [t] * frames
+    return np.concatenate(x), np.array(trial)
+
+
+def test_heldout_trials_choose_modes_that_frames_overcount():
+    rng = np.random.default_rng(0)
+    one = _trials(rng, np.zeros((1, 4)), 9)
+    # Frame by frame, every trial looks like a mode of its own ...
+    bic_best, _ = fit_gmm_bic(jax.random.PRNGKey(0), one[0], 5)
+    assert len(bic_best.weights) >= 4
+    # ... held-out trials see one.
+    assert heldout_components(jax.random.PRNGKey(0), [one], 5) == (1, [1])
+    # A real second mode, with enough trials to estimate both, is kept.
+    two = _trials(rng, np.array([[-6.0, 0, 0, 0], [6.0, 0, 0, 0]]), 40)
+    assert heldout_components(jax.random.PRNGKey(1), [one, two], 5) == (2, [1, 2])
