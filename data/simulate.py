@@ -57,8 +57,8 @@ class SimulationConfig:
 
     trials: tuple = (("small_sphere", 6), ("large_sphere", 6), ("box", 12))
     n_demonstrators: int = 4
-    n_babble: int = 160
-    babble_with_object: float = 0.5
+    n_babble: int = 480
+    babble_with_object: float = 0.75
     demo_frames: int = 15
     babble_frames: int = 20
     rig: world.RigConfig = world.RigConfig()

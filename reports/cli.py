@@ -40,6 +40,8 @@ def cmd_simulate(args) -> None:
     from mirror_neurons.data.recording import load_recording, summarize
     from mirror_neurons.data.simulate import SimulationConfig, simulate
 
+    if args.babble is None:
+        args.babble = SimulationConfig.n_babble
     if args.trials < 1 or args.babble < 0 or args.frames < 2:
         raise UsageError("--trials must be >= 1, --babble >= 0 and --frames >= 2")
     sphere = max(args.trials // 2, 1)
@@ -342,7 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=12,
         help="box trials per viewpoint (spheres get half); default 12",
     )
-    s.add_argument("--babble", type=int, default=160, help="self-observation sequences")
+    s.add_argument(
+        "--babble", type=int, default=None, help="self-observation sequences (default 480)"
+    )
     s.add_argument("--frames", type=int, default=15, help="frames per demonstration")
     s.add_argument("--workers", type=int, default=None)
     s.add_argument("--no-masks", action="store_true", help="skip the ground-truth hand masks")

@@ -370,6 +370,17 @@ def markdown(summary: dict, results: list[dict]) -> str:
             f"{e['test_accuracy_sd']:.3f} | {e['study']['test_accuracy']:.2f} | "
             f"[{lo:.2f}, {hi:.2f}] | {e['ece']:.3f} | {modes} |"
         )
+    for name, e in summary.get("beyond", {}).items():
+        modes = ", ".join(f"{c} {m:.1f}" for c, m in e["modes"].items())
+        width = "-".join(map(str, e["map_layers"]))
+        lo, hi = e["test_rate_interval_94_by_seed"][0]
+        lines.append(
+            f"| Exp {name} (ours: one {width} map for all joints) | {e['features']} "
+            f"({e['n_pca']} PCA) | {', '.join(e['train_viewpoints'])} | {e['n_train']} "
+            f"| {e['n_test']} | {_fmt(e['train_accuracy'])} ± {e['train_accuracy_sd']:.3f} "
+            f"| {_fmt(e['test_accuracy'])} ± {e['test_accuracy_sd']:.3f} | – | "
+            f"[{lo:.2f}, {hi:.2f}] | {e['ece']:.3f} | {modes} |"
+        )
     lines += ["", "![Table 2](figures/table2.png)", ""]
     lines += [
         "Scores of the test decisions (mean over seeds) and confusion matrices summed over "
@@ -378,14 +389,14 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "| | Brier | log loss | ECE | confusion |",
         "|---|---|---|---|---|",
     ]
-    for name, e in exps.items():
+    for name, e in (exps | summary.get("beyond", {})).items():
         conf = np.sum([r["test"]["confusion"] for r in results if r["experiment"] == name], 0)
         rows = "; ".join(" ".join(str(int(x)) for x in row) for row in conf)
         lines.append(
             f"| Exp {name} | {e['brier']:.3f} | {e['log_loss']:.3f} | {e['ece']:.3f} | {rows} |"
         )
     lines.append("")
-    lines += _reading(exps)
+    lines += _reading(exps, summary.get("beyond", {}))
     if any(r["experiment"] == "IV" and r.get("map_error") for r in results):
         iv = [r for r in results if r["experiment"] == "IV"]
         rmse = np.mean([r["map_error"]["rmse_deg"] for r in iv])
@@ -580,7 +591,7 @@ def _grasps(results: list[dict]) -> list[str]:
     return next((r["test"]["grasps"] for r in results if r.get("test")), [])
 
 
-def _reading(exps: dict) -> list[str]:
+def _reading(exps: dict, beyond: dict) -> list[str]:
     """A few sentences computed from the numbers (no verdict typed in)."""
     out = ["## What the numbers say", ""]
     if "I" in exps and "II" in exps:
@@ -601,6 +612,12 @@ def _reading(exps: dict) -> list[str]:
             f"- Motor space through the map (Exp IV): {exps['IV']['test_accuracy']:.2f} on new "
             f"viewpoints, {gain:+.2f} against appearance only; the study's claim (0.97) "
             f"{verdict} in this run."
+        )
+    for name, e in beyond.items():
+        out.append(
+            f"- Exp {name}, the same design through our map (one "
+            f"{'-'.join(map(str, e['map_layers']))} tanh network shared by the joints): "
+            f"{e['test_accuracy']:.2f} ± {e['test_accuracy_sd']:.2f}, ECE {e['ece']:.3f}."
         )
     out.append("")
     return out

@@ -87,6 +87,7 @@ class Experiment:
     train_views: tuple[str, ...]
     train_fraction: float
     test_views: tuple[str, ...] | None
+    map_layers: tuple[int, ...] = ()
 
 
 #: Frames counted back from the completed grasp, for the temporal-integration study.
@@ -98,6 +99,10 @@ EXPERIMENTS = (
     Experiment("III", "visual", 5, ("v0", "v1", "v2", "v3"), 2 / 3, None),
     Experiment("IV", "motor", 15, ("v0",), 1.0, ("v1", "v2", "v3", "v4")),
 )
+#: Beyond the study: Exp IV's design with our map, one 64-32 tanh network
+#: shared by the joints instead of the study's 15-5-1 network per joint.
+BEYOND = (Experiment("IV+", "motor", 15, ("v0",), 1.0, ("v1", "v2", "v3", "v4"), (64, 32)),)
+ALL_EXPERIMENTS = EXPERIMENTS + BEYOND
 
 
 @dataclass(frozen=True)
@@ -106,7 +111,8 @@ class ReproduceConfig:
 
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
-    fit: FitConfig = field(default_factory=FitConfig)
+    # Self-observation is fitted on 2,048 random frames per SVI step.
+    fit: FitConfig = field(default_factory=lambda: FitConfig(self_batch=2048))
     object: str = "box"
 
 
@@ -148,11 +154,17 @@ def split(recording: Recording, exp: Experiment, obj: str, rng: np.random.Genera
 
 def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfig, seed: int):
     """Fits one experiment and scores it -> a JSON-able result."""
-    rng = np.random.default_rng([seed, EXPERIMENTS.index(exp)])
+    rng = np.random.default_rng([seed, ALL_EXPERIMENTS.index(exp)])
     train, test = split(recording, exp, config.object, rng)
     rows = train + (list(recording.select(role="self")) if exp.features == "motor" else [])
     sub = Recording(recording.root, tuple(rows))
-    fit_cfg = replace(config.fit, features=exp.features, n_pca=exp.n_pca, viewpoints=None)
+    fit_cfg = replace(
+        config.fit,
+        features=exp.features,
+        n_pca=exp.n_pca,
+        viewpoints=None,
+        map_layers=exp.map_layers,
+    )
     t0 = time.perf_counter()
     fitted = fit(sub, fit_cfg, key=jax.random.PRNGKey(seed), progress=False)
     train_scores = evaluate_sequences(fitted, train)
@@ -385,12 +397,12 @@ def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> d
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results = []
-    total = len(config.seeds) * len(EXPERIMENTS)
+    total = len(config.seeds) * len(ALL_EXPERIMENTS)
     done = 0
     t0 = time.perf_counter()
     for seed in config.seeds:
         recording = None
-        for exp in EXPERIMENTS:
+        for exp in ALL_EXPERIMENTS:
             path = out / "runs" / f"seed{seed}" / f"{exp.name}.json"
             done += 1
             if path.exists():
@@ -500,16 +512,17 @@ def compare_models(out: Path, seeds) -> dict:
 
 def summarise(results: list[dict], config: ReproduceConfig) -> dict:
     """Mean and spread over seeds of every experiment (results.json)."""
-    experiments = {}
-    for exp in EXPERIMENTS:
+    experiments, beyond = {}, {}
+    for exp in ALL_EXPERIMENTS:
         rs = [r for r in results if r["experiment"] == exp.name]
         if not rs:
             continue
         test = np.array([r["test_accuracy"] for r in rs])
         train = np.array([r["train_accuracy"] for r in rs])
         modes = {cell: float(np.mean([r["modes"][cell] for r in rs])) for cell in rs[0]["modes"]}
-        experiments[exp.name] = {
+        (experiments if exp in EXPERIMENTS else beyond)[exp.name] = {
             "features": exp.features,
+            "map_layers": list(exp.map_layers),
             "n_pca": exp.n_pca,
             "train_viewpoints": rs[0]["train_viewpoints"],
             "test_viewpoints": rs[0]["test_viewpoints"],
@@ -528,10 +541,11 @@ def summarise(results: list[dict], config: ReproduceConfig) -> dict:
             "temporal": {
                 w: float(np.mean([r["temporal"][w] for r in rs])) for w in rs[0]["temporal"]
             },
-            "study": STUDY[exp.name],
+            "study": STUDY[exp.name.rstrip("+")],
         }
     return {
         "experiments": experiments,
+        "beyond": beyond,
         "seeds": list(config.seeds),
         "object": config.object,
         "config": json.loads(json.dumps(asdict(config), default=str)),

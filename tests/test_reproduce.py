@@ -41,6 +41,10 @@ def test_report_is_complete_and_valid(tiny_run):
     assert results["comparison"]["per_seed"][0]["n_sequences"] == exps["IV"]["n_test"]
     assert set(exps["IV"]["temporal"]) == {"1", "2", "4", "8", "12", "15"}
     assert "## Posterior predictive checks" in report
+    # Beyond the study: Exp IV's design through our shared map, on the same test sequences.
+    plus = results["beyond"]["IV+"]
+    assert plus["map_layers"] == [64, 32] and plus["n_test"] == exps["IV"]["n_test"]
+    assert "| Exp IV+ (ours: one 64-32 map for all joints)" in report
     runs = [json.loads(p.read_text()) for p in (tiny_run / "runs" / "seed0").glob("I*.json")]
     if any(q["uncertain"] for r in runs for q in r["test_sequences"]):
         assert (tiny_run / "figures" / "uncertain.png").exists()
@@ -62,11 +66,12 @@ def test_resume_keeps_finished_experiments(tiny_run, capsys):
     (tiny_run / "runs" / "seed0" / "III.json").unlink()
     assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1"]) == 0
     err = capsys.readouterr().err
-    assert err.count("done before, kept") == 3
+    assert err.count("done before, kept") == 4  # I, II, IV and IV+
     assert "experiment III: train" in err
     after = json.loads((tiny_run / "results.json").read_text())
     for name in ("I", "II", "IV"):
         assert after["experiments"][name] == before["experiments"][name]
+    assert after["beyond"]["IV+"] == before["beyond"]["IV+"]
 
 
 @pytest.mark.parametrize(
