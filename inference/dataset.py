@@ -9,13 +9,21 @@ row here and are masked out before anything reaches a sampler.
 from __future__ import annotations
 
 import sys
+from collections import OrderedDict
 from dataclasses import dataclass
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig, extract_raw, fit_pca
-from mirror_neurons.data.recording import Recording, SequenceInfo, read_frames, read_motor
+from mirror_neurons.data.recording import (
+    Recording,
+    SequenceInfo,
+    frame_files,
+    read_frames,
+    read_motor,
+)
 from mirror_neurons.model.joint import ModelData
 
 NO_OBJECT = "none"
@@ -67,14 +75,42 @@ def _progress(label: str, done: int, total: int) -> None:
         print(f"{label}: {done}/{total} sequences", file=sys.stderr, flush=True)
 
 
+#: Raw features kept in memory, most recently used first, at most this many
+#: frames (~4 KB each): fits of one recording (Exp IV and IV+, the affordance
+#: study) then decode and segment each frame once.
+CACHE_FRAMES = 40_000
+_cache: OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+
+
+def _stamp(path: Path) -> tuple[int, int, int]:
+    """(files, newest mtime, total bytes) of a frame folder or video: a changed
+    file changes the stamp, so the cache never serves stale features."""
+    stats = [f.stat() for f in frame_files(path)] if path.is_dir() else [path.stat()]
+    return len(stats), max(st.st_mtime_ns for st in stats), sum(st.st_size for st in stats)
+
+
+def _cached_raw(seq: SequenceInfo, config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
+    key = (str(seq.frames), _stamp(seq.frames), config)
+    if key in _cache:
+        _cache.move_to_end(key)
+        return _cache[key]
+    raw = extract_raw(read_frames(seq), config)
+    for arr in raw:
+        arr.flags.writeable = False  # shared between callers
+    _cache[key] = (raw.values, raw.found)
+    while sum(len(v[1]) for v in _cache.values()) > CACHE_FRAMES and len(_cache) > 1:
+        _cache.popitem(last=False)
+    return _cache[key]
+
+
 def raw_features(
     sequences: list[SequenceInfo], config: SegmentationConfig, progress: bool = True
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Pre-PCA features of every sequence -> [(values (T, D), found (T,))]."""
+    """Pre-PCA features of every sequence -> [(values (T, D), found (T,))],
+    read-only (recently computed ones come from an in-memory cache)."""
     out = []
     for i, seq in enumerate(sequences):
-        raw = extract_raw(read_frames(seq), config)
-        out.append((raw.values, raw.found))
+        out.append(_cached_raw(seq, config))
         if progress:
             _progress("features", i + 1, len(sequences))
     return out

@@ -51,6 +51,10 @@ class FitConfig:
     - `n_components`: the most mixture components per (grasp, object) cell.
     - `inference`: `"svi"` or `"nuts"`.
     - `svi_steps`, `learning_rate`: Adam steps and step size for SVI.
+    - `map_layers`: hidden widths of our shared map (empty: the study's
+      per-joint 15-5-1 networks); `self_batch`: self-observation frames per
+      SVI step, a random subsample scaled up to all (None: every frame; with
+      `shared_offset` every frame is used).
     - `n_draws`: posterior draws kept (per chain for NUTS).
     - `use_demo_glove`: condition on demonstrators' glove data where worn; if
       False the demonstrations' motor states are latent (as when observing
@@ -69,7 +73,7 @@ class FitConfig:
     mode_concentration: float = 0.5
     n_hidden: int = 5
     map_layers: tuple[int, ...] = ()
-    self_batch: int | None = None
+    self_batch: int | None = 2048
     shared_offset: bool = False
     inference: str = "svi"
     svi_steps: int = 3000
@@ -411,10 +415,11 @@ def warn_on_diagnostics(diag: dict) -> list[str]:
     return msgs
 
 
-def map_error(fitted: FittedModel, v: np.ndarray, m_deg: np.ndarray) -> dict:
+def map_error(fitted: FittedModel, v: np.ndarray, m_deg: np.ndarray, max_draws: int = 50) -> dict:
     """The map's error in degrees on frames with known angles: RMSE of the
-    posterior-mean prediction, per joint and overall."""
-    pred = predict_motor(fitted, v)  # (S, N, J) degrees
+    posterior-mean prediction (over at most `max_draws` draws), per joint
+    and overall."""
+    pred = predict_motor(fitted, v, max_draws)  # (S, N, J) degrees
     err = pred.mean(axis=0) - m_deg
     per_joint = np.sqrt((err**2).mean(axis=0))
     return {
@@ -424,9 +429,13 @@ def map_error(fitted: FittedModel, v: np.ndarray, m_deg: np.ndarray) -> dict:
     }
 
 
-def predict_motor(fitted: FittedModel, v: np.ndarray) -> np.ndarray:
-    """Posterior predictive mean of the map: `(S, N, 15)` degrees for each draw."""
-    y = jax.vmap(lambda p: motor_estimate(p, jnp.asarray(v)))(fitted.flat_draws())
+def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = None) -> np.ndarray:
+    """The map's output `(S, N, 15)` in degrees for each draw (the first
+    `max_draws` of them if given)."""
+    draws = fitted.flat_draws()
+    if max_draws is not None:
+        draws = {k: d[:max_draws] for k, d in draws.items()}
+    y = jax.vmap(lambda p: motor_estimate(p, jnp.asarray(v)))(draws)
     return np.asarray(fitted.motor.invert(np.asarray(y)))
 
 

@@ -162,7 +162,7 @@ def cmd_fit(args) -> None:
             shared_offset=args.shared_offset,
             map_layers=_widths(args.map_layers),
             heldout_components=not args.all_components,
-            self_batch=args.self_batch,
+            self_batch=args.self_batch or None,
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
     try:
@@ -389,8 +389,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--self-batch",
         type=int,
-        default=None,
-        help="self-observation frames per SVI step (default: all)",
+        default=2048,
+        help="self-observation frames per SVI step, a random subsample (default 2048; 0: all)",
     )
     s.add_argument("--steps", type=int, default=3000, help="SVI steps")
     s.add_argument("--draws", type=int, default=200, help="posterior draws (per chain)")

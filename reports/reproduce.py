@@ -111,8 +111,7 @@ class ReproduceConfig:
 
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
-    # Self-observation is fitted on 2,048 random frames per SVI step.
-    fit: FitConfig = field(default_factory=lambda: FitConfig(self_batch=2048))
+    fit: FitConfig = field(default_factory=FitConfig)
     object: str = "box"
 
 

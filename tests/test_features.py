@@ -138,3 +138,25 @@ def test_pipeline_refuses_missing_or_foreign_files(tiny_recording, tmp_path):
     (tmp_path / "g" / "features.json").write_text(text)
     with pytest.raises(ValueError, match=r"feature format 9 is not 1"):
         FeaturePipeline.load(tmp_path / "g")
+
+
+def test_raw_features_are_cached_until_a_frame_changes(tiny_recording, tmp_path):
+    import os
+    import shutil
+
+    from mirror_neurons.inference.dataset import raw_features
+
+    copy = tmp_path / "rec"
+    shutil.copytree(tiny_recording, copy)
+    seq = load_recording(copy).select(role="demonstration")[0]
+    cfg = SegmentationConfig()
+    ((first, found),) = raw_features([seq], cfg, progress=False)
+    ((again, _),) = raw_features([seq], cfg, progress=False)
+    assert again is first and not first.flags.writeable  # served from memory, read-only
+    frame = sorted(seq.frames.iterdir())[-1]
+    cv2.imwrite(str(frame), np.zeros((seq.size[0], seq.size[1], 3), np.uint8))
+    st = frame.stat()
+    os.utime(frame, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    ((changed, found_now),) = raw_features([seq], cfg, progress=False)
+    assert found[-1] and not found_now[-1]  # the black frame has no hand: recomputed
+    np.testing.assert_array_equal(changed[:-1], first[:-1])
