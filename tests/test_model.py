@@ -322,6 +322,22 @@ def test_affordance_intervals_are_calibrated_sbc():
     assert 0.8 <= np.mean(covered) <= 0.98
 
 
+def _map_data(v, m, n_train=1200):
+    """Frames of a planted map: the first `n_train` as self-observation, four
+    gloved demonstration frames (one per cell) to complete the model."""
+    return ModelData(
+        self_v=jnp.asarray(v[:n_train], jnp.float32),
+        self_m=jnp.asarray(m[:n_train], jnp.float32),
+        seq_grasp=jnp.asarray([0, 0, 1, 1]),
+        seq_object=jnp.asarray([0, 2, 1, 2]),
+        demo_v=jnp.asarray(v[n_train : n_train + 4], jnp.float32),
+        demo_m=jnp.asarray(m[n_train : n_train + 4], jnp.float32),
+        demo_cell=jnp.asarray([0, 1, 2, 3]),
+        demo_glove=jnp.ones(4, bool),
+        demo_seen=jnp.ones(4, bool),
+    )
+
+
 def test_recovers_a_known_map():
     """Ground truth from a known 15-5-1 network: the fitted map predicts
     held-out frames at about the noise level, and learns that noise."""
@@ -335,17 +351,7 @@ def test_recovers_a_known_map():
     v = rng.normal(size=(1500, 15))
     m = np.asarray(vmm_forward(true, jnp.asarray(v))) + 0.1 * rng.normal(size=(1500, 15))
     cfg = ModelConfig(n_grasps=2, n_objects=3, cells=CELLS, n_dims=15, n_inputs=15)
-    data = ModelData(
-        self_v=jnp.asarray(v[:1200], jnp.float32),
-        self_m=jnp.asarray(m[:1200], jnp.float32),
-        seq_grasp=jnp.asarray([0, 0, 1, 1]),
-        seq_object=jnp.asarray([0, 2, 1, 2]),
-        demo_v=jnp.asarray(v[1200:1204], jnp.float32),
-        demo_m=jnp.asarray(m[1200:1204], jnp.float32),
-        demo_cell=jnp.asarray([0, 1, 2, 3]),
-        demo_glove=jnp.ones(4, bool),
-        demo_seen=jnp.ones(4, bool),
-    )
+    data = _map_data(v, m)
     draws, _ = fit_svi(
         jax.random.PRNGKey(2),
         cfg,
@@ -484,17 +490,7 @@ def test_recovers_a_known_shared_map_from_subsamples():
     m = np.tanh(v @ w1 + b1) @ w2 + b2 + 0.1 * rng.normal(size=(1500, 15))
     cfg = ModelConfig(n_grasps=2, n_objects=3, cells=CELLS, n_dims=15, n_inputs=15,
                       map_layers=(16,), self_batch=256)  # fmt: skip
-    data = ModelData(
-        self_v=jnp.asarray(v[:1200], jnp.float32),
-        self_m=jnp.asarray(m[:1200], jnp.float32),
-        seq_grasp=jnp.asarray([0, 0, 1, 1]),
-        seq_object=jnp.asarray([0, 2, 1, 2]),
-        demo_v=jnp.asarray(v[1200:1204], jnp.float32),
-        demo_m=jnp.asarray(m[1200:1204], jnp.float32),
-        demo_cell=jnp.asarray([0, 1, 2, 3]),
-        demo_glove=jnp.ones(4, bool),
-        demo_seen=jnp.ones(4, bool),
-    )
+    data = _map_data(v, m)
     draws, _ = fit_svi(jax.random.PRNGKey(3), cfg, data,
                        FitConfig(svi_steps=4000, n_draws=50), progress=False)  # fmt: skip
     d = {k: jnp.asarray(x[0]) for k, x in draws.items()}
