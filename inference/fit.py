@@ -53,8 +53,8 @@ class FitConfig:
     - `svi_steps`, `learning_rate`: Adam steps and step size for SVI.
     - `map_layers`: hidden widths of our shared map (empty: the study's
       per-joint 15-5-1 networks); `self_batch`: self-observation frames per
-      SVI step, a random subsample scaled up to all (None: every frame; with
-      `shared_offset` every frame is used).
+      SVI step, a random subsample scaled up to all (None: every frame; NUTS
+      and `shared_offset` always use every frame).
     - `n_draws`: posterior draws kept (per chain for NUTS).
     - `use_demo_glove`: condition on demonstrators' glove data where worn; if
       False the demonstrations' motor states are latent (as when observing
@@ -178,7 +178,8 @@ def prepare(recording: Recording, config: FitConfig, progress: bool = True):
         n_hidden=config.n_hidden,
         shared_offset=config.shared_offset,
         map_layers=tuple(config.map_layers),
-        self_batch=config.self_batch,
+        # Subsamples are for SVI's stochastic gradients; NUTS needs the exact density.
+        self_batch=config.self_batch if config.inference == "svi" else None,
     )
     return data, model_config, labels, pipe, whiten, motor, selection
 

@@ -189,6 +189,16 @@ def test_unseen_labels_are_refused(fitted_motor, tiny_recording, tmp_path):
     assert recognize_sequences(fitted_motor, [seq]).mean.shape == (1, 2)
 
 
+def test_only_svi_subsamples_self_observation(tiny_recording):
+    from mirror_neurons.inference.fit import prepare
+
+    rec = load_recording(tiny_recording)
+    for inference, batch in (("svi", 5), ("nuts", None)):
+        cfg = FitConfig(**QUICK, viewpoints=("v0",), inference=inference, self_batch=5)
+        model_config = prepare(rec, cfg, progress=False)[1]
+        assert model_config.self_batch == batch  # NUTS needs the exact density
+
+
 def test_frames_without_a_hand_never_reach_the_sampler(tiny_recording, tmp_path):
     import cv2
 
