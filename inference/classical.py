@@ -177,8 +177,7 @@ def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.F
     loc = np.zeros((c, k_max, d))
     scale = np.ones((c, k_max, d))
     chosen = {}
-    target = np.asarray(data.demo_v if config.features == "visual" else data.demo_m)
-    usable = np.asarray(data.demo_seen if config.features == "visual" else data.demo_glove)
+    target, usable = fitting.mixture_targets(config.features, data)
     for cell, kk in zip(range(c), jax.random.split(key_gmm, c), strict=True):
         x = target[(np.asarray(data.demo_cell) == cell) & usable]
         if len(x) < 2:

@@ -184,12 +184,18 @@ def prepare(recording: Recording, config: FitConfig, progress: bool = True):
     return data, model_config, labels, pipe, whiten, motor, selection
 
 
+def mixture_targets(features: str, data: ModelData) -> tuple[np.ndarray, np.ndarray]:
+    """What the mixtures are fitted to -> (values `(F, D)`, usable `(F,)`): the
+    visual features where a hand was seen, or the glove angles where worn."""
+    if features == "visual":
+        return np.asarray(data.demo_v), np.asarray(data.demo_seen)
+    return np.asarray(data.demo_m), np.asarray(data.demo_glove)
+
+
 def _heldout_components(data: ModelData, demos, config: FitConfig) -> tuple[int, list[int]]:
     from mirror_neurons.inference.classical import heldout_components
 
-    motor = config.features == "motor"
-    x = np.asarray(data.demo_m if motor else data.demo_v)
-    usable = np.asarray(data.demo_glove if motor else data.demo_seen)
+    x, usable = mixture_targets(config.features, data)
     trial = np.array([ds.trial_key(s) for s in demos])[np.asarray(data.demo_seq)]
     cell = np.asarray(data.demo_cell)
     cells = [(x[(cell == c) & usable], trial[(cell == c) & usable]) for c in np.unique(cell)]
@@ -225,10 +231,7 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
     start would leave the hidden units identical)."""
     k_means, k_w1, k_w2 = jax.random.split(key, 3)
     c, k, d = config.n_cells, config.n_components, config.n_dims
-    if config.features == "visual":
-        target, usable = np.asarray(data.demo_v), np.asarray(data.demo_seen)
-    else:
-        target, usable = np.asarray(data.demo_m), np.asarray(data.demo_glove)
+    target, usable = mixture_targets(config.features, data)
     fallback = np.asarray(data.self_m) if config.features == "motor" else target
     locs = []
     for cell, kk in zip(range(c), jax.random.split(k_means, c), strict=True):

@@ -342,6 +342,18 @@ def _fmt(x: float) -> str:
     return f"{x:.3f}"
 
 
+def _table2_row(label: str, e: dict, study: str) -> str:
+    lo, hi = e["test_rate_interval_94_by_seed"][0]
+    modes = ", ".join(f"{c} {m:.1f}" for c, m in e["modes"].items())
+    return (
+        f"| {label} | {e['features']} ({e['n_pca']} PCA) | {', '.join(e['train_viewpoints'])} "
+        f"| {e['n_train']} | {e['n_test']} | {_fmt(e['train_accuracy'])} ± "
+        f"{e['train_accuracy_sd']:.3f} | {_fmt(e['test_accuracy'])} ± "
+        f"{e['test_accuracy_sd']:.3f} | {study} | [{lo:.2f}, {hi:.2f}] | {e['ece']:.3f} "
+        f"| {modes} |"
+    )
+
+
 def markdown(summary: dict, results: list[dict]) -> str:
     """The report's text."""
     exps = summary["experiments"]
@@ -360,27 +372,10 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, e in exps.items():
-        lo, hi = e["test_rate_interval_94_by_seed"][0]
-        modes = ", ".join(f"{c} {m:.1f}" for c, m in e["modes"].items())
-        views = ", ".join(e["train_viewpoints"])
-        lines.append(
-            f"| Exp {name} | {e['features']} ({e['n_pca']} PCA) | {views} "
-            f"| {e['n_train']} | {e['n_test']} | {_fmt(e['train_accuracy'])} ± "
-            f"{e['train_accuracy_sd']:.3f} | {_fmt(e['test_accuracy'])} ± "
-            f"{e['test_accuracy_sd']:.3f} | {e['study']['test_accuracy']:.2f} | "
-            f"[{lo:.2f}, {hi:.2f}] | {e['ece']:.3f} | {modes} |"
-        )
+        lines.append(_table2_row(f"Exp {name}", e, f"{e['study']['test_accuracy']:.2f}"))
     for name, e in summary.get("beyond", {}).items():
-        modes = ", ".join(f"{c} {m:.1f}" for c, m in e["modes"].items())
         width = "-".join(map(str, e["map_layers"]))
-        lo, hi = e["test_rate_interval_94_by_seed"][0]
-        lines.append(
-            f"| Exp {name} (ours: one {width} map for all joints) | {e['features']} "
-            f"({e['n_pca']} PCA) | {', '.join(e['train_viewpoints'])} | {e['n_train']} "
-            f"| {e['n_test']} | {_fmt(e['train_accuracy'])} ± {e['train_accuracy_sd']:.3f} "
-            f"| {_fmt(e['test_accuracy'])} ± {e['test_accuracy_sd']:.3f} | – | "
-            f"[{lo:.2f}, {hi:.2f}] | {e['ece']:.3f} | {modes} |"
-        )
+        lines.append(_table2_row(f"Exp {name} (ours: one {width} map for all joints)", e, "–"))
     lines += ["", "![Table 2](figures/table2.png)", ""]
     lines += [
         "Scores of the test decisions (mean over seeds) and confusion matrices summed over "
