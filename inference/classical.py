@@ -235,6 +235,7 @@ def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.F
     fitted = fitting.FittedModel(config, model_config, labels, pipe, whiten, motor, draws, diag)
     diag["seconds"] = time.perf_counter() - t0
     diag["modes"] = {k: float(v["components"]) for k, v in chosen.items()}
+    diag["evidence"] = fitting.evidence_dependence(fitted, data)
     diag["pi_mean"] = {
         labels.objects[o]: dict(zip(labels.grasps, map(float, row), strict=True))
         for o, row in enumerate(pi)

@@ -13,7 +13,8 @@ import numpy as np
 
 from mirror_neurons.data.recording import Recording, SequenceInfo
 from mirror_neurons.inference import dataset as ds
-from mirror_neurons.inference.fit import FittedModel
+from mirror_neurons.inference.dependence import INDEPENDENT, Dependence
+from mirror_neurons.inference.fit import EVIDENCE, FittedModel
 from mirror_neurons.inference.recognize import Recognition, grasp_log_posterior, summarise
 
 ECE_BINS = 10
@@ -59,9 +60,27 @@ def sequence_inputs(
     return v_out, m_out, objs
 
 
+def dependence_of(fitted: FittedModel, evidence: str | None = None) -> Dependence:
+    """How recognition counts a sequence's frames: `evidence` ("dependent" or
+    "naive"; None: as the model was fitted to) -> the `Dependence` to weigh by.
+    A model without an estimate counts naively."""
+    evidence = evidence or fitted.fit.evidence
+    if evidence not in EVIDENCE:
+        raise ValueError(f"evidence must be one of {EVIDENCE}, not {evidence!r}")
+    est = fitted.diagnostics.get("evidence")
+    return Dependence(**est) if evidence == "dependent" and est else INDEPENDENT
+
+
 def recognize_inputs(
-    fitted: FittedModel, v, mask, objs, prior_per_frame: bool = False, max_draws: int | None = None
+    fitted: FittedModel,
+    v,
+    mask,
+    objs,
+    prior_per_frame: bool = False,
+    max_draws: int | None = None,
+    evidence: str | None = None,
 ) -> Recognition:
+    weight = dependence_of(fitted, evidence).weight(np.asarray(mask).sum(axis=1))
     draws = fitted.flat_draws()
     if max_draws is not None:
         draws = {k: x[:max_draws] for k, x in draws.items()}
@@ -73,6 +92,7 @@ def recognize_inputs(
         jnp.asarray(objs),
         prior_per_frame,
         normalise=False,
+        weight=jnp.asarray(weight, jnp.float32),
     )
     return summarise(np.asarray(logp))
 
@@ -82,12 +102,16 @@ def recognize_sequences(
     sequences: list[SequenceInfo],
     progress=False,
     prior_per_frame: bool = False,
+    evidence: str | None = None,
 ) -> Recognition:
     """Posterior grasp probabilities of each sequence."""
     if not sequences:
         raise ValueError("no sequences to recognise")
     return recognize_inputs(
-        fitted, *sequence_inputs(fitted, sequences, progress), prior_per_frame=prior_per_frame
+        fitted,
+        *sequence_inputs(fitted, sequences, progress),
+        prior_per_frame=prior_per_frame,
+        evidence=evidence,
     )
 
 
@@ -125,6 +149,7 @@ def evaluate(
     objects=None,
     progress: bool = False,
     prior_per_frame: bool = False,
+    evidence: str | None = None,
 ) -> dict:
     """Scores the model on the labelled sequences of a recording."""
     seqs = [
@@ -135,7 +160,7 @@ def evaluate(
     if not seqs:
         where = f" in viewpoints {','.join(viewpoints)}" if viewpoints else ""
         raise ValueError(f"{recording.root}: no labelled sequences to evaluate{where}")
-    return evaluate_sequences(fitted, seqs, progress, prior_per_frame)
+    return evaluate_sequences(fitted, seqs, progress, prior_per_frame, evidence=evidence)
 
 
 def evaluate_sequences(
@@ -144,6 +169,7 @@ def evaluate_sequences(
     progress: bool = False,
     prior_per_frame: bool = False,
     keep: list | None = None,
+    evidence: str | None = None,
 ) -> dict:
     """Scores the model on labelled sequences (see the module docstring).
 
@@ -151,7 +177,10 @@ def evaluate_sequences(
     truth = np.array([fitted.labels.grasp_index(s.grasp, f"sequence '{s.sequence}'") for s in seqs])
     proj = project_sequences(fitted, seqs, progress)
     rec = recognize_inputs(
-        fitted, *sequence_inputs(fitted, seqs, proj=proj), prior_per_frame=prior_per_frame
+        fitted,
+        *sequence_inputs(fitted, seqs, proj=proj),
+        prior_per_frame=prior_per_frame,
+        evidence=evidence,
     )
     if keep is not None:
         keep.append(rec)

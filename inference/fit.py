@@ -23,6 +23,7 @@ from numpyro.infer import MCMC, NUTS, SVI, Trace_ELBO, init_to_value
 from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
 from mirror_neurons.data.recording import Recording
 from mirror_neurons.inference import dataset as ds
+from mirror_neurons.inference.dependence import estimate_dependence
 from mirror_neurons.inference.guide import mean_field_guide, sample_guide
 from mirror_neurons.model.joint import (
     ModelConfig,
@@ -37,6 +38,8 @@ from mirror_neurons.model.mixture import count_modes
 RHAT_MAX = 1.01
 #: SVI steps per compiled chunk.
 SVI_CHUNK = 250
+#: How recognition counts a sequence's frames (`inference.dependence`).
+EVIDENCE = ("dependent", "naive")
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,10 @@ class FitConfig:
       False the demonstrations' motor states are latent (as when observing
       someone else) and only the map reaches them.
     - `viewpoints`: demonstration viewpoints to train on (None: all).
+    - `evidence`: `"dependent"` weighs a sequence's frame evidence by how
+      correlated the training demonstrations show frames and dimensions to
+      be (`inference.dependence`); `"naive"`: naive Bayes, every frame and
+      dimension in full. The dependence is estimated and saved either way.
     - `heldout_components`: choose the most components K in
       1..`n_components` by how well mixtures predict held-out demonstration
       trials (`classical.heldout_components`); the sparse prior on the weights
@@ -84,6 +91,7 @@ class FitConfig:
     use_demo_glove: bool = True
     viewpoints: tuple[str, ...] | None = None
     heldout_components: bool = True
+    evidence: str = "dependent"
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
 
     def __post_init__(self):
@@ -95,6 +103,8 @@ class FitConfig:
             raise ValueError("the classical route trains the study's per-joint networks only")
         if self.self_batch is not None and self.self_batch < 1:
             raise ValueError(f"self_batch must be >= 1 frame, not {self.self_batch}")
+        if self.evidence not in EVIDENCE:
+            raise ValueError(f"evidence must be one of {EVIDENCE}, not {self.evidence!r}")
         if self.window is not None and self.window < 1:
             raise ValueError(f"window must be >= 1 frame, not {self.window}")
 
@@ -443,6 +453,12 @@ def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = No
     return np.asarray(fitted.motor.invert(np.asarray(y)))
 
 
+def evidence_dependence(fitted: FittedModel, data: ModelData) -> dict:
+    """The training demonstrations' frame dependence (JSON-able), which
+    recognition weighs evidence by when `fit.evidence == "dependent"`."""
+    return estimate_dependence(fitted.model, fitted.flat_draws(), data)._asdict()
+
+
 def modes(fitted: FittedModel, threshold: float = 0.05) -> dict[str, float]:
     """Median over draws of the number of modes of each cell's mixture
     (`model.mixture.count_modes`: components with >= `threshold` weight,
@@ -487,6 +503,7 @@ def fit(
     draws, diag = runner(key, model_config, data, config, progress)
     fitted = FittedModel(config, model_config, labels, pipe, whiten, motor, draws, diag)
     diag["modes"] = modes(fitted)
+    diag["evidence"] = evidence_dependence(fitted, data)
     diag["n_components"] = model_config.n_components
     diag |= selection
     diag["pi_mean"] = {

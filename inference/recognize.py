@@ -5,7 +5,10 @@ For a sequence with frames t in the window and object o,
 
     p(g | frames, o) ∝ pi[o, g] * prod_t p(frame_t | g, o)
 
-(naive Bayes over frames, the prior counted once). With an empty object,
+(naive Bayes over frames, the prior counted once). The frames' summed
+log-likelihood is multiplied by a per-sequence evidence weight (1 is naive
+Bayes; `inference.dependence` estimates how much less correlated frames and
+dimensions are worth). With an empty object,
 o is marginalised under the object prior rho. The study's own formula
 multiplies the prior into every frame, which counts the same prior
 knowledge T times and drowns the evidence for objects whose affordance is
@@ -61,6 +64,7 @@ def grasp_log_posterior(
     obj: Int[Array, " N"],
     prior_per_frame: bool = False,
     normalise: bool = True,
+    weight: Float[Array, " N"] | None = None,
 ) -> Float[Array, "S N G"]:
     """log p(g | frames, object) for every draw, sequence and grasp.
 
@@ -70,6 +74,7 @@ def grasp_log_posterior(
     - `v`: whitened visual features of the window (zeros where masked).
     - `mask`: which frames count (a hand was found, inside the window).
     - `obj`: object index, or -1 to marginalise the object.
+    - `weight`: each sequence's evidence weight (None: 1, naive Bayes).
     - `normalise`: False returns log p(g, frames | object) up to a constant per
       sequence, so that the caller can normalise in float64 (a confident
       posterior's log probability is below float32's resolution near 0).
@@ -98,6 +103,8 @@ def grasp_log_posterior(
         cell_ll = cell_ll.reshape(cell_ll.shape[0], n, t, -1)
         pair_ll = logsumexp(cell_ll[:, :, :, None, None, :] + pool, axis=-1)  # (L, N, T, G, O)
         per_node = jnp.sum(jnp.where(mask[None, :, :, None, None], pair_ll, 0.0), axis=2)
+        if weight is not None:
+            per_node = per_node * weight[None, :, None, None]
         seq_ll = logsumexp(per_node, axis=0) - jnp.log(per_node.shape[0])  # (N, G, O)
         log_pi = jnp.log(params["pi"]).T  # (G, O)
         times = mask.sum(axis=1)[:, None, None] if prior_per_frame else 1.0

@@ -163,6 +163,7 @@ def cmd_fit(args) -> None:
             map_layers=_widths(args.map_layers),
             heldout_components=not args.all_components,
             self_batch=args.self_batch or None,
+            evidence="naive" if args.naive_bayes else "dependent",
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
     try:
@@ -191,6 +192,12 @@ def _human_fit(p: dict) -> str:
         lines.append(
             f"  visuo-motor map, training frames: RMSE {m['rmse_deg']:.1f} deg "
             f"(angle spread {m['angle_sd_deg']:.1f} deg)"
+        )
+    if "evidence" in d:
+        e = d["evidence"]
+        lines.append(
+            f"  frame evidence: within-sequence correlation {e['frame_correlation']:.2f}, "
+            f"{e['effective_dims']:.1f} of {e['dims']} effective dimensions"
         )
     if "rhat_max" in d:
         worst = max(d["rhat_max"].values())
@@ -391,6 +398,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=2048,
         help="self-observation frames per SVI step, a random subsample (default 2048; 0: all)",
+    )
+    s.add_argument(
+        "--naive-bayes",
+        action="store_true",
+        help="count every frame and dimension as independent evidence (default: weigh "
+        "a sequence's evidence by the dependence its training frames show)",
     )
     s.add_argument("--steps", type=int, default=3000, help="SVI steps")
     s.add_argument("--draws", type=int, default=200, help="posterior draws (per chain)")

@@ -391,6 +391,11 @@ def markdown(summary: dict, results: list[dict]) -> str:
             f"| Exp {name} | {e['brier']:.3f} | {e['log_loss']:.3f} | {e['ece']:.3f} | {rows} |"
         )
     lines.append("")
+    lines += _evidence(
+        exps | summary.get("beyond", {}),
+        summary.get("affordance"),
+        summary["config"]["fit"]["window"] or 8,
+    )
     lines += _reading(exps, summary.get("beyond", {}))
     if any(r["experiment"] == "IV" and r.get("map_error") for r in results):
         iv = [r for r in results if r["experiment"] == "IV"]
@@ -578,6 +583,43 @@ def _affordance(a: dict | None) -> list[str]:
             f"| {label} | {r['accuracy']:.3f} | "
             + " | ".join(f"{v['accuracy']:.3f}" for v in r["per_object"].values())
             + " |"
+        )
+    return out + [""]
+
+
+def _evidence(exps: dict, a: dict | None, n: int) -> list[str]:
+    """Naive-Bayes evidence against evidence weighed by its dependence."""
+    rows = [(f"Exp {n}", e["evidence"], e["naive_evidence"], e) for n, e in exps.items()
+            if "naive_evidence" in e]  # fmt: skip
+    if a and "with_prior_naive_evidence" in a:
+        rows.append(("Exp IV's design, all objects (seed " + str(a["seed"]) + ")",
+                     a["evidence"], a["with_prior_naive_evidence"], a["with_prior"]))  # fmt: skip
+    if not rows:
+        return []
+    out = [
+        "## Counting the evidence of a sequence",
+        "",
+        "Naive Bayes counts every frame and every feature dimension as independent "
+        "evidence. On the training demonstrations the learner measures how far they are "
+        "from it: rho, the correlation of a frame's residual (from its cell's nearest "
+        "component, in predictive standard deviations) with the other frames of its sequence, "
+        "and the effective number of dimensions (participation ratio of the residuals' "
+        "correlation matrix). A sequence of n frames then weighs "
+        "(d_eff / D) / (1 + (n - 1) rho) (`inference.dependence`); the decision on the box, "
+        "whose prior is flat, cannot change, but its confidence can. Naive → weighted, test "
+        "sequences, mean over seeds:",
+        "",
+        f"| | rho | d_eff / D | weight of {n} frames | accuracy | ECE | log loss | Brier |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for label, dep, naive, e in rows:
+        w = (dep["effective_dims"] / dep["dims"]) / (1 + (n - 1) * dep["frame_correlation"])
+        acc = e.get("test_accuracy", e.get("accuracy"))
+        out.append(
+            f"| {label} | {dep['frame_correlation']:.2f} | {dep['effective_dims']:.1f} / "
+            f"{dep['dims']:.0f} | {w:.3f} | {naive['accuracy']:.3f} → {acc:.3f} | "
+            f"{naive['ece']:.3f} → {e['ece']:.3f} | {naive['log_loss']:.2f} → "
+            f"{e['log_loss']:.2f} | {naive['brier']:.3f} → {e['brier']:.3f} |"
         )
     return out + [""]
 

@@ -31,6 +31,7 @@ from mirror_neurons.inference.evaluate import (
     evaluate_sequences,
     project_sequences,
     recognize_inputs,
+    scores,
     sequence_inputs,
 )
 from mirror_neurons.inference.fit import FitConfig, fit
@@ -92,6 +93,8 @@ class Experiment:
 
 #: Frames counted back from the completed grasp, for the temporal-integration study.
 TEMPORAL_WINDOWS = (1, 2, 4, 8, 12, 15)
+#: Scores kept for recognition with naive-Bayes evidence, beside the default.
+EVIDENCE_SCORES = ("accuracy", "ece", "brier", "log_loss")
 
 EXPERIMENTS = (
     Experiment("I", "visual", 5, ("v0",), 2 / 3, None),
@@ -174,6 +177,8 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     log_score = kept[0].log_draws[:, np.arange(len(test)), truth]
     temporal = {}
     proj = project_sequences(fitted, test)  # once, for every window
+    naive = recognize_inputs(fitted, *sequence_inputs(fitted, test, proj=proj), evidence="naive")
+    naive_scores = scores(naive.mean, truth, len(fitted.labels.grasps))
     for w in TEMPORAL_WINDOWS:
         r = recognize_inputs(fitted, *sequence_inputs(fitted, test, window=w, proj=proj))
         temporal[str(w)] = float((r.decision == truth).mean())
@@ -207,6 +212,8 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
                 "grasps",
             )
         },
+        "evidence": fitted.diagnostics["evidence"],
+        "naive_evidence": {k2: naive_scores[k2] for k2 in EVIDENCE_SCORES},
         "map_error": test_scores.get("map_error", {}),
         "map_train": fitted.diagnostics.get("map_train", {}),
         "temporal": temporal,
@@ -239,6 +246,7 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
     flat["pi"] = np.full_like(flat["pi"], 1.0 / flat["pi"].shape[-1])
     flat_model = replace(fitted, draws=flat)
     without = evaluate_sequences(flat_model, test)
+    naive = evaluate_sequences(fitted, test, evidence="naive")
     truth = {o: dict(zip(GRASPS, p, strict=True)) for o, p in AFFORDANCES.items()}
 
     def error(learned):
@@ -271,14 +279,16 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
             "pi_max_abs_error": error(learned_all),
         },
         "with_prior": {
-            "accuracy": with_prior["accuracy"],
-            "per_object": with_prior["per_object"],
-            "ece": with_prior["ece"],
+            k: with_prior[k] for k in ("accuracy", "per_object", "ece", "brier", "log_loss")
         },
         "flat_prior": {
             "accuracy": without["accuracy"],
             "per_object": without["per_object"],
             "ece": without["ece"],
+        },
+        "evidence": fitted.diagnostics["evidence"],
+        "with_prior_naive_evidence": {
+            k: naive[k] for k in ("accuracy", "per_object") + EVIDENCE_SCORES
         },
     }
 
@@ -509,6 +519,22 @@ def compare_models(out: Path, seeds) -> dict:
     return {"per_seed": per_seed}
 
 
+def _evidence_summary(rs: list[dict]) -> dict:
+    """Naive against dependence-weighted evidence, means over seeds (empty
+    for runs saved before the weighting existed)."""
+    if not all("naive_evidence" in r for r in rs):
+        return {}
+    return {
+        "evidence": {
+            k: float(np.mean([r["evidence"][k] for r in rs]))
+            for k in ("frame_correlation", "effective_dims", "dims")
+        },
+        "naive_evidence": {
+            k: float(np.mean([r["naive_evidence"][k] for r in rs])) for k in EVIDENCE_SCORES
+        },
+    }
+
+
 def summarise(results: list[dict], config: ReproduceConfig) -> dict:
     """Mean and spread over seeds of every experiment (results.json)."""
     experiments, beyond = {}, {}
@@ -537,6 +563,7 @@ def summarise(results: list[dict], config: ReproduceConfig) -> dict:
             "brier": float(np.mean([r["test"]["brier"] for r in rs])),
             "log_loss": float(np.mean([r["test"]["log_loss"] for r in rs])),
             "modes": modes,
+            **_evidence_summary(rs),
             "temporal": {
                 w: float(np.mean([r["temporal"][w] for r in rs])) for w in rs[0]["temporal"]
             },

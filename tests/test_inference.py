@@ -3,6 +3,7 @@ model folders, and the fit / recognize / evaluate commands end to end."""
 
 import json
 import shutil
+from dataclasses import replace
 
 import jax
 import numpy as np
@@ -18,7 +19,15 @@ from mirror_neurons.inference.classical import (
     init_gmm,
     train_vmm_backprop,
 )
-from mirror_neurons.inference.evaluate import evaluate, recognize_sequences, scores
+from mirror_neurons.inference.dependence import INDEPENDENT, Dependence
+from mirror_neurons.inference.evaluate import (
+    dependence_of,
+    evaluate,
+    recognize_inputs,
+    recognize_sequences,
+    scores,
+    sequence_inputs,
+)
 from mirror_neurons.inference.fit import FitConfig, convergence, fit, warn_on_diagnostics
 from mirror_neurons.inference.store import ModelFileError, load_model, save_model
 from mirror_neurons.model.vmm import VMMWeights, vmm_forward
@@ -146,6 +155,27 @@ def test_fit_recognize_round_trip_through_a_model_folder(fitted_motor, tiny_reco
     assert fitted_motor.diagnostics["map_train"]["rmse_deg"] > 0
     with pytest.raises(FileExistsError, match="already exists"):
         save_model(fitted_motor, path)
+
+
+def test_fit_estimates_the_dependence_recognition_weighs_by(fitted_motor, tiny_recording):
+    dep = dependence_of(fitted_motor)
+    assert dep == Dependence(**fitted_motor.diagnostics["evidence"]) and dep.dims == 15
+    assert 0.0 <= dep.frame_correlation <= 1.0 and 1.0 <= dep.effective_dims <= 15.0
+    assert dependence_of(fitted_motor, "naive") == INDEPENDENT
+    with pytest.raises(ValueError, match="evidence must be one of"):
+        dependence_of(fitted_motor, "both")
+    # Weighed evidence is the naive log-likelihood scaled by the weight.
+    seqs = load_recording(tiny_recording).select(role="demonstration", viewpoints={"v2"})
+    inputs = sequence_inputs(fitted_motor, seqs)
+    naive = recognize_inputs(fitted_motor, *inputs, evidence="naive").log_draws
+    weighed = recognize_inputs(fitted_motor, *inputs).log_draws
+    flat = dict(fitted_motor.draws, pi=np.full_like(fitted_motor.draws["pi"], 0.5))
+    flat_fit = replace(fitted_motor, draws=flat)
+    lr_naive = np.diff(recognize_inputs(flat_fit, *inputs, evidence="naive").log_draws, axis=2)
+    lr_weighed = np.diff(recognize_inputs(flat_fit, *inputs).log_draws, axis=2)
+    w = dep.weight(inputs[1].sum(axis=1))
+    np.testing.assert_allclose(lr_weighed[..., 0], lr_naive[..., 0] * w, rtol=1e-3, atol=1e-3)
+    assert not np.allclose(naive, weighed)
 
 
 def test_model_folder_refuses_missing_tampered_or_foreign(fitted_motor, tmp_path):
@@ -320,11 +350,14 @@ def test_cli_fits_the_shared_map_on_subsamples_and_reloads_it(tiny_recording, tm
     model = tmp_path / "shared"
     args = ["fit", str(tiny_recording), "--out", str(model), "--viewpoints", "v0",
             "--steps", "100", "--draws", "8", "--pca", "5", "--components", "2",
-            "--window", "4", "--map-layers", "8,4", "--self-batch", "16", "--json"]  # fmt: skip
+            "--window", "4", "--map-layers", "8,4", "--self-batch", "16", "--naive-bayes",
+            "--json"]  # fmt: skip
     assert main(args) == 0
     capsys.readouterr()
     loaded = load_model(model)
     assert loaded.fit.map_layers == (8, 4) and loaded.model.map_layers == (8, 4)
+    assert loaded.fit.evidence == "naive" and dependence_of(loaded) == INDEPENDENT
+    assert set(loaded.diagnostics["evidence"]) == {"frame_correlation", "effective_dims", "dims"}
     assert loaded.draws["map2_w"].shape[-2:] == (4, 15)
     assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1", "--json"]) == 0
     assert 0.0 <= json.loads(capsys.readouterr().out)["accuracy"] <= 1.0

@@ -1,0 +1,137 @@
+"""How much independent evidence a sequence's frames really carry.
+
+Naive Bayes multiplies the likelihood of every frame and of every feature
+dimension as if each were a new, independent observation. They are not:
+the frames of one trial show one posture from one side, and the map's error
+on a stranger's hand seen from a new side is shared by all of them and, in
+motor space, by many joints at once. Counted T x D times, the same evidence
+makes the decision far too sure of itself.
+
+The fix is the composite-likelihood adjustment in its simplest,
+effective-sample-size form. On the training demonstrations, each frame's
+residual from its own cell (the observation minus the mean of its most
+responsible mixture component, over that component's predictive standard
+deviation) gives two numbers:
+
+- `frame_correlation` rho: the pooled within-sequence correlation of the
+  residuals; n frames then carry n / (1 + (n - 1) rho) frames' worth.
+- `effective_dims`: the participation ratio of the residuals' correlation
+  matrix across dimensions, D**2 / ||C||_F**2, between 1 (all dimensions
+  move together) and D (independent).
+
+A sequence's summed frame log-likelihood is multiplied by
+
+    weight(n) = (effective_dims / D) / (1 + (n - 1) rho),
+
+and the prior is counted once, unscaled. With independent frames and
+dimensions the weight is 1 (naive Bayes); with n copies of one frame it is
+1 / n. The weight is estimated from data the learner has (its own training
+demonstrations), so it cannot know how much worse the map does on unseen
+viewpoints: it widens the posterior honestly, but not by more than the
+training data show.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from mirror_neurons.model.joint import ModelConfig, ModelData, motor_estimate
+from mirror_neurons.model.mixture import component_logpdf
+
+#: Posterior draws over which the dependence is averaged.
+MAX_DRAWS = 20
+
+
+class Dependence(NamedTuple):
+    """Dependence of a sequence's frame evidence (see the module docstring).
+
+    - `frame_correlation`: rho in [0, 1].
+    - `effective_dims`: in [1, `dims`].
+    - `dims`: D, the dimensions of one frame's observation.
+    """
+
+    frame_correlation: float
+    effective_dims: float
+    dims: int
+
+    def weight(self, n_frames) -> np.ndarray:
+        """The evidence weight of sequences with `n_frames` frames (array-like)."""
+        n = np.maximum(np.asarray(n_frames, np.float64), 1.0)
+        return (self.effective_dims / self.dims) / (1.0 + (n - 1.0) * self.frame_correlation)
+
+
+#: Naive Bayes: every frame and dimension counts in full.
+INDEPENDENT = Dependence(0.0, 1.0, 1)
+
+
+def residual_dependence(r: Float[np.ndarray, "F D"], seq: Int[np.ndarray, " F"]) -> Dependence:
+    """The dependence of residuals `r` whose rows belong to sequences `seq`.
+
+    Each dimension is scaled to unit root mean square first, so rho and the
+    participation ratio describe correlation, not scale."""
+    r = np.asarray(r, np.float64)
+    seq = np.asarray(seq)
+    f, d = r.shape
+    if f < 2:
+        raise ValueError(f"residual_dependence: {f} residual rows; at least 2 are needed")
+    z = r / np.maximum(np.sqrt((r**2).mean(axis=0)), 1e-12)
+    _, inverse, counts = np.unique(seq, return_inverse=True, return_counts=True)
+    totals = np.zeros((len(counts), d))
+    np.add.at(totals, inverse, z)
+    # sum over ordered pairs t != t' of z_t z_t', per sequence and dimension
+    cross = (totals**2).sum() - (z**2).sum()
+    pairs = float((counts * (counts - 1)).sum()) * d
+    rho = 0.0 if pairs == 0 else cross / pairs / (z**2).mean()
+    corr = (z.T @ z) / f
+    corr = corr / np.sqrt(np.outer(np.diag(corr), np.diag(corr)))
+    d_eff = d**2 / float((corr**2).sum())
+    return Dependence(float(np.clip(rho, 0.0, 1.0)), float(np.clip(d_eff, 1.0, d)), d)
+
+
+@partial(jax.jit, static_argnames=("config",))
+def cell_residuals(
+    config: ModelConfig, params: dict, v: Float[Array, "F Din"], cell: Int[Array, " F"]
+) -> Float[Array, "F D"]:
+    """Standardised residual of each frame from its own cell, for one draw:
+    the observation (the map's output, or v itself for the appearance-only
+    model) minus the mean of the cell's most responsible component, over that
+    component's predictive standard deviation."""
+    y = v if config.features == "visual" else motor_estimate(params, v)
+    var = params["scale"][cell] ** 2  # (F, K, D)
+    if config.features == "motor":
+        var = var + params["noise"] ** 2
+    loc = params["loc"][cell]
+    log_w = jnp.log(params["weights"][cell])
+    k = jnp.argmax(log_w + component_logpdf(y, loc, var), axis=-1)
+    pick = partial(jnp.take_along_axis, indices=k[:, None, None], axis=1)
+    return (y - pick(loc)[:, 0]) / jnp.sqrt(pick(var)[:, 0])
+
+
+def estimate_dependence(
+    config: ModelConfig, draws: dict, data: ModelData, max_draws: int = MAX_DRAWS
+) -> Dependence:
+    """The dependence of the training demonstrations' frame evidence, averaged
+    over up to `max_draws` posterior draws (each draw is label-consistent, so
+    this is safe under label switching). `draws` sites have a leading draw axis."""
+    seen = np.asarray(data.demo_seen)
+    v = jnp.asarray(np.asarray(data.demo_v)[seen], jnp.float32)
+    cell = jnp.asarray(np.asarray(data.demo_cell)[seen])
+    seq = np.asarray(data.demo_seq)[seen]
+    n = min(max_draws, len(next(iter(draws.values()))))
+    deps = [
+        residual_dependence(
+            np.asarray(cell_residuals(config, {k: x[i] for k, x in draws.items()}, v, cell)), seq
+        )
+        for i in range(n)
+    ]
+    return Dependence(
+        float(np.mean([x.frame_correlation for x in deps])),
+        float(np.mean([x.effective_dims for x in deps])),
+        deps[0].dims,
+    )
