@@ -167,37 +167,13 @@ def train_vmm_backprop(
 def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.FittedModel:
     """The study's route end to end (see the module docstring)."""
     t0 = time.perf_counter()
+    key_prep, key = jax.random.split(key)
     data, model_config, labels, pipe, whiten, motor, _ = fitting.prepare(
-        recording, config, progress
+        recording, config, key=key_prep, progress=progress
     )
     key_gmm, key_vmm = jax.random.split(key)
-    k_max = model_config.n_components
-    c, d = model_config.n_cells, model_config.n_dims
-    weights = np.zeros((c, k_max))
-    loc = np.zeros((c, k_max, d))
-    scale = np.ones((c, k_max, d))
-    chosen = {}
-    target, usable = fitting.mixture_targets(config.features, data)
-    for cell, kk in zip(range(c), jax.random.split(key_gmm, c), strict=True):
-        x = target[(np.asarray(data.demo_cell) == cell) & usable]
-        if len(x) < 2:
-            raise ValueError(f"cell {labels.cells[cell]} has {len(x)} usable frames: EM needs more")
-        gmm, bics = fit_gmm_bic(kk, x, k_max)
-        k = len(gmm.weights)
-        weights[cell, :k], loc[cell, :k], scale[cell, :k] = (
-            gmm.weights,
-            gmm.means,
-            np.sqrt(gmm.variances),
-        )
-        weights[cell, k:] = 1e-30  # unused slots carry no weight
-        g, o = labels.cells[cell]
-        chosen[f"{labels.grasps[g]}/{labels.objects[o]}"] = {"components": k, "bic": bics}
-    counts = np.zeros((model_config.n_objects, model_config.n_grasps))
-    np.add.at(counts, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), 1)
-    pi = counts / counts.sum(axis=1, keepdims=True)
-    rho = counts.sum(axis=1) / counts.sum()
-    draws = {"pi": pi, "rho": rho, "weights": weights, "loc": loc, "scale": scale}
-    diag: dict = {"inference": "classical", "bic": chosen}
+    diag: dict = {"inference": "classical"}
+    vmm: dict = {}
     if config.features == "motor":
         sv = np.concatenate(
             [
@@ -214,7 +190,7 @@ def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.F
         res = train_vmm_backprop(key_vmm, sv, sm, model_config.n_hidden)
         w = res.weights
         resid = np.asarray(vmm_forward(w, jnp.asarray(sv))) - sm
-        draws |= {
+        vmm = {
             "w1": np.transpose(np.asarray(w.w1), (2, 1, 0)),
             "b1": np.asarray(w.b1).T,
             "w2": np.asarray(w.w2).T,
@@ -231,6 +207,39 @@ def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.F
                 f"backprop: {res.epochs} epochs, final MSE {res.mse[-1]:.3f} (target 0.01)",
                 file=sys.stderr,
             )
+        if data.demo_guess is not None:
+            # The study's order: EM on what its trained map makes of the frames.
+            guess = np.asarray(vmm_forward(w, jnp.asarray(data.demo_v)))
+            data = data._replace(demo_guess=guess)
+    k_max = model_config.n_components
+    c, d = model_config.n_cells, model_config.n_dims
+    weights = np.zeros((c, k_max))
+    loc = np.zeros((c, k_max, d))
+    scale = np.ones((c, k_max, d))
+    chosen = {}
+    target, usable = fitting.mixture_targets(config.features, data)
+    deconvolve = data.demo_guess is not None and not np.asarray(data.demo_glove).any()
+    for cell, kk in zip(range(c), jax.random.split(key_gmm, c), strict=True):
+        x = target[(np.asarray(data.demo_cell) == cell) & usable]
+        if len(x) < 2:
+            raise ValueError(f"cell {labels.cells[cell]} has {len(x)} usable frames: EM needs more")
+        gmm, bics = fit_gmm_bic(kk, x, k_max)
+        k = len(gmm.weights)
+        var = gmm.variances
+        if deconvolve:
+            # Fitted to the map's outputs, the mixture already holds the map's
+            # noise, which recognition adds again: take it out (floored).
+            var = np.maximum(var - vmm["noise"] ** 2, 0.05 * var)
+        weights[cell, :k], loc[cell, :k], scale[cell, :k] = gmm.weights, gmm.means, np.sqrt(var)
+        weights[cell, k:] = 1e-30  # unused slots carry no weight
+        g, o = labels.cells[cell]
+        chosen[f"{labels.grasps[g]}/{labels.objects[o]}"] = {"components": k, "bic": bics}
+    counts = np.zeros((model_config.n_objects, model_config.n_grasps))
+    np.add.at(counts, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), 1)
+    pi = counts / counts.sum(axis=1, keepdims=True)
+    rho = counts.sum(axis=1) / counts.sum()
+    draws = {"pi": pi, "rho": rho, "weights": weights, "loc": loc, "scale": scale} | vmm
+    diag["bic"] = chosen
     draws = {k: np.asarray(v, np.float32)[None, None] for k, v in draws.items()}
     fitted = fitting.FittedModel(config, model_config, labels, pipe, whiten, motor, draws, diag)
     diag["seconds"] = time.perf_counter() - t0

@@ -231,7 +231,7 @@ def build_model_data(
         demo_seq=np.concatenate(dq),
     )
     for name, arr in data._asdict().items():
-        if not np.isfinite(np.asarray(arr, float)).all():
+        if arr is not None and not np.isfinite(np.asarray(arr, float)).all():
             raise ValueError(f"model data '{name}' holds NaN or infinity")  # never reach a sampler
     return data
 

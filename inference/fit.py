@@ -33,6 +33,7 @@ from mirror_neurons.model.joint import (
     motor_estimate,
 )
 from mirror_neurons.model.mixture import count_modes
+from mirror_neurons.model.vmm import vmm_forward
 
 #: Thresholds that make the fit warn loudly.
 RHAT_MAX = 1.01
@@ -59,9 +60,14 @@ class FitConfig:
       SVI step, a random subsample scaled up to all (None: every frame; NUTS
       and `shared_offset` always use every frame).
     - `n_draws`: posterior draws kept (per chain for NUTS).
-    - `use_demo_glove`: condition on demonstrators' glove data where worn; if
-      False the demonstrations' motor states are latent (as when observing
-      someone else) and only the map reaches them.
+    - `use_demo_glove`: condition on demonstrators' glove data where worn.
+      False (the default, and the study's Exp IV: "15 motor features via the
+      VMM"): the demonstrations' motor states are latent, as when observing
+      someone else, and only the map reaches them, so the mixtures are learned
+      in the space recognition decides in. Recognition never has a glove: a
+      map that misreads strangers' hands from new sides then errs alike in
+      training and test, where mixtures fitted to true angles meet outputs
+      they were never fitted to.
     - `viewpoints`: demonstration viewpoints to train on (None: all).
     - `evidence`: `"dependent"` weighs a sequence's frame evidence by how
       correlated the training demonstrations show frames and dimensions to
@@ -88,7 +94,7 @@ class FitConfig:
     n_draws: int = 200
     nuts_warmup: int = 500
     nuts_chains: int = 4
-    use_demo_glove: bool = True
+    use_demo_glove: bool = False
     viewpoints: tuple[str, ...] | None = None
     heldout_components: bool = True
     evidence: str = "dependent"
@@ -135,8 +141,12 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def prepare(recording: Recording, config: FitConfig, progress: bool = True):
-    """Features and standardised model data of the training rows."""
+def prepare(recording: Recording, config: FitConfig, *, key: jax.Array, progress: bool = True):
+    """Features and standardised model data of the training rows.
+
+    `key` drives the choices made before the fit: the provisional map (when
+    demonstration frames lack the glove) and the held-out choice of K."""
+    key_guess, key_k = jax.random.split(key)
     selfs, demos = ds.select_training(recording, config.viewpoints)
     if config.features == "motor":
         if not selfs:
@@ -152,7 +162,7 @@ def prepare(recording: Recording, config: FitConfig, progress: bool = True):
     proj = ds.project(raws, pipe, whiten)
     self_feats = ds.sequence_features(selfs, proj[: len(selfs)], with_motor=True)
     demo_feats = ds.sequence_features(
-        demos, proj[len(selfs) :], with_motor=config.features == "motor"
+        demos, proj[len(selfs) :], with_motor=config.features == "motor" and config.use_demo_glove
     )
     motor = None
     if config.features == "motor":
@@ -169,10 +179,12 @@ def prepare(recording: Recording, config: FitConfig, progress: bool = True):
         config.window,
         use_demo_glove=config.use_demo_glove,
     )
+    if config.features == "motor" and np.any(~data.demo_glove & data.demo_seen):
+        data = data._replace(demo_guess=provisional_motor(key_guess, data, config.n_hidden))
     selection = {}
     n_components = config.n_components
     if config.heldout_components and config.inference != "classical" and n_components > 1:
-        n_components, per_cell = _heldout_components(data, demos, config)
+        n_components, per_cell = _heldout_components(key_k, data, demos, config)
         selection = {"heldout_components_per_cell": per_cell}
         if progress:
             _log(f"fit: {n_components} components at most per cell (held-out trials)")
@@ -194,15 +206,35 @@ def prepare(recording: Recording, config: FitConfig, progress: bool = True):
     return data, model_config, labels, pipe, whiten, motor, selection
 
 
+def provisional_motor(key, data: ModelData, n_hidden: int = 5) -> np.ndarray:
+    """A first guess at the motor state of every demonstration frame: the
+    study's per-joint networks trained by backprop on self-observation alone,
+    applied to the frames -> `(F, J)`, standardised. It only chooses K and
+    starts the mixtures; the joint fit then learns the map and the mixtures
+    together."""
+    from mirror_neurons.inference.classical import train_vmm_backprop
+
+    res = train_vmm_backprop(key, np.asarray(data.self_v), np.asarray(data.self_m), n_hidden)
+    guess = np.asarray(vmm_forward(res.weights, jnp.asarray(data.demo_v)))
+    if not np.isfinite(guess).all():
+        raise ValueError("the provisional map diverged: its motor guesses hold NaN or infinity")
+    return guess
+
+
 def mixture_targets(features: str, data: ModelData) -> tuple[np.ndarray, np.ndarray]:
     """What the mixtures are fitted to -> (values `(F, D)`, usable `(F,)`): the
-    visual features where a hand was seen, or the glove angles where worn."""
+    visual features where a hand was seen; in motor space the glove angles
+    where worn, and the provisional map's guess where a hand was seen without."""
     if features == "visual":
         return np.asarray(data.demo_v), np.asarray(data.demo_seen)
-    return np.asarray(data.demo_m), np.asarray(data.demo_glove)
+    glove = np.asarray(data.demo_glove)
+    if data.demo_guess is None:
+        return np.asarray(data.demo_m), glove
+    x = np.where(glove[:, None], np.asarray(data.demo_m), np.asarray(data.demo_guess))
+    return x, glove | np.asarray(data.demo_seen)
 
 
-def _heldout_components(data: ModelData, demos, config: FitConfig) -> tuple[int, list[int]]:
+def _heldout_components(key, data: ModelData, demos, config: FitConfig) -> tuple[int, list[int]]:
     from mirror_neurons.inference.classical import heldout_components
 
     x, usable = mixture_targets(config.features, data)
@@ -212,7 +244,7 @@ def _heldout_components(data: ModelData, demos, config: FitConfig) -> tuple[int,
     cells = [c for c in cells if len(c[0])]
     if not cells:
         return config.n_components, []
-    return heldout_components(jax.random.PRNGKey(0), cells, config.n_components)
+    return heldout_components(key, cells, config.n_components)
 
 
 def kmeans_pp(key, x: np.ndarray, k: int, iters: int = 20) -> np.ndarray:
@@ -491,8 +523,9 @@ def fit(
         from mirror_neurons.inference.classical import fit_classical
 
         return fit_classical(recording, config, key=key, progress=progress)
+    key_prep, key = jax.random.split(key)
     data, model_config, labels, pipe, whiten, motor, selection = prepare(
-        recording, config, progress
+        recording, config, key=key_prep, progress=progress
     )
     if progress:
         _log(

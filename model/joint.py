@@ -109,6 +109,9 @@ class ModelData(NamedTuple):
     - `demo_v`: `(F, D_in)`, `demo_m`: `(F, J)` (zeros where no glove),
       `demo_cell`: `(F,)` cell index, `demo_glove`: `(F,)` bool,
       `demo_seen`: `(F,)` bool, whether a hand was found in the frame.
+    Not conditioned on: `demo_guess` `(F, J)`, a provisional motor estimate of
+    demonstration frames without glove (`inference.fit.provisional_motor`),
+    which chooses the mixtures' size and starts them; None where unneeded.
     """
 
     self_v: Float[Array, "Nb Din"]
@@ -122,6 +125,7 @@ class ModelData(NamedTuple):
     demo_seen: Bool[Array, " F"]
     self_seq: Int[Array, " Nb"] | None = None
     demo_seq: Int[Array, " F"] | None = None
+    demo_guess: Float[Array, "F J"] | None = None
 
 
 def sample_priors(config: ModelConfig, n_joints: int):

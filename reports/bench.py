@@ -134,9 +134,10 @@ def _sklearn_classical(data, model_config, seed: int = 0) -> None:
     from sklearn.mixture import GaussianMixture
     from sklearn.neural_network import MLPRegressor
 
+    from mirror_neurons.inference.fit import mixture_targets
+
     cells = np.asarray(data.demo_cell)
-    x = np.asarray(data.demo_m)
-    usable = np.asarray(data.demo_glove)
+    x, usable = mixture_targets(model_config.features, data)
     for c in range(model_config.n_cells):
         xc = x[(cells == c) & usable]
         fits = [
@@ -168,10 +169,18 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
 
     from mirror_neurons.inference.classical import fit_classical
     from mirror_neurons.inference.evaluate import recognize_inputs, sequence_inputs
-    from mirror_neurons.inference.fit import FitConfig, FittedModel, fit_svi, prepare
+    from mirror_neurons.inference.fit import (
+        FitConfig,
+        FittedModel,
+        fit_svi,
+        mixture_targets,
+        prepare,
+    )
 
     config = FitConfig(viewpoints=("v0",))
-    data, model_config, labels, pipe, whiten, motor, _ = prepare(rec, config, progress=False)
+    data, model_config, labels, pipe, whiten, motor, _ = prepare(
+        rec, config, key=jax.random.PRNGKey(2), progress=False
+    )
     # Warm the compiled SVI program once so that both sides are timed at steady state.
     fit_svi(
         jax.random.PRNGKey(1),
@@ -204,9 +213,10 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     from sklearn.mixture import GaussianMixture
 
     frames = v[mask]
+    x, usable = mixture_targets(model_config.features, data)
     gmms = [
-        GaussianMixture(5, covariance_type="diag", random_state=0).fit(
-            np.asarray(data.demo_m)[np.asarray(data.demo_cell) == c]
+        GaussianMixture(model_config.n_components, covariance_type="diag", random_state=0).fit(
+            x[(np.asarray(data.demo_cell) == c) & usable]
         )
         for c in range(model_config.n_cells)
     ]

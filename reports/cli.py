@@ -164,6 +164,7 @@ def cmd_fit(args) -> None:
             heldout_components=not args.all_components,
             self_batch=args.self_batch or None,
             evidence="naive" if args.naive_bayes else "dependent",
+            use_demo_glove=args.demo_glove,
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
     try:
@@ -398,6 +399,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=2048,
         help="self-observation frames per SVI step, a random subsample (default 2048; 0: all)",
+    )
+    s.add_argument(
+        "--demo-glove",
+        action="store_true",
+        help="condition on the demonstrators' glove where worn (default: their motor states "
+        "are latent and reached through the map only, as recognition reaches them)",
     )
     s.add_argument(
         "--naive-bayes",

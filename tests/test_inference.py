@@ -6,6 +6,7 @@ import shutil
 from dataclasses import replace
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from sklearn.mixture import GaussianMixture
@@ -28,7 +29,14 @@ from mirror_neurons.inference.evaluate import (
     scores,
     sequence_inputs,
 )
-from mirror_neurons.inference.fit import FitConfig, convergence, fit, warn_on_diagnostics
+from mirror_neurons.inference.fit import (
+    FitConfig,
+    convergence,
+    fit,
+    mixture_targets,
+    prepare,
+    warn_on_diagnostics,
+)
 from mirror_neurons.inference.store import ModelFileError, load_model, save_model
 from mirror_neurons.model.vmm import VMMWeights, vmm_forward
 from mirror_neurons.reports.cli import main
@@ -220,12 +228,10 @@ def test_unseen_labels_are_refused(fitted_motor, tiny_recording, tmp_path):
 
 
 def test_only_svi_subsamples_self_observation(tiny_recording):
-    from mirror_neurons.inference.fit import prepare
-
     rec = load_recording(tiny_recording)
     for inference, batch in (("svi", 5), ("nuts", None)):
         cfg = FitConfig(**QUICK, viewpoints=("v0",), inference=inference, self_batch=5)
-        model_config = prepare(rec, cfg, progress=False)[1]
+        model_config = prepare(rec, cfg, key=jax.random.PRNGKey(0), progress=False)[1]
         assert model_config.self_batch == batch  # NUTS needs the exact density
 
 
@@ -238,9 +244,12 @@ def test_frames_without_a_hand_never_reach_the_sampler(tiny_recording, tmp_path)
     blank = np.full((128, 128, 3), (200, 120, 60), np.uint8)  # no skin at all
     for f in sorted(demo.frames.iterdir())[-2:]:
         cv2.imwrite(str(f), blank)
-    from mirror_neurons.inference.fit import prepare
-
-    data, *_ = prepare(load_recording(bad), FitConfig(**QUICK, viewpoints=("v0",)), progress=False)
+    data, *_ = prepare(
+        load_recording(bad),
+        FitConfig(**QUICK, viewpoints=("v0",)),
+        key=jax.random.PRNGKey(0),
+        progress=False,
+    )
     for name, arr in data._asdict().items():
         assert np.isfinite(np.asarray(arr, float)).all(), name
     assert not np.asarray(data.demo_seen).all()  # the blank frames are masked
@@ -283,6 +292,37 @@ def test_nuts_runs_and_reports_diagnostics(tiny_recording):
     assert "warnings" in d
 
 
+def test_without_the_demonstrators_glove_mixtures_live_in_the_maps_space(tiny_recording):
+    rec = load_recording(tiny_recording)
+    cfg = FitConfig(**QUICK, viewpoints=("v0", "v1"))
+    data = prepare(rec, cfg, key=jax.random.PRNGKey(0), progress=False)[0]
+    assert not np.asarray(data.demo_glove).any()  # the default: no glove on others
+    target, usable = mixture_targets("motor", data)
+    np.testing.assert_array_equal(target, data.demo_guess)
+    np.testing.assert_array_equal(usable, data.demo_seen)
+    with_glove = prepare(rec, replace(cfg, use_demo_glove=True), key=jax.random.PRNGKey(0),
+                         progress=False)[0]  # fmt: skip
+    assert with_glove.demo_guess is None and np.asarray(with_glove.demo_glove).all()
+    # The study's route: EM on what its own backprop map makes of the frames,
+    # the map's noise taken out again (recognition adds it back).
+    fitted = fit(rec, replace(cfg, inference="classical"), key=jax.random.PRNGKey(0),
+                 progress=False)  # fmt: skip
+    d = {k: v[0, 0] for k, v in fitted.draws.items()}
+    w = VMMWeights(*(jnp.asarray(x) for x in (np.transpose(d["w1"], (2, 1, 0)), d["b1"].T,
+                                               d["w2"].T, d["b2"])))  # fmt: skip
+    out = np.asarray(vmm_forward(w, jnp.asarray(data.demo_v)))
+    for c in range(fitted.model.n_cells):
+        x = out[(np.asarray(data.demo_cell) == c) & np.asarray(data.demo_seen)]
+        mean = (d["weights"][c][:, None] * d["loc"][c]).sum(0)
+        np.testing.assert_allclose(mean, x.mean(0), atol=2e-3)
+        # Undo the deconvolution (scale**2 = max(v - noise**2, 0.05 v)): EM's
+        # component variances v must give back the guesses' variance.
+        s2, n2 = d["scale"][c] ** 2, d["noise"] ** 2
+        v = np.where(s2 < 0.05 * n2 / 0.95, s2 / 0.05, s2 + n2)
+        total = (d["weights"][c][:, None] * (v + d["loc"][c] ** 2)).sum(0) - mean**2
+        np.testing.assert_allclose(total, x.var(0), rtol=2e-3, atol=2e-3)
+
+
 def test_classical_route_fits_and_recognises(tiny_recording):
     rec = load_recording(tiny_recording)
     fitted = fit(
@@ -316,11 +356,13 @@ def test_cli_fit_recognize_evaluate(tiny_recording, tmp_path, capsys):
         "2",
         "--window",
         "4",
+        "--demo-glove",
         "--json",
     ]
     assert main(args) == 0
     fitted = json.loads(capsys.readouterr().out)
     assert fitted["labels"]["grasps"] == ["power", "precision"]
+    assert load_model(model).fit.use_demo_glove
     assert main(["recognize", str(model), str(tiny_recording), "--json"]) == 0
     rec = json.loads(capsys.readouterr().out)
     first = rec["sequences"][0]
