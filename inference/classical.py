@@ -235,7 +235,8 @@ def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.F
         g, o = labels.cells[cell]
         chosen[f"{labels.grasps[g]}/{labels.objects[o]}"] = {"components": k, "bic": bics}
     counts = np.zeros((model_config.n_objects, model_config.n_grasps))
-    np.add.at(counts, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), 1)
+    once = 1.0 if data.seq_weight is None else np.asarray(data.seq_weight)
+    np.add.at(counts, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), once)
     pi = counts / counts.sum(axis=1, keepdims=True)
     rho = counts.sum(axis=1) / counts.sum()
     draws = {"pi": pi, "rho": rho, "weights": weights, "loc": loc, "scale": scale} | vmm

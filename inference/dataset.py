@@ -9,7 +9,7 @@ row here and are masked out before anything reaches a sampler.
 from __future__ import annotations
 
 import sys
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -217,6 +217,8 @@ def build_model_data(
         dg.append(np.full(len(v), glove))
         ds.append(seen)
         dq.append(np.full(len(v), len(sg) - 1))
+    trials = [trial_key(s) for s in demos]
+    per_trial = Counter(trials)
     data = ModelData(
         self_v=sv,
         self_m=sm,
@@ -229,6 +231,7 @@ def build_model_data(
         demo_seen=np.concatenate(ds).astype(bool),
         self_seq=s_seq,
         demo_seq=np.concatenate(dq),
+        seq_weight=np.array([1.0 / per_trial[t] for t in trials]),
     )
     for name, arr in data._asdict().items():
         if arr is not None and not np.isfinite(np.asarray(arr, float)).all():

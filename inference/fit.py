@@ -39,6 +39,8 @@ from mirror_neurons.model.vmm import vmm_forward
 RHAT_MAX = 1.01
 #: SVI steps per compiled chunk.
 SVI_CHUNK = 250
+#: Backprop epochs of the provisional map (`provisional_motor`).
+PROVISIONAL_EPOCHS = 300
 #: How recognition counts a sequence's frames (`inference.dependence`).
 EVIDENCE = ("dependent", "naive")
 
@@ -214,7 +216,14 @@ def provisional_motor(key, data: ModelData, n_hidden: int = 5) -> np.ndarray:
     together."""
     from mirror_neurons.inference.classical import train_vmm_backprop
 
-    res = train_vmm_backprop(key, np.asarray(data.self_v), np.asarray(data.self_m), n_hidden)
+    # A guess, not the map: a few hundred full-batch epochs get most of the way.
+    res = train_vmm_backprop(
+        key,
+        np.asarray(data.self_v),
+        np.asarray(data.self_m),
+        n_hidden,
+        max_epochs=PROVISIONAL_EPOCHS,
+    )
     guess = np.asarray(vmm_forward(res.weights, jnp.asarray(data.demo_v)))
     if not np.isfinite(guess).all():
         raise ValueError("the provisional map diverged: its motor guesses hold NaN or infinity")
@@ -285,9 +294,10 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
     # hundred Adam steps do not reach an affordance near 0 or 1.
     a = config.affordance_concentration
     pairs = np.zeros((config.n_objects, config.n_grasps))
+    once = np.ones(len(data.seq_object)) if data.seq_weight is None else np.asarray(data.seq_weight)
     if data.seq_grasp is not None:
-        np.add.at(pairs, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), 1.0)
-    objects = np.bincount(np.asarray(data.seq_object), minlength=config.n_objects)
+        np.add.at(pairs, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), once)
+    objects = np.bincount(np.asarray(data.seq_object), once, minlength=config.n_objects)
     init = {
         "pi": jnp.asarray((pairs + a) / (pairs.sum(1, keepdims=True) + a * config.n_grasps)),
         "rho": jnp.asarray((objects + 1.0) / (objects.sum() + config.n_objects)),

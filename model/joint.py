@@ -104,7 +104,9 @@ class ModelData(NamedTuple):
     Self-observation frames (glove on, no label) train the map:
     - `self_v`: `(Nb, D_in)`, `self_m`: `(Nb, J)`.
     Demonstration sequences (the affordance prior and the object prior):
-    - `seq_grasp`, `seq_object`: `(S,)` ints.
+    - `seq_grasp`, `seq_object`: `(S,)` ints; `seq_weight`: `(S,)`, one over
+      the number of sequences of the same trial (the eyes of a binocular rig
+      saw one grasp), None for 1.
     Demonstration frames (the likelihoods; the window of each sequence):
     - `demo_v`: `(F, D_in)`, `demo_m`: `(F, J)` (zeros where no glove),
       `demo_cell`: `(F,)` cell index, `demo_glove`: `(F,)` bool,
@@ -126,6 +128,7 @@ class ModelData(NamedTuple):
     self_seq: Int[Array, " Nb"] | None = None
     demo_seq: Int[Array, " F"] | None = None
     demo_guess: Float[Array, "F J"] | None = None
+    seq_weight: Float[Array, " S"] | None = None
 
 
 def sample_priors(config: ModelConfig, n_joints: int):
@@ -227,7 +230,9 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
     log_w = jnp.log(weights)
 
     s = data.seq_object.shape[0]
-    with numpyro.plate("sequences", s, dim=-1):
+    # A trial's cameras saw one grasp: each of its sequences counts 1 / cameras.
+    once = 1.0 if data.seq_weight is None else data.seq_weight
+    with numpyro.plate("sequences", s, dim=-1), numpyro.handlers.scale(scale=once):
         obj = numpyro.sample("object", dist.Categorical(rho), obs=data.seq_object)
         numpyro.sample("grasp", dist.Categorical(pi[obj]), obs=data.seq_grasp)
 

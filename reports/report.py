@@ -533,9 +533,9 @@ def _affordance(a: dict | None) -> list[str]:
         f"Exp IV's design on all three objects (seed {a['seed']}: {a['n_train']} demonstrations "
         f"from v0, {a['n_test']} test sequences from v1–v4). The learned p(grasp | object), "
         "posterior mean, against the simulator's truth (largest error "
-        f"{a['pi_max_abs_error']:.3f}; with n demonstrations of an object that affords one "
-        "grasp, the exact posterior mean of the other under the Dirichlet(1, 1) prior is "
-        "1/(n + 2): "
+        f"{a['pi_max_abs_error']:.3f}; with n trials of an object that affords one "
+        "grasp (the two eyes of a trial saw one grasp and count once), the exact posterior "
+        "mean of the other under the Dirichlet(1, 1) prior is 1/(n + 2): "
         + ", ".join(f"{o} n={n}: {1 / (n + 2):.3f}" for o, n in a["n_train_by_object"].items())
         + "):",
         "",

@@ -26,7 +26,7 @@ import numpy as np
 from mirror_neurons.data import atomic
 from mirror_neurons.data.recording import Recording, SequenceInfo, load_recording
 from mirror_neurons.data.simulate import SimulationConfig, simulate
-from mirror_neurons.inference.dataset import trial_of
+from mirror_neurons.inference.dataset import trial_key, trial_of
 from mirror_neurons.inference.evaluate import (
     evaluate_sequences,
     project_sequences,
@@ -226,6 +226,11 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     return result, log_score, ppc
 
 
+def _trials_by_object(seqs: list[SequenceInfo], objects) -> dict[str, int]:
+    """Trials (not sequences: a trial's eyes saw one grasp) per object."""
+    return {o: len({trial_key(s) for s in seqs if s.object == o}) for o in objects}
+
+
 def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -> dict:
     """Canonical neurons at work: Exp IV's design on all three objects, scored
     on the new viewpoints with the learned affordance prior and with a flat
@@ -267,14 +272,14 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
     return {
         "seed": seed,
         "n_train": len(train),
-        "n_train_by_object": {o: sum(s.object == o for s in train) for o in learned},
+        "n_train_by_object": _trials_by_object(train, learned),
         "n_test": len(test),
         "pi_learned": learned,
         "pi_true": truth,
         "pi_max_abs_error": error(learned),
         "all_viewpoints": {
             "n_train": len(every),
-            "n_train_by_object": {o: sum(s.object == o for s in every) for o in learned_all},
+            "n_train_by_object": _trials_by_object(every, learned_all),
             "pi_learned": learned_all,
             "pi_max_abs_error": error(learned_all),
         },

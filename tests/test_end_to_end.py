@@ -59,3 +59,13 @@ def test_study_claim_motor_route_transfers_to_new_viewpoints(fits, default_recor
     m = evaluate(motor, default_recording, viewpoints=NEW)
     v = evaluate(visual, default_recording, viewpoints=NEW)
     assert m["accuracy"] >= 0.95 and m["accuracy"] > v["accuracy"] + 0.2
+
+
+def test_weighing_evidence_by_its_dependence_calibrates_new_viewpoints(fits, default_recording):
+    motor, _ = fits
+    naive = evaluate(motor, default_recording, viewpoints=NEW, evidence="naive")
+    weighed = evaluate(motor, default_recording, viewpoints=NEW)
+    assert weighed["ece"] <= 0.15 and weighed["ece"] < naive["ece"] / 2
+    assert weighed["log_loss"] < naive["log_loss"] / 2
+    # Evidence no longer shouts the affordance prior down on the spheres.
+    assert weighed["accuracy"] > naive["accuracy"] + 0.1

@@ -297,6 +297,34 @@ def test_recovers_affordance_prior_within_005():
     np.testing.assert_allclose(est, (counts + 1) / (counts + 1).sum(1, keepdims=True), atol=0.01)
 
 
+def test_both_eyes_of_a_trial_count_as_one_grasp():
+    rng = np.random.default_rng(8)
+    truth = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]])
+    planted = {(0, 0): 1, (1, 1): 1, (0, 2): 1, (1, 2): 1}
+    cfg, data = _visual_data(rng, planted, n_seq=5, t=2, pi=truth)
+    counts = np.zeros((3, 2))
+    np.add.at(counts, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), 1)
+    # Every trial seen by two cameras: two sequences, each weighing one half.
+    twice = data._replace(
+        seq_grasp=jnp.repeat(data.seq_grasp, 2),
+        seq_object=jnp.repeat(data.seq_object, 2),
+        seq_weight=jnp.full(2 * len(data.seq_grasp), 0.5),
+    )
+    # The same log density at any parameters as one camera per trial ...
+    latent = handlers.trace(handlers.seed(grasp_model, 3)).get_trace(cfg, data)
+    values = {
+        k: v["value"] for k, v in latent.items() if v["type"] == "sample" and not v["is_observed"]
+    }
+    one, _ = log_density(grasp_model, (cfg, data), {}, values)
+    two, _ = log_density(grasp_model, (cfg, twice), {}, values)
+    assert float(two) == pytest.approx(float(one), rel=1e-6)
+    # ... so the fit's start is the conjugate posterior of 5 trials, not of 10.
+    once = (counts + 1) / (counts + 1).sum(1, keepdims=True)
+    np.testing.assert_allclose(initial_values(jax.random.PRNGKey(0), cfg, twice)["pi"], once)
+    doubled = (2 * counts + 1) / (2 * counts + 1).sum(1, keepdims=True)
+    assert np.abs(once - doubled).max() > 0.05
+
+
 def test_affordance_intervals_are_calibrated_sbc():
     """Simulation-based calibration: ranks of true pi among posterior draws
     are uniform, and 90 % intervals cover about 90 % of the time."""
