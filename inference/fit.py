@@ -39,6 +39,8 @@ from mirror_neurons.model.vmm import vmm_forward
 RHAT_MAX = 1.01
 #: SVI steps per compiled chunk.
 SVI_CHUNK = 250
+#: SVI pads subsampled self-observation rows up to a multiple of this.
+SELF_BUCKET = 1024
 #: Backprop epochs of the provisional map (`provisional_motor`).
 PROVISIONAL_EPOCHS = 300
 #: How recognition counts a sequence's frames (`inference.dependence`).
@@ -325,6 +327,26 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
     return init
 
 
+def pad_self_observation(config: ModelConfig, data: ModelData, bucket: int = SELF_BUCKET):
+    """Self-observation rows padded up to a multiple of `bucket` (masked by
+    `self_valid`) when SVI subsamples them, so that recordings of similar
+    sizes (the seeds of a reproduction) reuse one compiled program; as is
+    otherwise."""
+    nb = np.asarray(data.self_v).shape[0]
+    batch = config.self_batch
+    if not (nb and batch and batch < nb and not config.shared_offset) or nb % bucket == 0:
+        return data
+    pad = bucket - nb % bucket
+    return data._replace(
+        self_v=np.concatenate([np.asarray(data.self_v), np.zeros((pad, data.self_v.shape[1]))]),
+        self_m=np.concatenate([np.asarray(data.self_m), np.zeros((pad, data.self_m.shape[1]))]),
+        self_seq=None
+        if data.self_seq is None
+        else np.concatenate([np.asarray(data.self_seq), np.full(pad, -1)]),
+        self_valid=np.arange(nb + pad) < nb,
+    )
+
+
 def _to_arrays(data: ModelData) -> ModelData:
     return ModelData(*(None if x is None else jnp.asarray(x) for x in data))
 
@@ -357,13 +379,13 @@ def _svi_program(config: ModelConfig, learning_rate: float, chunk: int):
 def fit_svi(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress: bool = True):
     """Mean-field SVI; returns (draws with a chain axis, diagnostics)."""
     key_init, key_svi, key_draw = jax.random.split(key, 3)
-    data = _to_arrays(data)
+    n_frames = int(np.asarray(data.self_v).shape[0] + np.asarray(data.demo_v).shape[0])
     init_values = initial_values(key_init, config, data)
+    data = _to_arrays(pad_self_observation(config, data))
     # A fixed chunk length lets every fit of these shapes reuse one compiled loop.
     chunk = math.gcd(fit.svi_steps, SVI_CHUNK)
     n_chunks = fit.svi_steps // chunk
     init, run_chunk, draw = _svi_program(config, fit.learning_rate, chunk)
-    n_frames = int(data.self_v.shape[0] + data.demo_v.shape[0])
     t0 = time.perf_counter()
     state = init(key_svi, data, init_values)
     losses = []

@@ -107,6 +107,9 @@ class ModelData(NamedTuple):
     - `seq_grasp`, `seq_object`: `(S,)` ints; `seq_weight`: `(S,)`, one over
       the number of sequences of the same trial (the eyes of a binocular rig
       saw one grasp), None for 1.
+    `self_valid`: `(Nb,)` which self-observation rows are real, where the
+    rows are padded (so that fits of similar sizes share one compiled
+    program); None: all.
     Demonstration frames (the likelihoods; the window of each sequence):
     - `demo_v`: `(F, D_in)`, `demo_m`: `(F, J)` (zeros where no glove),
       `demo_cell`: `(F,)` cell index, `demo_glove`: `(F,)` bool,
@@ -129,6 +132,7 @@ class ModelData(NamedTuple):
     demo_seq: Int[Array, " F"] | None = None
     demo_guess: Float[Array, "F J"] | None = None
     seq_weight: Float[Array, " S"] | None = None
+    self_valid: Bool[Array, " Nb"] | None = None
 
 
 def sample_priors(config: ModelConfig, n_joints: int):
@@ -253,13 +257,20 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
     batch = config.self_batch
     if nb and batch and batch < nb and not config.shared_offset:
         # A random subsample per SVI step; the plate scales it up to all nb frames.
+        # Padded rows count zero: drawn uniformly from all nb rows and scaled by
+        # nb / batch, the real rows' sum stays unbiased.
         with numpyro.plate("self_frames", nb, subsample_size=batch) as idx:
             resid = data.self_m[idx] - map_forward(vmm, data.self_v[idx])
-            numpyro.factor("self_motor", frame_loglik(resid, noise))
+            ll = frame_loglik(resid, noise)
+            if data.self_valid is not None:
+                ll = jnp.where(data.self_valid[idx], ll, 0.0)
+            numpyro.factor("self_motor", ll)
     elif nb:  # a fit may rest on demonstrators' gloves alone
         seq = data.self_seq if data.self_seq is not None else jnp.arange(nb)
         resid = data.self_m - map_forward(vmm, data.self_v)
-        numpyro.factor("self_motor", shared_error_loglik(resid, seq, noise, offset))
+        numpyro.factor(
+            "self_motor", shared_error_loglik(resid, seq, noise, offset, data.self_valid)
+        )
 
     with numpyro.plate("demo_frames", f, dim=-1):
         # Glove worn: m observed under its cell's mixture, and measured by the map.

@@ -11,7 +11,12 @@ from numpyro.infer import Trace_ELBO
 from numpyro.infer.util import log_density
 from scipy import stats
 
-from mirror_neurons.inference.fit import FitConfig, fit_svi, initial_values
+from mirror_neurons.inference.fit import (
+    FitConfig,
+    fit_svi,
+    initial_values,
+    pad_self_observation,
+)
 from mirror_neurons.inference.guide import mean_field_guide
 from mirror_neurons.inference.recognize import grasp_log_posterior, pooling, summarise
 from mirror_neurons.model.joint import (
@@ -503,6 +508,20 @@ def test_self_observation_subsample_is_scaled_to_every_frame():
     )
     assert float(estimates.mean()) == pytest.approx(exact, rel=0.02)
     assert float(estimates.std()) > 0  # it is a subsample, not the whole
+    # Padded to a bucket (so that similar sizes share one compiled program),
+    # the padding counts zero and the estimate stays unbiased.
+    padded = jax.tree.map(jnp.asarray, pad_self_observation(cfg, data, bucket=16))
+    assert padded.self_v.shape[0] == 16 and int(padded.self_valid.sum()) == 12
+    assert pad_self_observation(full, data, bucket=16) is data  # no subsample: as is
+
+    def padded_term(seed):
+        tr = handlers.trace(handlers.seed(handlers.substitute(grasp_model, init), seed)).get_trace(
+            cfg, padded
+        )
+        return jnp.sum(tr["self_motor"]["fn"].log_prob(tr["self_motor"]["value"])) * (16 / 3)
+
+    padded_estimates = jax.jit(jax.vmap(padded_term))(jax.random.split(jax.random.PRNGKey(3), 400))
+    assert float(padded_estimates.mean()) == pytest.approx(exact, rel=0.03)
     with pytest.raises(ValueError, match="self_batch must be >= 1"):
         FitConfig(self_batch=0)
     with pytest.raises(ValueError, match="classical route"):
