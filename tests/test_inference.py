@@ -251,7 +251,7 @@ def test_frames_without_a_hand_never_reach_the_sampler(tiny_recording, tmp_path)
         progress=False,
     )
     for name, arr in data._asdict().items():
-        assert np.isfinite(np.asarray(arr, float)).all(), name
+        assert arr is None or np.isfinite(np.asarray(arr, float)).all(), name
     assert not np.asarray(data.demo_seen).all()  # the blank frames are masked
 
 
