@@ -65,11 +65,14 @@ def test_too_few_residuals_are_refused():
         residual_dependence(np.zeros((1, 3)), np.zeros(1))
 
 
+def _two_grasps(d: int, k: int) -> ModelConfig:
+    """Appearance-only model of one object that affords both grasps."""
+    return ModelConfig(n_grasps=2, n_objects=1, cells=((0, 0), (1, 0)), n_dims=d, n_inputs=d,
+                       features="visual", n_components=k)  # fmt: skip
+
+
 def test_cell_residuals_pick_the_nearest_component():
-    cfg = ModelConfig(
-        n_grasps=2, n_objects=1, cells=((0, 0), (1, 0)), n_dims=2, n_inputs=2,
-        features="visual", n_components=2,
-    )  # fmt: skip
+    cfg = _two_grasps(2, 2)
     params = {
         "weights": jnp.asarray([[0.5, 0.5], [0.9, 0.1]]),
         "loc": jnp.asarray([[[-2.0, 0.0], [2.0, 0.0]], [[0.0, 3.0], [0.0, -3.0]]]),
@@ -83,10 +86,7 @@ def test_cell_residuals_pick_the_nearest_component():
 
 
 def test_recognition_scales_the_frames_evidence_not_the_prior():
-    cfg = ModelConfig(
-        n_grasps=2, n_objects=1, cells=((0, 0), (1, 0)), n_dims=1, n_inputs=1,
-        features="visual", n_components=1,
-    )  # fmt: skip
+    cfg = _two_grasps(1, 1)
     draws = {
         "pi": jnp.asarray([[[0.2, 0.8]]]),
         "rho": jnp.asarray([[1.0]]),
