@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from mirror_neurons.data import atomic
+from mirror_neurons.inference.dependence import Dependence
 
 REQUIRED_KEYS = ("train_accuracy", "test_accuracy", "n_train", "n_test", "modes")
 
@@ -613,7 +614,7 @@ def _evidence(exps: dict, a: dict | None, n: int) -> list[str]:
         "|---|---|---|---|---|---|---|---|",
     ]
     for label, dep, naive, e in rows:
-        w = (dep["effective_dims"] / dep["dims"]) / (1 + (n - 1) * dep["frame_correlation"])
+        w = float(Dependence(**dep).weight(n))
         acc = e.get("test_accuracy", e.get("accuracy"))
         out.append(
             f"| {label} | {dep['frame_correlation']:.2f} | {dep['effective_dims']:.1f} / "
