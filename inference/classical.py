@@ -207,7 +207,7 @@ def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.F
                 f"backprop: {res.epochs} epochs, final MSE {res.mse[-1]:.3f} (target 0.01)",
                 file=sys.stderr,
             )
-        if data.demo_guess is not None:
+        if fitting.lacks_glove(config.features, data):
             # The study's order: EM on what its trained map makes of the frames.
             guess = np.asarray(vmm_forward(w, jnp.asarray(data.demo_v)))
             data = data._replace(demo_guess=guess)

@@ -183,7 +183,8 @@ def prepare(recording: Recording, config: FitConfig, *, key: jax.Array, progress
         config.window,
         use_demo_glove=config.use_demo_glove,
     )
-    if config.features == "motor" and np.any(~data.demo_glove & data.demo_seen):
+    if config.inference != "classical" and lacks_glove(config.features, data):
+        # (the classical route makes its guesses with the map it trains itself)
         data = data._replace(demo_guess=provisional_motor(key_guess, data, config.n_hidden))
     selection = {}
     n_components = config.n_components
@@ -208,6 +209,12 @@ def prepare(recording: Recording, config: FitConfig, *, key: jax.Array, progress
         self_batch=config.self_batch if config.inference == "svi" else None,
     )
     return data, model_config, labels, pipe, whiten, motor, selection
+
+
+def lacks_glove(features: str, data: ModelData) -> bool:
+    """Whether motor-space mixtures need a guess: a demonstration frame shows
+    a hand but carries no glove angles."""
+    return features == "motor" and bool(np.any(~np.asarray(data.demo_glove) & data.demo_seen))
 
 
 def provisional_motor(key, data: ModelData, n_hidden: int = 5) -> np.ndarray:
