@@ -346,8 +346,13 @@ def _fmt(x: float) -> str:
 def _table2_row(label: str, e: dict, study: str) -> str:
     lo, hi = e["test_rate_interval_94_by_seed"][0]
     modes = ", ".join(f"{c} {m:.1f}" for c, m in e["modes"].items())
+    features = (
+        f"visual ({e['n_pca']} PCA)"
+        if e["features"] == "visual"
+        else f"motor (15 flexion angles, the map's reading of {e['n_pca']} PCA)"
+    )
     return (
-        f"| {label} | {e['features']} ({e['n_pca']} PCA) | {', '.join(e['train_viewpoints'])} "
+        f"| {label} | {features} | {', '.join(e['train_viewpoints'])} "
         f"| {e['n_train']} | {e['n_test']} | {_fmt(e['train_accuracy'])} ± "
         f"{e['train_accuracy_sd']:.3f} | {_fmt(e['test_accuracy'])} ± "
         f"{e['test_accuracy_sd']:.3f} | {study} | [{lo:.2f}, {hi:.2f}] | {e['ece']:.3f} "
@@ -359,6 +364,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
     """The report's text."""
     exps = summary["experiments"]
     k = len(summary["seeds"])
+    windows = sorted(next(iter(exps.values()))["temporal"], key=int)
     lines = [
         "# Reproduction of the study's Table 2",
         "",
@@ -436,10 +442,10 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "Accuracy against the number of final frames integrated (the fit used the last "
         f"{summary['config']['fit']['window']}):",
         "",
-        "| | " + " | ".join(f"N={w}" for w in next(iter(exps.values()))["temporal"]) + " |",
-        "|---|" + "---|" * len(next(iter(exps.values()))["temporal"]),
+        "| | " + " | ".join(f"N={w}" for w in windows) + " |",
+        "|---|" + "---|" * len(windows),
         *[
-            f"| Exp {n} | " + " | ".join(f"{v:.3f}" for v in e["temporal"].values()) + " |"
+            f"| Exp {n} | " + " | ".join(f"{e['temporal'][w]:.3f}" for w in windows) + " |"
             for n, e in exps.items()
         ],
         "",
