@@ -1,6 +1,13 @@
 """The source study's visual features: skin segmentation in YCrCb, a bounding
 box from row and column projections, a scale-normalised crop, and PCA.
 
+Two options go beyond the study, both off by default: an *upright* crop,
+turned so the hand's long axis points up (removing the in-plane rotation,
+which changes with the viewpoint, not with the grasp), and *shape
+descriptors* of the skin mask (solidity, extent, compactness, thickness,
+elongation, Hu moments, convexity defects), which summarise how closed the
+hand is independently of the image plane's rotation.
+
 A frame in which no hand is found is *reported* (`found=False`) and its
 feature row is NaN, so it can never pass silently as a real observation.
 """
@@ -32,6 +39,9 @@ class SegmentationConfig:
     - `keep_ratio`: further components are kept (fingers cut off from the hand
       by the object) if at least this fraction of the largest and near it.
     - `crop_size`: side of the scale-normalised square crop, pixels.
+    - `upright`: turn the crop so the mask's major axis points up, the end
+      with the longer tail (third moment) at the top.
+    - `descriptors`: append the mask's `DESCRIPTORS` to the crop.
     """
 
     cr_range: tuple[int, int] = (133, 180)
@@ -39,6 +49,31 @@ class SegmentationConfig:
     min_area: int = 40
     keep_ratio: float = 0.01
     crop_size: int = 32
+    upright: bool = False
+    descriptors: bool = False
+
+    @property
+    def n_raw(self) -> int:
+        """Length of a frame's raw (pre-PCA) feature vector."""
+        return self.crop_size**2 + (len(DESCRIPTORS) if self.descriptors else 0)
+
+
+#: Shape descriptors of the skin mask, all invariant to translation, scale and
+#: in-plane rotation: area over convex-hull area (of all components), over the area of the box
+#: aligned with the major axis, squared perimeter over area, the largest
+#: inscribed radius over sqrt(area), minor over major second moment, the seven
+#: Hu moments (h -> sign(h) log10(1 + |h| / HU_FLOOR)), and the five deepest
+#: convexity defects over sqrt(area) (zero where there are fewer).
+HU_FLOOR = 1e-12
+DESCRIPTORS = (
+    "solidity",
+    "extent",
+    "compactness",
+    "thickness",
+    "elongation",
+    *(f"hu{k}" for k in range(1, 8)),
+    *(f"defect{k}" for k in range(1, 6)),
+)
 
 
 class Segmentation(NamedTuple):
@@ -113,13 +148,108 @@ def normalised_crop(
     return crop
 
 
+def _moments(mask: Bool[np.ndarray, "H W"]) -> tuple[dict, int, int]:
+    """cv2 moments of the mask's bounding-box region, and that region's corner."""
+    m8 = mask.view(np.uint8)
+    x, y, w, h = cv2.boundingRect(m8)
+    return cv2.moments(m8[y : y + h, x : x + w], binaryImage=True), x, y
+
+
+def major_axis(mask: Bool[np.ndarray, "H W"]) -> tuple[float, float, float]:
+    """Centroid `(cx, cy)` and direction (radians, image coordinates) of the
+    mask's major axis, pointing to the end with the longer tail (positive
+    third moment along it)."""
+    m, x0, y0 = _moments(mask)
+    cx, cy = m["m10"] / m["m00"], m["m01"] / m["m00"]
+    theta = 0.5 * np.arctan2(2.0 * m["mu11"], m["mu20"] - m["mu02"])
+    c, s = np.cos(theta), np.sin(theta)
+    skew = c**3 * m["mu30"] + 3 * c**2 * s * m["mu21"] + 3 * c * s**2 * m["mu12"] + s**3 * m["mu03"]
+    if skew < 0:
+        theta += np.pi
+    return cx + x0, cy + y0, float(theta)
+
+
+def upright(
+    image: UInt8[np.ndarray, "H W 3"], seg: Segmentation
+) -> tuple[UInt8[np.ndarray, "S S 3"], Segmentation]:
+    """The patch around the hand, turned about its centroid so that the
+    major axis (`major_axis`) points up, and its segmentation."""
+    cx, cy, theta = major_axis(seg.mask)
+    x0, y0, x1, y1 = seg.bbox
+    side = int(np.ceil(np.hypot(x1 - x0, y1 - y0))) + 4  # holds the hand at any angle
+    # Rotate by theta + 90 degrees (image y points down, so "up" is -90).
+    rot = cv2.getRotationMatrix2D((cx, cy), float(np.degrees(theta)) + 90.0, 1.0)
+    rot[:, 2] += side / 2 - np.array([cx, cy])
+    patch = cv2.warpAffine(image, rot, (side, side), flags=cv2.INTER_LINEAR)
+    mask = cv2.warpAffine(seg.mask.view(np.uint8), rot, (side, side), flags=cv2.INTER_NEAREST)
+    mask = mask.astype(bool)
+    return patch, Segmentation(mask, projection_bbox(mask) or (0, 0, side, side))
+
+
+def shape_descriptors(seg: Segmentation) -> Float[np.ndarray, " descriptors"]:
+    """The mask's `DESCRIPTORS` (see there), `(17,)`."""
+    x, y, w, h = cv2.boundingRect(seg.mask.view(np.uint8))
+    # The box's region with a one-pixel margin: distances to the background hold.
+    m8 = np.zeros((h + 2, w + 2), np.uint8)
+    m8[1:-1, 1:-1] = seg.mask[y : y + h, x : x + w]
+    area = float(m8.sum())
+    # Every component counts (fingers cut off by the object are kept apart);
+    # areas are the contours' polygons, so a convex mask has solidity 1.
+    contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    contour = max(contours, key=cv2.contourArea)
+    points = np.concatenate(contours)[:, 0, :].astype(np.float64)
+    hull_area = max(cv2.contourArea(cv2.convexHull(points.astype(np.int32))), 1.0)
+    polygon_area = sum(cv2.contourArea(c) for c in contours)
+    perimeter = sum(cv2.arcLength(c, True) for c in contours)
+    mom = cv2.moments(m8, binaryImage=True)
+    hu = cv2.HuMoments(mom).ravel()
+    # Hu moments span many decades and some change sign (hu7 under mirroring):
+    # a signed log, continuous through zero.
+    hu = np.sign(hu) * np.log10(1.0 + np.abs(hu) / HU_FLOOR)
+    inscribed = float(cv2.distanceTransform(m8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).max())
+    cov = np.array([[mom["mu20"], mom["mu11"]], [mom["mu11"], mom["mu02"]]])
+    lo, hi = np.linalg.eigvalsh(cov)
+    # Extent in the mask's own frame: its area over that of the box aligned
+    # with its major axis (so the in-plane rotation does not enter); the
+    # boundary's pixels hold the extremes.
+    theta = 0.5 * np.arctan2(2.0 * mom["mu11"], mom["mu20"] - mom["mu02"])
+    u = points @ np.array([np.cos(theta), np.sin(theta)])
+    v = points @ np.array([-np.sin(theta), np.cos(theta)])
+    extent = area / max((np.ptp(u) + 1.0) * (np.ptp(v) + 1.0), 1.0)
+    depths = np.zeros(5)
+    if len(contour) > 3:
+        defects = cv2.convexityDefects(contour, cv2.convexHull(contour, returnPoints=False))
+        if defects is not None:
+            d = np.sort(np.asarray(defects).reshape(-1, 4)[:, 3] / 256.0)[::-1][:5]
+            depths[: len(d)] = d
+    root = np.sqrt(area)
+    return np.concatenate(
+        [
+            [
+                polygon_area / hull_area,
+                extent,
+                perimeter**2 / area,
+                inscribed / root,
+                lo / max(hi, 1e-12),
+            ],
+            hu,
+            depths / root,
+        ]
+    ).astype(np.float32)
+
+
 def frame_features(image: np.ndarray, config: SegmentationConfig) -> tuple[np.ndarray, bool]:
-    """Raw (pre-PCA) feature vector of one frame, `(crop_size**2,)`, and whether
-    a hand was found (NaN row if not)."""
+    """Raw (pre-PCA) feature vector of one frame, `(config.n_raw,)`: the crop's
+    pixels, then the descriptors if asked for; and whether a hand was found
+    (NaN row if not)."""
     seg = segment_skin(image, config)
     if seg.bbox is None:
-        return np.full(config.crop_size**2, np.nan, np.float32), False
-    return normalised_crop(image, seg, config.crop_size).ravel(), True
+        return np.full(config.n_raw, np.nan, np.float32), False
+    hand, hand_seg = upright(image, seg) if config.upright else (image, seg)
+    crop = normalised_crop(hand, hand_seg, config.crop_size).ravel()
+    if not config.descriptors:
+        return crop, True
+    return np.concatenate([crop, shape_descriptors(seg)]), True
 
 
 class RawFeatures(NamedTuple):
@@ -144,7 +274,7 @@ def extract_raw(
         with ThreadPoolExecutor(workers) as pool:
             results = list(pool.map(lambda f: frame_features(f, config), frames, chunksize=32))
     if not results:
-        return RawFeatures(np.zeros((0, config.crop_size**2), np.float32), np.zeros(0, bool))
+        return RawFeatures(np.zeros((0, config.n_raw), np.float32), np.zeros(0, bool))
     values = np.stack([r[0] for r in results])
     found = np.array([r[1] for r in results])
     return RawFeatures(values, found)
@@ -158,6 +288,8 @@ class PCA:
       each row's largest-magnitude entry is positive.
     - `explained_variance`: `(K,)` per-component variance (ddof=1).
     - `total_variance`: sum of all variances of the training data.
+    - `scale`: `(D,)` divisor of each input after centring (None: 1), so
+      inputs of different units (pixels, shape descriptors) weigh alike.
     """
 
     mean: np.ndarray
@@ -165,16 +297,21 @@ class PCA:
     explained_variance: np.ndarray
     total_variance: float
     n_samples: int
+    scale: np.ndarray | None = None
 
     @property
     def n_components(self) -> int:
         return self.components.shape[0]
 
     def transform(self, x: Float[np.ndarray, "N D"]) -> Float[np.ndarray, "N K"]:
-        return (np.asarray(x, np.float64) - self.mean) @ self.components.T
+        centred = np.asarray(x, np.float64) - self.mean
+        if self.scale is not None:
+            centred = centred / self.scale
+        return centred @ self.components.T
 
     def inverse_transform(self, z: Float[np.ndarray, "N K"]) -> Float[np.ndarray, "N D"]:
-        return np.asarray(z) @ self.components + self.mean
+        centred = np.asarray(z) @ self.components
+        return (centred if self.scale is None else centred * self.scale) + self.mean
 
     def reconstruction_error(self, x: Float[np.ndarray, "N D"]) -> float:
         """Mean over samples of the squared reconstruction error."""
@@ -189,23 +326,43 @@ class PCA:
             self.explained_variance[:k],
             self.total_variance,
             self.n_samples,
+            self.scale,
         )
 
 
-def fit_pca(x: Float[np.ndarray, "N D"], n_components: int = 15) -> PCA:
-    """PCA by SVD of the centred data. Rows with NaN (no hand) are refused."""
+def fit_pca(
+    x: Float[np.ndarray, "N D"], n_components: int = 15, scale: np.ndarray | None = None
+) -> PCA:
+    """PCA by SVD of the centred data, each column divided by `scale` (`(D,)`,
+    positive) if given. Rows with NaN (no hand) are refused."""
     x = np.asarray(x, np.float64)
     if not np.isfinite(x).all():
         raise ValueError("fit_pca: data hold NaN or infinite rows (frames with no hand found?)")
     n, d = x.shape
     if not 1 <= n_components <= min(n, d):
         raise ValueError(f"fit_pca: n_components={n_components} must be in 1..{min(n, d)}")
+    if scale is not None:
+        scale = np.asarray(scale, np.float64)
+        if scale.shape != (d,) or not (scale > 0).all():
+            raise ValueError(f"fit_pca: scale must be {d} positive numbers")
     mean = x.mean(axis=0)
-    _, s, vt = np.linalg.svd(x - mean, full_matrices=False)
+    centred = x - mean if scale is None else (x - mean) / scale
+    _, s, vt = np.linalg.svd(centred, full_matrices=False)
     comps = vt[:n_components]
     signs = np.sign(comps[np.arange(n_components), np.abs(comps).argmax(axis=1)])
     var = s**2 / max(n - 1, 1)
-    return PCA(mean, comps * signs[:, None], var[:n_components], float(var.sum()), n)
+    return PCA(mean, comps * signs[:, None], var[:n_components], float(var.sum()), n, scale)
+
+
+def descriptor_scale(x: Float[np.ndarray, "N D"], config: SegmentationConfig) -> np.ndarray | None:
+    """PCA's `scale` for raw features: 1 for the crop's pixels and each shape
+    descriptor's standard deviation, so each descriptor weighs as much as a
+    unit-variance direction (None without descriptors)."""
+    if not config.descriptors:
+        return None
+    scale = np.ones(x.shape[1])
+    scale[config.crop_size**2 :] = np.maximum(np.std(x[:, config.crop_size**2 :], axis=0), 1e-6)
+    return scale
 
 
 @dataclass(frozen=True)
@@ -232,11 +389,13 @@ class FeaturePipeline:
             "total_variance": self.pca.total_variance,
             "n_samples": self.pca.n_samples,
         }
+        scale = {} if self.pca.scale is None else {"scale": self.pca.scale}
         np.savez(
             folder / "pca.npz",
             mean=self.pca.mean,
             components=self.pca.components,
             explained_variance=self.pca.explained_variance,
+            **scale,
         )
         (folder / "features.json").write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
 
@@ -248,6 +407,7 @@ class FeaturePipeline:
             meta = json.loads(meta_path.read_text())
             with np.load(folder / "pca.npz", allow_pickle=False) as z:
                 arrays = {k: z[k] for k in ("mean", "components", "explained_variance")}
+                scale = z["scale"] if "scale" in z.files else None
         except FileNotFoundError as err:
             raise ValueError(f"{err.filename}: missing from the feature pipeline") from None
         except (json.JSONDecodeError, KeyError, ValueError) as err:
@@ -266,7 +426,13 @@ class FeaturePipeline:
             arrays["explained_variance"],
             float(meta["total_variance"]),
             int(meta["n_samples"]),
+            scale,
         )
+        if pca.mean.shape != (seg.n_raw,) or pca.components.shape[1] != seg.n_raw:
+            raise ValueError(
+                f"{meta_path.parent}: corrupt feature pipeline (PCA of {pca.mean.shape[0]} "
+                f"inputs, segmentation gives {seg.n_raw})"
+            )
         return cls(seg, pca)
 
 
@@ -277,7 +443,8 @@ def fit_pipeline(
     raw = extract_raw(frames, config)
     if raw.found.sum() < n_components:
         raise ValueError(f"fit_pipeline: a hand was found in only {raw.found.sum()} frames")
-    return FeaturePipeline(config, fit_pca(raw.values[raw.found], n_components))
+    x = raw.values[raw.found]
+    return FeaturePipeline(config, fit_pca(x, n_components, descriptor_scale(x, config)))
 
 
 def mask_iou(pred: np.ndarray, truth: np.ndarray) -> float:

@@ -16,7 +16,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig, extract_raw, fit_pca
+from mirror_neurons.data.features import (
+    FeaturePipeline,
+    SegmentationConfig,
+    descriptor_scale,
+    extract_raw,
+    fit_pca,
+)
 from mirror_neurons.data.recording import (
     Recording,
     SequenceInfo,
@@ -123,7 +129,7 @@ def fit_features(
     values = np.concatenate([v[f] for v, f in raws])
     if len(values) <= n_components:
         raise ValueError(f"only {len(values)} frames with a hand found: too few for PCA")
-    pca = fit_pca(values, n_components)
+    pca = fit_pca(values, n_components, descriptor_scale(values, config))
     whiten = Standardiser(np.zeros(n_components), np.sqrt(pca.explained_variance))
     return FeaturePipeline(config, pca), whiten
 

@@ -40,6 +40,7 @@ def _best_of(fn, repeats: int = 3) -> float:
 def bench_features(files: list[Path], workers: int) -> dict:
     """Frames per second of decoding alone, features alone, and both."""
     config = SegmentationConfig()
+    ours = SegmentationConfig(upright=True, descriptors=True)
     frames = [cv2.imread(str(f), cv2.IMREAD_COLOR) for f in files]
     n = len(files)
 
@@ -51,6 +52,9 @@ def bench_features(files: list[Path], workers: int) -> dict:
 
     def features():
         extract_raw(frames, config, workers=workers)
+
+    def features_ours():
+        extract_raw(frames, ours, workers=workers)
 
     def decode_and_features():
         with ThreadPoolExecutor(workers) as pool:
@@ -64,12 +68,14 @@ def bench_features(files: list[Path], workers: int) -> dict:
 
     t_dec = _best_of(decode)
     t_feat = _best_of(features)
+    t_ours = _best_of(features_ours)
     t_both = _best_of(decode_and_features)
     return {
         "frames": n,
         "workers": workers,
         "decode_fps": n / t_dec,
         "features_fps": n / t_feat,
+        "features_upright_descriptors_fps": n / t_ours,
         "decode_and_features_fps": n / t_both,
         "features_cost_vs_decode": t_feat / t_dec,
         "pipeline_cost_vs_decode": t_both / t_dec,
@@ -111,6 +117,10 @@ def run_benchmarks(args) -> tuple[dict, str]:
             f"features on {feat['frames']} PNG frames, {workers} threads:",
             f"  decode only (floor)     {feat['decode_fps']:9.0f} frames/s",
             f"  features, decoded input {feat['features_fps']:9.0f} frames/s (goal >= 2000)",
+            f"  ours (upright crop + descriptors) "
+            f"{feat['features_upright_descriptors_fps']:9.0f} frames/s "
+            f"({feat['features_fps'] / feat['features_upright_descriptors_fps']:.1f}x "
+            "the study's cost)",
             f"  decode + features       {feat['decode_and_features_fps']:9.0f} frames/s",
             f"  features cost {feat['features_cost_vs_decode']:.2f}x decoding; whole pipeline "
             f"{feat['pipeline_cost_vs_decode']:.2f}x decoding",

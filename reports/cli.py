@@ -141,6 +141,7 @@ def _load_model(path):
 def cmd_fit(args) -> None:
     import jax
 
+    from mirror_neurons.data.features import SegmentationConfig
     from mirror_neurons.data.recording import load_recording
     from mirror_neurons.inference.fit import FitConfig, fit
     from mirror_neurons.inference.store import save_model
@@ -165,6 +166,7 @@ def cmd_fit(args) -> None:
             self_batch=args.self_batch or None,
             evidence="naive" if args.naive_bayes else "dependent",
             use_demo_glove=args.demo_glove,
+            segmentation=SegmentationConfig(upright=args.upright, descriptors=args.descriptors),
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
     try:
@@ -411,6 +413,16 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="count every frame and dimension as independent evidence (default: weigh "
         "a sequence's evidence by the dependence its training frames show)",
+    )
+    s.add_argument(
+        "--upright",
+        action="store_true",
+        help="turn each hand crop so its long axis points up (default: the study's crop)",
+    )
+    s.add_argument(
+        "--descriptors",
+        action="store_true",
+        help="append 17 shape descriptors of the skin mask to the crop before PCA",
     )
     s.add_argument("--steps", type=int, default=3000, help="SVI steps")
     s.add_argument("--draws", type=int, default=200, help="posterior draws (per chain)")

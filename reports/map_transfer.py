@@ -12,7 +12,7 @@ error on its own training frames, naive Bayes over the window's frames and
 the grasps' relative frequency as the prior. It is scored on the test
 sequences of the box, the object of Table 2 (both grasps occur on it).
 
-    python -m mirror_neurons.reports.map_transfer RECORDING [--window 8]
+    python -m mirror_neurons.reports.map_transfer RECORDING [--window 8] [--upright] [--descriptors]
 
 Rows: the glove itself (no map: the classifier's ceiling); trained on
 self-observation, with and without v0's demonstrations (Exp IV's data),
@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mirror_neurons.data.features import SegmentationConfig, fit_pca
+from mirror_neurons.data.features import SegmentationConfig, descriptor_scale, fit_pca
 from mirror_neurons.data.recording import load_recording, read_motor
 from mirror_neurons.inference import dataset as ds
 
@@ -104,12 +104,17 @@ def grasp_accuracy(
     return correct / total if total else None
 
 
-def transfer_table(recording, window: int = 8, n_pca: int = 15, seed: int = 0) -> list[dict]:
+def transfer_table(
+    recording,
+    window: int = 8,
+    n_pca: int = 15,
+    seed: int = 0,
+    cfg: SegmentationConfig = SegmentationConfig(),
+) -> list[dict]:
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.linear_model import Ridge
     from sklearn.neural_network import MLPRegressor
 
-    cfg = SegmentationConfig()
     selfs = recording.select(role="self")
     demos = [s for s in recording.select(role="demonstration") if s.motor is not None]
     own = _stack(selfs, ds.raw_features(selfs, cfg, progress=False), first_seq=len(demos))
@@ -123,7 +128,7 @@ def transfer_table(recording, window: int = 8, n_pca: int = 15, seed: int = 0) -
                                          random_state=seed)  # fmt: skip
 
     def score(train: Frames, test: Frames):
-        pca = fit_pca(train.x, n_pca)
+        pca = fit_pca(train.x, n_pca, descriptor_scale(train.x, cfg))
         w = np.sqrt(pca.explained_variance)
         mu, sd = train.m.mean(0), train.m.std(0) + 1e-9
         out = {}
@@ -180,9 +185,12 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("recording")
     p.add_argument("--window", type=int, default=8)
+    p.add_argument("--upright", action="store_true", help="turn the crops upright (ours)")
+    p.add_argument("--descriptors", action="store_true", help="add shape descriptors (ours)")
     args = p.parse_args(argv)
+    cfg = SegmentationConfig(upright=args.upright, descriptors=args.descriptors)
     try:
-        rows = transfer_table(load_recording(args.recording), args.window)
+        rows = transfer_table(load_recording(args.recording), args.window, cfg=cfg)
     except ImportError:
         print("map_transfer needs scikit-learn (pip install -e '.[test]')", file=sys.stderr)
         return 1

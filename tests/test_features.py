@@ -9,14 +9,20 @@ import pytest
 from sklearn.decomposition import PCA as SkPCA
 
 from mirror_neurons.data.features import (
+    DESCRIPTORS,
+    HU_FLOOR,
     FeaturePipeline,
+    Segmentation,
     SegmentationConfig,
+    descriptor_scale,
     extract_raw,
     fit_pca,
     fit_pipeline,
+    frame_features,
     mask_iou,
     projection_bbox,
     segment_skin,
+    shape_descriptors,
 )
 from mirror_neurons.data.recording import frame_files, load_recording, read_frames
 
@@ -65,6 +71,112 @@ def test_crop_is_scale_normalised():
     raw = extract_raw([draw(1.0), draw(2.5)])
     assert raw.found.all()
     assert np.abs(raw.values[0] - raw.values[1]).mean() < 0.05
+
+
+SKIN, BACKGROUND = (140, 170, 225), (200, 120, 60)
+
+
+def _draw_hand(angle_deg: float, size: int = 160) -> np.ndarray:
+    """A hand-like blob: a palm, a long finger and a short thumb, turned by
+    `angle_deg` about the image centre (the palm's centre)."""
+    img = np.full((size, size, 3), BACKGROUND, np.uint8)
+    c = np.array([size / 2, size / 2])
+    a = np.deg2rad(angle_deg)
+    along, across = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+
+    def pt(u, v):
+        return tuple(int(round(x)) for x in c + u * along + v * across)
+
+    cv2.ellipse(img, pt(0, 0), (20, 14), angle_deg, 0, 360, SKIN, -1)
+    cv2.line(img, pt(10, -4), pt(52, -6), SKIN, 7)  # the long finger
+    cv2.line(img, pt(-4, 10), pt(6, 30), SKIN, 6)  # the thumb
+    return img
+
+
+def test_upright_crop_removes_the_in_plane_rotation():
+    # The same blob at any angle gives nearly the same upright crop; the
+    # study's crop changes with the angle.
+    cfg = SegmentationConfig(upright=True)
+    study = [frame_features(_draw_hand(a), SegmentationConfig())[0] for a in (0, 70, 145, 250)]
+    ups = [frame_features(_draw_hand(a), cfg)[0] for a in (0, 70, 145, 250)]
+    for a, b in zip(ups[:1] * 3, ups[1:], strict=True):
+        assert np.abs(a - b).mean() < 0.06
+    assert min(np.abs(study[0] - b).mean() for b in study[1:]) > 0.15
+    # Up means up: the finger (the longer tail) points up, so the crop's mass
+    # (the palm) sits below its middle.
+    crop = ups[0].reshape(32, 32)
+    rows = np.arange(32) + 0.5
+    assert (crop.sum(1) @ rows) / crop.sum() > 18
+
+
+def test_shape_descriptors_of_a_disk_and_a_rectangle():
+    size = 201
+    yy, xx = np.mgrid[:size, :size]
+    disk = (xx - 100) ** 2 + (yy - 100) ** 2 <= 80**2
+    d = dict(
+        zip(DESCRIPTORS, shape_descriptors(Segmentation(disk, projection_bbox(disk))), strict=True)
+    )
+    assert d["solidity"] == pytest.approx(1.0, abs=0.01)
+    assert d["extent"] == pytest.approx(np.pi / 4 * (160 / 161) ** 2, abs=0.005)  # pixel box
+    # 4 pi for a true circle; a pixel contour's 8-connected steps run up to 1/8 long.
+    assert 4 * np.pi <= d["compactness"] <= 4 * np.pi * 1.13**2
+    assert d["thickness"] == pytest.approx(1 / np.sqrt(np.pi), rel=0.02)
+    assert d["elongation"] == pytest.approx(1.0, abs=0.01)
+    # The first Hu moment of a disk is 1/(2 pi); the second vanishes.
+    assert d["hu1"] == pytest.approx(np.log10(1 + 1 / (2 * np.pi) / HU_FLOOR), abs=0.01)
+    assert abs(d["hu2"]) < 0.01
+    assert d["defect1"] < 0.02
+    rect = np.zeros((size, size), bool)
+    rect[60:140, 20:180] = True  # 160 x 80
+    r = dict(
+        zip(DESCRIPTORS, shape_descriptors(Segmentation(rect, projection_bbox(rect))), strict=True)
+    )
+    assert r["solidity"] == pytest.approx(1.0, abs=0.01)
+    assert r["extent"] == pytest.approx(1.0, abs=0.01)
+    assert r["compactness"] == pytest.approx(480**2 / 12800, rel=0.02)
+    assert r["elongation"] == pytest.approx(0.25, rel=0.02)  # (80 / 160) ** 2
+
+
+def test_shape_descriptors_ignore_rotation_and_scale():
+    cfg = SegmentationConfig(descriptors=True)
+    n = 32 * 32
+    ref = frame_features(_draw_hand(0), cfg)[0][n:]
+    for angle in (35, 120, 200):
+        other = frame_features(_draw_hand(angle), cfg)[0][n:]
+        np.testing.assert_allclose(other[:5], ref[:5], rtol=0.1)
+        np.testing.assert_allclose(other[5:8], ref[5:8], rtol=0.05)  # hu1..hu3
+    big = cv2.resize(_draw_hand(0), None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST)
+    np.testing.assert_allclose(frame_features(big, cfg)[0][n : n + 8], ref[:8], rtol=0.1)
+
+
+def test_descriptors_are_scaled_to_unit_spread_before_pca(tiny_recording, tmp_path):
+    rec = load_recording(tiny_recording)
+    frames = np.concatenate([read_frames(s) for s in rec.sequences[:10]])
+    cfg = SegmentationConfig(upright=True, descriptors=True)
+    pipe = fit_pipeline(frames, n_components=5, config=cfg)
+    raw = extract_raw(frames, cfg)
+    x = raw.values[raw.found]
+    assert x.shape[1] == cfg.n_raw == 32 * 32 + len(DESCRIPTORS)
+    scale = descriptor_scale(x, cfg)
+    np.testing.assert_array_equal(scale[: 32 * 32], 1.0)
+    np.testing.assert_allclose(scale[32 * 32 :], x[:, 32 * 32 :].std(0), rtol=1e-6)
+    # PCA of the scaled inputs is scikit-learn's PCA of x / scale.
+    sk = SkPCA(5, svd_solver="full").fit(x / scale)
+    np.testing.assert_allclose(pipe.pca.explained_variance, sk.explained_variance_, rtol=1e-6)
+    np.testing.assert_allclose(
+        np.abs(pipe.pca.transform(x)), np.abs(sk.transform(x / scale)), atol=1e-6
+    )
+    np.testing.assert_allclose(pipe.pca.inverse_transform(pipe.pca.transform(x[:3]))[:, :4],
+                               (sk.inverse_transform(sk.transform(x[:3] / scale)) * scale)[:, :4],
+                               atol=1e-6)  # fmt: skip
+    # Saved and loaded, the scale and the options come back.
+    pipe.save(tmp_path / "f")
+    loaded = FeaturePipeline.load(tmp_path / "f")
+    assert loaded.segmentation == cfg
+    np.testing.assert_array_equal(loaded.pca.scale, pipe.pca.scale)
+    np.testing.assert_allclose(loaded(frames)[0][raw.found], pipe(frames)[0][raw.found], rtol=1e-5)
+    with pytest.raises(ValueError, match="scale must be 5 positive numbers"):
+        fit_pca(x[:, :5], 2, scale=np.array([1.0, 1.0, 0.0, 1.0, 1.0]))
 
 
 def _pca_data(rng, n=300, d=40):
@@ -138,6 +250,11 @@ def test_pipeline_refuses_missing_or_foreign_files(tiny_recording, tmp_path):
     (tmp_path / "g" / "features.json").write_text(text)
     with pytest.raises(ValueError, match=r"feature format 9 is not 1"):
         FeaturePipeline.load(tmp_path / "g")
+    pipe.save(tmp_path / "h")
+    meta = tmp_path / "h" / "features.json"
+    meta.write_text(meta.read_text().replace('"descriptors": false', '"descriptors": true'))
+    with pytest.raises(ValueError, match=r"PCA of 1024 inputs, segmentation gives 1041"):
+        FeaturePipeline.load(tmp_path / "h")
 
 
 def test_raw_features_are_cached_until_a_frame_changes(tiny_recording, tmp_path):

@@ -388,16 +388,20 @@ def test_cli_fit_recognize_evaluate(tiny_recording, tmp_path, capsys):
     assert "model.json: missing" in capsys.readouterr().err
 
 
-def test_cli_fits_the_shared_map_on_subsamples_and_reloads_it(tiny_recording, tmp_path, capsys):
+def test_cli_fits_the_shared_map_on_our_features_and_reloads_it(tiny_recording, tmp_path, capsys):
     model = tmp_path / "shared"
     args = ["fit", str(tiny_recording), "--out", str(model), "--viewpoints", "v0",
             "--steps", "100", "--draws", "8", "--pca", "5", "--components", "2",
             "--window", "4", "--map-layers", "8,4", "--self-batch", "16", "--naive-bayes",
-            "--json"]  # fmt: skip
+            "--upright", "--descriptors", "--json"]  # fmt: skip
     assert main(args) == 0
     capsys.readouterr()
     loaded = load_model(model)
     assert loaded.fit.map_layers == (8, 4) and loaded.model.map_layers == (8, 4)
+    # Our features come back with the model: recognition sees what the fit saw.
+    seg = loaded.pipeline.segmentation
+    assert seg.upright and seg.descriptors and loaded.fit.segmentation == seg
+    assert loaded.pipeline.pca.scale.shape == (32 * 32 + 17,)
     assert loaded.fit.evidence == "naive" and dependence_of(loaded) == INDEPENDENT
     assert set(loaded.diagnostics["evidence"]) == {"frame_correlation", "effective_dims", "dims"}
     assert loaded.draws["map2_w"].shape[-2:] == (4, 15)
