@@ -343,6 +343,15 @@ def _fmt(x: float) -> str:
     return f"{x:.3f}"
 
 
+def _ours(e: dict) -> str:
+    """What an experiment beyond the study changes: its features and its map."""
+    options = {"upright": "the crop turned upright", "descriptors": "shape descriptors"}
+    parts = [options[o] for o in e.get("feature_options", [])]
+    if e["map_layers"]:
+        parts.append(f"one {'-'.join(map(str, e['map_layers']))} map for all joints")
+    return " + ".join(parts) or "the study's features and map"
+
+
 def _table2_row(label: str, e: dict, study: str) -> str:
     lo, hi = e["test_rate_interval_94_by_seed"][0]
     modes = ", ".join(f"{c} {m:.1f}" for c, m in e["modes"].items())
@@ -381,8 +390,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
     for name, e in exps.items():
         lines.append(_table2_row(f"Exp {name}", e, f"{e['study']['test_accuracy']:.2f}"))
     for name, e in summary.get("beyond", {}).items():
-        width = "-".join(map(str, e["map_layers"]))
-        lines.append(_table2_row(f"Exp {name} (ours: one {width} map for all joints)", e, "–"))
+        lines.append(_table2_row(f"Exp {name} (ours: {_ours(e)})", e, "–"))
     lines += ["", "![Table 2](figures/table2.png)", ""]
     lines += [
         "Scores of the test decisions (mean over seeds) and confusion matrices summed over "
@@ -658,10 +666,16 @@ def _reading(exps: dict, beyond: dict) -> list[str]:
             f"{verdict} in this run."
         )
     for name, e in beyond.items():
+        iv = exps.get("IV")
+        against = (
+            f" (Exp IV: {iv['test_accuracy']:.2f} ± {iv['test_accuracy_sd']:.2f}, "
+            f"ECE {iv['ece']:.3f})"
+            if iv
+            else ""
+        )
         out.append(
-            f"- Exp {name}, the same design through our map (one "
-            f"{'-'.join(map(str, e['map_layers']))} tanh network shared by the joints): "
-            f"{e['test_accuracy']:.2f} ± {e['test_accuracy_sd']:.2f}, ECE {e['ece']:.3f}."
+            f"- Exp {name}, the same design with {_ours(e)}: {e['test_accuracy']:.2f} ± "
+            f"{e['test_accuracy_sd']:.2f}, ECE {e['ece']:.3f}{against}."
         )
     out.append("")
     return out

@@ -24,6 +24,7 @@ import jax
 import numpy as np
 
 from mirror_neurons.data import atomic
+from mirror_neurons.data.features import SegmentationConfig
 from mirror_neurons.data.recording import Recording, SequenceInfo, load_recording
 from mirror_neurons.data.simulate import SimulationConfig, simulate
 from mirror_neurons.inference.dataset import trial_key, trial_of
@@ -89,6 +90,7 @@ class Experiment:
     train_fraction: float
     test_views: tuple[str, ...] | None
     map_layers: tuple[int, ...] = ()
+    segmentation: SegmentationConfig = SegmentationConfig()
 
 
 #: Frames counted back from the completed grasp, for the temporal-integration study.
@@ -102,9 +104,21 @@ EXPERIMENTS = (
     Experiment("III", "visual", 5, ("v0", "v1", "v2", "v3"), 2 / 3, None),
     Experiment("IV", "motor", 15, ("v0",), 1.0, ("v1", "v2", "v3", "v4")),
 )
-#: Beyond the study: Exp IV's design with our map, one 64-32 tanh network
-#: shared by the joints instead of the study's 15-5-1 network per joint.
-BEYOND = (Experiment("IV+", "motor", 15, ("v0",), 1.0, ("v1", "v2", "v3", "v4"), (64, 32)),)
+#: Beyond the study: Exp IV's design with our features (the crop turned
+#: upright, plus shape descriptors of the skin mask) and our map, one 64-32
+#: tanh network shared by the joints instead of the study's 15-5-1 per joint.
+BEYOND = (
+    Experiment(
+        "IV+",
+        "motor",
+        15,
+        ("v0",),
+        1.0,
+        ("v1", "v2", "v3", "v4"),
+        (64, 32),
+        SegmentationConfig(upright=True, descriptors=True),
+    ),
+)
 ALL_EXPERIMENTS = EXPERIMENTS + BEYOND
 
 
@@ -154,6 +168,11 @@ def split(recording: Recording, exp: Experiment, obj: str, rng: np.random.Genera
     return train, test
 
 
+def feature_options(seg: SegmentationConfig) -> list[str]:
+    """Which of the features' options beyond the study an experiment uses."""
+    return [name for name in ("upright", "descriptors") if getattr(seg, name)]
+
+
 def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfig, seed: int):
     """Fits one experiment and scores it -> a JSON-able result."""
     rng = np.random.default_rng([seed, ALL_EXPERIMENTS.index(exp)])
@@ -166,6 +185,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         n_pca=exp.n_pca,
         viewpoints=None,
         map_layers=exp.map_layers,
+        segmentation=exp.segmentation,
     )
     t0 = time.perf_counter()
     fitted = fit(sub, fit_cfg, key=jax.random.PRNGKey(seed), progress=False)
@@ -553,6 +573,7 @@ def summarise(results: list[dict], config: ReproduceConfig) -> dict:
         (experiments if exp in EXPERIMENTS else beyond)[exp.name] = {
             "features": exp.features,
             "map_layers": list(exp.map_layers),
+            "feature_options": feature_options(exp.segmentation),
             "n_pca": exp.n_pca,
             "train_viewpoints": rs[0]["train_viewpoints"],
             "test_viewpoints": rs[0]["test_viewpoints"],

@@ -24,7 +24,8 @@ def test_report_is_complete_and_valid(tiny_run):
     assert exps["III"]["n_train"] == 4 * 8
     assert exps["IV"]["features"] == "motor" and exps["I"]["n_pca"] == 5
     report = (tiny_run / "report.md").read_text()
-    assert "| Exp IV | motor (15 PCA)" in report
+    assert "| Exp IV | motor (15 flexion angles, the map's reading of 15 PCA) |" in report
+    assert "| | N=1 | N=2 | N=4 | N=8 | N=12 | N=15 |" in report  # in numeric order
     assert "study's claim (0.97)" in report
     assert "## Model comparison" in report and "## Temporal integration" in report
     aff = results["affordance"]
@@ -42,10 +43,16 @@ def test_report_is_complete_and_valid(tiny_run):
     assert results["comparison"]["per_seed"][0]["n_sequences"] == exps["IV"]["n_test"]
     assert set(exps["IV"]["temporal"]) == {"1", "2", "4", "8", "12", "15"}
     assert "## Posterior predictive checks" in report
-    # Beyond the study: Exp IV's design through our shared map, on the same test sequences.
+    # Beyond the study: Exp IV's design with our features and shared map, on
+    # the same test sequences.
     plus = results["beyond"]["IV+"]
     assert plus["map_layers"] == [64, 32] and plus["n_test"] == exps["IV"]["n_test"]
-    assert "| Exp IV+ (ours: one 64-32 map for all joints)" in report
+    assert plus["feature_options"] == ["upright", "descriptors"]
+    assert exps["IV"]["feature_options"] == []
+    assert (
+        "| Exp IV+ (ours: the crop turned upright + shape descriptors + one 64-32 map for "
+        "all joints) |" in report
+    )
     runs = [json.loads(p.read_text()) for p in (tiny_run / "runs" / "seed0").glob("I*.json")]
     if any(q["uncertain"] for r in runs for q in r["test_sequences"]):
         assert (tiny_run / "figures" / "uncertain.png").exists()
