@@ -12,6 +12,7 @@ test, so the two eyes of one trial never fall on both sides.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import sys
@@ -418,11 +419,33 @@ def reconstruction(fitted, test: list[SequenceInfo], per_grasp: int = 2) -> list
     return out
 
 
+def fingerprint(*parts) -> str:
+    """A short hash of configurations (dataclasses, dicts, strings): a result
+    or recording made under another one is stale."""
+    text = json.dumps(
+        [asdict(p) if hasattr(p, "__dataclass_fields__") else p for p in parts],
+        sort_keys=True,
+        default=str,
+    )
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _experiment_fingerprint(exp: Experiment, config: ReproduceConfig, seed: int) -> str:
+    return fingerprint(exp, config.fit, config.simulation, config.object, seed)
+
+
 def _recording(out: Path, seed: int, config: ReproduceConfig) -> Recording:
     path = out / "recordings" / f"seed{seed}"
-    if not (path / "manifest.csv").exists():
+    truth = path / "truth" / "truth.json"
+    wanted = json.loads(json.dumps(asdict(config.simulation)))
+    if (path / "manifest.csv").exists() and truth.exists():
+        made = json.loads(truth.read_text())
+        if made.get("config") == wanted and made.get("seed") == seed:
+            return load_recording(path, check_frames=False)
+        _log(f"seed {seed}: the kept recording has another design; simulating it again")
+    else:
         _log(f"seed {seed}: simulating the recording")
-        simulate(path, seed=seed, config=config.simulation, force=path.exists(), progress=False)
+    simulate(path, seed=seed, config=config.simulation, force=path.exists(), progress=False)
     return load_recording(path, check_frames=False)
 
 
@@ -439,12 +462,18 @@ def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> d
         for exp in ALL_EXPERIMENTS:
             path = out / "runs" / f"seed{seed}" / f"{exp.name}.json"
             done += 1
+            stamp = _experiment_fingerprint(exp, config, seed)
             if path.exists():
-                results.append(json.loads(path.read_text()))
-                _log(f"[{done}/{total}] seed {seed} experiment {exp.name}: done before, kept")
-                continue
+                kept = json.loads(path.read_text())
+                if kept.get("fingerprint") == stamp:
+                    results.append(kept)
+                    _log(f"[{done}/{total}] seed {seed} experiment {exp.name}: done before, kept")
+                    continue
+                _log(f"[{done}/{total}] seed {seed} experiment {exp.name}: kept result is stale "
+                     "(another configuration); running it again")  # fmt: skip
             recording = recording or _recording(out, seed, config)
             res, log_score, ppc = run_experiment(recording, exp, config, seed)
+            res["fingerprint"] = stamp
             buf = io.BytesIO()
             np.savez(
                 buf,
@@ -467,9 +496,11 @@ def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> d
     summary["comparison"] = compare_models(out, config.seeds)
     first = config.seeds[0]
     path = out / "runs" / f"seed{first}" / "affordance.json"
-    if not path.exists():
+    stamp = fingerprint("affordance", config.fit, config.simulation, first)
+    if not path.exists() or json.loads(path.read_text()).get("fingerprint") != stamp:
         _log(f"seed {first}: the affordance prior on all objects")
         res = affordance_study(_recording(out, first, config), config, first)
+        res["fingerprint"] = stamp
         atomic.write_text(path, json.dumps(res, indent=1, sort_keys=True) + "\n")
     summary["affordance"] = json.loads(path.read_text())
     write_report(out, summary, results)

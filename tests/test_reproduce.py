@@ -80,6 +80,14 @@ def test_resume_keeps_finished_experiments(tiny_run, capsys):
     for name in ("I", "II", "IV"):
         assert after["experiments"][name] == before["experiments"][name]
     assert after["beyond"]["IV+"] == before["beyond"]["IV+"]
+    # A result made under another configuration is not reused.
+    path = tiny_run / "runs" / "seed0" / "II.json"
+    path.write_text(path.read_text().replace(json.loads(path.read_text())["fingerprint"], "old"))
+    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "experiment II: kept result is stale (another configuration); running it again" in err
+    assert err.count("done before, kept") == 4  # I, III, IV and IV+
+    assert json.loads(path.read_text())["fingerprint"] != "old"
 
 
 @pytest.mark.parametrize(
