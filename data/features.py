@@ -347,10 +347,17 @@ def fit_pca(
             raise ValueError(f"fit_pca: scale must be {d} positive numbers")
     mean = x.mean(axis=0)
     centred = x - mean if scale is None else (x - mean) / scale
-    _, s, vt = np.linalg.svd(centred, full_matrices=False)
+    if n > 2 * d:
+        # Many more frames than inputs: the (D, D) scatter's eigenvectors are
+        # the right singular vectors, several times faster than an SVD of X.
+        sq, v = np.linalg.eigh(centred.T @ centred)
+        sq, vt = np.maximum(sq[::-1], 0.0), v[:, ::-1].T
+    else:
+        _, s, vt = np.linalg.svd(centred, full_matrices=False)
+        sq = s**2
     comps = vt[:n_components]
     signs = np.sign(comps[np.arange(n_components), np.abs(comps).argmax(axis=1)])
-    var = s**2 / max(n - 1, 1)
+    var = sq / max(n - 1, 1)
     return PCA(mean, comps * signs[:, None], var[:n_components], float(var.sum()), n, scale)
 
 

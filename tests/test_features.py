@@ -202,11 +202,13 @@ def test_pca_reconstruction_error_decreases_and_matches_svd():
     assert all(a > b for a, b in zip(errors, errors[1:], strict=False))
 
 
-def test_pca_matches_scikit_learn():
-    x = _pca_data(np.random.default_rng(1))
+@pytest.mark.parametrize("n", [300, 30])  # many frames (scatter's eigh), few (SVD)
+def test_pca_matches_scikit_learn(n):
+    x = _pca_data(np.random.default_rng(1), n=n)
     ours = fit_pca(x, 5)
     sk = SkPCA(5, svd_solver="full").fit(x)
     np.testing.assert_allclose(ours.explained_variance, sk.explained_variance_, rtol=1e-8)
+    assert ours.total_variance == pytest.approx(x.var(0, ddof=1).sum(), rel=1e-10)
     # Components agree up to sign.
     dots = np.abs(np.sum(ours.components * sk.components_, axis=1))
     np.testing.assert_allclose(dots, 1.0, atol=1e-8)
