@@ -170,12 +170,14 @@ def evaluate_sequences(
     prior_per_frame: bool = False,
     keep: list | None = None,
     evidence: str | None = None,
+    proj: list | None = None,
 ) -> dict:
     """Scores the model on labelled sequences (see the module docstring).
 
-    `keep`, a list, receives the `Recognition` (per-draw probabilities)."""
+    `keep`, a list, receives the `Recognition` (per-draw probabilities);
+    `proj`, the sequences' `project_sequences` when already at hand."""
     truth = np.array([fitted.labels.grasp_index(s.grasp, f"sequence '{s.sequence}'") for s in seqs])
-    proj = project_sequences(fitted, seqs, progress)
+    proj = project_sequences(fitted, seqs, progress) if proj is None else proj
     rec = recognize_inputs(
         fitted,
         *sequence_inputs(fitted, seqs, proj=proj),

@@ -413,13 +413,23 @@ def markdown(summary: dict, results: list[dict]) -> str:
     )
     lines += _reading(exps, summary.get("beyond", {}))
     if any(r["experiment"] == "IV" and r.get("map_error") for r in results):
-        iv = [r for r in results if r["experiment"] == "IV"]
-        rmse = np.mean([r["map_error"]["rmse_deg"] for r in iv])
+
+        def rmse(name: str) -> str:
+            rs = [r["map_error"] for r in results if r["experiment"] == name and r.get("map_error")]
+            late = [np.mean([m["per_frame_from_end"][str(t)] for t in range(4)]) for m in rs]
+            return (
+                f"{np.mean([m['rmse_deg'] for m in rs]):.1f}° (last four frames "
+                f"{np.mean(late):.1f}°)"
+            )
+
+        plus = [n for n in summary.get("beyond", {}) if any(r["experiment"] == n for r in results)]
+        others = "".join(f"; Exp {n}, {_ours(summary['beyond'][n])}: {rmse(n)}" for n in plus)
         lines += [
             "## The visuo-motor map",
             "",
-            f"Exp IV's map error on the test sequences: {rmse:.1f}° RMSE (posterior-mean "
-            "prediction against the glove), by viewpoint and by frame:",
+            f"Map error on the test sequences, RMSE of the posterior-mean prediction against "
+            f"the glove, mean over seeds: Exp IV {rmse('IV')}{others}. Exp IV by viewpoint and "
+            "by frame:",
             "",
             "![map error](figures/map_error.png)",
             "",

@@ -192,12 +192,12 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     fitted = fit(sub, fit_cfg, key=jax.random.PRNGKey(seed), progress=False)
     train_scores = evaluate_sequences(fitted, train)
     kept: list = []
-    test_scores = evaluate_sequences(fitted, test, keep=kept)
+    proj = project_sequences(fitted, test)  # once, for every score and window
+    test_scores = evaluate_sequences(fitted, test, keep=kept, proj=proj)
     truth = np.array([fitted.labels.grasps.index(s.grasp) for s in test])
     # The grasp label's predictive log score per draw and held-out sequence.
     log_score = kept[0].log_draws[:, np.arange(len(test)), truth]
     temporal = {}
-    proj = project_sequences(fitted, test)  # once, for every window
     naive = recognize_inputs(fitted, *sequence_inputs(fitted, test, proj=proj), evidence="naive")
     naive_scores = scores(naive.mean, truth, len(fitted.labels.grasps))
     for w in TEMPORAL_WINDOWS:
@@ -267,12 +267,13 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
         progress=False,
     )
     test = recording.select(role="demonstration", viewpoints={"v1", "v2", "v3", "v4"})
-    with_prior = evaluate_sequences(fitted, test)
+    proj = project_sequences(fitted, test)  # the same frames for all three scores
+    with_prior = evaluate_sequences(fitted, test, proj=proj)
     flat = dict(fitted.draws)
     flat["pi"] = np.full_like(flat["pi"], 1.0 / flat["pi"].shape[-1])
     flat_model = replace(fitted, draws=flat)
-    without = evaluate_sequences(flat_model, test)
-    naive = evaluate_sequences(fitted, test, evidence="naive")
+    without = evaluate_sequences(flat_model, test, proj=proj)
+    naive = evaluate_sequences(fitted, test, evidence="naive", proj=proj)
     truth = {o: dict(zip(GRASPS, p, strict=True)) for o, p in AFFORDANCES.items()}
 
     def error(learned):

@@ -11,6 +11,7 @@ test turns red and the documentation must change with it.
 import jax
 import pytest
 
+from mirror_neurons.data.features import SegmentationConfig
 from mirror_neurons.data.recording import load_recording
 from mirror_neurons.data.simulate import simulate
 from mirror_neurons.inference.evaluate import evaluate
@@ -70,3 +71,23 @@ def test_weighing_evidence_by_its_dependence_calibrates_new_viewpoints(fits, def
     assert weighed["log_loss"] < naive["log_loss"] / 2
     # Evidence no longer shouts the affordance prior down on the spheres.
     assert weighed["accuracy"] > naive["accuracy"] + 0.1
+
+
+def test_our_features_read_the_hand_better_on_new_viewpoints(fits, default_recording):
+    motor, _ = fits
+    ours = fit(
+        default_recording,
+        FitConfig(
+            viewpoints=("v0",),
+            segmentation=SegmentationConfig(upright=True, descriptors=True),
+        ),
+        key=jax.random.PRNGKey(0),
+        progress=False,
+    )
+    study = evaluate(motor, default_recording, viewpoints=NEW)
+    better = evaluate(ours, default_recording, viewpoints=NEW)
+    # measured: map RMSE 14.8 -> 12.2 degrees, ECE 0.156 -> 0.065
+    assert better["map_error"]["rmse_deg"] < study["map_error"]["rmse_deg"] - 1.5
+    assert better["ece"] < 0.1 and better["ece"] < study["ece"]
+    # ... but the box, which only the closed hand decides, gains nothing.
+    assert better["per_object"]["box"]["accuracy"] < 0.8
