@@ -533,11 +533,13 @@ def _ppc(summary: dict, results: list[dict]) -> list[str]:
     out = [
         "## Posterior predictive checks",
         "",
-        f"Replicated training features (seed {first}) from the fitted mixtures against the data, "
-        "per (grasp, object): the statistic is each frame's mean standardised flexion (motor, "
-        "the hand's closure) or its first PCA component (visual). Posterior predictive "
-        "p-values of the statistic's mean and sd; near 0 or 1 the mixture misses that feature "
-        "of the data.",
+        f"Replicated training features (seed {first}) from the fitted mixtures against the data "
+        "the model explains, per (grasp, object): the statistic is each frame's mean "
+        "standardised flexion (motor, the hand's closure) or its first PCA component (visual). "
+        "In motor space the data are the map's readings of the training frames (the "
+        "demonstrators wore no glove for the model), and a replicate is a mixture draw plus "
+        "the map's noise. Posterior predictive p-values of the statistic's mean and sd; near "
+        "0 or 1 the mixture misses that feature of the data.",
         "",
         "| experiment | cell | p(mean) | p(sd) |",
         "|---|---|---|---|",
@@ -545,8 +547,39 @@ def _ppc(summary: dict, results: list[dict]) -> list[str]:
     for e, r in rows.items():
         for cell, p in r["ppc_pvalues"].items():
             out.append(f"| {e} | {cell.replace('__', '/')} | {p['mean']:.2f} | {p['sd']:.2f} |")
+    out += ["", "Reading:", ""]
+    for e, r in rows.items():
+        out.append(f"- Exp {e}: " + _ppc_reading(r["ppc_pvalues"], r["features"]))
     out += ["", "![PPC, Exp IV](figures/ppc_IV.png)", "", "![PPC, Exp II](figures/ppc_II.png)", ""]
     return out
+
+
+def _ppc_reading(pvalues: dict, features: str, tail: float = 0.05) -> str:
+    """Which features of the data the mixtures reproduce, from the p-values
+    (p = share of replicates at or above the data's value)."""
+    parts = []
+    for stat, what, low, high in (
+        ("mean", "the mean", "lower", "higher"),
+        ("sd", "the spread", "narrower", "wider"),
+    ):
+        bad = {
+            c.replace("__", "/"): p[stat]
+            for c, p in pvalues.items()
+            if min(p[stat], 1 - p[stat]) < tail
+        }
+        if not bad:
+            parts.append(f"{what} fits in every cell")
+            continue
+        sides = "/".join(sorted({low if q < tail else high for q in bad.values()}))
+        parts.append(f"{what} misses in {', '.join(bad)} (replicates {sides} than the data)")
+    text = "; ".join(parts) + "."
+    if features == "motor" and any(p["sd"] < tail for p in pvalues.values()):
+        text += (
+            " The mixtures and the map's noise are diagonal, while the map errs on many joints "
+            "at once (the effective dimensions above), so the closure, an average over joints, "
+            "varies more than the model's replicates."
+        )
+    return text
 
 
 def _affordance(a: dict | None) -> list[str]:

@@ -324,17 +324,30 @@ PPC_DRAWS = 100
 
 
 def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, np.ndarray]:
-    """Replicated training features from the fitted mixtures against the data,
-    per (grasp, object) cell: the statistic is each frame's mean standardised
-    flexion (motor; the hand's closure) or its first PCA component (visual).
+    """Replicated training features from the fitted mixtures against the data
+    the model explains, per (grasp, object) cell: the statistic is each
+    frame's mean standardised flexion (motor; the hand's closure) or its
+    first PCA component (visual). In motor space that data is the map's
+    reading of the frames (posterior mean), and a replicate is a mixture
+    draw plus the map's noise; with the demonstrators' glove in the fit
+    (`use_demo_glove`) it is the glove, and a replicate is a mixture draw.
     Returns `obs_<cell> (n,)` and `rep_<cell> (draws, n)`."""
     from mirror_neurons.data.recording import read_motor
     from mirror_neurons.inference import dataset as ds
+    from mirror_neurons.inference.fit import predict_motor
 
     w = fitted.fit.window
-    if fitted.fit.features == "motor":
+    through_map = fitted.fit.features == "motor" and not fitted.fit.use_demo_glove
+    if fitted.fit.features == "motor" and fitted.fit.use_demo_glove:
         motors = [read_motor(s) for s in train]
         feats = [fitted.motor(m[ds.window(len(m), w)]) for m in motors]
+    elif through_map:
+        vs = [
+            v[ds.window(len(v), w)][f[ds.window(len(v), w)]]
+            for v, f in project_sequences(fitted, train)
+        ]
+        reading = fitted.motor(predict_motor(fitted, np.concatenate(vs), PPC_DRAWS).mean(axis=0))
+        feats = np.split(reading, np.cumsum([len(v) for v in vs])[:-1])
     else:
         feats = [
             v[ds.window(len(v), w)][f[ds.window(len(v), w)]]
@@ -360,6 +373,8 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
             wts = d["weights"][s_i, c] / d["weights"][s_i, c].sum()
             k = rng.choice(len(wts), size=len(x), p=wts)
             sample = d["loc"][s_i, c, k] + d["scale"][s_i, c, k] * rng.standard_normal(x.shape)
+            if through_map:  # what the map reports of that motor state
+                sample = sample + d["noise"][s_i] * rng.standard_normal(x.shape)
             rep[s_i] = stat(sample)
         out[f"obs_{name}"], out[f"rep_{name}"] = stat(x), rep
     return out

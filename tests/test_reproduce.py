@@ -43,6 +43,8 @@ def test_report_is_complete_and_valid(tiny_run):
     assert results["comparison"]["per_seed"][0]["n_sequences"] == exps["IV"]["n_test"]
     assert set(exps["IV"]["temporal"]) == {"1", "2", "4", "8", "12", "15"}
     assert "## Posterior predictive checks" in report
+    assert "In motor space the data are the map's readings of the training frames" in report
+    assert "Reading:\n\n- Exp I: " in report and "\n- Exp IV: the " in report
     # Beyond the study: Exp IV's design with our features and shared map, on
     # the same test sequences.
     plus = results["beyond"]["IV+"]
@@ -104,3 +106,19 @@ def test_results_schema_is_checked(tiny_run, mutate, message):
     mutate(results)
     with pytest.raises(ValueError, match=message):
         validate_results(results)
+
+
+def test_ppc_reading_names_the_misses_and_their_side():
+    from mirror_neurons.reports.report import _ppc_reading
+
+    motor = {"power__box": {"mean": 0.71, "sd": 0.0}, "precision__box": {"mean": 0.6, "sd": 0.04}}
+    text = _ppc_reading(motor, "motor")
+    assert text.startswith(
+        "the mean fits in every cell; the spread misses in power/box, precision/box "
+        "(replicates narrower than the data). The mixtures and the map's noise are diagonal"
+    )
+    visual = {"power__box": {"mean": 0.99, "sd": 0.5}, "precision__box": {"mean": 0.02, "sd": 0.97}}
+    assert _ppc_reading(visual, "visual") == (
+        "the mean misses in power/box, precision/box (replicates higher/lower than the data); "
+        "the spread misses in precision/box (replicates wider than the data)."
+    )
