@@ -59,8 +59,8 @@ class SegmentationConfig:
 
 
 #: Shape descriptors of the skin mask, all invariant to translation, scale and
-#: in-plane rotation: area over convex-hull area (of all components), over the area of the box
-#: aligned with the major axis, squared perimeter over area, the largest
+#: in-plane rotation: area over convex-hull area (of all components), over the
+#: area of the box aligned with the major axis, squared perimeter over area, the largest
 #: inscribed radius over sqrt(area), minor over major second moment, the seven
 #: Hu moments (h -> sign(h) log10(1 + |h| / HU_FLOOR)), and the five deepest
 #: convexity defects over sqrt(area) (zero where there are fewer).
@@ -155,13 +155,19 @@ def _moments(mask: Bool[np.ndarray, "H W"]) -> tuple[dict, int, int]:
     return cv2.moments(m8[y : y + h, x : x + w], binaryImage=True), x, y
 
 
+def _axis_angle(m: dict) -> float:
+    """Angle (radians, image coordinates) of the major axis of cv2 moments `m`,
+    modulo pi."""
+    return 0.5 * np.arctan2(2.0 * m["mu11"], m["mu20"] - m["mu02"])
+
+
 def major_axis(mask: Bool[np.ndarray, "H W"]) -> tuple[float, float, float]:
     """Centroid `(cx, cy)` and direction (radians, image coordinates) of the
     mask's major axis, pointing to the end with the longer tail (positive
     third moment along it)."""
     m, x0, y0 = _moments(mask)
     cx, cy = m["m10"] / m["m00"], m["m01"] / m["m00"]
-    theta = 0.5 * np.arctan2(2.0 * m["mu11"], m["mu20"] - m["mu02"])
+    theta = _axis_angle(m)
     c, s = np.cos(theta), np.sin(theta)
     skew = c**3 * m["mu30"] + 3 * c**2 * s * m["mu21"] + 3 * c * s**2 * m["mu12"] + s**3 * m["mu03"]
     if skew < 0:
@@ -197,8 +203,8 @@ def shape_descriptors(seg: Segmentation) -> Float[np.ndarray, " descriptors"]:
     # areas are the contours' polygons, so a convex mask has solidity 1.
     contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     contour = max(contours, key=cv2.contourArea)
-    points = np.concatenate(contours)[:, 0, :].astype(np.float64)
-    hull_area = max(cv2.contourArea(cv2.convexHull(points.astype(np.int32))), 1.0)
+    points = np.concatenate(contours)[:, 0, :]
+    hull_area = max(cv2.contourArea(cv2.convexHull(points)), 1.0)
     polygon_area = sum(cv2.contourArea(c) for c in contours)
     perimeter = sum(cv2.arcLength(c, True) for c in contours)
     mom = cv2.moments(m8, binaryImage=True)
@@ -206,13 +212,13 @@ def shape_descriptors(seg: Segmentation) -> Float[np.ndarray, " descriptors"]:
     # Hu moments span many decades and some change sign (hu7 under mirroring):
     # a signed log, continuous through zero.
     hu = np.sign(hu) * np.log10(1.0 + np.abs(hu) / HU_FLOOR)
-    inscribed = float(cv2.distanceTransform(m8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).max())
+    inscribed = float(cv2.distanceTransform(m8, cv2.DIST_L2, 5).max())
     cov = np.array([[mom["mu20"], mom["mu11"]], [mom["mu11"], mom["mu02"]]])
     lo, hi = np.linalg.eigvalsh(cov)
     # Extent in the mask's own frame: its area over that of the box aligned
     # with its major axis (so the in-plane rotation does not enter); the
     # boundary's pixels hold the extremes.
-    theta = 0.5 * np.arctan2(2.0 * mom["mu11"], mom["mu20"] - mom["mu02"])
+    theta = _axis_angle(mom)
     u = points @ np.array([np.cos(theta), np.sin(theta)])
     v = points @ np.array([-np.sin(theta), np.cos(theta)])
     extent = area / max((np.ptp(u) + 1.0) * (np.ptp(v) + 1.0), 1.0)
@@ -333,8 +339,9 @@ class PCA:
 def fit_pca(
     x: Float[np.ndarray, "N D"], n_components: int = 15, scale: np.ndarray | None = None
 ) -> PCA:
-    """PCA by SVD of the centred data, each column divided by `scale` (`(D,)`,
-    positive) if given. Rows with NaN (no hand) are refused."""
+    """PCA of the centred data, each column divided by `scale` (`(D,)`,
+    positive) if given: by SVD, or by the eigenvectors of the scatter when
+    rows far outnumber columns. Rows with NaN (no hand) are refused."""
     x = np.asarray(x, np.float64)
     if not np.isfinite(x).all():
         raise ValueError("fit_pca: data hold NaN or infinite rows (frames with no hand found?)")

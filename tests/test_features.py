@@ -174,9 +174,23 @@ def test_descriptors_are_scaled_to_unit_spread_before_pca(tiny_recording, tmp_pa
     loaded = FeaturePipeline.load(tmp_path / "f")
     assert loaded.segmentation == cfg
     np.testing.assert_array_equal(loaded.pca.scale, pipe.pca.scale)
-    np.testing.assert_allclose(loaded(frames)[0][raw.found], pipe(frames)[0][raw.found], rtol=1e-5)
+    np.testing.assert_array_equal(loaded(frames)[0], pipe(frames)[0])  # NaN rows alike
     with pytest.raises(ValueError, match="scale must be 5 positive numbers"):
         fit_pca(x[:, :5], 2, scale=np.array([1.0, 1.0, 0.0, 1.0, 1.0]))
+
+
+def test_our_features_are_the_same_on_any_number_of_threads(tiny_recording):
+    # Results are reproducible from a seed: no feature may depend on how the
+    # frames were shared between threads (a precise distance transform did).
+    rec = load_recording(tiny_recording)
+    frames = np.concatenate([read_frames(s) for s in rec.sequences])
+    assert len(frames) >= 64  # enough for the threaded path
+    cfg = SegmentationConfig(upright=True, descriptors=True)
+    one = extract_raw(frames, cfg, workers=1)
+    for _ in range(3):
+        many = extract_raw(frames, cfg, workers=2)
+        np.testing.assert_array_equal(many.found, one.found)
+        np.testing.assert_array_equal(many.values, one.values)
 
 
 def _pca_data(rng, n=300, d=40):
