@@ -15,9 +15,11 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import multiprocessing
 import sys
 import time
 import warnings
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -450,62 +452,109 @@ def _experiment_fingerprint(exp: Experiment, config: ReproduceConfig, seed: int)
     return fingerprint(exp, config.fit, config.simulation, config.object, seed)
 
 
-def _recording(out: Path, seed: int, config: ReproduceConfig) -> Recording:
-    path = out / "recordings" / f"seed{seed}"
+def _recording_path(out: Path, seed: int) -> Path:
+    return out / "recordings" / f"seed{seed}"
+
+
+def _recording_state(out: Path, seed: int, config: ReproduceConfig) -> str:
+    """ "ready" (kept, of this design), "other" (kept, of another) or "missing"."""
+    path = _recording_path(out, seed)
     truth = path / "truth" / "truth.json"
+    if not ((path / "manifest.csv").exists() and truth.exists()):
+        return "missing"
+    made = json.loads(truth.read_text())
     wanted = json.loads(json.dumps(asdict(config.simulation)))
-    if (path / "manifest.csv").exists() and truth.exists():
-        made = json.loads(truth.read_text())
-        if made.get("config") == wanted and made.get("seed") == seed:
-            return load_recording(path, check_frames=False)
-        _log(f"seed {seed}: the kept recording has another design; simulating it again")
-    else:
-        _log(f"seed {seed}: simulating the recording")
-    simulate(path, seed=seed, config=config.simulation, force=path.exists(), progress=False)
+    return "ready" if made.get("config") == wanted and made.get("seed") == seed else "other"
+
+
+def _simulate(path: str, seed: int, simulation: SimulationConfig, workers: int | None) -> None:
+    simulate(path, seed=seed, config=simulation, force=Path(path).exists(), workers=workers,
+             progress=False)  # fmt: skip
+
+
+def _recording(out: Path, seed: int, config: ReproduceConfig, ahead: Future | None = None):
+    """Seed's recording: kept, awaited from the background, or simulated now."""
+    path = _recording_path(out, seed)
+    if ahead is not None:
+        ahead.result()  # simulated while the previous seed's experiments ran
+    elif (state := _recording_state(out, seed, config)) != "ready":
+        _log(
+            f"seed {seed}: "
+            + ("the kept recording has another design; simulating it again" if state == "other"
+               else "simulating the recording")
+        )  # fmt: skip
+        _simulate(str(path), seed, config.simulation, None)
     return load_recording(path, check_frames=False)
 
 
+def _kept(out: Path, exp: Experiment, config: ReproduceConfig, seed: int) -> dict | None:
+    """The result kept in OUT for (seed, experiment), if made under this configuration."""
+    path = out / "runs" / f"seed{seed}" / f"{exp.name}.json"
+    if not path.exists():
+        return None
+    kept = json.loads(path.read_text())
+    return kept if kept.get("fingerprint") == _experiment_fingerprint(exp, config, seed) else None
+
+
 def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> dict:
-    """Runs every experiment for every seed (resuming), then writes the report."""
+    """Runs every experiment for every seed (resuming), then writes the report.
+
+    While one seed's experiments run, the next seed's recording is simulated
+    in a background process (the fits leave about a quarter of two cores
+    idle); a recording does not depend on how many processes made it."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results = []
     total = len(config.seeds) * len(ALL_EXPERIMENTS)
     done = 0
     t0 = time.perf_counter()
-    for seed in config.seeds:
-        recording = None
-        for exp in ALL_EXPERIMENTS:
-            path = out / "runs" / f"seed{seed}" / f"{exp.name}.json"
-            done += 1
-            stamp = _experiment_fingerprint(exp, config, seed)
-            if path.exists():
-                kept = json.loads(path.read_text())
-                if kept.get("fingerprint") == stamp:
+    ahead: dict[int, Future] = {}
+    background = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        for i, seed in enumerate(config.seeds):
+            recording = None
+            for exp in ALL_EXPERIMENTS:
+                path = out / "runs" / f"seed{seed}" / f"{exp.name}.json"
+                done += 1
+                if (kept := _kept(out, exp, config, seed)) is not None:
                     results.append(kept)
                     _log(f"[{done}/{total}] seed {seed} experiment {exp.name}: done before, kept")
                     continue
-                _log(f"[{done}/{total}] seed {seed} experiment {exp.name}: kept result is stale "
-                     "(another configuration); running it again")  # fmt: skip
-            recording = recording or _recording(out, seed, config)
-            res, log_score, ppc = run_experiment(recording, exp, config, seed)
-            res["fingerprint"] = stamp
-            buf = io.BytesIO()
-            np.savez(
-                buf,
-                log_score=log_score,
-                sequences=np.array([r["sequence"] for r in res["test_sequences"]]),
-                **ppc,
-            )
-            atomic.write_bytes(path.with_suffix(".npz"), buf.getvalue())
-            text = json.dumps(res, indent=1, sort_keys=True) + "\n"
-            atomic.write_text(path, text)
-            results.append(json.loads(text))  # as a resumed run will read it back
-            _log(
-                f"[{done}/{total}] seed {seed} experiment {exp.name}: train "
-                f"{res['train_accuracy']:.3f}, test {res['test_accuracy']:.3f} "
-                f"({res['seconds']:.0f} s; {time.perf_counter() - t0:.0f} s so far)"
-            )
+                if path.exists():
+                    _log(f"[{done}/{total}] seed {seed} experiment {exp.name}: kept result is "
+                         "stale (another configuration); running it again")  # fmt: skip
+                recording = recording or _recording(out, seed, config, ahead.pop(seed, None))
+                nxt = config.seeds[i + 1] if i + 1 < len(config.seeds) else None
+                if (
+                    nxt is not None
+                    and nxt not in ahead
+                    and _recording_state(out, nxt, config) != "ready"
+                    and any(_kept(out, e, config, nxt) is None for e in ALL_EXPERIMENTS)
+                ):
+                    _log(f"seed {nxt}: simulating the recording in the background")
+                    ahead[nxt] = background.submit(
+                        _simulate, str(_recording_path(out, nxt)), nxt, config.simulation, 1
+                    )
+                res, log_score, ppc = run_experiment(recording, exp, config, seed)
+                res["fingerprint"] = _experiment_fingerprint(exp, config, seed)
+                buf = io.BytesIO()
+                np.savez(
+                    buf,
+                    log_score=log_score,
+                    sequences=np.array([r["sequence"] for r in res["test_sequences"]]),
+                    **ppc,
+                )
+                atomic.write_bytes(path.with_suffix(".npz"), buf.getvalue())
+                text = json.dumps(res, indent=1, sort_keys=True) + "\n"
+                atomic.write_text(path, text)
+                results.append(json.loads(text))  # as a resumed run will read it back
+                _log(
+                    f"[{done}/{total}] seed {seed} experiment {exp.name}: train "
+                    f"{res['train_accuracy']:.3f}, test {res['test_accuracy']:.3f} "
+                    f"({res['seconds']:.0f} s; {time.perf_counter() - t0:.0f} s so far)"
+                )
+    finally:
+        background.shutdown(wait=True, cancel_futures=True)
     from mirror_neurons.reports.report import write_report
 
     summary = summarise(results, config)
