@@ -85,7 +85,9 @@ class Scene:
 
 
 def _hit_capsule(rd, a, b, r):
-    """Ray (origin 0) / capsule intersection; returns distance (inf on miss) and normal."""
+    """Ray (origin 0) / capsule intersection; returns distance (inf on miss)
+    and a function giving the normal at the rays selected by a mask (only
+    the rays that win the depth test need one)."""
     ba = b - a
     oa = -a
     baba = ba @ ba
@@ -111,11 +113,14 @@ def _hit_capsule(rd, a, b, r):
         t_cap = -cb - np.sqrt(hc)
         cap = ~body & (hc > 0) & (t_cap > 0)
         t = np.where(cap, t_cap, t)
-    p = np.where(np.isfinite(t), t, 0.0)[..., None] * rd
-    w = np.clip(((p - a) @ ba) / baba, 0.0, 1.0)
-    n = p - (a + w[..., None] * ba)
-    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
-    return t, n
+
+    def normal(sel):
+        p = t[sel][:, None] * rd[sel]  # selected rays hit: t is finite there
+        w = np.clip(((p - a) @ ba) / baba, 0.0, 1.0)
+        n = p - (a + w[:, None] * ba)
+        return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+
+    return t, normal
 
 
 def _hit_ellipsoid(rd, center, axes, radii):
@@ -201,9 +206,10 @@ def render(
         win = t < depth[v0:v1, u0:u1]
         if not win.any():
             return
-        shade = lighting.ambient + lighting.diffuse * np.clip(n @ light, 0.0, 1.0)
+        n_win = n(win) if callable(n) else n[win]
+        shade = lighting.ambient + lighting.diffuse * np.clip(n_win @ light, 0.0, 1.0)
         depth[v0:v1, u0:u1][win] = t[win]
-        image[v0:v1, u0:u1][win] = shade[win][:, None] * np.asarray(rgb)[None, :]
+        image[v0:v1, u0:u1][win] = shade[:, None] * np.asarray(rgb)[None, :]
         labels[v0:v1, u0:u1][win] = label
 
     for a, b, r, rgb, label in scene.capsules:
