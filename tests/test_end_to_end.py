@@ -86,7 +86,7 @@ def test_our_features_read_the_hand_better_on_new_viewpoints(fits, default_recor
     )
     study = evaluate(motor, default_recording, viewpoints=NEW)
     better = evaluate(ours, default_recording, viewpoints=NEW)
-    # measured: map RMSE 14.8 -> 12.2 degrees, ECE 0.156 -> 0.065
+    # measured: map RMSE 14.8 -> 12.3 degrees, ECE 0.156 -> 0.055
     assert better["map_error"]["rmse_deg"] < study["map_error"]["rmse_deg"] - 1.5
     assert better["ece"] < 0.1 and better["ece"] < study["ece"]
     # ... but the box, which only the closed hand decides, gains nothing.
