@@ -487,9 +487,13 @@ def _recording(out: Path, seed: int, config: ReproduceConfig, ahead: Future | No
     return load_recording(path, check_frames=False)
 
 
+def _run_path(out: Path, seed: int, exp: Experiment) -> Path:
+    return out / "runs" / f"seed{seed}" / f"{exp.name}.json"
+
+
 def _kept(out: Path, exp: Experiment, config: ReproduceConfig, seed: int) -> dict | None:
     """The result kept in OUT for (seed, experiment), if made under this configuration."""
-    path = out / "runs" / f"seed{seed}" / f"{exp.name}.json"
+    path = _run_path(out, seed, exp)
     if not path.exists():
         return None
     kept = json.loads(path.read_text())
@@ -514,7 +518,7 @@ def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> d
         for i, seed in enumerate(config.seeds):
             recording = None
             for exp in ALL_EXPERIMENTS:
-                path = out / "runs" / f"seed{seed}" / f"{exp.name}.json"
+                path = _run_path(out, seed, exp)
                 done += 1
                 if (kept := _kept(out, exp, config, seed)) is not None:
                     results.append(kept)
