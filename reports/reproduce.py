@@ -339,22 +339,18 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
     from mirror_neurons.inference.fit import predict_motor
 
     w = fitted.fit.window
-    through_map = fitted.fit.features == "motor" and not fitted.fit.use_demo_glove
-    if fitted.fit.features == "motor" and fitted.fit.use_demo_glove:
-        motors = [read_motor(s) for s in train]
-        feats = [fitted.motor(m[ds.window(len(m), w)]) for m in motors]
-    elif through_map:
-        vs = [
-            v[ds.window(len(v), w)][f[ds.window(len(v), w)]]
-            for v, f in project_sequences(fitted, train)
-        ]
-        reading = fitted.motor(predict_motor(fitted, np.concatenate(vs), PPC_DRAWS).mean(axis=0))
-        feats = np.split(reading, np.cumsum([len(v) for v in vs])[:-1])
+    glove = fitted.fit.features == "motor" and fitted.fit.use_demo_glove
+    through_map = fitted.fit.features == "motor" and not glove
+    if glove:
+        feats = [fitted.motor(m[ds.window(len(m), w)]) for m in map(read_motor, train)]
     else:
         feats = [
             v[ds.window(len(v), w)][f[ds.window(len(v), w)]]
             for v, f in project_sequences(fitted, train)
         ]
+        if through_map:  # the map's readings of those frames
+            y = predict_motor(fitted, np.concatenate(feats), PPC_DRAWS).mean(axis=0)
+            feats = np.split(fitted.motor(y), np.cumsum([len(v) for v in feats])[:-1])
     stat = (lambda x: x.mean(axis=1)) if fitted.fit.features == "motor" else (lambda x: x[:, 0])
     d = {k: np.asarray(v) for k, v in fitted.flat_draws().items()}
     n_draws = min(PPC_DRAWS, d["weights"].shape[0])
@@ -457,7 +453,8 @@ def _recording_path(out: Path, seed: int) -> Path:
 
 
 def _recording_state(out: Path, seed: int, config: ReproduceConfig) -> str:
-    """ "ready" (kept, of this design), "other" (kept, of another) or "missing"."""
+    """State of seed's recording in OUT: "ready" (kept, of this design),
+    "other" (kept, of another design) or "missing"."""
     path = _recording_path(out, seed)
     truth = path / "truth" / "truth.json"
     if not ((path / "manifest.csv").exists() and truth.exists()):
