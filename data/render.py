@@ -124,6 +124,7 @@ def _hit_capsule(rd, a, b, r):
 
 
 def _hit_ellipsoid(rd, center, axes, radii):
+    """Ray / ellipsoid intersection, as `_hit_capsule`: distance and normals."""
     # In the ellipsoid's unit-sphere space the ray is o' + t d'.
     o = (-center) @ axes / radii
     d = rd @ axes / radii
@@ -134,13 +135,17 @@ def _hit_ellipsoid(rd, center, axes, radii):
     with np.errstate(invalid="ignore"):
         t = (-qb - np.sqrt(h)) / qa
     t = np.where((h >= 0) & (t > 0), t, np.inf)
-    local = o + np.where(np.isfinite(t), t, 0.0)[..., None] * d
-    n = (local / radii) @ axes.T
-    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
-    return t, n
+
+    def normal(sel):
+        local = o + t[sel][:, None] * d[sel]
+        n = (local / radii) @ axes.T
+        return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+
+    return t, normal
 
 
 def _hit_box(rd, center, axes, half):
+    """Ray / box intersection, as `_hit_capsule`: distance and normals."""
     o = (-center) @ axes
     d = rd @ axes
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -153,11 +158,15 @@ def _hit_box(rd, center, axes, half):
     t_far = tmax.min(axis=-1)
     hit = (t_near <= t_far) & (t_near > 0)
     t = np.where(hit, t_near, np.inf)
-    face = np.argmax(tmin, axis=-1)
-    sign = -np.sign(np.take_along_axis(d, face[..., None], axis=-1))
-    n = np.zeros(rd.shape)
-    np.put_along_axis(n, face[..., None], sign, axis=-1)
-    return t, n @ axes.T
+
+    def normal(sel):
+        face = np.argmax(tmin[sel], axis=-1)
+        sign = -np.sign(np.take_along_axis(d[sel], face[:, None], axis=-1))
+        n = np.zeros((len(face), 3))
+        np.put_along_axis(n, face[:, None], sign, axis=-1)
+        return n @ axes.T
+
+    return t, normal
 
 
 @dataclass(frozen=True)
@@ -206,8 +215,7 @@ def render(
         win = t < depth[v0:v1, u0:u1]
         if not win.any():
             return
-        n_win = n(win) if callable(n) else n[win]
-        shade = lighting.ambient + lighting.diffuse * np.clip(n_win @ light, 0.0, 1.0)
+        shade = lighting.ambient + lighting.diffuse * np.clip(n(win) @ light, 0.0, 1.0)
         depth[v0:v1, u0:u1][win] = t[win]
         image[v0:v1, u0:u1][win] = shade[:, None] * np.asarray(rgb)[None, :]
         labels[v0:v1, u0:u1][win] = label
