@@ -50,6 +50,21 @@ EXTRA_CHANNELS = (
 GLOVE_CHANNELS = FLEXION_JOINTS + EXTRA_CHANNELS
 CHANNEL_INDEX = {name: i for i, name in enumerate(GLOVE_CHANNELS)}
 
+#: The hand's inclination, as an inertial sensor on the back of the glove
+#: reads it: the elevation above the horizontal of the hand's distal
+#: (wrist to fingers), radial (thumb side) and palmar axes, degrees. Unlike
+#: an orientation in the camera's frame, it does not change when the viewer
+#: walks around the table.
+INCLINATION_CHANNELS = ("distal_elevation", "radial_elevation", "palmar_elevation")
+
+
+def inclination(rotation: np.ndarray) -> np.ndarray:
+    """`INCLINATION_CHANNELS` in degrees, `(..., 3)`, of hand orientations
+    `(..., 3, 3)` whose columns are the distal, radial and palmar axes in a
+    world frame with z up."""
+    return np.degrees(np.arcsin(np.clip(rotation[..., 2, :], -1.0, 1.0)))
+
+
 #: Anatomical range of every channel, degrees (lower, upper).
 JOINT_RANGES = {
     "thumb_cmc": (-10.0, 60.0),

@@ -24,7 +24,12 @@ import cv2
 import numpy as np
 
 from mirror_neurons.data import atomic, world
-from mirror_neurons.data.hand import GLOVE_CHANNELS, clip_to_range
+from mirror_neurons.data.hand import (
+    GLOVE_CHANNELS,
+    INCLINATION_CHANNELS,
+    clip_to_range,
+    inclination,
+)
 from mirror_neurons.data.render import HAND, render, table_background
 
 MANIFEST_COLUMNS = (
@@ -39,6 +44,10 @@ MANIFEST_COLUMNS = (
     "azimuth",
     "elevation",
 )
+
+#: What the simulator writes, beyond its design: 2 added the hand's
+#: inclination to the motor files. A recording of another version is stale.
+SIMULATOR_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -170,7 +179,7 @@ def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: st
 
     root_p = Path(root)
     motor_rel = f"motor/{job.trial}.csv"
-    _write_motor(root_p / motor_rel, traj.angles)
+    _write_motor(root_p / motor_rel, traj.angles, inclination(traj.rotation))
     rows = []
     for eye, (images, masks) in views.items():
         seq = f"{job.trial}-{eye}" if job.kind == "demo" else job.trial
@@ -210,12 +219,12 @@ def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: st
     return job.index, rows, truth
 
 
-def _write_motor(path: Path, angles: np.ndarray) -> None:
+def _write_motor(path: Path, angles: np.ndarray, incline: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
-        w.writerow(("time",) + GLOVE_CHANNELS)
-        for t, row in enumerate(angles):
+        w.writerow(("time",) + GLOVE_CHANNELS + INCLINATION_CHANNELS)
+        for t, row in enumerate(np.concatenate([angles, incline], axis=1)):
             w.writerow([f"{t / 15:.4f}"] + [f"{x:.3f}" for x in row])
 
 
@@ -289,6 +298,7 @@ def _write_manifest(path: Path, rows: list[dict]) -> None:
 def _write_truth(path: Path, seed, config, subjects, trials) -> None:
     truth = {
         "seed": seed,
+        "simulator": SIMULATOR_VERSION,
         "grasps": list(world.GRASPS),
         "objects": list(world.OBJECTS),
         "affordances": {o: list(p) for o, p in world.AFFORDANCES.items()},

@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from mirror_neurons.data import world
-from mirror_neurons.data.hand import FLEXION_JOINTS, GLOVE_CHANNELS, HandShape, pose_hand
+from mirror_neurons.data.hand import (
+    FLEXION_JOINTS,
+    GLOVE_CHANNELS,
+    INCLINATION_CHANNELS,
+    HandShape,
+    inclination,
+    pose_hand,
+)
 from mirror_neurons.data.recording import load_recording, read_motor, summarize
 from mirror_neurons.data.simulate import SimulationConfig, simulate
 
@@ -84,6 +91,40 @@ def test_truth_holds_affordances_and_glove_angles_within_range(tiny_recording):
 
         assert (full >= RANGE_LOW - 1e-3).all() and (full <= RANGE_HIGH + 1e-3).all()
         assert (tiny_recording / "truth" / "masks" / seq.sequence).is_dir()
+
+
+def test_inclination_is_the_elevation_of_the_hand_axes():
+    t = np.deg2rad(30.0)
+    # Distal axis pitched 30 degrees up, radial axis horizontal.
+    pitched = np.array([[np.cos(t), 0.0, -np.sin(t)], [0.0, 1.0, 0.0], [np.sin(t), 0.0, np.cos(t)]])
+    np.testing.assert_allclose(inclination(pitched), [30.0, 0.0, 60.0], atol=1e-12)
+    np.testing.assert_allclose(inclination(np.eye(3)), [0.0, 0.0, 90.0], atol=1e-12)
+    # A viewer walking around the table does not change it; a roll does.
+    rng = np.random.default_rng(0)
+    rot = world._axis_angle(rng.normal(0.0, 1.0, (20, 3)))
+    np.testing.assert_allclose(inclination(world.rot_z(73.0) @ rot), inclination(rot), atol=1e-9)
+    assert np.abs(inclination(world.rot_x(40.0) @ rot) - inclination(rot)).max() > 10.0
+
+
+def test_the_grasps_hold_the_hand_differently():
+    rng = np.random.default_rng(1)
+
+    def held(grasp):
+        return inclination(
+            np.array([world.grasp_orientation(grasp, a, rng) for a in range(0, 360, 9)])
+        )
+
+    power, prec = held("power"), held("precision")
+    # Power from the side, thumb up; precision from above, palm down.
+    assert power[:, 1].mean() > 60.0 and abs(power[:, 2].mean()) < 10.0
+    assert prec[:, 2].mean() < -45.0 and abs(prec[:, 1].mean()) < 10.0
+
+
+def test_motor_files_hold_the_inclination_of_an_orthonormal_hand(tiny_recording):
+    for seq in load_recording(tiny_recording).sequences:
+        incl = np.deg2rad(read_motor(seq, INCLINATION_CHANNELS))
+        # The elevations' sines are the up vector in the hand frame: a unit vector.
+        np.testing.assert_allclose((np.sin(incl) ** 2).sum(axis=1), 1.0, atol=1e-4)
 
 
 def test_power_grasp_flexes_more_on_small_than_large_objects():
