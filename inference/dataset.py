@@ -1,9 +1,10 @@
 """From a recording to the standardised arrays the model conditions on.
 
 Visual features: the study's pipeline (`data.features`), PCA whitened by the
-training variance of each component. Motor states: the 15 flexion joints,
-standardised per joint. Frames where no hand was found keep a NaN feature
-row here and are masked out before anything reaches a sampler.
+training variance of each component. Motor states: the 15 flexion joints
+(and the hand's inclination when asked for), standardised per channel.
+Frames where no hand was found keep a NaN feature row here and are masked
+out before anything reaches a sampler.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from mirror_neurons.data.features import (
     extract_raw,
     fit_pca,
 )
+from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.data.recording import (
     Recording,
     SequenceInfo,
@@ -57,7 +59,8 @@ class Standardiser:
 
 class SequenceFeatures(NamedTuple):
     """Per-sequence arrays: `v (T, D)` whitened visual features (NaN where no
-    hand), `found (T,)`, and `m (T, 15)` degrees or None (no glove)."""
+    hand), `found (T,)`, and `m (T, J)` degrees (J motor channels) or None
+    (no glove)."""
 
     v: np.ndarray
     found: np.ndarray
@@ -200,12 +203,13 @@ def build_model_data(
     """Stacks standardised arrays for the model; frames without a hand are
     masked, never passed on as NaN."""
     d_in = (self_feats or demo_feats)[0].v.shape[1]
+    d_m = len(FLEXION_JOINTS) if motor is None else len(motor.mean)
     if self_feats:
         sv = np.concatenate([f.v[f.found] for f in self_feats])
         sm = np.concatenate([motor(f.m[f.found]) for f in self_feats])
         s_seq = np.concatenate([np.full(f.found.sum(), i) for i, f in enumerate(self_feats)])
     else:
-        sv, sm, s_seq = np.zeros((0, d_in)), np.zeros((0, 15)), np.zeros(0, int)
+        sv, sm, s_seq = np.zeros((0, d_in)), np.zeros((0, d_m)), np.zeros(0, int)
     cell_of = {c: i for i, c in enumerate(labels.cells)}
     dv, dm, dc, dg, ds, sg, so, dq = [], [], [], [], [], [], [], []
     for seq, f in zip(demos, demo_feats, strict=True):
@@ -218,7 +222,7 @@ def build_model_data(
         seen = f.found[w]
         glove = use_demo_glove and f.m is not None
         dv.append(np.where(seen[:, None], v, 0.0))
-        dm.append(motor(f.m[w]) if glove and motor is not None else np.zeros((len(v), 15)))
+        dm.append(motor(f.m[w]) if glove and motor is not None else np.zeros((len(v), d_m)))
         dc.append(np.full(len(v), cell_of[(g, o)]))
         dg.append(np.full(len(v), glove))
         ds.append(seen)
@@ -249,10 +253,11 @@ def sequence_features(
     sequences: list[SequenceInfo],
     projected: list[tuple[np.ndarray, np.ndarray]],
     with_motor: bool,
+    joints: tuple[str, ...] = FLEXION_JOINTS,
 ) -> list[SequenceFeatures]:
     out = []
     for seq, (v, found) in zip(sequences, projected, strict=True):
-        m = read_motor(seq) if with_motor and seq.motor is not None else None
+        m = read_motor(seq, joints) if with_motor and seq.motor is not None else None
         out.append(SequenceFeatures(v, found, m))
     return out
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.data.recording import Recording, SequenceInfo
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import INDEPENDENT, Dependence
@@ -218,8 +219,9 @@ def map_error_by_view(
     fitted: FittedModel, sequences: list[SequenceInfo], proj: list | None = None
 ) -> dict:
     """The map's RMSE in degrees (posterior-mean prediction against the glove)
-    on the frames of labelled sequences that carry motor data: overall, per
-    viewpoint, and per frame position counted back from the last frame."""
+    over the 15 flexion joints, on the frames of labelled sequences that carry
+    motor data: overall, per viewpoint, and per frame position counted back
+    from the last frame; and over the inclination, if modelled."""
     from mirror_neurons.data.recording import read_motor
     from mirror_neurons.inference.fit import predict_motor
 
@@ -228,20 +230,26 @@ def map_error_by_view(
     pairs = [(s, p) for s, p in zip(sequences, proj, strict=True) if s.motor is not None]
     if not pairs:
         return {}
-    sq_err, views, back = [], [], []
+    channels = fitted.fit.motor_channels
+    flex = len(FLEXION_JOINTS)
+    sq_err, sq_incl, views, back = [], [], [], []
     for seq, (v, found) in pairs:
         if not found.any():
             continue
-        pred = predict_motor(fitted, v[found]).mean(axis=0)
-        err = ((pred - read_motor(seq)[found]) ** 2).mean(axis=1)
+        sq = (predict_motor(fitted, v[found]).mean(axis=0) - read_motor(seq, channels)[found]) ** 2
+        err = sq[:, :flex].mean(axis=1)
         sq_err.append(err)
+        sq_incl.append(sq[:, flex:])
         views += [seq.viewpoint] * len(err)
         back.append((len(v) - 1 - np.flatnonzero(found)).astype(int))
     sq_err, back, views = np.concatenate(sq_err), np.concatenate(back), np.array(views)
-    return {
+    out = {
         "rmse_deg": float(np.sqrt(sq_err.mean())),
         "per_viewpoint": {v: float(np.sqrt(sq_err[views == v].mean())) for v in sorted(set(views))},
         "per_frame_from_end": {
             int(k): float(np.sqrt(sq_err[back == k].mean())) for k in sorted(set(back.tolist()))
         },
     }
+    if len(channels) > flex:
+        out["inclination_rmse_deg"] = float(np.sqrt(np.concatenate(sq_incl).mean()))
+    return out

@@ -21,6 +21,7 @@ import numpyro
 from numpyro.infer import MCMC, NUTS, SVI, Trace_ELBO, init_to_value
 
 from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
+from mirror_neurons.data.hand import FLEXION_JOINTS, INCLINATION_CHANNELS
 from mirror_neurons.data.recording import Recording
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import estimate_dependence
@@ -81,6 +82,11 @@ class FitConfig:
       1..`n_components` by how well mixtures predict held-out demonstration
       trials (`classical.heldout_components`); the sparse prior on the weights
       then works within it. False: K = `n_components`, the prior alone.
+    - `inclination`: the motor state also holds the hand's inclination
+      (`data.hand.INCLINATION_CHANNELS`, what an inertial sensor on the glove
+      reads), so the map reads it from the frames and the mixtures decide on
+      it with the 15 flexion angles. Off by default: the study's motor space
+      is the flexion angles alone.
     """
 
     features: str = "motor"
@@ -103,6 +109,12 @@ class FitConfig:
     heldout_components: bool = True
     evidence: str = "dependent"
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    inclination: bool = False
+
+    @property
+    def motor_channels(self) -> tuple[str, ...]:
+        """The motor files' columns the motor state is made of."""
+        return FLEXION_JOINTS + (INCLINATION_CHANNELS if self.inclination else ())
 
     def __post_init__(self):
         if self.features not in ("motor", "visual"):
@@ -164,9 +176,13 @@ def prepare(recording: Recording, config: FitConfig, *, key: jax.Array, progress
     raws = ds.raw_features(selfs + demos, config.segmentation, progress)
     pipe, whiten = ds.fit_features(raws, config.n_pca, config.segmentation)
     proj = ds.project(raws, pipe, whiten)
-    self_feats = ds.sequence_features(selfs, proj[: len(selfs)], with_motor=True)
+    channels = config.motor_channels
+    self_feats = ds.sequence_features(selfs, proj[: len(selfs)], with_motor=True, joints=channels)
     demo_feats = ds.sequence_features(
-        demos, proj[len(selfs) :], with_motor=config.features == "motor" and config.use_demo_glove
+        demos,
+        proj[len(selfs) :],
+        with_motor=config.features == "motor" and config.use_demo_glove,
+        joints=channels,
     )
     motor = None
     if config.features == "motor":
@@ -197,7 +213,7 @@ def prepare(recording: Recording, config: FitConfig, *, key: jax.Array, progress
         n_grasps=len(labels.grasps),
         n_objects=len(labels.objects),
         cells=labels.cells,
-        n_dims=15 if config.features == "motor" else config.n_pca,
+        n_dims=len(channels) if config.features == "motor" else config.n_pca,
         n_inputs=config.n_pca,
         features=config.features,
         n_components=n_components,
@@ -315,13 +331,13 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
         "scale": jnp.full((c, k, d), 0.5),
     }
     if config.features == "motor" and config.map_layers:
-        init["noise"] = jnp.full(15, 0.5)
+        init["noise"] = jnp.full(config.n_dims, 0.5)
         keys = jax.random.split(k_w1, len(config.map_layers) + 1)
         for i, ((fan_in, fan_out), kk) in enumerate(zip(map_shapes(config), keys, strict=True)):
             init[f"map{i}_w"] = jax.random.normal(kk, (fan_in, fan_out)) / jnp.sqrt(fan_in)
             init[f"map{i}_b"] = jnp.zeros(fan_out)
     elif config.features == "motor":
-        j, h, din = 15, config.n_hidden, config.n_inputs
+        j, h, din = config.n_dims, config.n_hidden, config.n_inputs
         init |= {
             "w1": jax.random.normal(k_w1, (din, h, j)) / jnp.sqrt(din),
             "b1": jnp.zeros((h, j)),
@@ -501,21 +517,26 @@ def warn_on_diagnostics(diag: dict) -> list[str]:
 
 
 def map_error(fitted: FittedModel, v: np.ndarray, m_deg: np.ndarray, max_draws: int = 50) -> dict:
-    """The map's error in degrees on frames with known angles: RMSE of the
-    posterior-mean prediction (over at most `max_draws` draws), per joint
-    and overall."""
+    """The map's error in degrees on frames with known angles `m_deg (N, J)`
+    (the model's motor channels): RMSE of the posterior-mean prediction (over
+    at most `max_draws` draws) per channel, and over the 15 flexion joints
+    (`rmse_deg`, the study's quantity) and the inclination, if modelled."""
     pred = predict_motor(fitted, v, max_draws)  # (S, N, J) degrees
-    err = pred.mean(axis=0) - m_deg
-    per_joint = np.sqrt((err**2).mean(axis=0))
-    return {
-        "rmse_deg": float(np.sqrt((err**2).mean())),
-        "per_joint_rmse_deg": per_joint.tolist(),
-        "angle_sd_deg": float(m_deg.std(axis=0).mean()),
+    sq = (pred.mean(axis=0) - m_deg) ** 2
+    flex = len(FLEXION_JOINTS)
+    out = {
+        "rmse_deg": float(np.sqrt(sq[:, :flex].mean())),
+        "per_joint_rmse_deg": np.sqrt(sq.mean(axis=0)).tolist(),
+        "angle_sd_deg": float(m_deg[:, :flex].std(axis=0).mean()),
     }
+    if sq.shape[1] > flex:
+        out["inclination_rmse_deg"] = float(np.sqrt(sq[:, flex:].mean()))
+        out["inclination_sd_deg"] = float(m_deg[:, flex:].std(axis=0).mean())
+    return out
 
 
 def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = None) -> np.ndarray:
-    """The map's output `(S, N, 15)` in degrees for each draw (the first
+    """The map's output `(S, N, J)` in degrees for each draw (the first
     `max_draws` of them if given)."""
     draws = fitted.flat_draws()
     if max_draws is not None:

@@ -36,6 +36,13 @@ INTERVAL = 0.94
 OFFSET_NODES = np.random.default_rng(20261214).standard_normal((16, 15))
 
 
+def offset_nodes(n_dims: int) -> np.ndarray:
+    """`OFFSET_NODES` for a motor space of `n_dims` channels, `(16, n_dims)`."""
+    if n_dims == OFFSET_NODES.shape[1]:
+        return OFFSET_NODES
+    return np.random.default_rng(20261214).standard_normal((16, n_dims))
+
+
 def pooling(config: ModelConfig) -> np.ndarray:
     """log weights `(G, O, C)` mapping cells to every (grasp, object) pair.
 
@@ -82,7 +89,8 @@ def grasp_log_posterior(
     n, t, d = v.shape
     pool = jnp.asarray(pooling(config))
     motor = config.features == "motor"
-    z = jnp.asarray(OFFSET_NODES) if config.shared_offset else jnp.zeros((1, 15))
+    shared = offset_nodes(config.n_dims) if config.shared_offset else np.zeros((1, config.n_dims))
+    z = jnp.asarray(shared)
 
     def one(params):
         flat = v.reshape(n * t, d)

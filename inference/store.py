@@ -140,6 +140,10 @@ def load_model(folder: str | os.PathLike) -> FittedModel:
         motor = None
         if meta["motor"] is not None:
             motor = Standardiser(np.array(meta["motor"]["mean"]), np.array(meta["motor"]["sd"]))
+            if len(motor.mean) != model_cfg["n_dims"]:
+                raise ValueError(
+                    f"{len(motor.mean)} motor channels standardised, {model_cfg['n_dims']} modelled"
+                )
         return FittedModel(
             FitConfig(**fit_cfg),
             ModelConfig(**model_cfg),

@@ -191,9 +191,10 @@ def sample_priors(config: ModelConfig, n_joints: int):
     return pi, rho, (weights, loc, scale), weights_vmm, (noise, offset)
 
 
-def map_shapes(config: ModelConfig, n_joints: int = 15) -> list[tuple[int, int]]:
-    """(fan-in, fan-out) of every layer of the shared map."""
-    dims = (config.n_inputs, *config.map_layers, n_joints)
+def map_shapes(config: ModelConfig, n_joints: int | None = None) -> list[tuple[int, int]]:
+    """(fan-in, fan-out) of every layer of the shared map (`n_joints`
+    outputs, by default the motor space's `n_dims`)."""
+    dims = (config.n_inputs, *config.map_layers, n_joints or config.n_dims)
     return list(zip(dims[:-1], dims[1:], strict=True))
 
 
@@ -229,7 +230,7 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
       to sample grasps from the affordance prior.
     - `init`: ignored here; the guide takes its starting point from it.
     """
-    n_joints = data.self_m.shape[1] if data.self_m.ndim == 2 else 15
+    n_joints = data.self_m.shape[1] if data.self_m.ndim == 2 else config.n_dims
     pi, rho, (weights, loc, scale), vmm, (noise, offset) = sample_priors(config, n_joints)
     log_w = jnp.log(weights)
 

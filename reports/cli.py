@@ -167,6 +167,7 @@ def cmd_fit(args) -> None:
             evidence="naive" if args.naive_bayes else "dependent",
             use_demo_glove=args.demo_glove,
             segmentation=SegmentationConfig(upright=args.upright, descriptors=args.descriptors),
+            inclination=args.inclination,
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
     try:
@@ -196,6 +197,11 @@ def _human_fit(p: dict) -> str:
             f"  visuo-motor map, training frames: RMSE {m['rmse_deg']:.1f} deg "
             f"(angle spread {m['angle_sd_deg']:.1f} deg)"
         )
+        if "inclination_rmse_deg" in m:
+            lines.append(
+                f"    inclination: RMSE {m['inclination_rmse_deg']:.1f} deg "
+                f"(spread {m['inclination_sd_deg']:.1f} deg)"
+            )
     if "evidence" in d:
         e = d["evidence"]
         lines.append(
@@ -291,6 +297,8 @@ def _human_evaluate(r: dict) -> str:
             f"  visuo-motor map RMSE {me['rmse_deg']:.1f} deg; by viewpoint: "
             + ", ".join(f"{k} {v:.1f}" for k, v in me["per_viewpoint"].items())
         )
+        if "inclination_rmse_deg" in me:
+            lines.append(f"  inclination RMSE {me['inclination_rmse_deg']:.1f} deg")
     for key in ("per_viewpoint", "per_object"):
         lines.append(
             f"  {key.replace('_', ' ')}: "
@@ -423,6 +431,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--descriptors",
         action="store_true",
         help="append 17 shape descriptors of the skin mask to the crop before PCA",
+    )
+    s.add_argument(
+        "--inclination",
+        action="store_true",
+        help="the motor state also holds the hand's inclination (motor-file columns "
+        "distal_elevation, radial_elevation, palmar_elevation); default: the 15 flexion angles",
     )
     s.add_argument("--steps", type=int, default=3000, help="SVI steps")
     s.add_argument("--draws", type=int, default=200, help="posterior draws (per chain)")

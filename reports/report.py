@@ -345,11 +345,21 @@ def _fmt(x: float) -> str:
 
 def _ours(e: dict) -> str:
     """What an experiment beyond the study changes: its features and its map."""
-    options = {"upright": "the crop turned upright", "descriptors": "shape descriptors"}
+    options = {
+        "upright": "the crop turned upright",
+        "descriptors": "shape descriptors",
+        "inclination": "the hand's inclination in the motor state",
+    }
     parts = [options[o] for o in e.get("feature_options", [])]
     if e["map_layers"]:
         parts.append(f"one {'-'.join(map(str, e['map_layers']))} map for all joints")
     return " + ".join(parts) or "the study's features and map"
+
+
+def _motor_state(e: dict) -> str:
+    if "inclination" in e.get("feature_options", []):
+        return "15 flexion angles + 3 of the hand's inclination"
+    return "15 flexion angles"
 
 
 def _table2_row(label: str, e: dict, study: str) -> str:
@@ -358,7 +368,7 @@ def _table2_row(label: str, e: dict, study: str) -> str:
     features = (
         f"visual ({e['n_pca']} PCA)"
         if e["features"] == "visual"
-        else f"motor (15 flexion angles, the map's reading of {e['n_pca']} PCA)"
+        else f"motor ({_motor_state(e)}, the map's reading of {e['n_pca']} PCA)"
     )
     return (
         f"| {label} | {features} | {', '.join(e['train_viewpoints'])} "

@@ -28,8 +28,9 @@ import numpy as np
 
 from mirror_neurons.data import atomic
 from mirror_neurons.data.features import SegmentationConfig
+from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.data.recording import Recording, SequenceInfo, load_recording
-from mirror_neurons.data.simulate import SimulationConfig, simulate
+from mirror_neurons.data.simulate import SIMULATOR_VERSION, SimulationConfig, simulate
 from mirror_neurons.inference.dataset import trial_key, trial_of
 from mirror_neurons.inference.evaluate import (
     evaluate_sequences,
@@ -94,6 +95,7 @@ class Experiment:
     test_views: tuple[str, ...] | None
     map_layers: tuple[int, ...] = ()
     segmentation: SegmentationConfig = SegmentationConfig()
+    inclination: bool = False
 
 
 #: Frames counted back from the completed grasp, for the temporal-integration study.
@@ -107,9 +109,12 @@ EXPERIMENTS = (
     Experiment("III", "visual", 5, ("v0", "v1", "v2", "v3"), 2 / 3, None),
     Experiment("IV", "motor", 15, ("v0",), 1.0, ("v1", "v2", "v3", "v4")),
 )
-#: Beyond the study: Exp IV's design with our features (the crop turned
-#: upright, plus shape descriptors of the skin mask) and our map, one 64-32
-#: tanh network shared by the joints instead of the study's 15-5-1 per joint.
+#: Beyond the study: Exp IV's design and the study's features, with our map
+#: (one 64-32 tanh network shared by the channels instead of the study's
+#: 15-5-1 per joint) and a motor state that also holds the hand's
+#: inclination, which the self-observing learner feels and the grasp
+#: dictates (power from the side, thumb up; precision from above, palm
+#: down), while walking around the table does not change it.
 BEYOND = (
     Experiment(
         "IV+",
@@ -119,7 +124,7 @@ BEYOND = (
         1.0,
         ("v1", "v2", "v3", "v4"),
         (64, 32),
-        SegmentationConfig(upright=True, descriptors=True),
+        inclination=True,
     ),
 )
 ALL_EXPERIMENTS = EXPERIMENTS + BEYOND
@@ -171,9 +176,10 @@ def split(recording: Recording, exp: Experiment, obj: str, rng: np.random.Genera
     return train, test
 
 
-def feature_options(seg: SegmentationConfig) -> list[str]:
-    """Which of the features' options beyond the study an experiment uses."""
-    return [name for name in ("upright", "descriptors") if getattr(seg, name)]
+def feature_options(exp: Experiment) -> list[str]:
+    """Which of the options beyond the study an experiment's features use."""
+    seen = [name for name in ("upright", "descriptors") if getattr(exp.segmentation, name)]
+    return seen + (["inclination"] if exp.inclination else [])
 
 
 def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfig, seed: int):
@@ -189,6 +195,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         viewpoints=None,
         map_layers=exp.map_layers,
         segmentation=exp.segmentation,
+        inclination=exp.inclination,
     )
     t0 = time.perf_counter()
     fitted = fit(sub, fit_cfg, key=jax.random.PRNGKey(seed), progress=False)
@@ -342,7 +349,8 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
     glove = fitted.fit.features == "motor" and fitted.fit.use_demo_glove
     through_map = fitted.fit.features == "motor" and not glove
     if glove:
-        feats = [fitted.motor(m[ds.window(len(m), w)]) for m in map(read_motor, train)]
+        gloves = [read_motor(s, fitted.fit.motor_channels) for s in train]
+        feats = [fitted.motor(m[ds.window(len(m), w)]) for m in gloves]
     else:
         feats = [
             v[ds.window(len(v), w)][f[ds.window(len(v), w)]]
@@ -351,7 +359,12 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
         if through_map:  # the map's readings of those frames
             y = predict_motor(fitted, np.concatenate(feats), PPC_DRAWS).mean(axis=0)
             feats = np.split(fitted.motor(y), np.cumsum([len(v) for v in feats])[:-1])
-    stat = (lambda x: x.mean(axis=1)) if fitted.fit.features == "motor" else (lambda x: x[:, 0])
+    flex = len(FLEXION_JOINTS)  # the closure: the flexion angles, not the inclination
+    stat = (
+        (lambda x: x[:, :flex].mean(axis=1))
+        if fitted.fit.features == "motor"
+        else (lambda x: x[:, 0])
+    )
     d = {k: np.asarray(v) for k, v in fitted.flat_draws().items()}
     n_draws = min(PPC_DRAWS, d["weights"].shape[0])
     rng = np.random.default_rng([seed, 7])
@@ -414,7 +427,7 @@ def reconstruction(fitted, test: list[SequenceInfo], per_grasp: int = 2) -> list
         chosen += picks
     out = []
     for seq, (v, found) in zip(chosen, project_sequences(fitted, chosen), strict=True):
-        pred = np.full((fitted.flat_draws()["pi"].shape[0], len(v), 15), np.nan)
+        pred = np.full((fitted.flat_draws()["pi"].shape[0], len(v), fitted.model.n_dims), np.nan)
         if found.any():
             pred[:, found] = predict_motor(fitted, v[found])
         out.append(
@@ -423,7 +436,7 @@ def reconstruction(fitted, test: list[SequenceInfo], per_grasp: int = 2) -> list
                 "grasp": seq.grasp,
                 "viewpoint": seq.viewpoint,
                 "frames": str(seq.frames),
-                "glove": read_motor(seq).tolist(),
+                "glove": read_motor(seq, fitted.fit.motor_channels).tolist(),
                 "mean": np.nanmean(pred, axis=0).tolist() if found.any() else [],
                 "lower": np.nanquantile(pred, 0.05, axis=0).tolist() if found.any() else [],
                 "upper": np.nanquantile(pred, 0.95, axis=0).tolist() if found.any() else [],
@@ -445,7 +458,7 @@ def fingerprint(*parts) -> str:
 
 
 def _experiment_fingerprint(exp: Experiment, config: ReproduceConfig, seed: int) -> str:
-    return fingerprint(exp, config.fit, config.simulation, config.object, seed)
+    return fingerprint(exp, config.fit, config.simulation, SIMULATOR_VERSION, config.object, seed)
 
 
 def _recording_path(out: Path, seed: int) -> Path:
@@ -461,7 +474,8 @@ def _recording_state(out: Path, seed: int, config: ReproduceConfig) -> str:
         return "missing"
     made = json.loads(truth.read_text())
     wanted = json.loads(json.dumps(asdict(config.simulation)))
-    return "ready" if made.get("config") == wanted and made.get("seed") == seed else "other"
+    same = made.get("simulator") == SIMULATOR_VERSION and made.get("config") == wanted
+    return "ready" if same and made.get("seed") == seed else "other"
 
 
 def _simulate(path: str, seed: int, simulation: SimulationConfig, workers: int | None) -> None:
@@ -562,7 +576,7 @@ def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> d
     summary["comparison"] = compare_models(out, config.seeds)
     first = config.seeds[0]
     path = out / "runs" / f"seed{first}" / "affordance.json"
-    stamp = fingerprint("affordance", config.fit, config.simulation, first)
+    stamp = fingerprint("affordance", config.fit, config.simulation, SIMULATOR_VERSION, first)
     if not path.exists() or json.loads(path.read_text()).get("fingerprint") != stamp:
         _log(f"seed {first}: the affordance prior on all objects")
         res = affordance_study(_recording(out, first, config), config, first)
@@ -670,7 +684,7 @@ def summarise(results: list[dict], config: ReproduceConfig) -> dict:
         (experiments if exp in EXPERIMENTS else beyond)[exp.name] = {
             "features": exp.features,
             "map_layers": list(exp.map_layers),
-            "feature_options": feature_options(exp.segmentation),
+            "feature_options": feature_options(exp),
             "n_pca": exp.n_pca,
             "train_viewpoints": rs[0]["train_viewpoints"],
             "test_viewpoints": rs[0]["test_viewpoints"],

@@ -91,3 +91,26 @@ def test_our_features_read_the_hand_better_on_new_viewpoints(fits, default_recor
     assert better["ece"] < 0.1 and better["ece"] < study["ece"]
     # ... but the box, which only the closed hand decides, gains nothing.
     assert better["per_object"]["box"]["accuracy"] < 0.8
+
+
+def test_the_hands_inclination_decides_the_box_from_new_viewpoints(fits, default_recording):
+    motor, _ = fits
+    incl = fit(
+        default_recording,
+        FitConfig(
+            viewpoints=("v0",),
+            inclination=True,
+            map_layers=(64, 32),
+            segmentation=SegmentationConfig(descriptors=True),
+        ),
+        key=jax.random.PRNGKey(0),
+        progress=False,
+    )
+    fingers = evaluate(motor, default_recording, viewpoints=NEW)
+    both = evaluate(incl, default_recording, viewpoints=NEW)
+    # measured: box 0.708 -> 0.906, all objects 0.823 -> 0.906, ECE 0.156 -> 0.029
+    box = both["per_object"]["box"]["accuracy"]
+    assert box >= 0.85 and box > fingers["per_object"]["box"]["accuracy"] + 0.1
+    assert both["accuracy"] >= 0.85 and both["ece"] <= 0.06
+    # The fingers are read no better: the gain is the inclination's.
+    assert both["map_error"]["rmse_deg"] > 12.0

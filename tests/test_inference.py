@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from sklearn.mixture import GaussianMixture
 
+from mirror_neurons.data.hand import FLEXION_JOINTS, INCLINATION_CHANNELS
 from mirror_neurons.data.recording import load_recording
 from mirror_neurons.inference.classical import (
     GMM,
@@ -411,6 +412,36 @@ def test_cli_fits_the_shared_map_on_our_features_and_reloads_it(tiny_recording, 
     assert main(bad) == 2
     assert "--map-layers: '8,x' is not a list of widths like 64,32" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_cli_fits_the_hands_inclination_with_its_fingers(tiny_recording, tmp_path, capsys):
+    model = tmp_path / "incl"
+    args = ["fit", str(tiny_recording), "--out", str(model), "--viewpoints", "v0",
+            "--steps", "100", "--draws", "8", "--pca", "5", "--components", "2",
+            "--window", "4", "--self-batch", "16", "--inclination", "--json"]  # fmt: skip
+    assert main(args) == 0
+    map_train = json.loads(capsys.readouterr().out)["diagnostics"]["map_train"]
+    assert len(map_train["per_joint_rmse_deg"]) == 18
+    assert {"rmse_deg", "inclination_rmse_deg", "inclination_sd_deg"} <= set(map_train)
+    loaded = load_model(model)
+    assert loaded.fit.motor_channels == FLEXION_JOINTS + INCLINATION_CHANNELS
+    assert loaded.model.n_dims == 18 and loaded.motor.mean.shape == (18,)
+    assert loaded.draws["noise"].shape[-1] == 18 and loaded.draws["loc"].shape[-1] == 18
+    assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1", "--json"]) == 0
+    assert "inclination_rmse_deg" in json.loads(capsys.readouterr().out)["map_error"]
+
+    # A recording whose glove files lack the inclination is refused, naming the file.
+    bare = tmp_path / "bare"
+    shutil.copytree(tiny_recording, bare)
+    for motor in (bare / "motor").glob("*.csv"):
+        rows = [line.split(",")[:-3] for line in motor.read_text().splitlines()]
+        motor.write_text("\n".join(",".join(r) for r in rows) + "\n")
+    args[1], args[3] = str(bare), str(tmp_path / "never")
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert f"{bare / 'motor'}/" in err
+    assert f".csv: motor file lacks column(s) {', '.join(INCLINATION_CHANNELS)}" in err
+    assert not (tmp_path / "never").exists()
 
 
 def _trials(rng, centres, n_trials, frames=8, spread=1.0, jitter=0.05):

@@ -46,15 +46,19 @@ def test_report_is_complete_and_valid(tiny_run):
     assert "## Posterior predictive checks" in report
     assert "In motor space the data are the map's readings of the training frames" in report
     assert "Reading:\n\n- Exp I: " in report and "\n- Exp IV: the " in report
-    # Beyond the study: Exp IV's design with our features and shared map, on
-    # the same test sequences.
+    # Beyond the study: Exp IV's design with the hand's inclination and a
+    # shared map, on the same test sequences.
     plus = results["beyond"]["IV+"]
     assert plus["map_layers"] == [64, 32] and plus["n_test"] == exps["IV"]["n_test"]
-    assert plus["feature_options"] == ["upright", "descriptors"]
+    assert plus["feature_options"] == ["inclination"]
     assert exps["IV"]["feature_options"] == []
+    run = json.loads((tiny_run / "runs" / "seed0" / "IV+.json").read_text())
+    assert len(run["map_train"]["per_joint_rmse_deg"]) == 18
+    assert "inclination_rmse_deg" in run["map_error"]
     assert (
-        "| Exp IV+ (ours: the crop turned upright + shape descriptors + one 64-32 map for "
-        "all joints) |" in report
+        "| Exp IV+ (ours: the hand's inclination in the motor state + one 64-32 map for "
+        "all joints) | motor (15 flexion angles + 3 of the hand's inclination, the map's "
+        "reading of 15 PCA) |" in report
     )
     runs = [json.loads(p.read_text()) for p in (tiny_run / "runs" / "seed0").glob("I*.json")]
     if any(q["uncertain"] for r in runs for q in r["test_sequences"]):
@@ -91,6 +95,21 @@ def test_resume_keeps_finished_experiments(tiny_run, capsys):
     assert "experiment II: kept result is stale (another configuration); running it again" in err
     assert err.count("done before, kept") == 4  # I, III, IV and IV+
     assert json.loads(path.read_text())["fingerprint"] != "old"
+
+
+def test_a_recording_of_another_simulator_version_is_stale(tiny_run):
+    from mirror_neurons.reports.reproduce import TINY, _recording_state
+
+    assert _recording_state(tiny_run, 0, TINY) == "ready"
+    truth = tiny_run / "recordings" / "seed0" / "truth" / "truth.json"
+    kept = truth.read_text()
+    try:
+        made = json.loads(kept)
+        made["simulator"] = 1  # before the motor files held the inclination
+        truth.write_text(json.dumps(made))
+        assert _recording_state(tiny_run, 0, TINY) == "other"
+    finally:
+        truth.write_text(kept)
 
 
 @pytest.mark.parametrize(
