@@ -13,6 +13,11 @@ the grasps' relative frequency as the prior. It is scored on the test
 sequences of the box, the object of Table 2 (both grasps occur on it).
 
     python -m mirror_neurons.reports.map_transfer RECORDING [--window 8] [--upright] [--descriptors]
+        [--inclination]
+
+With `--inclination` the maps also read the hand's inclination (3 more
+outputs), the classifier decides on all 18 channels, and a column gives the
+inclination's RMSE; the RMSE columns stay over the 15 flexion joints.
 
 Rows: the glove itself (no map: the classifier's ceiling); trained on
 self-observation, with and without v0's demonstrations (Exp IV's data),
@@ -33,6 +38,7 @@ from typing import NamedTuple
 import numpy as np
 
 from mirror_neurons.data.features import SegmentationConfig, descriptor_scale, fit_pca
+from mirror_neurons.data.hand import FLEXION_JOINTS, INCLINATION_CHANNELS
 from mirror_neurons.data.recording import load_recording, read_motor
 from mirror_neurons.inference import dataset as ds
 
@@ -59,22 +65,27 @@ def _trial_number(name: str) -> int:
     return int(name.rsplit("-t", 1)[-1].split("-")[0]) if "-t" in name else 0
 
 
-def _stack(seqs, raws, window=None, first_seq: int = 0) -> Frames:
+def _stack(seqs, raws, window=None, first_seq: int = 0, joints=FLEXION_JOINTS) -> Frames:
     parts = []
     for i, (s, (v, found)) in enumerate(zip(seqs, raws, strict=True)):
         sl = ds.window(len(v), window)
         keep = found[sl]
         n = int(keep.sum())
         parts.append(
-            (v[sl][keep], read_motor(s)[sl][keep], [s.viewpoint] * n,
+            (v[sl][keep], read_motor(s, joints)[sl][keep], [s.viewpoint] * n,
              [_trial_number(s.sequence)] * n, [first_seq + i] * n,
              [s.grasp or ""] * n, [s.object or ""] * n)
         )  # fmt: skip
     return Frames(*(np.concatenate([np.asarray(p[k]) for p in parts]) for k in range(7)))
 
 
-def _rmse(pred, truth) -> float:
-    return float(np.sqrt(((pred - truth) ** 2).mean()))
+FLEX = len(FLEXION_JOINTS)
+INCLINATION_COLUMN = "inclination RMSE (MLP)"
+
+
+def _rmse(pred, truth, cols=slice(0, FLEX)) -> float:
+    """RMSE in degrees over the flexion joints (by default)."""
+    return float(np.sqrt(((pred[:, cols] - truth[:, cols]) ** 2).mean()))
 
 
 def grasp_accuracy(
@@ -110,6 +121,7 @@ def transfer_table(
     n_pca: int = 15,
     seed: int = 0,
     cfg: SegmentationConfig = SegmentationConfig(),
+    inclination: bool = False,
 ) -> list[dict]:
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.linear_model import Ridge
@@ -117,8 +129,9 @@ def transfer_table(
 
     selfs = recording.select(role="self")
     demos = [s for s in recording.select(role="demonstration") if s.motor is not None]
-    own = _stack(selfs, ds.raw_features(selfs, cfg, progress=False), first_seq=len(demos))
-    demo = _stack(demos, ds.raw_features(demos, cfg, progress=False), window)
+    joints = FLEXION_JOINTS + (INCLINATION_CHANNELS if inclination else ())
+    own = _stack(selfs, ds.raw_features(selfs, cfg, progress=False), None, len(demos), joints)
+    demo = _stack(demos, ds.raw_features(demos, cfg, progress=False), window, joints=joints)
     reference = demo[demo.view == "v0"]
 
     def models():
@@ -139,7 +152,11 @@ def transfer_table(
             pred = model.predict(pca.transform(test.x) / w) * sd + mu
             out[name] = _rmse(pred, test.m)
         fitted = model.predict(pca.transform(train.x) / w) * sd + mu
-        out["spread (predict the mean)"] = _rmse(test.m.mean(0), test.m)
+        if inclination:
+            out[INCLINATION_COLUMN] = _rmse(pred, test.m, slice(FLEX, None))
+        out["spread (predict the mean)"] = _rmse(
+            np.broadcast_to(test.m.mean(0), test.m.shape), test.m
+        )
         out["box grasp accuracy (MLP map)"] = grasp_accuracy(
             reference, test, pred, ((fitted - train.m) ** 2).mean(0)
         )
@@ -149,11 +166,13 @@ def transfer_table(
         return Frames(*(np.concatenate(f) for f in zip(*parts, strict=True)))
 
     new = demo[np.isin(demo.view, NEW_VIEWS)]
-    spread = _rmse(new.m.mean(0), new.m)
+    spread = _rmse(np.broadcast_to(new.m.mean(0), new.m.shape), new.m)
     zero = np.zeros(new.m.shape[1])
     rows = [
         {"train": "none: the glove's own angles", "test": "demonstrations v1-v4",
-         "linear (ridge)": 0.0, "MLP 128-64": 0.0, "spread (predict the mean)": spread,
+         "linear (ridge)": 0.0, "MLP 128-64": 0.0,
+         **({INCLINATION_COLUMN: 0.0} if inclination else {}),
+         "spread (predict the mean)": spread,
          "box grasp accuracy (MLP map)": grasp_accuracy(reference, new, new.m, zero)},
         {"train": "self-observation (all viewpoints)", "test": "demonstrations v1-v4",
          **score(own, new)},
@@ -187,10 +206,13 @@ def main(argv=None) -> int:
     p.add_argument("--window", type=int, default=8)
     p.add_argument("--upright", action="store_true", help="turn the crops upright (ours)")
     p.add_argument("--descriptors", action="store_true", help="add shape descriptors (ours)")
+    p.add_argument("--inclination", action="store_true", help="also map the hand's inclination")
     args = p.parse_args(argv)
     cfg = SegmentationConfig(upright=args.upright, descriptors=args.descriptors)
     try:
-        rows = transfer_table(load_recording(args.recording), args.window, cfg=cfg)
+        rows = transfer_table(
+            load_recording(args.recording), args.window, cfg=cfg, inclination=args.inclination
+        )
     except ImportError:
         print("map_transfer needs scikit-learn (pip install -e '.[test]')", file=sys.stderr)
         return 1

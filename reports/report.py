@@ -427,9 +427,12 @@ def markdown(summary: dict, results: list[dict]) -> str:
         def rmse(name: str) -> str:
             rs = [r["map_error"] for r in results if r["experiment"] == name and r.get("map_error")]
             late = [np.mean([m["per_frame_from_end"][str(t)] for t in range(4)]) for m in rs]
+            incline = [m["inclination_rmse_deg"] for m in rs if "inclination_rmse_deg" in m]
             return (
                 f"{np.mean([m['rmse_deg'] for m in rs]):.1f}° (last four frames "
-                f"{np.mean(late):.1f}°)"
+                f"{np.mean(late):.1f}°"
+                + (f"; the inclination {np.mean(incline):.1f}°" if incline else "")
+                + ")"
             )
 
         plus = [n for n in summary.get("beyond", {}) if any(r["experiment"] == n for r in results)]

@@ -90,6 +90,12 @@ def test_map_transfer_table(tiny_recording, capsys):
         cells = line.strip("|").split("|")[2:]
         assert all(float(c) > 0 for c in cells[:3])
         assert cells[3].strip() == "–" or 0.0 <= float(cells[3]) <= 1.0
+    # With the inclination: one more column, its error; RMSE still over the fingers.
+    assert transfer_main([str(tiny_recording), "--window", "4", "--inclination"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert "| MLP 128-64 | inclination RMSE (MLP) | spread (predict the mean) |" in lines[0]
+    assert [float(c) for c in lines[2].strip("|").split("|")[2:5]] == [0.0, 0.0, 0.0]
+    assert all(float(line.strip("|").split("|")[4]) > 0 for line in lines[3:])
 
 
 def test_map_transfer_classifier_decides_by_the_nearer_grasp():
