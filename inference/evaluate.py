@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mirror_neurons.data.hand import FLEXION_JOINTS
-from mirror_neurons.data.recording import Recording, SequenceInfo
+from mirror_neurons.data.recording import Recording, RecordingError, SequenceInfo
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import INDEPENDENT, Dependence
 from mirror_neurons.inference.fit import EVIDENCE, FittedModel
@@ -221,7 +221,8 @@ def map_error_by_view(
     """The map's RMSE in degrees (posterior-mean prediction against the glove)
     over the 15 flexion joints, on the frames of labelled sequences that carry
     motor data: overall, per viewpoint, and per frame position counted back
-    from the last frame; and over the inclination, if modelled."""
+    from the last frame; and over the inclination, if modelled, on the
+    sequences whose motor files hold it."""
     from mirror_neurons.data.recording import read_motor
     from mirror_neurons.inference.fit import predict_motor
 
@@ -236,10 +237,16 @@ def map_error_by_view(
     for seq, (v, found) in pairs:
         if not found.any():
             continue
-        sq = (predict_motor(fitted, v[found]).mean(axis=0) - read_motor(seq, channels)[found]) ** 2
+        try:
+            truth = read_motor(seq, channels)
+        except RecordingError:  # a glove without the inclination: score the fingers
+            truth = read_motor(seq, FLEXION_JOINTS)
+        pred = predict_motor(fitted, v[found]).mean(axis=0)[:, : truth.shape[1]]
+        sq = (pred - truth[found]) ** 2
         err = sq[:, :flex].mean(axis=1)
         sq_err.append(err)
-        sq_incl.append(sq[:, flex:])
+        if sq.shape[1] > flex:
+            sq_incl.append(sq[:, flex:])
         views += [seq.viewpoint] * len(err)
         back.append((len(v) - 1 - np.flatnonzero(found)).astype(int))
     sq_err, back, views = np.concatenate(sq_err), np.concatenate(back), np.array(views)
@@ -250,6 +257,6 @@ def map_error_by_view(
             int(k): float(np.sqrt(sq_err[back == k].mean())) for k in sorted(set(back.tolist()))
         },
     }
-    if len(channels) > flex:
+    if sq_incl:
         out["inclination_rmse_deg"] = float(np.sqrt(np.concatenate(sq_incl).mean()))
     return out

@@ -442,6 +442,10 @@ def test_cli_fits_the_hands_inclination_with_its_fingers(tiny_recording, tmp_pat
     assert f"{bare / 'motor'}/" in err
     assert f".csv: motor file lacks column(s) {', '.join(INCLINATION_CHANNELS)}" in err
     assert not (tmp_path / "never").exists()
+    # Evaluating on it still scores the decisions and the fingers.
+    assert main(["evaluate", str(model), str(bare), "--viewpoints", "v1", "--json"]) == 0
+    map_error = json.loads(capsys.readouterr().out)["map_error"]
+    assert map_error["rmse_deg"] > 0 and "inclination_rmse_deg" not in map_error
 
 
 def _trials(rng, centres, n_trials, frames=8, spread=1.0, jitter=0.05):
