@@ -85,6 +85,8 @@ class Experiment:
     - `train_fraction`: share of each training viewpoint's trials (per grasp)
       used for training; with `test_views` None the rest of those trials are
       the test set, otherwise every trial of `test_views` is.
+    - `svi_factor`: SVI steps as a multiple of the fit's (a larger map needs
+      more to converge).
     """
 
     name: str
@@ -96,6 +98,7 @@ class Experiment:
     map_layers: tuple[int, ...] = ()
     segmentation: SegmentationConfig = SegmentationConfig()
     inclination: bool = False
+    svi_factor: int = 1
 
 
 #: Frames counted back from the completed grasp, for the temporal-integration study.
@@ -114,7 +117,11 @@ EXPERIMENTS = (
 #: 15-5-1 per joint) and a motor state that also holds the hand's
 #: inclination, which the self-observing learner feels and the grasp
 #: dictates (power from the side, thumb up; precision from above, palm
-#: down), while walking around the table does not change it.
+#: down), while walking around the table does not change it. Its 18-output
+#: map gets three times the SVI steps: at the default 3,000, seed 0's
+#: posterior predictive check misses the closure's mean by 0.11 and 0.13
+#: standard units (power, precision); at 9,000 by 0.03 and 0.09, and the
+#: check's means fit on seeds 1-4 (p 0.19-0.76).
 BEYOND = (
     Experiment(
         "IV+",
@@ -125,6 +132,7 @@ BEYOND = (
         ("v1", "v2", "v3", "v4"),
         (64, 32),
         inclination=True,
+        svi_factor=3,
     ),
 )
 ALL_EXPERIMENTS = EXPERIMENTS + BEYOND
@@ -196,6 +204,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         map_layers=exp.map_layers,
         segmentation=exp.segmentation,
         inclination=exp.inclination,
+        svi_steps=config.fit.svi_steps * exp.svi_factor,
     )
     t0 = time.perf_counter()
     fitted = fit(sub, fit_cfg, key=jax.random.PRNGKey(seed), progress=False)
