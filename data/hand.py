@@ -58,6 +58,12 @@ CHANNEL_INDEX = {name: i for i, name in enumerate(GLOVE_CHANNELS)}
 INCLINATION_CHANNELS = ("distal_elevation", "radial_elevation", "palmar_elevation")
 
 
+def motor_channels(inclination: bool = False) -> tuple[str, ...]:
+    """The motor files' columns a motor state is made of: the 15 flexion
+    joints, and the `INCLINATION_CHANNELS` if asked for."""
+    return FLEXION_JOINTS + (INCLINATION_CHANNELS if inclination else ())
+
+
 def inclination(rotation: np.ndarray) -> np.ndarray:
     """`INCLINATION_CHANNELS` in degrees, `(..., 3)`, of hand orientations
     `(..., 3, 3)` whose columns are the distal, radial and palmar axes in a

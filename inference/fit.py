@@ -21,7 +21,7 @@ import numpyro
 from numpyro.infer import MCMC, NUTS, SVI, Trace_ELBO, init_to_value
 
 from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
-from mirror_neurons.data.hand import FLEXION_JOINTS, INCLINATION_CHANNELS
+from mirror_neurons.data.hand import FLEXION_JOINTS, motor_channels
 from mirror_neurons.data.recording import Recording
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import estimate_dependence
@@ -114,7 +114,7 @@ class FitConfig:
     @property
     def motor_channels(self) -> tuple[str, ...]:
         """The motor files' columns the motor state is made of."""
-        return FLEXION_JOINTS + (INCLINATION_CHANNELS if self.inclination else ())
+        return motor_channels(self.inclination)
 
     def __post_init__(self):
         if self.features not in ("motor", "visual"):

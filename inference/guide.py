@@ -19,12 +19,10 @@ from numpyro.distributions.transforms import biject_to
 from mirror_neurons.model.joint import ModelConfig, map_shapes
 
 
-def latent_sites(
-    config: ModelConfig, n_joints: int | None = None
-) -> dict[str, tuple[tuple, object]]:
-    """Shape and support of every latent site of `grasp_model` (the map has
-    `n_joints` outputs, by default the motor space's `n_dims`)."""
-    n_joints = n_joints or config.n_dims
+def latent_sites(config: ModelConfig) -> dict[str, tuple[tuple, object]]:
+    """Shape and support of every latent site of `grasp_model` (in motor
+    space the map has one output per motor dimension)."""
+    n_joints = config.n_dims
     o, g, c, k, d = (
         config.n_objects,
         config.n_grasps,

@@ -38,7 +38,7 @@ from typing import NamedTuple
 import numpy as np
 
 from mirror_neurons.data.features import SegmentationConfig, descriptor_scale, fit_pca
-from mirror_neurons.data.hand import FLEXION_JOINTS, INCLINATION_CHANNELS
+from mirror_neurons.data.hand import FLEXION_JOINTS, motor_channels
 from mirror_neurons.data.recording import load_recording, read_motor
 from mirror_neurons.inference import dataset as ds
 
@@ -84,8 +84,9 @@ INCLINATION_COLUMN = "inclination RMSE (MLP)"
 
 
 def _rmse(pred, truth, cols=slice(0, FLEX)) -> float:
-    """RMSE in degrees over the flexion joints (by default)."""
-    return float(np.sqrt(((pred[:, cols] - truth[:, cols]) ** 2).mean()))
+    """RMSE in degrees over the flexion joints (by default); `pred` may be
+    one row for every frame."""
+    return float(np.sqrt(((pred[..., cols] - truth[..., cols]) ** 2).mean()))
 
 
 def grasp_accuracy(
@@ -129,7 +130,7 @@ def transfer_table(
 
     selfs = recording.select(role="self")
     demos = [s for s in recording.select(role="demonstration") if s.motor is not None]
-    joints = FLEXION_JOINTS + (INCLINATION_CHANNELS if inclination else ())
+    joints = motor_channels(inclination)
     own = _stack(selfs, ds.raw_features(selfs, cfg, progress=False), None, len(demos), joints)
     demo = _stack(demos, ds.raw_features(demos, cfg, progress=False), window, joints=joints)
     reference = demo[demo.view == "v0"]
@@ -154,9 +155,7 @@ def transfer_table(
         fitted = model.predict(pca.transform(train.x) / w) * sd + mu
         if inclination:
             out[INCLINATION_COLUMN] = _rmse(pred, test.m, slice(FLEX, None))
-        out["spread (predict the mean)"] = _rmse(
-            np.broadcast_to(test.m.mean(0), test.m.shape), test.m
-        )
+        out["spread (predict the mean)"] = _rmse(test.m.mean(0), test.m)
         out["box grasp accuracy (MLP map)"] = grasp_accuracy(
             reference, test, pred, ((fitted - train.m) ** 2).mean(0)
         )
@@ -166,7 +165,7 @@ def transfer_table(
         return Frames(*(np.concatenate(f) for f in zip(*parts, strict=True)))
 
     new = demo[np.isin(demo.view, NEW_VIEWS)]
-    spread = _rmse(np.broadcast_to(new.m.mean(0), new.m.shape), new.m)
+    spread = _rmse(new.m.mean(0), new.m)
     zero = np.zeros(new.m.shape[1])
     rows = [
         {"train": "none: the glove's own angles", "test": "demonstrations v1-v4",
