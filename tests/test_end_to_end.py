@@ -26,17 +26,22 @@ def default_recording(tmp_path_factory):
     return load_recording(simulate(tmp_path_factory.mktemp("e2e") / "rec", seed=0, progress=False))
 
 
+def _fit_v0(recording, **options):
+    """The model fitted on viewpoint v0's demonstrations (and all
+    self-observation), seed 0."""
+    config = FitConfig(viewpoints=("v0",), **options)
+    return fit(recording, config, key=jax.random.PRNGKey(0), progress=False)
+
+
 @pytest.fixture(scope="module")
 def fits(default_recording):
-    key = jax.random.PRNGKey(0)
-    motor = fit(default_recording, FitConfig(viewpoints=("v0",)), key=key, progress=False)
-    visual = fit(
-        default_recording,
-        FitConfig(features="visual", n_pca=5, viewpoints=("v0",)),
-        key=key,
-        progress=False,
-    )
-    return motor, visual
+    return _fit_v0(default_recording), _fit_v0(default_recording, features="visual", n_pca=5)
+
+
+@pytest.fixture(scope="module")
+def motor_on_new(fits, default_recording):
+    """The study's motor route scored on the new viewpoints."""
+    return evaluate(fits[0], default_recording, viewpoints=NEW)
 
 
 def test_appearance_only_works_on_its_viewpoint_and_fails_on_new_ones(fits, default_recording):
@@ -55,17 +60,18 @@ def test_motor_route_fits_its_training_viewpoint(fits, default_recording):
 
 
 @pytest.mark.xfail(strict=True, reason="the map does not transfer across viewpoints here")
-def test_study_claim_motor_route_transfers_to_new_viewpoints(fits, default_recording):
-    motor, visual = fits
-    m = evaluate(motor, default_recording, viewpoints=NEW)
+def test_study_claim_motor_route_transfers_to_new_viewpoints(fits, motor_on_new, default_recording):
+    _, visual = fits
+    m = motor_on_new
     v = evaluate(visual, default_recording, viewpoints=NEW)
     assert m["accuracy"] >= 0.95 and m["accuracy"] > v["accuracy"] + 0.2
 
 
-def test_weighing_evidence_by_its_dependence_calibrates_new_viewpoints(fits, default_recording):
-    motor, _ = fits
-    naive = evaluate(motor, default_recording, viewpoints=NEW, evidence="naive")
-    weighed = evaluate(motor, default_recording, viewpoints=NEW)
+def test_weighing_evidence_by_its_dependence_calibrates_new_viewpoints(
+    fits, motor_on_new, default_recording
+):
+    naive = evaluate(fits[0], default_recording, viewpoints=NEW, evidence="naive")
+    weighed = motor_on_new
     # measured: ECE 0.156 against 0.311, log loss 0.49 against 3.91
     assert weighed["ece"] <= 0.2 and weighed["ece"] < 0.6 * naive["ece"]
     assert weighed["log_loss"] < naive["log_loss"] / 2
@@ -73,18 +79,11 @@ def test_weighing_evidence_by_its_dependence_calibrates_new_viewpoints(fits, def
     assert weighed["accuracy"] > naive["accuracy"] + 0.1
 
 
-def test_our_features_read_the_hand_better_on_new_viewpoints(fits, default_recording):
-    motor, _ = fits
-    ours = fit(
-        default_recording,
-        FitConfig(
-            viewpoints=("v0",),
-            segmentation=SegmentationConfig(upright=True, descriptors=True),
-        ),
-        key=jax.random.PRNGKey(0),
-        progress=False,
+def test_our_features_read_the_hand_better_on_new_viewpoints(motor_on_new, default_recording):
+    ours = _fit_v0(
+        default_recording, segmentation=SegmentationConfig(upright=True, descriptors=True)
     )
-    study = evaluate(motor, default_recording, viewpoints=NEW)
+    study = motor_on_new
     better = evaluate(ours, default_recording, viewpoints=NEW)
     # measured: map RMSE 14.8 -> 12.3 degrees, ECE 0.156 -> 0.055
     assert better["map_error"]["rmse_deg"] < study["map_error"]["rmse_deg"] - 1.5
@@ -93,20 +92,14 @@ def test_our_features_read_the_hand_better_on_new_viewpoints(fits, default_recor
     assert better["per_object"]["box"]["accuracy"] < 0.8
 
 
-def test_the_hands_inclination_decides_the_box_from_new_viewpoints(fits, default_recording):
-    motor, _ = fits
-    incl = fit(
+def test_the_hands_inclination_decides_the_box_from_new_viewpoints(motor_on_new, default_recording):
+    incl = _fit_v0(
         default_recording,
-        FitConfig(
-            viewpoints=("v0",),
-            inclination=True,
-            map_layers=(64, 32),
-            segmentation=SegmentationConfig(descriptors=True),
-        ),
-        key=jax.random.PRNGKey(0),
-        progress=False,
+        inclination=True,
+        map_layers=(64, 32),
+        segmentation=SegmentationConfig(descriptors=True),
     )
-    fingers = evaluate(motor, default_recording, viewpoints=NEW)
+    fingers = motor_on_new
     both = evaluate(incl, default_recording, viewpoints=NEW)
     # measured: box 0.708 -> 0.906, all objects 0.823 -> 0.906, ECE 0.156 -> 0.029
     box = both["per_object"]["box"]["accuracy"]
