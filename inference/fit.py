@@ -148,9 +148,10 @@ class FittedModel:
     draws: dict[str, np.ndarray]
     diagnostics: dict
 
-    def flat_draws(self) -> dict[str, jnp.ndarray]:
-        """Draws with chains merged: each site `(S, ...)`."""
-        return {k: jnp.asarray(v.reshape((-1,) + v.shape[2:])) for k, v in self.draws.items()}
+    def flat_draws(self) -> dict[str, np.ndarray]:
+        """Draws with chains merged: each site `(S, ...)` (numpy views, so
+        that taking the first few draws costs no device dispatch)."""
+        return {k: np.asarray(v).reshape((-1,) + v.shape[2:]) for k, v in self.draws.items()}
 
 
 def _log(msg: str) -> None:

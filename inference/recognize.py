@@ -26,11 +26,14 @@ import numpy as np
 from jax.scipy.special import logsumexp
 from jaxtyping import Array, Bool, Float, Int
 
-from mirror_neurons.model.joint import ModelConfig, frame_cell_loglik, motor_estimate
-from mirror_neurons.model.mixture import cell_logpdf
+from mirror_neurons.model.joint import ModelConfig, motor_estimates
+from mirror_neurons.model.mixture import cell_logpdf_columns
 
 #: Credible mass of the reported intervals (the spec's 94 %).
 INTERVAL = 0.94
+#: Posterior draws whose map outputs are computed together (small enough that
+#: a chunk's hidden activations stay in cache).
+DRAW_CHUNK = 20
 #: Standard-normal nodes over which a sequence's shared map offset is
 #: integrated (a fixed, seeded set: recognition is deterministic).
 OFFSET_NODES = np.random.default_rng(20261214).standard_normal((16, 15))
@@ -62,6 +65,22 @@ def pooling(config: ModelConfig) -> np.ndarray:
     return out
 
 
+def pool_gather(config: ModelConfig) -> tuple[np.ndarray, np.ndarray]:
+    """`pooling` as a gather: each pair's cells `(G, O, M)` and their log
+    weights (-inf where padded), M the most cells a pair pools. Most pairs
+    have a cell of their own, so recognition gathers instead of taking a
+    log-sum-exp over every cell for every pair."""
+    dense = pooling(config)
+    m = max(1, int(np.isfinite(dense).sum(axis=-1).max()))
+    idx = np.zeros(dense.shape[:2] + (m,), np.int32)
+    log_w = np.full(dense.shape[:2] + (m,), -np.inf)
+    for g, o in np.ndindex(*dense.shape[:2]):
+        cells = np.flatnonzero(np.isfinite(dense[g, o]))
+        idx[g, o, : len(cells)] = cells
+        log_w[g, o, : len(cells)] = dense[g, o, cells]
+    return idx, log_w
+
+
 @partial(jax.jit, static_argnames=("config", "prior_per_frame", "normalise"))
 def grasp_log_posterior(
     config: ModelConfig,
@@ -87,42 +106,57 @@ def grasp_log_posterior(
       posterior's log probability is below float32's resolution near 0).
     """
     n, t, d = v.shape
-    pool = jnp.asarray(pooling(config))
+    pool_idx, pool_w = pool_gather(config)
     motor = config.features == "motor"
     shared = offset_nodes(config.n_dims) if config.shared_offset else np.zeros((1, config.n_dims))
     z = jnp.asarray(shared)
 
-    def one(params):
-        flat = v.reshape(n * t, d)
+    flat = v.reshape(n * t, d)
+    g_n, o_n = config.n_grasps, config.n_objects
+
+    def one(params, y):
+        # Frames are the minor axis throughout (see `cell_logpdf_columns`).
+        log_w = jnp.log(params["weights"])
         if motor:
             # The map's error is partly shared by a sequence's frames: integrate
             # that offset out (fixed Gauss-Hermite-like nodes), frames independent
             # given it. Without it naive Bayes counts one error T times.
-            y = motor_estimate(params, flat)
             shifts = z * params["offset"] if config.shared_offset else z  # (L, J)
-            log_w = jnp.log(params["weights"])
             cell_ll = jax.vmap(
-                lambda sh: cell_logpdf(
-                    y - sh, log_w, params["loc"], params["scale"], params["noise"] ** 2
+                lambda sh: cell_logpdf_columns(
+                    (y - sh).T, log_w, params["loc"], params["scale"], params["noise"] ** 2
                 )
-            )(shifts)  # (L, N*T, C)
+            )(shifts)  # (L, C, N*T)
         else:
-            cell_ll = frame_cell_loglik(config, params, flat)[None]
-        cell_ll = cell_ll.reshape(cell_ll.shape[0], n, t, -1)
-        pair_ll = logsumexp(cell_ll[:, :, :, None, None, :] + pool, axis=-1)  # (L, N, T, G, O)
-        per_node = jnp.sum(jnp.where(mask[None, :, :, None, None], pair_ll, 0.0), axis=2)
+            cell_ll = cell_logpdf_columns(flat.T, log_w, params["loc"], params["scale"])[None]
+        pair_ll = cell_ll[:, pool_idx] + pool_w[..., None]  # (L, G, O, M, N*T)
+        pair_ll = pair_ll[:, :, :, 0] if pool_w.shape[-1] == 1 else logsumexp(pair_ll, axis=3)
+        pair_ll = pair_ll.reshape(-1, g_n, o_n, n, t)
+        per_node = jnp.sum(jnp.where(mask, pair_ll, 0.0), axis=-1)  # (L, G, O, N)
         if weight is not None:
-            per_node = per_node * weight[None, :, None, None]
-        seq_ll = logsumexp(per_node, axis=0) - jnp.log(per_node.shape[0])  # (N, G, O)
-        log_pi = jnp.log(params["pi"]).T  # (G, O)
-        times = mask.sum(axis=1)[:, None, None] if prior_per_frame else 1.0
-        joint = seq_ll + times * log_pi[None]  # (N, G, O)
-        known = jnp.take_along_axis(joint, jnp.maximum(obj, 0)[:, None, None], axis=2)[..., 0]
-        unknown = logsumexp(joint + jnp.log(params["rho"])[None, None, :], axis=2)
-        logp = jnp.where((obj >= 0)[:, None], known, unknown)
+            per_node = per_node * weight
+        seq_ll = logsumexp(per_node, axis=0) - jnp.log(per_node.shape[0])  # (G, O, N)
+        times = mask.sum(axis=1) if prior_per_frame else 1.0
+        joint = seq_ll + times * jnp.log(params["pi"]).T[..., None]  # (G, O, N)
+        known = jnp.take_along_axis(joint, jnp.maximum(obj, 0)[None, None, :], axis=1)[:, 0]
+        unknown = logsumexp(joint + jnp.log(params["rho"])[None, :, None], axis=1)
+        logp = jnp.where(obj >= 0, known, unknown).T  # (N, G)
         return logp - logsumexp(logp, axis=1, keepdims=True) if normalise else logp
 
-    return jax.vmap(one)(draws)
+    def chunk(params):
+        # The map runs on a chunk of draws at once, then the mixtures per draw.
+        y = motor_estimates(params, flat) if motor else jnp.zeros((len(params["pi"]), 0))
+        return jax.vmap(one)(params, y)
+
+    s = len(draws["pi"])
+    full = s - s % DRAW_CHUNK
+    parts = []
+    if full:
+        stacked = {k: x[:full].reshape(-1, DRAW_CHUNK, *x.shape[1:]) for k, x in draws.items()}
+        parts.append(jax.lax.map(chunk, stacked).reshape(full, n, -1))
+    if full < s:
+        parts.append(chunk({k: x[full:] for k, x in draws.items()}))
+    return jnp.concatenate(parts) if len(parts) > 1 else parts[0]
 
 
 class Recognition(NamedTuple):

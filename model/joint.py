@@ -311,6 +311,25 @@ def motor_estimate(params: dict, v: Float[Array, "N Din"]) -> Float[Array, "N J"
     return map_forward(_vmm_of(params), v)
 
 
+def motor_estimates(draws: dict, v: Float[Array, "N Din"]) -> Float[Array, "S N J"]:
+    """The map's output f(v) for every draw in `draws` (each site `(S, ...)`).
+
+    Equal to `vmap(motor_estimate)` over the draws, written with the draw axis
+    explicit: vmapping a product whose left side is shared puts the draw
+    axis last and transposes the `(N, S, H)` hidden activations afterwards,
+    which costs more than the product itself."""
+    if "map0_w" in draws:
+        n = sum(1 for k in draws if k.startswith("map") and k.endswith("_w"))
+        h = jnp.einsum("nd,sdk->snk", v, draws["map0_w"]) + draws["map0_b"][:, None]
+        for i in range(1, n):
+            h = jnp.tanh(h)
+            h = jnp.einsum("snk,skl->snl", h, draws[f"map{i}_w"]) + draws[f"map{i}_b"][:, None]
+        return h
+    # Stored as w1 (S, Din, H, J), b1 and w2 (S, H, J), b2 (S, J).
+    pre = jnp.einsum("nd,sdhj->snhj", v, draws["w1"]) + draws["b1"][:, None]
+    return jnp.sum(jnp.tanh(pre) * draws["w2"][:, None], axis=2) + draws["b2"][:, None]
+
+
 def frame_cell_loglik(
     config: ModelConfig,
     params: dict,

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from numpyro import handlers
-from numpyro.infer import Trace_ELBO
+from numpyro.infer import Predictive, Trace_ELBO
 from numpyro.infer.util import log_density
 from scipy import stats
 
@@ -18,15 +18,26 @@ from mirror_neurons.inference.fit import (
     pad_self_observation,
 )
 from mirror_neurons.inference.guide import mean_field_guide
-from mirror_neurons.inference.recognize import grasp_log_posterior, pooling, summarise
+from mirror_neurons.inference.recognize import (
+    grasp_log_posterior,
+    offset_nodes,
+    pooling,
+    summarise,
+)
 from mirror_neurons.model.joint import (
     ModelConfig,
     ModelData,
     frame_cell_loglik,
     grasp_model,
     motor_estimate,
+    motor_estimates,
 )
-from mirror_neurons.model.mixture import cell_logpdf, count_modes, mixture_logpdf
+from mirror_neurons.model.mixture import (
+    cell_logpdf,
+    cell_logpdf_columns,
+    count_modes,
+    mixture_logpdf,
+)
 from mirror_neurons.model.vmm import VMMWeights, shared_error_loglik, vmm_forward
 
 CELLS = ((0, 0), (0, 2), (1, 1), (1, 2))  # power: large, box; precision: small, box
@@ -443,6 +454,75 @@ def test_recognition_uses_prior_once_and_marginalises_unknown_objects():
     np.testing.assert_allclose(unk, ref3, atol=1e-4)
     r = summarise(np.stack([lp, lp])[:, None, :])
     assert r.decision.tolist() == [int(np.argmax(lp))]
+
+
+def _numpy_map(p: dict, v: np.ndarray) -> np.ndarray:
+    """The map of one draw, in numpy: per-joint networks or the shared one."""
+    if "map0_w" in p:
+        n = sum(1 for k in p if k.startswith("map") and k.endswith("_w"))
+        h = v
+        for i in range(n):
+            h = h @ p[f"map{i}_w"] + p[f"map{i}_b"]
+            h = np.tanh(h) if i < n - 1 else h
+        return h
+    hidden = np.tanh(np.einsum("nd,dhj->nhj", v, p["w1"]) + p["b1"])  # w1 (Din, H, J)
+    return np.sum(hidden * p["w2"], axis=1) + p["b2"]
+
+
+@pytest.mark.parametrize("layers", [(), (4,)])
+def test_motor_recognition_matches_a_direct_numpy_reference(layers):
+    # 23 draws: one full chunk of the map's batched pass and a remainder.
+    cfg = dataclasses.replace(tiny_config(k=2, din=3, h=2), map_layers=layers, shared_offset=True)
+    rng = np.random.default_rng(11)
+    draws = Predictive(grasp_model, num_samples=23)(jax.random.PRNGKey(5), cfg, tiny_data(rng, cfg))
+    draws = {k: x for k, x in draws.items() if not k.startswith(("demo", "self", "grasp"))}
+    n, t = 4, 3
+    v = rng.normal(size=(n, t, 3)).astype(np.float32)
+    mask = np.ones((n, t), bool)
+    mask[2, 1:] = False
+    obj = np.array([0, 2, 1, -1])
+    got = np.asarray(
+        grasp_log_posterior(cfg, draws, jnp.asarray(v), jnp.asarray(mask), jnp.asarray(obj))
+    )
+
+    z = offset_nodes(15)
+    pool = pooling(cfg)
+    ref = np.zeros((23, n, 2))
+    for s in range(23):
+        p = {k: np.asarray(x[s], np.float64) for k, x in draws.items()}
+        y = _numpy_map(p, v.reshape(n * t, 3).astype(np.float64))
+        sd = np.sqrt(p["scale"] ** 2 + p["noise"] ** 2)  # (C, K, J)
+        per_node = []
+        for shift in z * p["offset"]:
+            comp = stats.norm(p["loc"], sd).logpdf((y - shift)[:, None, None, :]).sum(-1)
+            cells = np.logaddexp.reduce(np.log(p["weights"]) + comp, axis=-1)  # (N*T, C)
+            pairs = np.logaddexp.reduce(cells[:, None, None, :] + pool, axis=-1)
+            per_node.append((pairs.reshape(n, t, 2, 3) * mask[..., None, None]).sum(1))
+        seq = np.logaddexp.reduce(np.stack(per_node), axis=0) - np.log(len(z))  # (N, G, O)
+        joint = seq + np.log(p["pi"]).T
+        for i, o in enumerate(obj):
+            lp = joint[i, :, o] if o >= 0 else np.logaddexp.reduce(joint[i] + np.log(p["rho"]), 1)
+            ref[s, i] = lp - np.logaddexp.reduce(lp)
+    np.testing.assert_allclose(got, ref, atol=2e-4)
+    flat = jnp.asarray(v.reshape(n * t, 3))
+    np.testing.assert_allclose(
+        motor_estimates(draws, flat),
+        jax.vmap(lambda p: motor_estimate(p, flat))(draws),
+        rtol=1e-5,
+        atol=1e-5,
+    )
+
+
+def test_cell_logpdf_columns_is_cell_logpdf_transposed():
+    rng = np.random.default_rng(12)
+    x = jnp.asarray(rng.normal(size=(9, 4)))
+    args = (
+        jnp.log(jnp.asarray(rng.dirichlet(np.ones(3), size=2))),
+        jnp.asarray(rng.normal(size=(2, 3, 4))),
+        jnp.asarray(rng.uniform(0.5, 2.0, size=(2, 3, 4))),
+        jnp.asarray(rng.uniform(0.1, 0.5, size=4)),
+    )
+    np.testing.assert_allclose(cell_logpdf_columns(x.T, *args), cell_logpdf(x, *args).T, rtol=1e-5)
 
 
 def test_frame_loglik_of_motor_model_convolves_the_map_noise():
