@@ -180,6 +180,7 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     from mirror_neurons.inference.classical import fit_classical
     from mirror_neurons.inference.evaluate import recognize_inputs, sequence_inputs
     from mirror_neurons.inference.fit import (
+        SVI_CHUNK,
         FitConfig,
         FittedModel,
         fit_svi,
@@ -191,17 +192,17 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     data, model_config, labels, pipe, whiten, motor, _ = prepare(
         rec, config, key=jax.random.PRNGKey(2), progress=False
     )
-    # Warm the compiled SVI program once so that both sides are timed at steady state.
-    fit_svi(
-        jax.random.PRNGKey(1),
-        model_config,
-        data,
-        FitConfig(svi_steps=10, n_draws=2),
-        progress=False,
-    )
+    # A first fit of one chunk compiles the very programs the timed fit runs
+    # (same shapes, chunk length and number of draws): the ratio is taken at
+    # steady state, and the compilation is reported beside it.
+    warm = FitConfig(svi_steps=SVI_CHUNK, n_draws=config.n_draws)
+    t0 = time.perf_counter()
+    fit_svi(jax.random.PRNGKey(1), model_config, data, warm, progress=False)
+    t_first = time.perf_counter() - t0
     t0 = time.perf_counter()
     draws, _ = fit_svi(jax.random.PRNGKey(0), model_config, data, config, progress=False)
     t_svi = time.perf_counter() - t0
+    t_compile = max(t_first - t_svi * SVI_CHUNK / config.svi_steps, 0.0)
     t0 = time.perf_counter()
     _sklearn_classical(data, model_config)
     t_sk = time.perf_counter() - t0
@@ -236,6 +237,7 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     res = {
         "fit": {
             "svi_seconds": t_svi,
+            "svi_compile_seconds": t_compile,
             "svi_steps": config.svi_steps,
             "sklearn_classical_seconds": t_sk,
             "ours_classical_seconds": t_ours,
@@ -255,9 +257,10 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     }
     lines = [
         f"joint fit on {data.self_v.shape[0]} self + {data.demo_v.shape[0]} demo frames:",
-        f"  SVI ({config.svi_steps} steps)          {t_svi:7.1f} s",
+        f"  SVI ({config.svi_steps} steps)          {t_svi:7.1f} s   (compiling it once: "
+        f"{t_compile:.1f} s more)",
         f"  scikit-learn GMM+15 MLP       {t_sk:7.1f} s   SVI/classical {t_svi / t_sk:.2f}x "
-        "(goal <= 2x)",
+        f"(goal <= 2x); {(t_svi + t_compile) / t_sk:.2f}x with the compilation",
         f"  our EM + backprop (+features) {t_ours:7.1f} s",
         f"recognition of {len(seqs)} sequences ({n_frames} frames), {n_draws} posterior draws:",
         *[f"  ours, {k:3d} draws {n_frames / t:9.0f} frames/s" for k, t in timings.items()],
