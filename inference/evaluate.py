@@ -8,7 +8,6 @@ per viewpoint and per object.
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 import numpy as np
 
 from mirror_neurons.data.hand import FLEXION_JOINTS
@@ -88,12 +87,13 @@ def recognize_inputs(
     logp = grasp_log_posterior(
         fitted.model,
         draws,
-        jnp.asarray(v, jnp.float32),
-        jnp.asarray(mask),
-        jnp.asarray(objs),
+        # numpy in, so that the arguments are not each converted by a dispatch.
+        np.asarray(v, np.float32),
+        np.asarray(mask),
+        np.asarray(objs),
         prior_per_frame,
         normalise=False,
-        weight=jnp.asarray(weight, jnp.float32),
+        weight=np.asarray(weight, np.float32),
     )
     return summarise(np.asarray(logp))
 
