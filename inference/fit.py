@@ -346,8 +346,8 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
             "b2": jnp.zeros(j),
             "noise": jnp.full(j, 0.5),
         }
-        if config.shared_offset:
-            init["offset"] = jnp.full(j, 0.2)
+    if config.features == "motor" and config.shared_offset:
+        init["offset"] = jnp.full(config.n_dims, 0.2)
     return init
 
 

@@ -37,22 +37,23 @@ def latent_sites(config: ModelConfig) -> dict[str, tuple[tuple, object]]:
         "loc": ((c, k, d), dist.constraints.real),
         "scale": ((c, k, d), dist.constraints.positive),
     }
-    if config.features == "motor" and config.map_layers:
+    if config.features == "motor":
         sites["noise"] = ((n_joints,), dist.constraints.positive)
+    if config.features == "motor" and config.map_layers:
         for i, (fan_in, fan_out) in enumerate(map_shapes(config, n_joints)):
             sites[f"map{i}_b"] = ((fan_out,), dist.constraints.real)
             sites[f"map{i}_w"] = ((fan_in, fan_out), dist.constraints.real)
     elif config.features == "motor":
         h, din, j = config.n_hidden, config.n_inputs, n_joints
         sites |= {
-            "noise": ((j,), dist.constraints.positive),
             "b2": ((j,), dist.constraints.real),
             "b1": ((h, j), dist.constraints.real),
             "w2": ((h, j), dist.constraints.real),
             "w1": ((din, h, j), dist.constraints.real),
         }
-        if config.shared_offset:
-            sites["offset"] = ((j,), dist.constraints.positive)
+    if config.features == "motor" and config.shared_offset:
+        # Last, so that the other sites' draws do not depend on it.
+        sites["offset"] = ((n_joints,), dist.constraints.positive)
     return sites
 
 

@@ -7,7 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from numpyro import handlers
-from numpyro.infer import Predictive, Trace_ELBO
+from numpyro.distributions import constraints
+from numpyro.infer import Trace_ELBO
 from numpyro.infer.util import log_density
 from scipy import stats
 
@@ -17,7 +18,7 @@ from mirror_neurons.inference.fit import (
     initial_values,
     pad_self_observation,
 )
-from mirror_neurons.inference.guide import mean_field_guide
+from mirror_neurons.inference.guide import latent_sites, mean_field_guide
 from mirror_neurons.inference.recognize import (
     grasp_log_posterior,
     offset_nodes,
@@ -126,6 +127,22 @@ def test_trace_shapes_of_every_site():
     tr = _trace(vis, tiny_data(np.random.default_rng(0), vis))
     assert tr["visual"]["value"].shape == (15, 4)
     assert "w1" not in tr and "self_motor" not in tr  # no map in the appearance-only model
+
+
+@pytest.mark.parametrize(
+    ("features", "layers", "shared"),
+    [("visual", (), False), ("motor", (), False), ("motor", (), True), ("motor", (4,), True)],
+)
+def test_guide_and_start_cover_every_latent_site(features, layers, shared):
+    cfg = dataclasses.replace(tiny_config(features), map_layers=layers, shared_offset=shared)
+    data = tiny_data(np.random.default_rng(2), cfg)
+    tr = _trace(cfg, data)
+    latent = {
+        k: v["value"].shape for k, v in tr.items() if v["type"] == "sample" and not v["is_observed"]
+    }
+    assert {k: shape for k, (shape, _) in latent_sites(cfg).items()} == latent
+    init = initial_values(jax.random.PRNGKey(0), cfg, data)
+    assert {k: np.shape(x) for k, x in init.items()} == latent
 
 
 def test_elbo_gradient_is_finite():
@@ -474,8 +491,15 @@ def test_motor_recognition_matches_a_direct_numpy_reference(layers):
     # 23 draws: one full chunk of the map's batched pass and a remainder.
     cfg = dataclasses.replace(tiny_config(k=2, din=3, h=2), map_layers=layers, shared_offset=True)
     rng = np.random.default_rng(11)
-    draws = Predictive(grasp_model, num_samples=23)(jax.random.PRNGKey(5), cfg, tiny_data(rng, cfg))
-    draws = {k: x for k, x in draws.items() if not k.startswith(("demo", "self", "grasp"))}
+    draws = {}
+    for name, (shape, support) in latent_sites(cfg).items():
+        if support is constraints.simplex:
+            x = rng.dirichlet(np.ones(shape[-1]), size=(23, *shape[:-1]))
+        elif support is constraints.positive:
+            x = rng.lognormal(-0.5, 0.3, size=(23, *shape))
+        else:
+            x = rng.normal(size=(23, *shape))
+        draws[name] = x.astype(np.float32)
     n, t = 4, 3
     v = rng.normal(size=(n, t, 3)).astype(np.float32)
     mask = np.ones((n, t), bool)
