@@ -35,7 +35,7 @@ import numpyro
 import numpyro.distributions as dist
 from jaxtyping import Array, Bool, Float, Int
 
-from mirror_neurons.model.mixture import cell_logpdf, mixture_logpdf
+from mirror_neurons.model.mixture import mixture_logpdf
 from mirror_neurons.model.vmm import (
     DeepWeights,
     VMMWeights,
@@ -328,21 +328,3 @@ def motor_estimates(draws: dict, v: Float[Array, "N Din"]) -> Float[Array, "S N 
     # Stored as w1 (S, Din, H, J), b1 and w2 (S, H, J), b2 (S, J).
     pre = jnp.einsum("nd,sdhj->snhj", v, draws["w1"]) + draws["b1"][:, None]
     return jnp.sum(jnp.tanh(pre) * draws["w2"][:, None], axis=2) + draws["b2"][:, None]
-
-
-def frame_cell_loglik(
-    config: ModelConfig,
-    params: dict,
-    v: Float[Array, "N Din"],
-    shift: Float[Array, " J"] | None = None,
-) -> Float[Array, "N C"]:
-    """log p(frame | cell) for one posterior draw: in motor space through the
-    map (m integrated out; `shift` is subtracted from the map's output, the
-    offset a sequence shares), or directly on v for the visual baseline."""
-    log_w = jnp.log(params["weights"])
-    if config.features == "visual":
-        return cell_logpdf(v, log_w, params["loc"], params["scale"])
-    y = motor_estimate(params, v)
-    if shift is not None:
-        y = y - shift
-    return cell_logpdf(y, log_w, params["loc"], params["scale"], params["noise"] ** 2)

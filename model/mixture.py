@@ -38,14 +38,28 @@ def mixture_logpdf(
     return logsumexp(log_weights + component_logpdf(x, loc, var), axis=-1)
 
 
-def _quadratic_terms(loc, scale, extra_var):
-    """Each component's precision, precision-weighted mean and constant,
-    flattened over (cell, component): `(C*K, D)`, `(C*K, D)`, `(C*K,)`."""
+def cell_logpdf_columns(
+    xt: Float[Array, "D N"],
+    log_weights: Float[Array, "C K"],
+    loc: Float[Array, "C K D"],
+    scale: Float[Array, "C K D"],
+    extra_var: Float[Array, " D"] | None = None,
+) -> Float[Array, "C N"]:
+    """Mixture log density of every frame (a column of `xt`) under every
+    cell's mixture, `(D, N) -> (C, N)`.
+
+    The quadratic form is expanded into two matrix products, so no
+    `(C, K, D, N)` array is ever formed. Frames are the minor axis: with a
+    handful of cells and components an `(N, C)` layout has too short a
+    minor axis to vectorise over, and the log-sum-exps that follow would
+    dominate recognition."""
     var = scale**2 if extra_var is None else scale**2 + extra_var
     prec = 1.0 / var  # (C, K, D)
     c, k, d = loc.shape
-    const = jnp.sum(loc**2 * prec + jnp.log(var) + LOG_2PI, axis=-1).reshape(c * k)
-    return prec.reshape(c * k, d), (loc * prec).reshape(c * k, d), const
+    const = jnp.sum(loc**2 * prec + jnp.log(var) + LOG_2PI, axis=-1).reshape(c * k, 1)
+    quad = prec.reshape(c * k, d) @ (xt**2) - 2.0 * (loc * prec).reshape(c * k, d) @ xt
+    comp = (-0.5 * (quad + const)).reshape(c, k, xt.shape[1])
+    return logsumexp(log_weights[..., None] + comp, axis=1)
 
 
 def cell_logpdf(
@@ -55,35 +69,8 @@ def cell_logpdf(
     scale: Float[Array, "C K D"],
     extra_var: Float[Array, " D"] | None = None,
 ) -> Float[Array, "N C"]:
-    """Mixture log density of every frame under every cell's mixture.
-
-    The quadratic form is expanded into two matrix products, so no
-    `(N, C, K, D)` array is ever formed."""
-    prec, loc_prec, const = _quadratic_terms(loc, scale, extra_var)
-    c, k = log_weights.shape
-    quad = (x**2) @ prec.T - 2.0 * x @ loc_prec.T
-    comp = (-0.5 * (quad + const)).reshape(x.shape[0], c, k)
-    return logsumexp(log_weights[None] + comp, axis=-1)
-
-
-def cell_logpdf_columns(
-    xt: Float[Array, "D N"],
-    log_weights: Float[Array, "C K"],
-    loc: Float[Array, "C K D"],
-    scale: Float[Array, "C K D"],
-    extra_var: Float[Array, " D"] | None = None,
-) -> Float[Array, "C N"]:
-    """`cell_logpdf` with frames as columns, `(D, N) -> (C, N)`.
-
-    With a handful of cells and components, an `(N, C)` result has a minor
-    axis too short to vectorise over, and the log-sum-exps that follow
-    dominate; frames last, every elementwise step runs along N. Recognition
-    uses this layout."""
-    prec, loc_prec, const = _quadratic_terms(loc, scale, extra_var)
-    c, k = log_weights.shape
-    quad = prec @ (xt**2) - 2.0 * loc_prec @ xt
-    comp = (-0.5 * (quad + const[:, None])).reshape(c, k, xt.shape[1])
-    return logsumexp(log_weights[..., None] + comp, axis=1)
+    """`cell_logpdf_columns` with frames as rows, `(N, D) -> (N, C)`."""
+    return cell_logpdf_columns(x.T, log_weights, loc, scale, extra_var).T
 
 
 def _root(parent: dict, k):

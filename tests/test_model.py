@@ -28,14 +28,12 @@ from mirror_neurons.inference.recognize import (
 from mirror_neurons.model.joint import (
     ModelConfig,
     ModelData,
-    frame_cell_loglik,
     grasp_model,
     motor_estimate,
     motor_estimates,
 )
 from mirror_neurons.model.mixture import (
     cell_logpdf,
-    cell_logpdf_columns,
     count_modes,
     mixture_logpdf,
 )
@@ -537,22 +535,12 @@ def test_motor_recognition_matches_a_direct_numpy_reference(layers):
     )
 
 
-def test_cell_logpdf_columns_is_cell_logpdf_transposed():
-    rng = np.random.default_rng(12)
-    x = jnp.asarray(rng.normal(size=(9, 4)))
-    args = (
-        jnp.log(jnp.asarray(rng.dirichlet(np.ones(3), size=2))),
-        jnp.asarray(rng.normal(size=(2, 3, 4))),
-        jnp.asarray(rng.uniform(0.5, 2.0, size=(2, 3, 4))),
-        jnp.asarray(rng.uniform(0.1, 0.5, size=4)),
-    )
-    np.testing.assert_allclose(cell_logpdf_columns(x.T, *args), cell_logpdf(x, *args).T, rtol=1e-5)
-
-
-def test_frame_loglik_of_motor_model_convolves_the_map_noise():
+def test_motor_recognition_convolves_the_map_noise():
     cfg = tiny_config(k=1, din=2, h=1)
     rng = np.random.default_rng(9)
     params = {
+        "pi": jnp.asarray([[0.2, 0.8], [0.5, 0.5], [0.5, 0.5]]),
+        "rho": jnp.full(3, 1.0 / 3.0),
         "weights": jnp.ones((4, 1)),
         "loc": jnp.zeros((4, 1, 15)),
         "scale": jnp.ones((4, 1, 15)),
@@ -562,9 +550,15 @@ def test_frame_loglik_of_motor_model_convolves_the_map_noise():
         "w2": jnp.zeros((1, 15)),
         "b2": jnp.full(15, 0.3),
     }
-    ll = frame_cell_loglik(cfg, params, jnp.asarray(rng.normal(size=(3, 2))))
-    ref = stats.norm(0, np.sqrt(1 + 0.25)).logpdf(0.3) * 15
-    np.testing.assert_allclose(ll, ref, rtol=1e-5)
+    draws = {k: x[None] for k, x in params.items()}
+    v = jnp.asarray(rng.normal(size=(1, 3, 2)), jnp.float32)
+    lp = grasp_log_posterior(
+        cfg, draws, v, jnp.ones((1, 3), bool), jnp.asarray([0]), normalise=False
+    )
+    # Every frame's map output is 0.3 on all 15 joints; each cell is N(0, 1)
+    # per joint, widened by the map's noise 0.5.
+    frame = stats.norm(0, np.sqrt(1 + 0.25)).logpdf(0.3) * 15
+    np.testing.assert_allclose(lp[0, 0], np.log([0.2, 0.8]) + 3 * frame, rtol=1e-5)
 
 
 def test_shared_map_sites_and_forward_match_numpy():
