@@ -1,5 +1,7 @@
 """Recognition: the posterior probability of each grasp for each sequence,
-for every posterior draw, vectorised and jit-compiled across both.
+for every posterior draw, jit-compiled: vectorised across sequences and
+frames, and across posterior draws in chunks of `DRAW_CHUNK` (a chunk's
+hidden activations stay in cache; the whole `(S, N*T, 75)` array would not).
 
 For a sequence with frames t in the window and object o,
 
