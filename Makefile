@@ -23,8 +23,10 @@ reproduce: $(STAMP)
 simulate: $(STAMP)
 	$(VENV)/bin/mirror simulate $(OUT)/recording --seed 0
 
+# One worker per core, each test file on one worker (a file's fixtures, such as
+# the tiny reproduction, are then built once); compilation is single-threaded.
 test: $(STAMP)
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m "not slow" -n auto --dist loadfile
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
