@@ -31,7 +31,7 @@ from mirror_neurons.model.joint import (
     ModelData,
     grasp_model,
     map_shapes,
-    motor_estimate,
+    motor_estimates,
 )
 from mirror_neurons.model.mixture import count_modes
 from mirror_neurons.model.vmm import vmm_forward
@@ -542,7 +542,7 @@ def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = No
     draws = fitted.flat_draws()
     if max_draws is not None:
         draws = {k: d[:max_draws] for k, d in draws.items()}
-    y = jax.vmap(lambda p: motor_estimate(p, jnp.asarray(v)))(draws)
+    y = motor_estimates(draws, jnp.asarray(v))
     return np.asarray(fitted.motor.invert(np.asarray(y)))
 
 

@@ -294,9 +294,13 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
     )
 
 
+def _shared_map_layers(params: dict) -> int:
+    """How many layers the shared map of `params` has (0: the per-joint map)."""
+    return sum(1 for k in params if k.startswith("map") and k.endswith("_w"))
+
+
 def _vmm_of(params: dict) -> VMMWeights | DeepWeights:
-    if "map0_w" in params:
-        n = sum(1 for k in params if k.startswith("map") and k.endswith("_w"))
+    if n := _shared_map_layers(params):
         return DeepWeights(tuple((params[f"map{i}_w"], params[f"map{i}_b"]) for i in range(n)))
     return VMMWeights(
         w1=jnp.transpose(params["w1"], (2, 1, 0)),
@@ -318,8 +322,7 @@ def motor_estimates(draws: dict, v: Float[Array, "N Din"]) -> Float[Array, "S N 
     explicit: vmapping a product whose left side is shared puts the draw
     axis last and transposes the `(N, S, H)` hidden activations afterwards,
     which costs more than the product itself."""
-    if "map0_w" in draws:
-        n = sum(1 for k in draws if k.startswith("map") and k.endswith("_w"))
+    if n := _shared_map_layers(draws):
         h = jnp.einsum("nd,sdk->snk", v, draws["map0_w"]) + draws["map0_b"][:, None]
         for i in range(1, n):
             h = jnp.tanh(h)
