@@ -165,6 +165,51 @@ def test_elbo_gradient_is_finite():
     assert all(np.isfinite(np.asarray(g)).all() for g in jax.tree.leaves(grad))
 
 
+@pytest.mark.parametrize(("layers", "shared"), [((), False), ((4,), True)])
+def test_guide_density_is_each_sites_transformed_normal(layers, shared):
+    """The flat guide's log q (auxiliary normal plus the Jacobians of the sites'
+    Delta) equals the sum over sites of numpyro's own TransformedDistribution
+    of each site's slice, and `sample_guide` unpacks in the guide's order."""
+    from numpyro.distributions import Normal, TransformedDistribution
+    from numpyro.distributions.transforms import biject_to
+
+    from mirror_neurons.inference.guide import sample_guide
+
+    cfg = dataclasses.replace(tiny_config(), map_layers=layers, shared_offset=shared)
+    data = tiny_data(np.random.default_rng(4), cfg)
+    init = initial_values(jax.random.PRNGKey(0), cfg, data)
+    guide = mean_field_guide(cfg)
+    start_loc = _trace_guide(guide, cfg, data, init)["latent_loc"]["value"]
+    size = int(start_loc.size)
+    rng = np.random.default_rng(5)
+    params = {
+        "latent_loc": jnp.asarray(rng.normal(size=size), jnp.float32),
+        "latent_scale": jnp.asarray(rng.uniform(0.1, 0.9, size), jnp.float32),
+    }
+    tr = handlers.trace(handlers.seed(handlers.substitute(guide, data=params), 3)).get_trace(
+        cfg, data, init
+    )
+    ours = sum(
+        float(jnp.sum(v["fn"].log_prob(v["value"]))) for v in tr.values() if v["type"] == "sample"
+    )
+    reference, start = 0.0, 0
+    for name, (_, support) in latent_sites(cfg).items():
+        t = biject_to(support)
+        x = t.inv(tr[name]["value"])
+        n = x.size
+        loc = params["latent_loc"][start : start + n].reshape(x.shape)
+        scale = params["latent_scale"][start : start + n].reshape(x.shape)
+        start += n
+        q = TransformedDistribution(Normal(loc, scale).to_event(t.domain.event_dim), t)
+        reference += float(jnp.sum(q.log_prob(tr[name]["value"])))
+    assert start == size
+    assert ours == pytest.approx(reference, rel=1e-5)
+    # With no spread, a draw is the starting point, site by site.
+    still = {"latent_loc": start_loc, "latent_scale": jnp.zeros(size)}
+    for name, x in sample_guide(cfg, still, jax.random.PRNGKey(0), 2).items():
+        np.testing.assert_allclose(x[1], init[name], rtol=1e-5, atol=1e-6)
+
+
 def _trace_guide(guide, cfg, data, init):
     return handlers.trace(handlers.seed(guide, 0)).get_trace(cfg, data, init)
 
