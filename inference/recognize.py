@@ -182,6 +182,24 @@ class Recognition(NamedTuple):
     log_draws: np.ndarray
 
 
+def _quantiles(x: np.ndarray, qs: tuple[float, ...]) -> list[np.ndarray]:
+    """`np.quantile(x, q, axis=0)` for each q (its default, linear method, to
+    the bit) from one sort: `np.quantile`'s own checks cost more than the
+    sort for the few hundred draws of a recognition."""
+    xs = np.sort(x, axis=0)
+    last = len(xs) - 1
+    out = []
+    for q in qs:
+        pos = q * last
+        j = min(int(np.floor(pos)), last)
+        g = pos - j
+        a, b = xs[j], xs[min(j + 1, last)]
+        diff = b - a
+        # numpy's lerp: from the nearer end, so that g = 0 and g = 1 are exact.
+        out.append(b - diff * (1.0 - g) if g >= 0.5 else a + diff * g)
+    return out
+
+
 def summarise(log_probs: np.ndarray) -> Recognition:
     """Posterior summary of `(S, N, G)` grasp log probabilities (normalised
     here, in float64, if they are not yet)."""
@@ -191,7 +209,7 @@ def summarise(log_probs: np.ndarray) -> Recognition:
     probs = np.exp(lp)
     mean = probs.mean(axis=0)
     tail = (1.0 - INTERVAL) / 2.0
-    lower, upper = np.quantile(probs, [tail, 1.0 - tail], axis=0)
+    lower, upper = _quantiles(probs, (tail, 1.0 - tail))
     decision = mean.argmax(axis=1)
     flips = (probs.argmax(axis=2) != decision[None]).mean(axis=0)
     return Recognition(mean, lower, upper, decision, flips > tail, probs, lp)

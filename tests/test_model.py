@@ -218,6 +218,19 @@ def _log_joint(cfg, data, values):
     return float(jax.jit(lambda v: log_density(grasp_model, (cfg, data), {}, v)[0])(values))
 
 
+@pytest.mark.parametrize("n_draws", [1, 2, 7, 200])
+def test_recognition_intervals_are_numpys_quantiles_to_the_bit(n_draws):
+    from mirror_neurons.inference.recognize import INTERVAL, _quantiles
+
+    rng = np.random.default_rng(n_draws)
+    probs = rng.dirichlet([0.5, 0.5], size=(n_draws, 30))
+    probs[:, :3] = probs[:1, :3]  # ties across draws
+    tail = (1.0 - INTERVAL) / 2.0
+    qs = (0.0, tail, 0.5, 1.0 - tail, 1.0)
+    for ours, theirs in zip(_quantiles(probs, qs), np.quantile(probs, qs, axis=0), strict=True):
+        np.testing.assert_array_equal(ours, theirs)
+
+
 def test_missing_glove_frames_couple_map_and_mixtures():
     cfg = tiny_config()
     rng = np.random.default_rng(2)
