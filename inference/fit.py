@@ -59,7 +59,12 @@ class FitConfig:
     - `window`: the last N frames of a sequence that count (None: all).
     - `n_components`: the most mixture components per (grasp, object) cell.
     - `inference`: `"svi"` or `"nuts"`.
-    - `svi_steps`, `learning_rate`: Adam steps and step size for SVI.
+    - `svi_steps`, `learning_rate`: Adam steps and step size for SVI;
+      `lr_decay`: the step size decays exponentially to `lr_decay` times
+      `learning_rate` at the last step (1: constant). At a constant step the
+      subsampled gradients' noise keeps the fit moving about its optimum; the
+      decay lets it settle (Exp IV+'s loss per frame: 16.64-16.78 over four
+      starts at a constant step, 16.40-16.47 over three with the decay).
     - `map_layers`: hidden widths of our shared map (empty: the study's
       per-joint 15-5-1 networks); `self_batch`: self-observation frames per
       SVI step, a random subsample scaled up to all (None: every frame; NUTS
@@ -101,6 +106,7 @@ class FitConfig:
     inference: str = "svi"
     svi_steps: int = 3000
     learning_rate: float = 0.01
+    lr_decay: float = 1.0
     n_draws: int = 200
     nuts_warmup: int = 500
     nuts_chains: int = 4
@@ -375,12 +381,24 @@ def _to_arrays(data: ModelData) -> ModelData:
     return ModelData(*(None if x is None else jnp.asarray(x) for x in data))
 
 
+def step_size_schedule(learning_rate: float, lr_decay: float, steps: int):
+    """Adam's step size: `learning_rate` decaying exponentially to `lr_decay`
+    times it at step `steps - 1`; the constant itself when `lr_decay` is 1."""
+    if lr_decay == 1.0:
+        return learning_rate
+    rate = math.log(lr_decay) / max(steps - 1, 1)
+    return lambda i: learning_rate * jnp.exp(rate * i)
+
+
 @lru_cache(maxsize=16)
-def _svi_program(config: ModelConfig, learning_rate: float, chunk: int):
+def _svi_program(
+    config: ModelConfig, learning_rate: float, chunk: int, lr_decay: float = 1.0, steps: int = 1
+):
     """Compiled SVI init / chunk-of-steps / draw functions for one model
     configuration, reused by every fit of the same shapes and settings."""
     guide = mean_field_guide(config)
-    optim = numpyro.optim.ClippedAdam(step_size=learning_rate, clip_norm=100.0)
+    step_size = step_size_schedule(learning_rate, lr_decay, steps)
+    optim = numpyro.optim.ClippedAdam(step_size=step_size, clip_norm=100.0)
     svi = SVI(grasp_model, guide, optim, Trace_ELBO())
 
     @jax.jit
@@ -409,7 +427,8 @@ def fit_svi(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress:
     # A fixed chunk length lets every fit of these shapes reuse one compiled loop.
     chunk = math.gcd(fit.svi_steps, SVI_CHUNK)
     n_chunks = fit.svi_steps // chunk
-    init, run_chunk, draw = _svi_program(config, fit.learning_rate, chunk)
+    decay = (fit.lr_decay, fit.svi_steps) if fit.lr_decay != 1.0 else ()
+    init, run_chunk, draw = _svi_program(config, fit.learning_rate, chunk, *decay)
     t0 = time.perf_counter()
     state = init(key_svi, data, init_values)
     losses = []

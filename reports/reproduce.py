@@ -86,7 +86,8 @@ class Experiment:
       used for training; with `test_views` None the rest of those trials are
       the test set, otherwise every trial of `test_views` is.
     - `svi_factor`: SVI steps as a multiple of the fit's (a larger map needs
-      more to converge).
+      more to converge); `lr_decay`: the fit's step size decays to this
+      fraction of itself by the last step (`FitConfig.lr_decay`).
     """
 
     name: str
@@ -99,6 +100,7 @@ class Experiment:
     segmentation: SegmentationConfig = SegmentationConfig()
     inclination: bool = False
     svi_factor: int = 1
+    lr_decay: float = 1.0
 
 
 #: Frames counted back from the completed grasp, for the temporal-integration study.
@@ -121,7 +123,11 @@ EXPERIMENTS = (
 #: map gets three times the SVI steps: at the default 3,000, seed 0's
 #: posterior predictive check misses the closure's mean by 0.11 and 0.13
 #: standard units (power, precision); at 9,000 by 0.03 and 0.09, and the
-#: check's means fit on seeds 1-4 (p 0.19-0.76).
+#: check's means fit on seeds 1-4 (p 0.19-0.76). Its step size decays to a
+#: tenth by the last step, so that the fit settles: seed 4's loss per frame
+#: over three starts was 16.40-16.47 with the decay and 16.64-16.78 over
+#: four at a constant step. (Exp IV's 3,000 steps do not gain: seed 0's
+#: loss per frame 17.49 with the decay, 17.47 without.)
 BEYOND = (
     Experiment(
         "IV+",
@@ -133,6 +139,7 @@ BEYOND = (
         (64, 32),
         inclination=True,
         svi_factor=3,
+        lr_decay=0.1,
     ),
 )
 ALL_EXPERIMENTS = EXPERIMENTS + BEYOND
@@ -205,6 +212,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         segmentation=exp.segmentation,
         inclination=exp.inclination,
         svi_steps=config.fit.svi_steps * exp.svi_factor,
+        lr_decay=exp.lr_decay,
     )
     t0 = time.perf_counter()
     fitted = fit(sub, fit_cfg, key=jax.random.PRNGKey(seed), progress=False)

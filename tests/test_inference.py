@@ -36,6 +36,7 @@ from mirror_neurons.inference.fit import (
     fit,
     mixture_targets,
     prepare,
+    step_size_schedule,
     warn_on_diagnostics,
 )
 from mirror_neurons.inference.store import ModelFileError, load_model, save_model
@@ -106,6 +107,14 @@ def test_backprop_reaches_the_studys_error_on_a_learnable_map():
     res = train_vmm_backprop(jax.random.PRNGKey(0), v, m, max_epochs=1000)
     assert res.mse[-1] < res.mse[0] / 10
     assert res.mse.min() <= 0.01 and res.epochs < 1000  # the study: 0.01 in < 1000 epochs
+
+
+def test_step_size_decays_to_its_fraction_at_the_last_step():
+    assert step_size_schedule(0.01, 1.0, 3000) == 0.01
+    schedule = step_size_schedule(0.01, 0.1, 101)
+    got = [float(schedule(i)) for i in (0, 50, 100)]
+    np.testing.assert_allclose(got, [0.01, 0.01 * np.sqrt(0.1), 0.001], rtol=1e-6)
+    assert FitConfig().lr_decay == 1.0
 
 
 def test_convergence_diagnostics_flag_disagreeing_chains():
