@@ -1,6 +1,6 @@
 """Recognition: the posterior probability of each grasp for each sequence,
 for every posterior draw, jit-compiled: vectorised across sequences and
-frames, and across posterior draws in chunks of `DRAW_CHUNK` (a chunk's
+frames, and across posterior draws in chunks (`draw_chunk`: a chunk's
 hidden activations stay in cache; the whole `(S, N*T, 75)` array would not).
 
 For a sequence with frames t in the window and object o,
@@ -33,9 +33,20 @@ from mirror_neurons.model.mixture import cell_logpdf_columns
 
 #: Credible mass of the reported intervals (the spec's 94 %).
 INTERVAL = 0.94
-#: Posterior draws whose map outputs are computed together (small enough that
-#: a chunk's hidden activations stay in cache).
+#: Posterior draws whose map outputs are computed together: at most
+#: `DRAW_CHUNK`, and at most `CHUNK_FRAME_DRAWS` frames times draws, so that a
+#: chunk's hidden activations stay in cache (200 draws of 18,432 frames:
+#: 18,644 frames/s in chunks of 20 draws, 32,470 in chunks of 5; of 2,304
+#: frames, chunks of 20 are fastest).
 DRAW_CHUNK = 20
+CHUNK_FRAME_DRAWS = 100_000
+
+
+def draw_chunk(n_frames: int) -> int:
+    """Draws per chunk for `n_frames` frames (see `CHUNK_FRAME_DRAWS`)."""
+    return max(1, min(DRAW_CHUNK, CHUNK_FRAME_DRAWS // max(n_frames, 1)))
+
+
 #: Standard-normal nodes over which a sequence's shared map offset is
 #: integrated (a fixed, seeded set: recognition is deterministic).
 OFFSET_NODES = np.random.default_rng(20261214).standard_normal((16, 15))
@@ -83,7 +94,7 @@ def pool_gather(config: ModelConfig) -> tuple[np.ndarray, np.ndarray]:
     return idx, log_w
 
 
-@partial(jax.jit, static_argnames=("config", "prior_per_frame", "normalise"))
+@partial(jax.jit, static_argnames=("config", "prior_per_frame", "normalise", "chunk_size"))
 def grasp_log_posterior(
     config: ModelConfig,
     draws: dict,
@@ -93,6 +104,7 @@ def grasp_log_posterior(
     prior_per_frame: bool = False,
     normalise: bool = True,
     weight: Float[Array, " N"] | None = None,
+    chunk_size: int | None = None,
 ) -> Float[Array, "S N G"]:
     """log p(g | frames, object) for every draw, sequence and grasp.
 
@@ -103,6 +115,8 @@ def grasp_log_posterior(
     - `mask`: which frames count (a hand was found, inside the window).
     - `obj`: object index, or -1 to marginalise the object.
     - `weight`: each sequence's evidence weight (None: 1, naive Bayes).
+    - `chunk_size`: draws whose map outputs are computed together (None:
+      `draw_chunk` of the frames); the result does not depend on it.
     - `normalise`: False returns log p(g, frames | object) up to a constant per
       sequence, so that the caller can normalise in float64 (a confident
       posterior's log probability is below float32's resolution near 0).
@@ -151,10 +165,11 @@ def grasp_log_posterior(
         return jax.vmap(one)(params, y)
 
     s = len(draws["pi"])
-    full = s - s % DRAW_CHUNK
+    size = draw_chunk(n * t) if chunk_size is None else chunk_size
+    full = s - s % size
     parts = []
     if full:
-        stacked = {k: x[:full].reshape(-1, DRAW_CHUNK, *x.shape[1:]) for k, x in draws.items()}
+        stacked = {k: x[:full].reshape(-1, size, *x.shape[1:]) for k, x in draws.items()}
         parts.append(jax.lax.map(chunk, stacked).reshape(full, n, -1))
     if full < s:
         parts.append(chunk({k: x[full:] for k, x in draws.items()}))

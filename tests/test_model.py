@@ -20,6 +20,7 @@ from mirror_neurons.inference.fit import (
 )
 from mirror_neurons.inference.guide import latent_sites, mean_field_guide
 from mirror_neurons.inference.recognize import (
+    draw_chunk,
     grasp_log_posterior,
     offset_nodes,
     pooling,
@@ -584,6 +585,13 @@ def test_motor_recognition_matches_a_direct_numpy_reference(layers):
             lp = joint[i, :, o] if o >= 0 else np.logaddexp.reduce(joint[i] + np.log(p["rho"]), 1)
             ref[s, i] = lp - np.logaddexp.reduce(lp)
     np.testing.assert_allclose(got, ref, atol=2e-4)
+    # Other chunkings of the draws (one by one; three of 6 and a remainder of 5).
+    for size in (1, 6):
+        chunked = grasp_log_posterior(
+            cfg, draws, jnp.asarray(v), jnp.asarray(mask), jnp.asarray(obj), chunk_size=size
+        )
+        np.testing.assert_allclose(chunked, got, rtol=1e-5, atol=1e-4)
+    assert [draw_chunk(f) for f in (12, 2304, 18432, 10**7)] == [20, 20, 5, 1]
     flat = jnp.asarray(v.reshape(n * t, 3))
     np.testing.assert_allclose(
         motor_estimates(draws, flat),
