@@ -173,6 +173,10 @@ def _sklearn_classical(data, model_config, seed: int = 0) -> None:
             ).fit(v, m[:, j])
 
 
+#: How many times the demonstrations are repeated for the recognition at scale.
+SCALE = 8
+
+
 def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     import jax
     import numpy as np
@@ -231,9 +235,19 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
         )
         for c in range(model_config.n_cells)
     ]
-    t_sk_rec = _best_of(
-        lambda: [g.predict_proba(frames) for g in gmms] + [g.score_samples(frames) for g in gmms]
-    )
+
+    def sklearn_scores(frames):
+        return [g.predict_proba(frames) for g in gmms] + [g.score_samples(frames) for g in gmms]
+
+    t_sk_rec = _best_of(lambda: sklearn_scores(frames))
+    # The same at SCALE times the frames (the demonstrations repeated): both
+    # sides' fixed costs per call (argument checks, dispatch) weigh less.
+    big = [np.concatenate([x] * SCALE) for x in (v, mask, objs)]
+    big_timings = {}
+    for k in (n_draws, 1):
+        recognize_inputs(fitted, *big, max_draws=k)  # compile
+        big_timings[k] = _best_of(lambda k=k: recognize_inputs(fitted, *big, max_draws=k))
+    t_sk_big = _best_of(lambda: sklearn_scores(big[0][big[1]]))
     res = {
         "fit": {
             "svi_seconds": t_svi,
@@ -251,6 +265,14 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
             "frames_per_second": n_frames / t_rec,
             "sklearn_frames_per_second": n_frames / t_sk_rec,
             "speedup_vs_sklearn": t_sk_rec / t_rec,
+            "speedup_vs_sklearn_one_draw": t_sk_rec / timings[1],
+            "scaled": {
+                "frames": n_frames * SCALE,
+                "frames_per_second": n_frames * SCALE / big_timings[n_draws],
+                "frames_per_second_one_draw": n_frames * SCALE / big_timings[1],
+                "sklearn_frames_per_second": n_frames * SCALE / t_sk_big,
+                "speedup_vs_sklearn_one_draw": t_sk_big / big_timings[1],
+            },
             "goal_speedup": 5.0,
             "goal_frames_per_second": 10000.0,
         },
@@ -268,5 +290,12 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
         "estimate, no map)",
         f"  ours with {n_draws} draws: {t_sk_rec / t_rec:.2f}x scikit-learn's speed; with one "
         f"draw {t_sk_rec / timings[1]:.2f}x (goals: >= 10000 frames/s, >= 5x)",
+        f"the same sequences repeated {SCALE}x ({n_frames * SCALE} frames):",
+        *[
+            f"  ours, {k:3d} draws {n_frames * SCALE / t:9.0f} frames/s"
+            for k, t in big_timings.items()
+        ],
+        f"  scikit-learn    {n_frames * SCALE / t_sk_big:9.0f} frames/s",
+        f"  ours with one draw: {t_sk_big / big_timings[1]:.2f}x scikit-learn's speed",
     ]
     return res, lines
