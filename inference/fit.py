@@ -427,6 +427,7 @@ def fit_svi(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress:
     # A fixed chunk length lets every fit of these shapes reuse one compiled loop.
     chunk = math.gcd(fit.svi_steps, SVI_CHUNK)
     n_chunks = fit.svi_steps // chunk
+    # A constant step size does not depend on the number of steps: one program.
     decay = (fit.lr_decay, fit.svi_steps) if fit.lr_decay != 1.0 else ()
     init, run_chunk, draw = _svi_program(config, fit.learning_rate, chunk, *decay)
     t0 = time.perf_counter()
