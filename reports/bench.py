@@ -219,10 +219,16 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     v, mask, objs = sequence_inputs(fitted, seqs)
     n_frames = int(mask.sum())
     n_draws = fitted.flat_draws()["pi"].shape[0]
-    timings = {}
-    for k in (n_draws, 100, 1):
-        recognize_inputs(fitted, v, mask, objs, max_draws=k)  # compile
-        timings[k] = _best_of(lambda k=k: recognize_inputs(fitted, v, mask, objs, max_draws=k))
+
+    def recognition_seconds(inputs, draw_counts) -> dict[int, float]:
+        """Best time of recognising `inputs` with each number of draws."""
+        out = {}
+        for k in draw_counts:
+            recognize_inputs(fitted, *inputs, max_draws=k)  # compile
+            out[k] = _best_of(lambda k=k: recognize_inputs(fitted, *inputs, max_draws=k))
+        return out
+
+    timings = recognition_seconds((v, mask, objs), (n_draws, 100, 1))
     t_rec = timings[n_draws]
     # Peer: scikit-learn scores the same frames under per-cell mixtures.
     from sklearn.mixture import GaussianMixture
@@ -243,10 +249,7 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     # The same at SCALE times the frames (the demonstrations repeated): both
     # sides' fixed costs per call (argument checks, dispatch) weigh less.
     big = [np.concatenate([x] * SCALE) for x in (v, mask, objs)]
-    big_timings = {}
-    for k in (n_draws, 1):
-        recognize_inputs(fitted, *big, max_draws=k)  # compile
-        big_timings[k] = _best_of(lambda k=k: recognize_inputs(fitted, *big, max_draws=k))
+    big_timings = recognition_seconds(big, (n_draws, 1))
     t_sk_big = _best_of(lambda: sklearn_scores(big[0][big[1]]))
     res = {
         "fit": {
