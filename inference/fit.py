@@ -69,7 +69,13 @@ class FitConfig:
       per-joint 15-5-1 networks); `self_batch`: self-observation frames per
       SVI step, a random subsample scaled up to all (None: every frame; NUTS
       and `shared_offset` always use every frame).
-    - `n_draws`: posterior draws kept (per chain for NUTS).
+    - `svi_starts`: SVI runs from this many random starting points at once
+      (one compiled program, vectorised over the starts) and keeps
+      `n_draws / svi_starts` draws of each, one chain per start: the
+      posterior then also holds the optimisation's spread between local
+      optima, which a single start hides (see README, "How much one fit
+      moves").
+    - `n_draws`: posterior draws kept (in all for SVI; per chain for NUTS).
     - `use_demo_glove`: condition on demonstrators' glove data where worn.
       False (the default, and the study's Exp IV: "15 motor features via the
       VMM"): the demonstrations' motor states are latent, as when observing
@@ -92,6 +98,11 @@ class FitConfig:
       reads), so the map reads it from the frames and the mixtures decide on
       it with the 15 flexion angles. Off by default: the study's motor space
       is the flexion angles alone.
+    - `heteroscedastic`: the map's noise depends on the frame (log-linear in
+      its visual features, bounded: `model.vmm.frame_noise`), learned from
+      self-observation like the map, so that recognition widens each frame's
+      evidence where the map reads the hand badly. Off by default: the
+      study's map has one noise per joint.
     """
 
     features: str = "motor"
@@ -107,6 +118,7 @@ class FitConfig:
     svi_steps: int = 3000
     learning_rate: float = 0.01
     lr_decay: float = 1.0
+    svi_starts: int = 1
     n_draws: int = 200
     nuts_warmup: int = 500
     nuts_chains: int = 4
@@ -116,6 +128,7 @@ class FitConfig:
     evidence: str = "dependent"
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     inclination: bool = False
+    heteroscedastic: bool = False
 
     @property
     def motor_channels(self) -> tuple[str, ...]:
@@ -133,6 +146,16 @@ class FitConfig:
             raise ValueError(f"self_batch must be >= 1 frame, not {self.self_batch}")
         if self.evidence not in EVIDENCE:
             raise ValueError(f"evidence must be one of {EVIDENCE}, not {self.evidence!r}")
+        if self.heteroscedastic and (self.shared_offset or self.inference == "classical"):
+            raise ValueError(
+                "a frame-dependent map noise (heteroscedastic) needs the Bayesian routes"
+                " and no shared offset"
+            )
+        if self.svi_starts < 1 or self.n_draws % self.svi_starts:
+            raise ValueError(
+                f"svi_starts must be >= 1 and divide n_draws ({self.n_draws}), "
+                f"not {self.svi_starts}"
+            )
         if self.window is not None and self.window < 1:
             raise ValueError(f"window must be >= 1 frame, not {self.window}")
 
@@ -155,9 +178,14 @@ class FittedModel:
     diagnostics: dict
 
     def flat_draws(self) -> dict[str, np.ndarray]:
-        """Draws with chains merged: each site `(S, ...)` (numpy views, so
-        that taking the first few draws costs no device dispatch)."""
-        return {k: np.asarray(v).reshape((-1,) + v.shape[2:]) for k, v in self.draws.items()}
+        """Draws with chains merged, interleaved (draw 0 of every chain,
+        then draw 1, ...), so that the first few draws sample every chain:
+        each site `(S, ...)` (numpy arrays, so that taking the first few
+        draws costs no device dispatch)."""
+        return {
+            k: np.swapaxes(np.asarray(v), 0, 1).reshape((-1,) + v.shape[2:])
+            for k, v in self.draws.items()
+        }
 
 
 def _log(msg: str) -> None:
@@ -228,6 +256,7 @@ def prepare(recording: Recording, config: FitConfig, *, key: jax.Array, progress
         n_hidden=config.n_hidden,
         shared_offset=config.shared_offset,
         map_layers=tuple(config.map_layers),
+        heteroscedastic=config.heteroscedastic and config.features == "motor",
         # Subsamples are for SVI's stochastic gradients; NUTS needs the exact density.
         self_batch=config.self_batch if config.inference == "svi" else None,
     )
@@ -354,6 +383,8 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
         }
     if config.features == "motor" and config.shared_offset:
         init["offset"] = jnp.full(config.n_dims, 0.2)
+    if config.features == "motor" and config.heteroscedastic:
+        init["noise_w"] = jnp.zeros((config.n_inputs, config.n_dims))  # the same noise everywhere
     return init
 
 
@@ -401,11 +432,15 @@ def _svi_program(
     optim = numpyro.optim.ClippedAdam(step_size=step_size, clip_norm=100.0)
     svi = SVI(grasp_model, guide, optim, Trace_ELBO())
 
+    # Each function runs every start at once (a leading start axis on the keys,
+    # the starting values and the state; the data are shared).
     @jax.jit
+    @partial(jax.vmap, in_axes=(0, None, 0))
     def init(key, data, init_values):
         return svi.init(key, config, data, init_values)
 
     @jax.jit
+    @partial(jax.vmap, in_axes=(0, None, 0), out_axes=(0, 1))
     def run_chunk(state, data, init_values):
         # A scan keeps the whole chunk inside one compiled loop.
         step = lambda st, _: svi.update(st, config, data, init_values)  # noqa: E731
@@ -413,16 +448,26 @@ def _svi_program(
 
     @partial(jax.jit, static_argnums=(2,))
     def draw(state, key, n):
-        return sample_guide(config, svi.get_params(state), key, n)
+        return jax.vmap(lambda st, k: sample_guide(config, svi.get_params(st), k, n))(state, key)
 
     return init, run_chunk, draw
 
 
 def fit_svi(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress: bool = True):
-    """Mean-field SVI; returns (draws with a chain axis, diagnostics)."""
+    """Mean-field SVI from `fit.svi_starts` starting points at once; returns
+    (draws `(start, draw, ...)`, one chain per start, `fit.n_draws` in all;
+    diagnostics)."""
     key_init, key_svi, key_draw = jax.random.split(key, 3)
     n_frames = int(np.asarray(data.self_v).shape[0] + np.asarray(data.demo_v).shape[0])
-    init_values = initial_values(key_init, config, data)
+    r = fit.svi_starts
+
+    def per_start(k):
+        # Start 0 keeps the fit's own keys: it is the fit that one start makes.
+        return jnp.stack([k] + [jax.random.fold_in(k, i) for i in range(1, r)])
+
+    key_init, key_svi, key_draw = map(per_start, (key_init, key_svi, key_draw))
+    starts = [initial_values(k, config, data) for k in key_init]
+    init_values = jax.tree.map(lambda *x: jnp.stack(x), *starts)
     data = _to_arrays(pad_self_observation(config, data))
     # A fixed chunk length lets every fit of these shapes reuse one compiled loop.
     chunk = math.gcd(fit.svi_steps, SVI_CHUNK)
@@ -436,26 +481,29 @@ def fit_svi(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress:
     report = max(n_chunks // 10, 1)
     for i in range(n_chunks):
         state, chunk_losses = run_chunk(state, data, init_values)
-        losses.append(np.asarray(chunk_losses))
+        losses.append(np.asarray(chunk_losses))  # (steps, starts)
         if progress and ((i + 1) % report == 0 or i + 1 == n_chunks):
             done = (i + 1) * chunk
             recent = float(losses[-1].mean())
             _log(f"svi: step {done}/{fit.svi_steps}, loss/frame {recent / n_frames:.3f}")
     losses = np.concatenate(losses)
-    if not np.isfinite(losses[-1]):
+    if not np.isfinite(losses[-1]).all():
         raise FloatingPointError("SVI diverged: the final loss is not finite")
-    draws = draw(state, key_draw, fit.n_draws)
-    draws = {k: np.asarray(v)[None] for k, v in draws.items()}  # (chain=1, draw, ...)
-    tail = losses[-max(len(losses) // 10, 1) :]
+    draws = draw(state, key_draw, fit.n_draws // r)
+    draws = {k: np.asarray(v) for k, v in draws.items()}  # (start, draw, ...)
+    tail = losses[-max(len(losses) // 10, 1) :]  # (steps, starts)
     diag = {
         "inference": "svi",
         "steps": fit.svi_steps,
+        "starts": r,
         "seconds": time.perf_counter() - t0,
         "final_loss": float(tail.mean()),
         "loss_per_frame": float(tail.mean() / n_frames),
         # A flat tail means converged; a large relative drop means keep going.
-        "tail_relative_change": float((tail[0] - tail[-1]) / abs(tail.mean())),
+        "tail_relative_change": float(np.max((tail[0] - tail[-1]) / np.abs(tail.mean(axis=0)))),
     }
+    if r > 1:
+        diag["loss_per_frame_by_start"] = (tail.mean(axis=0) / n_frames).tolist()
     return draws, diag
 
 
@@ -503,7 +551,7 @@ def convergence(draws: dict[str, np.ndarray]) -> dict:
         "rho": draws["rho"],
         "weights_sorted": np.sort(draws["weights"], axis=-1)[..., ::-1],
     }
-    for name in ("noise", "offset"):
+    for name in ("noise", "offset", "noise_w"):
         if name in draws:
             invariant[name] = draws[name]
     tree = az.from_dict({"posterior": invariant})

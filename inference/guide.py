@@ -61,6 +61,8 @@ def latent_sites(config: ModelConfig) -> dict[str, tuple[tuple, object]]:
     if config.features == "motor" and config.shared_offset:
         # Last, so that the other sites' draws do not depend on it.
         sites["offset"] = ((n_joints,), dist.constraints.positive)
+    if config.features == "motor" and config.heteroscedastic:
+        sites["noise_w"] = ((config.n_inputs, n_joints), dist.constraints.real)
     return sites
 
 

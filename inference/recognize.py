@@ -30,6 +30,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from mirror_neurons.model.joint import ModelConfig, motor_estimates
 from mirror_neurons.model.mixture import cell_logpdf_columns
+from mirror_neurons.model.vmm import frame_noise
 
 #: Credible mass of the reported intervals (the spec's 94 %).
 INTERVAL = 0.94
@@ -138,9 +139,11 @@ def grasp_log_posterior(
             # that offset out (fixed Gauss-Hermite-like nodes), frames independent
             # given it. Without it naive Bayes counts one error T times.
             shifts = z * params["offset"] if config.shared_offset else z  # (L, J)
+            noise = frame_noise(params["noise"], params.get("noise_w"), flat)  # (J,) | (N*T, J)
+            extra = noise**2 if noise.ndim == 1 else (noise**2).T
             cell_ll = jax.vmap(
                 lambda sh: cell_logpdf_columns(
-                    (y - sh).T, log_w, params["loc"], params["scale"], params["noise"] ** 2
+                    (y - sh).T, log_w, params["loc"], params["scale"], extra
                 )
             )(shifts)  # (L, C, N*T)
         else:

@@ -17,6 +17,8 @@ mixture components k, joints j, frames n.
   was not, m is latent and integrated out analytically (each mixture
   component convolved with the measurement noise), so the map and the
   mixtures inform each other in one log density.
+  With `heteroscedastic`, the noise also depends on the frame (the map
+  says where it is unsure: `model.vmm.frame_noise`).
   The study's per-joint networks are the default; `map_layers` swaps in
   one deeper network shared by the joints (ours), and `self_batch` fits
   the self-observation on a random subsample per SVI step.
@@ -40,6 +42,7 @@ from mirror_neurons.model.vmm import (
     DeepWeights,
     VMMWeights,
     frame_loglik,
+    frame_noise,
     map_forward,
     shared_error_loglik,
 )
@@ -68,6 +71,11 @@ class ModelConfig:
     - `map_layers`: hidden widths of one shared tanh network over all joints
       (ours, e.g. `(64, 32)`); empty: the study's per-joint networks of
       `n_hidden` units.
+    - `heteroscedastic`: the map's noise depends on the frame, log-linearly
+      in its visual features within a bound (`model.vmm.frame_noise`), so
+      that the map can say where it reads the hand badly; its weights
+      `noise_w (D_in, J)` have prior `N(0, noise_w_scale / sqrt(D_in))`.
+      Needs `shared_offset=False`.
     - `self_batch`: self-observation frames per SVI step, a random subsample
       whose log density is scaled up to all of them (None: every frame).
       Needs `shared_offset=False` (frames are then independent given the map).
@@ -92,6 +100,12 @@ class ModelConfig:
     shared_offset: bool = False
     map_layers: tuple[int, ...] = ()
     self_batch: int | None = None
+    heteroscedastic: bool = False
+    noise_w_scale: float = 0.5
+
+    def __post_init__(self):
+        if self.heteroscedastic and self.shared_offset:
+            raise ValueError("a frame-dependent map noise needs shared_offset=False")
 
     @property
     def n_cells(self) -> int:
@@ -136,7 +150,8 @@ class ModelData(NamedTuple):
 
 
 def sample_priors(config: ModelConfig, n_joints: int):
-    """Samples every global site -> (pi, rho, mixture params, map weights, noise)."""
+    """Samples every global site -> (pi, rho, mixture params, map weights,
+    (noise, offset, noise_w)); `noise_w` is None unless `heteroscedastic`."""
     g, o, c, k, d = (
         config.n_grasps,
         config.n_objects,
@@ -163,7 +178,7 @@ def sample_priors(config: ModelConfig, n_joints: int):
     assert pi.shape[-2:] == (o, g) and weights.shape[-2:] == (c, k)
     assert loc.shape[-3:] == (c, k, d) and scale.shape == loc.shape
     if config.features != "motor":
-        return pi, rho, (weights, loc, scale), None, (None, None)
+        return pi, rho, (weights, loc, scale), None, (None, None, None)
 
     j, h, din = n_joints, config.n_hidden, config.n_inputs
     ws = config.weight_scale
@@ -175,8 +190,15 @@ def sample_priors(config: ModelConfig, n_joints: int):
             if config.shared_offset
             else jnp.zeros(j)
         )
+    noise_w = None
+    if config.heteroscedastic:
+        with numpyro.plate("joints", j, dim=-1), numpyro.plate("inputs", din, dim=-2):
+            noise_w = numpyro.sample(
+                "noise_w", dist.Normal(0.0, config.noise_w_scale / jnp.sqrt(din))
+            )  # (Din, J)
+    noises = (noise, offset, noise_w)
     if config.map_layers:
-        return pi, rho, (weights, loc, scale), _deep_map(config, j), (noise, offset)
+        return pi, rho, (weights, loc, scale), _deep_map(config, j), noises
     with numpyro.plate("joints", j, dim=-1):
         b2 = numpyro.sample("b2", dist.Normal(0.0, 1.0))
         with numpyro.plate("hidden", h, dim=-2):
@@ -188,7 +210,7 @@ def sample_priors(config: ModelConfig, n_joints: int):
     weights_vmm = VMMWeights(
         w1=jnp.transpose(w1, (2, 1, 0)), b1=b1.T, w2=w2.T, b2=b2
     )  # (J, H, Din), (J, H), (J, H), (J,)
-    return pi, rho, (weights, loc, scale), weights_vmm, (noise, offset)
+    return pi, rho, (weights, loc, scale), weights_vmm, noises
 
 
 def map_shapes(config: ModelConfig, n_joints: int | None = None) -> list[tuple[int, int]]:
@@ -231,7 +253,7 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
     - `init`: ignored here; the guide takes its starting point from it.
     """
     n_joints = data.self_m.shape[1] if data.self_m.ndim == 2 else config.n_dims
-    pi, rho, (weights, loc, scale), vmm, (noise, offset) = sample_priors(config, n_joints)
+    pi, rho, (weights, loc, scale), vmm, (noise, offset, noise_w) = sample_priors(config, n_joints)
     log_w = jnp.log(weights)
 
     s = data.seq_object.shape[0]
@@ -261,8 +283,10 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         # Padded rows count zero: drawn uniformly from all nb rows and scaled by
         # nb / batch, the real rows' sum stays unbiased.
         with numpyro.plate("self_frames", nb, subsample_size=batch) as idx:
-            resid = data.self_m[idx] - map_forward(vmm, data.self_v[idx])
-            ll = frame_loglik(resid, noise)
+            v = data.self_v[idx]
+            ll = frame_loglik(
+                data.self_m[idx] - map_forward(vmm, v), frame_noise(noise, noise_w, v)
+            )
             if data.self_valid is not None:
                 ll = jnp.where(data.self_valid[idx], ll, 0.0)
             numpyro.factor("self_motor", ll)
@@ -270,7 +294,8 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         seq = data.self_seq if data.self_seq is not None else jnp.arange(nb)
         resid = data.self_m - map_forward(vmm, data.self_v)
         numpyro.factor(
-            "self_motor", shared_error_loglik(resid, seq, noise, offset, data.self_valid)
+            "self_motor",
+            _map_error_loglik(resid, seq, noise, offset, noise_w, data.self_v, data.self_valid),
         )
 
     with numpyro.plate("demo_frames", f, dim=-1):
@@ -284,14 +309,27 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         y = map_forward(vmm, data.demo_v)  # (F, J)
         # No glove: m is latent, integrated out against the mixture (frame by
         # frame: the offset a sequence shares is left out of the fit here).
-        marginal = mixture_logpdf(y, log_w[cell], loc[cell], scale[cell], noise**2)
+        noise_f = frame_noise(noise, noise_w, data.demo_v)  # (J,) or (F, J)
+        extra = noise_f**2 if noise_w is None else noise_f[:, None, :] ** 2  # per component
+        marginal = mixture_logpdf(y, log_w[cell], loc[cell], scale[cell], extra)
         numpyro.factor("demo_map", jnp.where(~data.demo_glove & data.demo_seen, marginal, 0.0))
     # Glove worn: the map's error is measured, shared within each sequence.
     seq = data.demo_seq if data.demo_seq is not None else jnp.arange(f)
+    glove = data.demo_glove & data.demo_seen
     numpyro.factor(
         "demo_map_glove",
-        shared_error_loglik(data.demo_m - y, seq, noise, offset, data.demo_glove & data.demo_seen),
+        _map_error_loglik(data.demo_m - y, seq, noise, offset, noise_w, data.demo_v, glove),
     )
+
+
+def _map_error_loglik(resid, seq, noise, offset, noise_w, v, mask) -> Float[Array, ""]:
+    """log density of the map's errors `resid (N, J)` on frames with a glove:
+    shared within each sequence (`shared_error_loglik`), or, with a
+    frame-dependent noise (which excludes a shared offset), frame by frame."""
+    if noise_w is None:
+        return shared_error_loglik(resid, seq, noise, offset, mask)
+    ll = frame_loglik(resid, frame_noise(noise, noise_w, v))
+    return jnp.sum(ll if mask is None else jnp.where(mask, ll, 0.0))
 
 
 def _shared_map_layers(params: dict) -> int:

@@ -31,9 +31,10 @@ def mixture_logpdf(
     log_weights: Float[Array, "N K"] | Float[Array, " K"],
     loc: Float[Array, "N K D"] | Float[Array, "K D"],
     scale: Float[Array, "N K D"] | Float[Array, "K D"],
-    extra_var: Float[Array, " D"] | None = None,
+    extra_var: Float[Array, " D"] | Float[Array, "N 1 D"] | None = None,
 ) -> Float[Array, " N"]:
-    """log sum_k w_k N(x | loc_k, diag(scale_k**2 + extra_var))."""
+    """log sum_k w_k N(x | loc_k, diag(scale_k**2 + extra_var)); `extra_var`
+    is one per dimension or one per frame and dimension."""
     var = scale**2 if extra_var is None else scale**2 + extra_var
     return logsumexp(log_weights + component_logpdf(x, loc, var), axis=-1)
 
@@ -43,7 +44,7 @@ def cell_logpdf_columns(
     log_weights: Float[Array, "C K"],
     loc: Float[Array, "C K D"],
     scale: Float[Array, "C K D"],
-    extra_var: Float[Array, " D"] | None = None,
+    extra_var: Float[Array, " D"] | Float[Array, "D N"] | None = None,
 ) -> Float[Array, "C N"]:
     """Mixture log density of every frame (a column of `xt`) under every
     cell's mixture, `(D, N) -> (C, N)`.
@@ -52,10 +53,18 @@ def cell_logpdf_columns(
     `(C, K, D, N)` array is ever formed. Frames are the minor axis: with a
     handful of cells and components an `(N, C)` layout has too short a
     minor axis to vectorise over, and the log-sum-exps that follow would
-    dominate recognition."""
+    dominate recognition.
+
+    `extra_var` of one variance per frame and dimension, `(D, N)`, does not
+    factor so: the `(C K, D, N)` terms are then formed one by one."""
+    c, k, d = loc.shape
+    if extra_var is not None and extra_var.ndim == 2:
+        var = scale.reshape(c * k, d, 1) ** 2 + extra_var  # (C K, D, N)
+        diff = xt - loc.reshape(c * k, d, 1)
+        comp = -0.5 * (jnp.sum(diff**2 / var + jnp.log(var), axis=1) + d * LOG_2PI)
+        return logsumexp(log_weights[..., None] + comp.reshape(c, k, -1), axis=1)
     var = scale**2 if extra_var is None else scale**2 + extra_var
     prec = 1.0 / var  # (C, K, D)
-    c, k, d = loc.shape
     const = jnp.sum(loc**2 * prec + jnp.log(var) + LOG_2PI, axis=-1).reshape(c * k, 1)
     quad = prec.reshape(c * k, d) @ (xt**2) - 2.0 * (loc * prec).reshape(c * k, d) @ xt
     comp = (-0.5 * (quad + const)).reshape(c, k, xt.shape[1])
@@ -67,10 +76,11 @@ def cell_logpdf(
     log_weights: Float[Array, "C K"],
     loc: Float[Array, "C K D"],
     scale: Float[Array, "C K D"],
-    extra_var: Float[Array, " D"] | None = None,
+    extra_var: Float[Array, " D"] | Float[Array, "N D"] | None = None,
 ) -> Float[Array, "N C"]:
     """`cell_logpdf_columns` with frames as rows, `(N, D) -> (N, C)`."""
-    return cell_logpdf_columns(x.T, log_weights, loc, scale, extra_var).T
+    ev = extra_var.T if extra_var is not None and extra_var.ndim == 2 else extra_var
+    return cell_logpdf_columns(x.T, log_weights, loc, scale, ev).T
 
 
 def _root(parent: dict, k):

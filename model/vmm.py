@@ -64,8 +64,27 @@ def map_forward(weights: VMMWeights | DeepWeights, v: Float[Array, "N D"]) -> Fl
     return deep_forward(weights, v) if isinstance(weights, DeepWeights) else vmm_forward(weights, v)
 
 
-def frame_loglik(residual: Float[Array, "N J"], noise: Float[Array, " J"]) -> Float[Array, " N"]:
-    """log N(residual | 0, diag(noise**2)) of every frame (no shared offset)."""
+NOISE_RANGE = 2.0  # the most the frames move the map's log noise either way
+
+
+def frame_noise(
+    noise: Float[Array, " J"], noise_w: Float[Array, "D J"] | None, v: Float[Array, "N D"]
+) -> Float[Array, " J"] | Float[Array, "N J"]:
+    """The map's noise sd on each frame: `noise` itself, or, when the map
+    also says how sure it is (`noise_w`), widened or narrowed by
+    `exp(r tanh(v noise_w / r))` with `r = NOISE_RANGE`: log-linear in the
+    visual features near the training frames, and never more than `e**r`
+    times either way on frames unlike them."""
+    if noise_w is None:
+        return noise
+    return noise * jnp.exp(NOISE_RANGE * jnp.tanh(v @ noise_w / NOISE_RANGE))
+
+
+def frame_loglik(
+    residual: Float[Array, "N J"], noise: Float[Array, " J"] | Float[Array, "N J"]
+) -> Float[Array, " N"]:
+    """log N(residual | 0, diag(noise**2)) of every frame (no shared offset);
+    `noise` is one per joint or one per frame and joint."""
     return -0.5 * jnp.sum((residual / noise) ** 2 + 2.0 * jnp.log(noise) + LOG_2PI, axis=-1)
 
 

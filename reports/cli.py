@@ -168,6 +168,8 @@ def cmd_fit(args) -> None:
             use_demo_glove=args.demo_glove,
             segmentation=SegmentationConfig(upright=args.upright, descriptors=args.descriptors),
             inclination=args.inclination,
+            heteroscedastic=args.heteroscedastic,
+            svi_starts=args.starts,
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
     try:
@@ -214,7 +216,10 @@ def _human_fit(p: dict) -> str:
             f"  R-hat max {worst:.3f}, divergences {d.get('divergences', 0)}, "
             f"min bulk ESS {min(d['ess_bulk_min'].values()):.0f}"
         )
-    if "loss_per_frame" in d:
+    if "loss_per_frame_by_start" in d:
+        each = ", ".join(f"{x:.3f}" for x in d["loss_per_frame_by_start"])
+        lines.append(f"  final loss per frame {d['loss_per_frame']:.3f} (by start: {each})")
+    elif "loss_per_frame" in d:
         lines.append(f"  final loss per frame {d['loss_per_frame']:.3f}")
     return "\n".join(lines)
 
@@ -405,6 +410,19 @@ def build_parser() -> argparse.ArgumentParser:
         "(default: the study's 15-5-1 network per joint)",
     )
     s.add_argument(
+        "--starts",
+        type=int,
+        default=1,
+        help="SVI from this many random starts at once, one chain each, their draws pooled "
+        "(must divide --draws; default 1)",
+    )
+    s.add_argument(
+        "--heteroscedastic",
+        action="store_true",
+        help="the map's noise depends on the frame, so that it says where it reads the hand "
+        "badly (default: one noise per joint, the study's)",
+    )
+    s.add_argument(
         "--self-batch",
         type=int,
         default=2048,
@@ -439,7 +457,12 @@ def build_parser() -> argparse.ArgumentParser:
         "distal_elevation, radial_elevation, palmar_elevation); default: the 15 flexion angles",
     )
     s.add_argument("--steps", type=int, default=3000, help="SVI steps")
-    s.add_argument("--draws", type=int, default=200, help="posterior draws (per chain)")
+    s.add_argument(
+        "--draws",
+        type=int,
+        default=200,
+        help="posterior draws (in all for SVI, per chain for NUTS)",
+    )
     s.add_argument("--warmup", type=int, default=500, help="NUTS warm-up steps")
     s.add_argument("--chains", type=int, default=4, help="NUTS chains")
     s.add_argument("--force", action="store_true", help="replace the model folder if it exists")

@@ -40,6 +40,7 @@ from mirror_neurons.inference.evaluate import (
     sequence_inputs,
 )
 from mirror_neurons.inference.fit import FitConfig, fit
+from mirror_neurons.model.vmm import frame_noise
 
 #: The study's Table 2 (its own numbers, typed in, labelled as such).
 STUDY = {
@@ -87,7 +88,9 @@ class Experiment:
       the test set, otherwise every trial of `test_views` is.
     - `svi_factor`: SVI steps as a multiple of the fit's (a larger map needs
       more to converge); `lr_decay`: the fit's step size decays to this
-      fraction of itself by the last step (`FitConfig.lr_decay`).
+      fraction of itself by the last step (`FitConfig.lr_decay`);
+      `svi_starts`: SVI starts fitted at once and pooled
+      (`FitConfig.svi_starts`).
     """
 
     name: str
@@ -101,6 +104,7 @@ class Experiment:
     inclination: bool = False
     svi_factor: int = 1
     lr_decay: float = 1.0
+    svi_starts: int = 1
 
 
 #: Frames counted back from the completed grasp, for the temporal-integration study.
@@ -213,6 +217,9 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         inclination=exp.inclination,
         svi_steps=config.fit.svi_steps * exp.svi_factor,
         lr_decay=exp.lr_decay,
+        svi_starts=exp.svi_starts,
+        # The starts share the self-observation frames one start would see per step.
+        self_batch=config.fit.self_batch and max(config.fit.self_batch // exp.svi_starts, 1),
     )
     t0 = time.perf_counter()
     fitted = fit(sub, fit_cfg, key=jax.random.PRNGKey(seed), progress=False)
@@ -373,6 +380,7 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
             v[ds.window(len(v), w)][f[ds.window(len(v), w)]]
             for v, f in project_sequences(fitted, train)
         ]
+        vis = feats  # the frames' visual features (the map's noise may depend on them)
         if through_map:  # the map's readings of those frames
             y = predict_motor(fitted, np.concatenate(feats), PPC_DRAWS).mean(axis=0)
             feats = np.split(fitted.motor(y), np.cumsum([len(v) for v in feats])[:-1])
@@ -388,21 +396,24 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
     out = {}
     for c, (g, o) in enumerate(fitted.labels.cells):
         name = f"{fitted.labels.grasps[g]}/{fitted.labels.objects[o]}".replace("/", "__")
-        x = [
-            f
-            for f, s in zip(feats, train, strict=True)
+        rows = [
+            i
+            for i, s in enumerate(train)
             if (s.grasp, s.object) == (fitted.labels.grasps[g], fitted.labels.objects[o])
         ]
-        if not x:
+        if not rows:
             continue
-        x = np.concatenate(x)
+        x = np.concatenate([feats[i] for i in rows])
         rep = np.empty((n_draws, len(x)))
         for s_i in range(n_draws):
             wts = d["weights"][s_i, c] / d["weights"][s_i, c].sum()
             k = rng.choice(len(wts), size=len(x), p=wts)
             sample = d["loc"][s_i, c, k] + d["scale"][s_i, c, k] * rng.standard_normal(x.shape)
             if through_map:  # what the map reports of that motor state
-                sample = sample + d["noise"][s_i] * rng.standard_normal(x.shape)
+                noise_w = d["noise_w"][s_i] if "noise_w" in d else None
+                v = np.concatenate([vis[i] for i in rows])
+                noise = np.asarray(frame_noise(d["noise"][s_i], noise_w, v))
+                sample = sample + noise * rng.standard_normal(x.shape)
             rep[s_i] = stat(sample)
         out[f"obs_{name}"], out[f"rep_{name}"] = stat(x), rep
     return out

@@ -420,6 +420,13 @@ def test_cli_fits_the_shared_map_on_our_features_and_reloads_it(tiny_recording, 
     bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--map-layers", "8,x"]
     assert main(bad) == 2
     assert "--map-layers: '8,x' is not a list of widths like 64,32" in capsys.readouterr().err
+    bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--heteroscedastic",
+           "--shared-offset"]  # fmt: skip
+    assert main(bad) == 2
+    assert (
+        "a frame-dependent map noise (heteroscedastic) needs the Bayesian routes and no shared"
+        " offset" in capsys.readouterr().err
+    )
     assert not (tmp_path / "x").exists()
 
 
@@ -427,7 +434,8 @@ def test_cli_fits_the_hands_inclination_with_its_fingers(tiny_recording, tmp_pat
     model = tmp_path / "incl"
     args = ["fit", str(tiny_recording), "--out", str(model), "--viewpoints", "v0",
             "--steps", "100", "--draws", "8", "--pca", "5", "--components", "2",
-            "--window", "4", "--self-batch", "16", "--inclination", "--json"]  # fmt: skip
+            "--window", "4", "--self-batch", "16", "--inclination", "--heteroscedastic",
+            "--json"]  # fmt: skip
     assert main(args) == 0
     map_train = json.loads(capsys.readouterr().out)["diagnostics"]["map_train"]
     assert len(map_train["per_joint_rmse_deg"]) == 18
@@ -436,6 +444,8 @@ def test_cli_fits_the_hands_inclination_with_its_fingers(tiny_recording, tmp_pat
     assert loaded.fit.motor_channels == FLEXION_JOINTS + INCLINATION_CHANNELS
     assert loaded.model.n_dims == 18 and loaded.motor.mean.shape == (18,)
     assert loaded.draws["noise"].shape[-1] == 18 and loaded.draws["loc"].shape[-1] == 18
+    # The map's noise depends on the frame: one weight per visual feature and channel.
+    assert loaded.model.heteroscedastic and loaded.draws["noise_w"].shape[-2:] == (5, 18)
     assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1", "--json"]) == 0
     assert "inclination_rmse_deg" in json.loads(capsys.readouterr().out)["map_error"]
 

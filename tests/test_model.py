@@ -38,7 +38,7 @@ from mirror_neurons.model.mixture import (
     count_modes,
     mixture_logpdf,
 )
-from mirror_neurons.model.vmm import VMMWeights, shared_error_loglik, vmm_forward
+from mirror_neurons.model.vmm import VMMWeights, frame_noise, shared_error_loglik, vmm_forward
 
 CELLS = ((0, 0), (0, 2), (1, 1), (1, 2))  # power: large, box; precision: small, box
 
@@ -122,6 +122,13 @@ def test_trace_shapes_of_every_site():
     assert _trace(shared, tiny_data(np.random.default_rng(0), shared))["offset"]["value"].shape == (
         15,
     )
+    het = dataclasses.replace(cfg, heteroscedastic=True)
+    assert _trace(het, tiny_data(np.random.default_rng(0), het))["noise_w"]["value"].shape == (
+        3,
+        15,
+    )
+    with pytest.raises(ValueError, match="needs shared_offset=False"):
+        dataclasses.replace(het, shared_offset=True)
     vis = tiny_config("visual")
     tr = _trace(vis, tiny_data(np.random.default_rng(0), vis))
     assert tr["visual"]["value"].shape == (15, 4)
@@ -129,11 +136,19 @@ def test_trace_shapes_of_every_site():
 
 
 @pytest.mark.parametrize(
-    ("features", "layers", "shared"),
-    [("visual", (), False), ("motor", (), False), ("motor", (), True), ("motor", (4,), True)],
+    ("features", "layers", "shared", "het"),
+    [
+        ("visual", (), False, False),
+        ("motor", (), False, False),
+        ("motor", (), True, False),
+        ("motor", (4,), True, False),
+        ("motor", (4,), False, True),
+    ],
 )
-def test_guide_and_start_cover_every_latent_site(features, layers, shared):
-    cfg = dataclasses.replace(tiny_config(features), map_layers=layers, shared_offset=shared)
+def test_guide_and_start_cover_every_latent_site(features, layers, shared, het):
+    cfg = dataclasses.replace(
+        tiny_config(features), map_layers=layers, shared_offset=shared, heteroscedastic=het
+    )
     data = tiny_data(np.random.default_rng(2), cfg)
     tr = _trace(cfg, data)
     latent = {
@@ -166,8 +181,8 @@ def test_elbo_gradient_is_finite():
     assert all(np.isfinite(np.asarray(g)).all() for g in jax.tree.leaves(grad))
 
 
-@pytest.mark.parametrize(("layers", "shared"), [((), False), ((4,), True)])
-def test_guide_density_is_each_sites_transformed_normal(layers, shared):
+@pytest.mark.parametrize(("layers", "shared", "het"), [((), False, True), ((4,), True, False)])
+def test_guide_density_is_each_sites_transformed_normal(layers, shared, het):
     """The flat guide's log q (auxiliary normal plus the Jacobians of the sites'
     Delta) equals the sum over sites of numpyro's own TransformedDistribution
     of each site's slice, and `sample_guide` unpacks in the guide's order."""
@@ -176,7 +191,9 @@ def test_guide_density_is_each_sites_transformed_normal(layers, shared):
 
     from mirror_neurons.inference.guide import sample_guide
 
-    cfg = dataclasses.replace(tiny_config(), map_layers=layers, shared_offset=shared)
+    cfg = dataclasses.replace(
+        tiny_config(), map_layers=layers, shared_offset=shared, heteroscedastic=het
+    )
     data = tiny_data(np.random.default_rng(4), cfg)
     init = initial_values(jax.random.PRNGKey(0), cfg, data)
     guide = mean_field_guide(cfg)
@@ -279,6 +296,83 @@ def test_mixture_logpdf_matches_scipy():
         jnp.asarray(extra),
     )
     np.testing.assert_allclose(cells[:, 1], ref, rtol=1e-5)
+    # One extra variance per frame and dimension (a frame-dependent map noise).
+    per_frame = rng.uniform(0.05, 0.5, size=(6, 3))
+    ref = np.log(
+        [
+            sum(
+                w[k] * stats.multivariate_normal(loc[k], np.diag(scale[k] ** 2 + e)).pdf(xi)
+                for k in range(3)
+            )
+            for xi, e in zip(x, per_frame, strict=True)
+        ]
+    )
+    ours = mixture_logpdf(
+        jnp.asarray(x), jnp.log(w), jnp.asarray(loc), jnp.asarray(scale), per_frame[:, None, :]
+    )
+    np.testing.assert_allclose(ours, ref, rtol=1e-5)
+    cells = cell_logpdf(
+        jnp.asarray(x),
+        jnp.log(w)[None].repeat(2, 0),
+        jnp.asarray(loc)[None].repeat(2, 0),
+        jnp.asarray(scale)[None].repeat(2, 0),
+        jnp.asarray(per_frame),
+    )
+    np.testing.assert_allclose(cells[:, 0], ref, rtol=1e-5)
+
+
+def test_frame_noise_is_log_linear_near_the_data_and_bounded():
+    noise = jnp.asarray([0.5, 0.2])
+    w = jnp.asarray([[0.1, -0.2], [0.0, 0.3], [0.2, 0.0]])
+    assert frame_noise(noise, None, jnp.ones((4, 3))) is noise  # the study's: one per joint
+    v = jnp.asarray([[0.01, 0.02, -0.01], [0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(
+        frame_noise(noise, w, v), noise * np.exp(np.asarray(v) @ np.asarray(w)), rtol=1e-4
+    )
+    far = frame_noise(noise, w, jnp.asarray([[1e3, 1e3, 1e3], [-1e3, -1e3, -1e3]]))
+    np.testing.assert_allclose(far, [noise * np.exp(2.0), noise * np.exp(-2.0)], rtol=1e-5)
+
+
+def test_frame_dependent_noise_enters_every_map_term():
+    """With `heteroscedastic`, the log joint's map terms are, frame by frame,
+    normal densities (glove) and mixtures widened by that frame's noise
+    (no glove), computed here directly with scipy."""
+    cfg = dataclasses.replace(tiny_config(k=2), heteroscedastic=True)
+    rng = np.random.default_rng(21)
+    data = tiny_data(rng, cfg)
+    glove = np.arange(15) % 3 == 0
+    data = data._replace(demo_glove=jnp.asarray(glove))
+    values = initial_values(jax.random.PRNGKey(3), cfg, data)
+    values["noise_w"] = jnp.asarray(rng.normal(size=(3, 15)) * 0.4, jnp.float32)
+    values["scale"] = jnp.asarray(rng.uniform(0.3, 1.0, size=(4, 2, 15)), jnp.float32)
+    p = {k: np.asarray(x, np.float64) for k, x in values.items()}
+
+    def noise(v):
+        return p["noise"] * np.exp(2.0 * np.tanh(np.asarray(v, np.float64) @ p["noise_w"] / 2.0))
+
+    def map_of(v):
+        return _numpy_map(p, np.asarray(v, np.float64))
+
+    sv, sm = np.asarray(data.self_v), np.asarray(data.self_m)
+    dv, dm, cell = np.asarray(data.demo_v), np.asarray(data.demo_m), np.asarray(data.demo_cell)
+    y, nd = map_of(dv), noise(dv)
+    mixtures = 0.0
+    for f in np.flatnonzero(~glove):
+        sd = np.sqrt(p["scale"][cell[f]] ** 2 + nd[f] ** 2)  # (K, J)
+        comp = stats.norm(p["loc"][cell[f]], sd).logpdf(y[f]).sum(-1)
+        mixtures += np.logaddexp.reduce(np.log(p["weights"][cell[f]]) + comp)
+    tr = handlers.trace(handlers.substitute(handlers.seed(grasp_model, 0), data=values)).get_trace(
+        cfg, data
+    )
+
+    def term(name):
+        return float(jnp.sum(tr[name]["fn"].log_prob(tr[name]["value"])))
+
+    own = stats.norm(0.0, noise(sv)).logpdf(sm - map_of(sv)).sum()
+    assert term("self_motor") == pytest.approx(own, rel=1e-5)
+    gloved = stats.norm(0.0, nd[glove]).logpdf(dm[glove] - y[glove]).sum()
+    assert term("demo_map_glove") == pytest.approx(gloved, rel=1e-5)
+    assert term("demo_map") == pytest.approx(mixtures, rel=1e-5)
 
 
 def test_shared_error_loglik_matches_scipy():
@@ -369,6 +463,38 @@ def test_recovers_planted_numbers_of_modes():
     )
     n_modes = np.median(count_modes(draws["weights"][0], draws["loc"][0], draws["scale"][0]), 0)
     assert dict(zip(cfg.cells, n_modes.tolist(), strict=True)) == planted
+
+
+def test_svi_starts_run_at_once_and_the_first_is_the_single_start_fit():
+    rng = np.random.default_rng(15)
+    cfg, data = _visual_data(rng, {(0, 0): 1, (1, 1): 2, (0, 2): 2, (1, 2): 1}, n_seq=12, t=4)
+    one_draws, one = fit_svi(
+        jax.random.PRNGKey(4), cfg, data, FitConfig(svi_steps=500, n_draws=2), progress=False
+    )
+    draws, many = fit_svi(
+        jax.random.PRNGKey(4),
+        cfg,
+        data,
+        FitConfig(svi_steps=500, n_draws=6, svi_starts=3),
+        progress=False,
+    )
+    assert draws["loc"].shape[:2] == (3, 2) and one_draws["loc"].shape[:2] == (1, 2)
+    assert many["starts"] == 3 and len(many["loss_per_frame_by_start"]) == 3
+    # Start 0 keeps the fit's keys: vectorised with others, it is the same fit.
+    assert many["loss_per_frame_by_start"][0] == pytest.approx(one["loss_per_frame"], rel=1e-5)
+    for name, x in one_draws.items():
+        np.testing.assert_allclose(draws[name][0], x[0], rtol=1e-4, atol=1e-5)
+    # The others start elsewhere.
+    assert len(set(np.round(many["loss_per_frame_by_start"], 6))) == 3
+    assert not np.allclose(draws["loc"][1], draws["loc"][2])
+    # Merged, the chains interleave: the first three draws come from every start.
+    from mirror_neurons.inference.fit import FittedModel
+
+    flat = FittedModel(None, cfg, None, None, None, None, draws, many).flat_draws()
+    np.testing.assert_array_equal(flat["loc"][:3], draws["loc"][:, 0])
+    np.testing.assert_array_equal(flat["loc"][3:], draws["loc"][:, 1])
+    with pytest.raises(ValueError, match=r"svi_starts must be >= 1 and divide n_draws \(200\)"):
+        FitConfig(svi_starts=3)
 
 
 def test_recovers_affordance_prior_within_005():
@@ -493,6 +619,51 @@ def test_recovers_a_known_map():
     assert noise.max() < 0.2  # ... though a joint's network can settle in a worse optimum
 
 
+def test_recovers_a_frame_dependent_noise():
+    """Ground truth: a known map whose noise grows with the first visual
+    feature, on every joint (sd 0.1 exp(0.6 v_0)). The heteroscedastic map
+    learns that slope and no other, and on held-out frames its standardised
+    errors have nearly unit spread from the quietest to the noisiest frames
+    (within 0.2: on the quietest the map's own error adds a floor that a
+    log-linear noise does not have), where one noise per joint is too wide
+    by more than 1.6 at one end and too narrow by 1.4 at the other."""
+    rng = np.random.default_rng(12)
+    true = VMMWeights(
+        jnp.asarray(rng.normal(size=(15, 5, 15)) / np.sqrt(15)),
+        jnp.asarray(rng.normal(size=(15, 5)) * 0.3),
+        jnp.asarray(rng.normal(size=(15, 5))),
+        jnp.asarray(rng.normal(size=15) * 0.3),
+    )
+    v = rng.normal(size=(3000, 15))
+    sd = 0.1 * np.exp(0.6 * v[:, :1])
+    m = np.asarray(vmm_forward(true, jnp.asarray(v))) + sd * rng.normal(size=(3000, 15))
+    cfg = ModelConfig(
+        n_grasps=2, n_objects=3, cells=CELLS, n_dims=15, n_inputs=15, heteroscedastic=True
+    )
+    draws, _ = fit_svi(
+        jax.random.PRNGKey(3),
+        cfg,
+        _map_data(v, m),
+        FitConfig(svi_steps=4000, n_draws=50, learning_rate=0.01),
+        progress=False,
+    )
+    d = {k: jnp.asarray(x[0]) for k, x in draws.items()}
+    w = np.asarray(d["noise_w"]).mean(0)  # (inputs, joints)
+    # The map's own error, added to the planted noise, flattens the slope a little.
+    assert 0.4 < np.median(w[0]) < 0.7, w[0]
+    assert np.median(np.abs(w[1:])) < 0.05 and np.abs(w[1:]).max() < 0.25
+    held = jnp.asarray(v[1204:])
+    pred = np.asarray(motor_estimates(d, held)).mean(0)
+    noise = np.asarray(jax.vmap(lambda n, nw: frame_noise(n, nw, held))(d["noise"], d["noise_w"]))
+    z = (m[1204:] - pred) / noise.mean(0)
+    z_plain = (m[1204:] - pred) / (m[1204:] - pred).std(axis=0)
+    quartile = np.digitize(v[1204:, 0], np.quantile(v[1204:, 0], [0.25, 0.5, 0.75]))
+    spread = [z[quartile == q].std() for q in range(4)]
+    plain = [z_plain[quartile == q].std() for q in range(4)]
+    assert max(abs(x - 1.0) for x in spread) < 0.2, spread
+    assert plain[0] < 0.6 and plain[3] > 1.4, plain
+
+
 def test_recognition_uses_prior_once_and_marginalises_unknown_objects():
     cfg = ModelConfig(
         n_grasps=2,
@@ -543,10 +714,13 @@ def _numpy_map(p: dict, v: np.ndarray) -> np.ndarray:
     return np.sum(hidden * p["w2"], axis=1) + p["b2"]
 
 
-@pytest.mark.parametrize("layers", [(), (4,)])
-def test_motor_recognition_matches_a_direct_numpy_reference(layers):
+@pytest.mark.parametrize(("layers", "het"), [((), False), ((4,), False), ((4,), True)])
+def test_motor_recognition_matches_a_direct_numpy_reference(layers, het):
     # 23 draws: one full chunk of the map's batched pass and a remainder.
-    cfg = dataclasses.replace(tiny_config(k=2, din=3, h=2), map_layers=layers, shared_offset=True)
+    # A frame-dependent noise (het) excludes the shared offset.
+    cfg = dataclasses.replace(
+        tiny_config(k=2, din=3, h=2), map_layers=layers, shared_offset=not het, heteroscedastic=het
+    )
     rng = np.random.default_rng(11)
     draws = {}
     for name, (shape, support) in latent_sites(cfg).items():
@@ -566,15 +740,17 @@ def test_motor_recognition_matches_a_direct_numpy_reference(layers):
         grasp_log_posterior(cfg, draws, jnp.asarray(v), jnp.asarray(mask), jnp.asarray(obj))
     )
 
-    z = offset_nodes(15)
+    z = offset_nodes(15) if not het else np.zeros((1, 15))
     pool = pooling(cfg)
     ref = np.zeros((23, n, 2))
     for s in range(23):
         p = {k: np.asarray(x[s], np.float64) for k, x in draws.items()}
-        y = _numpy_map(p, v.reshape(n * t, 3).astype(np.float64))
-        sd = np.sqrt(p["scale"] ** 2 + p["noise"] ** 2)  # (C, K, J)
+        flat = v.reshape(n * t, 3).astype(np.float64)
+        y = _numpy_map(p, flat)
+        noise = p["noise"] * np.exp(2.0 * np.tanh(flat @ p["noise_w"] / 2.0)) if het else p["noise"]
+        sd = np.sqrt(p["scale"] ** 2 + (noise[:, None, None] if het else noise) ** 2)
         per_node = []
-        for shift in z * p["offset"]:
+        for shift in z * p.get("offset", 0.0):
             comp = stats.norm(p["loc"], sd).logpdf((y - shift)[:, None, None, :]).sum(-1)
             cells = np.logaddexp.reduce(np.log(p["weights"]) + comp, axis=-1)  # (N*T, C)
             pairs = np.logaddexp.reduce(cells[:, None, None, :] + pool, axis=-1)
