@@ -224,7 +224,7 @@ def map_error_by_view(
     from the last frame; and over the inclination, if modelled, on the
     sequences whose motor files hold it."""
     from mirror_neurons.data.recording import read_motor
-    from mirror_neurons.inference.fit import predict_motor
+    from mirror_neurons.inference.fit import map_noise, predict_motor
 
     if proj is None:
         proj = project_sequences(fitted, sequences)
@@ -233,7 +233,7 @@ def map_error_by_view(
         return {}
     channels = fitted.fit.motor_channels
     flex = len(FLEXION_JOINTS)
-    sq_err, sq_incl, views, back = [], [], [], []
+    sq_err, sq_incl, views, back, sq_noise = [], [], [], [], []
     for seq, (v, found) in pairs:
         if not found.any():
             continue
@@ -245,16 +245,21 @@ def map_error_by_view(
         sq = (pred - truth[found]) ** 2
         err = sq[:, :flex].mean(axis=1)
         sq_err.append(err)
+        sq_noise.append((map_noise(fitted, v[found])[:, :flex] ** 2).mean(axis=1))
         if sq.shape[1] > flex:
             sq_incl.append(sq[:, flex:])
         views += [seq.viewpoint] * len(err)
         back.append((len(v) - 1 - np.flatnonzero(found)).astype(int))
     sq_err, back, views = np.concatenate(sq_err), np.concatenate(back), np.array(views)
+    sq_noise = np.concatenate(sq_noise)
+    ends = sorted(set(back.tolist()))
     out = {
         "rmse_deg": float(np.sqrt(sq_err.mean())),
         "per_viewpoint": {v: float(np.sqrt(sq_err[views == v].mean())) for v in sorted(set(views))},
-        "per_frame_from_end": {
-            int(k): float(np.sqrt(sq_err[back == k].mean())) for k in sorted(set(back.tolist()))
+        "per_frame_from_end": {int(k): float(np.sqrt(sq_err[back == k].mean())) for k in ends},
+        # What the model says its error is there (constant unless heteroscedastic).
+        "noise_per_frame_from_end": {
+            int(k): float(np.sqrt(sq_noise[back == k].mean())) for k in ends
         },
     }
     if sq_incl:

@@ -34,7 +34,7 @@ from mirror_neurons.model.joint import (
     motor_estimates,
 )
 from mirror_neurons.model.mixture import count_modes
-from mirror_neurons.model.vmm import vmm_forward
+from mirror_neurons.model.vmm import frame_noise, vmm_forward
 
 #: Thresholds that make the fit warn loudly.
 RHAT_MAX = 1.01
@@ -612,6 +612,20 @@ def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = No
         draws = {k: d[:max_draws] for k, d in draws.items()}
     y = motor_estimates(draws, jnp.asarray(v))
     return np.asarray(fitted.motor.invert(np.asarray(y)))
+
+
+def map_noise(fitted: FittedModel, v: np.ndarray, max_draws: int = 50) -> np.ndarray:
+    """The map's noise sd on each frame, in degrees, `(N, J)`: root mean
+    square over at most `max_draws` draws (one value per joint for all
+    frames unless the model is `heteroscedastic`)."""
+    draws = fitted.flat_draws()
+    noise, noise_w = draws["noise"][:max_draws], draws.get("noise_w")
+    v = jnp.asarray(v)
+    if noise_w is None:
+        sd = np.broadcast_to(np.asarray(noise)[:, None, :], (len(noise), len(v), noise.shape[-1]))
+    else:
+        sd = np.asarray(jax.vmap(lambda n, w: frame_noise(n, w, v))(noise, noise_w[:max_draws]))
+    return np.sqrt((sd**2).mean(axis=0)) * fitted.motor.sd
 
 
 def evidence_dependence(fitted: FittedModel, data: ModelData) -> dict:

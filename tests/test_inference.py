@@ -34,6 +34,7 @@ from mirror_neurons.inference.fit import (
     FitConfig,
     convergence,
     fit,
+    map_noise,
     mixture_targets,
     prepare,
     step_size_schedule,
@@ -447,7 +448,18 @@ def test_cli_fits_the_hands_inclination_with_its_fingers(tiny_recording, tmp_pat
     # The map's noise depends on the frame: one weight per visual feature and channel.
     assert loaded.model.heteroscedastic and loaded.draws["noise_w"].shape[-2:] == (5, 18)
     assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1", "--json"]) == 0
-    assert "inclination_rmse_deg" in json.loads(capsys.readouterr().out)["map_error"]
+    map_error = json.loads(capsys.readouterr().out)["map_error"]
+    assert "inclination_rmse_deg" in map_error
+    # What the model says its error is, frame by frame: its noise in degrees.
+    assert map_error["noise_per_frame_from_end"].keys() == map_error["per_frame_from_end"].keys()
+    v = np.random.default_rng(0).normal(size=(6, 5))
+    d = loaded.flat_draws()
+    sd = d["noise"][:50, None] * np.exp(
+        2.0 * np.tanh(np.einsum("nd,sdj->snj", v, d["noise_w"][:50]) / 2)
+    )
+    np.testing.assert_allclose(
+        map_noise(loaded, v), np.sqrt((sd**2).mean(0)) * loaded.motor.sd, rtol=1e-4
+    )
 
     # A recording whose glove files lack the inclination is refused, naming the file.
     bare = tmp_path / "bare"
