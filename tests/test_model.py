@@ -271,21 +271,32 @@ def test_missing_glove_frames_couple_map_and_mixtures():
     assert np.isfinite(base)
 
 
-def test_mixture_logpdf_matches_scipy():
+@pytest.mark.parametrize("per_frame", [False, True])
+def test_mixture_logpdf_matches_scipy(per_frame):
+    """Extra variance (the map's noise) one per dimension, or one per frame
+    and dimension (a frame-dependent noise)."""
     rng = np.random.default_rng(3)
     x = rng.normal(size=(6, 3))
     w = np.array([0.2, 0.5, 0.3])
     loc = rng.normal(size=(3, 3))
     scale = rng.uniform(0.5, 2.0, size=(3, 3))
-    extra = np.array([0.1, 0.2, 0.3])
+    extra = rng.uniform(0.05, 0.5, size=(6, 3)) if per_frame else np.array([0.1, 0.2, 0.3])
+    rows = np.broadcast_to(extra, x.shape)
     ref = np.log(
-        sum(
-            w[k] * stats.multivariate_normal(loc[k], np.diag(scale[k] ** 2 + extra)).pdf(x)
-            for k in range(3)
-        )
+        [
+            sum(
+                w[k] * stats.multivariate_normal(loc[k], np.diag(scale[k] ** 2 + e)).pdf(xi)
+                for k in range(3)
+            )
+            for xi, e in zip(x, rows, strict=True)
+        ]
     )
     ours = mixture_logpdf(
-        jnp.asarray(x), jnp.log(w), jnp.asarray(loc), jnp.asarray(scale), jnp.asarray(extra)
+        jnp.asarray(x),
+        jnp.log(w),
+        jnp.asarray(loc),
+        jnp.asarray(scale),
+        jnp.asarray(extra[:, None, :] if per_frame else extra),
     )
     np.testing.assert_allclose(ours, ref, rtol=1e-5)
     cells = cell_logpdf(
@@ -296,29 +307,6 @@ def test_mixture_logpdf_matches_scipy():
         jnp.asarray(extra),
     )
     np.testing.assert_allclose(cells[:, 1], ref, rtol=1e-5)
-    # One extra variance per frame and dimension (a frame-dependent map noise).
-    per_frame = rng.uniform(0.05, 0.5, size=(6, 3))
-    ref = np.log(
-        [
-            sum(
-                w[k] * stats.multivariate_normal(loc[k], np.diag(scale[k] ** 2 + e)).pdf(xi)
-                for k in range(3)
-            )
-            for xi, e in zip(x, per_frame, strict=True)
-        ]
-    )
-    ours = mixture_logpdf(
-        jnp.asarray(x), jnp.log(w), jnp.asarray(loc), jnp.asarray(scale), per_frame[:, None, :]
-    )
-    np.testing.assert_allclose(ours, ref, rtol=1e-5)
-    cells = cell_logpdf(
-        jnp.asarray(x),
-        jnp.log(w)[None].repeat(2, 0),
-        jnp.asarray(loc)[None].repeat(2, 0),
-        jnp.asarray(scale)[None].repeat(2, 0),
-        jnp.asarray(per_frame),
-    )
-    np.testing.assert_allclose(cells[:, 0], ref, rtol=1e-5)
 
 
 def test_frame_noise_is_log_linear_near_the_data_and_bounded():
@@ -582,16 +570,21 @@ def _map_data(v, m, n_train=1200):
     )
 
 
-def test_recovers_a_known_map():
-    """Ground truth from a known 15-5-1 network: the fitted map predicts
-    held-out frames at about the noise level, and learns that noise."""
-    rng = np.random.default_rng(8)
-    true = VMMWeights(
+def _random_vmm(rng) -> VMMWeights:
+    """A random 15-5-1 network per joint, 15 joints, to plant as ground truth."""
+    return VMMWeights(
         jnp.asarray(rng.normal(size=(15, 5, 15)) / np.sqrt(15)),
         jnp.asarray(rng.normal(size=(15, 5)) * 0.3),
         jnp.asarray(rng.normal(size=(15, 5))),
         jnp.asarray(rng.normal(size=15) * 0.3),
     )
+
+
+def test_recovers_a_known_map():
+    """Ground truth from a known 15-5-1 network: the fitted map predicts
+    held-out frames at about the noise level, and learns that noise."""
+    rng = np.random.default_rng(8)
+    true = _random_vmm(rng)
     v = rng.normal(size=(1500, 15))
     m = np.asarray(vmm_forward(true, jnp.asarray(v))) + 0.1 * rng.normal(size=(1500, 15))
     cfg = ModelConfig(n_grasps=2, n_objects=3, cells=CELLS, n_dims=15, n_inputs=15)
@@ -628,12 +621,7 @@ def test_recovers_a_frame_dependent_noise():
     log-linear noise does not have), where one noise per joint is too wide
     by more than 1.6 at one end and too narrow by 1.4 at the other."""
     rng = np.random.default_rng(12)
-    true = VMMWeights(
-        jnp.asarray(rng.normal(size=(15, 5, 15)) / np.sqrt(15)),
-        jnp.asarray(rng.normal(size=(15, 5)) * 0.3),
-        jnp.asarray(rng.normal(size=(15, 5))),
-        jnp.asarray(rng.normal(size=15) * 0.3),
-    )
+    true = _random_vmm(rng)
     v = rng.normal(size=(3000, 15))
     sd = 0.1 * np.exp(0.6 * v[:, :1])
     m = np.asarray(vmm_forward(true, jnp.asarray(v))) + sd * rng.normal(size=(3000, 15))
