@@ -353,6 +353,10 @@ def _ours(e: dict) -> str:
     parts = [options[o] for o in e.get("feature_options", [])]
     if e["map_layers"]:
         parts.append(f"one {'-'.join(map(str, e['map_layers']))} map for all joints")
+    if e.get("heteroscedastic"):
+        parts.append("a map noise that depends on the frame")
+    if e.get("svi_starts", 1) > 1:
+        parts.append(f"{e['svi_starts']} SVI starts pooled")
     return " + ".join(parts) or "the study's features and map"
 
 

@@ -90,7 +90,9 @@ class Experiment:
       more to converge); `lr_decay`: the fit's step size decays to this
       fraction of itself by the last step (`FitConfig.lr_decay`);
       `svi_starts`: SVI starts fitted at once and pooled
-      (`FitConfig.svi_starts`).
+      (`FitConfig.svi_starts`), which share the self-observation frames a
+      single start would see per step; `heteroscedastic`: the map's noise
+      depends on the frame (`FitConfig.heteroscedastic`).
     """
 
     name: str
@@ -105,6 +107,7 @@ class Experiment:
     svi_factor: int = 1
     lr_decay: float = 1.0
     svi_starts: int = 1
+    heteroscedastic: bool = False
 
 
 #: Frames counted back from the completed grasp, for the temporal-integration study.
@@ -131,7 +134,17 @@ EXPERIMENTS = (
 #: tenth by the last step, so that the fit settles: seed 4's loss per frame
 #: over three starts was 16.40-16.47 with the decay and 16.64-16.78 over
 #: four at a constant step. (Exp IV's 3,000 steps do not gain: seed 0's
-#: loss per frame 17.49 with the decay, 17.47 without.)
+#: loss per frame 17.49 with the decay, 17.47 without.) It pools four SVI
+#: starts, fitted at once on 512 self-observation frames each per step (the
+#: 2,048 of one start): one start's luck moved its box rate by up to 0.3 on
+#: a fixed recording (seed 4: 0.646-0.948), and over the five seeds four
+#: pooled starts gave 0.940 +- 0.021 against one start's 0.919 +- 0.052, in
+#: the same time. (Exp IV, the study's configuration, keeps one start: four
+#: gave 0.744 on average over the five seeds against one's 0.754.) Its map
+#: says where it is unsure (a frame-dependent noise): with four starts,
+#: 0.960 +- 0.045 against 0.940 +- 0.021 over the five seeds, better on four
+#: of them, and log loss 0.134 against 0.194 (with one start it was
+#: within that start's luck: 0.902 against 0.919).
 BEYOND = (
     Experiment(
         "IV+",
@@ -144,6 +157,8 @@ BEYOND = (
         inclination=True,
         svi_factor=3,
         lr_decay=0.1,
+        svi_starts=4,
+        heteroscedastic=True,
     ),
 )
 ALL_EXPERIMENTS = EXPERIMENTS + BEYOND
@@ -218,6 +233,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         svi_steps=config.fit.svi_steps * exp.svi_factor,
         lr_decay=exp.lr_decay,
         svi_starts=exp.svi_starts,
+        heteroscedastic=exp.heteroscedastic,
         # The starts share the self-observation frames one start would see per step.
         self_batch=config.fit.self_batch and max(config.fit.self_batch // exp.svi_starts, 1),
     )
@@ -713,6 +729,8 @@ def summarise(results: list[dict], config: ReproduceConfig) -> dict:
             "features": exp.features,
             "map_layers": list(exp.map_layers),
             "feature_options": feature_options(exp),
+            "svi_starts": exp.svi_starts,
+            "heteroscedastic": exp.heteroscedastic,
             "n_pca": exp.n_pca,
             "train_viewpoints": rs[0]["train_viewpoints"],
             "test_viewpoints": rs[0]["test_viewpoints"],

@@ -52,12 +52,14 @@ def test_report_is_complete_and_valid(tiny_run):
     assert plus["map_layers"] == [64, 32] and plus["n_test"] == exps["IV"]["n_test"]
     assert plus["feature_options"] == ["inclination"]
     assert exps["IV"]["feature_options"] == []
+    assert plus["svi_starts"] == 4 and exps["IV"]["svi_starts"] == 1
     run = json.loads((tiny_run / "runs" / "seed0" / "IV+.json").read_text())
     assert len(run["map_train"]["per_joint_rmse_deg"]) == 18
     assert "inclination_rmse_deg" in run["map_error"]
     assert (
         "| Exp IV+ (ours: the hand's inclination in the motor state + one 64-32 map for "
-        "all joints) | motor (15 flexion angles + 3 of the hand's inclination, the map's "
+        "all joints + a map noise that depends on the frame + 4 SVI starts pooled) | motor "
+        "(15 flexion angles + 3 of the hand's inclination, the map's "
         "reading of 15 PCA) |" in report
     )
     runs = [json.loads(p.read_text()) for p in (tiny_run / "runs" / "seed0").glob("I*.json")]
