@@ -19,6 +19,7 @@ import shutil
 import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -230,6 +231,15 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
 
     timings = recognition_seconds((v, mask, objs), (n_draws, 100, 1))
     t_rec = timings[n_draws]
+    # A frame-dependent map noise (`--heteroscedastic`) costs more: its mixtures
+    # are widened frame by frame. Timing only: the same draws, noise weights 0
+    # (the same work as any other weights).
+    zeros = np.zeros((*draws["noise"].shape[:2], model_config.n_inputs, model_config.n_dims))
+    het_config = replace(model_config, heteroscedastic=True)
+    het_draws = draws | {"noise_w": zeros.astype(np.float32)}
+    het = FittedModel(config, het_config, labels, pipe, whiten, motor, het_draws, {})
+    recognize_inputs(het, v, mask, objs)  # compile
+    t_het = _best_of(lambda: recognize_inputs(het, v, mask, objs))
     # Peer: scikit-learn scores the same frames under per-cell mixtures.
     from sklearn.mixture import GaussianMixture
 
@@ -269,6 +279,7 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
             "sklearn_frames_per_second": n_frames / t_sk_rec,
             "speedup_vs_sklearn": t_sk_rec / t_rec,
             "speedup_vs_sklearn_one_draw": t_sk_rec / timings[1],
+            "heteroscedastic_frames_per_second": n_frames / t_het,
             "scaled": {
                 "frames": n_frames * SCALE,
                 "frames_per_second": n_frames * SCALE / big_timings[n_draws],
@@ -289,6 +300,8 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
         f"  our EM + backprop (+features) {t_ours:7.1f} s",
         f"recognition of {len(seqs)} sequences ({n_frames} frames), {n_draws} posterior draws:",
         *[f"  ours, {k:3d} draws {n_frames / t:9.0f} frames/s" for k, t in timings.items()],
+        f"  ours, {n_draws:3d} draws {n_frames / t_het:9.0f} frames/s with a frame-dependent "
+        "map noise",
         f"  scikit-learn    {n_frames / t_sk_rec:9.0f} frames/s (per-cell GMM scores, one point "
         "estimate, no map)",
         f"  ours with {n_draws} draws: {t_sk_rec / t_rec:.2f}x scikit-learn's speed; with one "
