@@ -56,7 +56,7 @@ def cell_logpdf_columns(
     dominate recognition.
 
     `extra_var` of one variance per frame and dimension, `(D, N)`, does not
-    factor so: the `(C K, D, N)` terms are then formed one by one."""
+    factor so: the `(C K, D, N)` terms are then formed in full."""
     c, k, d = loc.shape
     if extra_var is not None and extra_var.ndim == 2:
         var = scale.reshape(c * k, d, 1) ** 2 + extra_var  # (C K, D, N)
