@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from mirror_neurons.data import atomic
@@ -420,16 +421,19 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
         if not rows:
             continue
         x = np.concatenate([feats[i] for i in rows])
+        if through_map:  # the map's noise on these frames, every draw at once
+            noise = d["noise"][:n_draws, None, :]  # one per joint: (S, 1, J)
+            if "noise_w" in d:  # or one per frame: (S, N, J)
+                v = jnp.asarray(np.concatenate([vis[i] for i in rows]))
+                per_draw = jax.vmap(frame_noise, in_axes=(0, 0, None))
+                noise = np.asarray(per_draw(noise[:, 0], d["noise_w"][:n_draws], v))
         rep = np.empty((n_draws, len(x)))
         for s_i in range(n_draws):
             wts = d["weights"][s_i, c] / d["weights"][s_i, c].sum()
             k = rng.choice(len(wts), size=len(x), p=wts)
             sample = d["loc"][s_i, c, k] + d["scale"][s_i, c, k] * rng.standard_normal(x.shape)
             if through_map:  # what the map reports of that motor state
-                noise_w = d["noise_w"][s_i] if "noise_w" in d else None
-                v = np.concatenate([vis[i] for i in rows])
-                noise = np.asarray(frame_noise(d["noise"][s_i], noise_w, v))
-                sample = sample + noise * rng.standard_normal(x.shape)
+                sample = sample + noise[s_i] * rng.standard_normal(x.shape)
             rep[s_i] = stat(sample)
         out[f"obs_{name}"], out[f"rep_{name}"] = stat(x), rep
     return out
