@@ -151,6 +151,8 @@ class FitConfig:
                 "a frame-dependent map noise (heteroscedastic) needs the Bayesian routes"
                 " and no shared offset"
             )
+        if not 0.0 < self.lr_decay <= 1.0:
+            raise ValueError(f"lr_decay must be in (0, 1], not {self.lr_decay}")
         if self.svi_starts < 1 or self.n_draws % self.svi_starts:
             raise ValueError(
                 f"svi_starts must be >= 1 and divide n_draws ({self.n_draws}), "

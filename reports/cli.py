@@ -170,6 +170,7 @@ def cmd_fit(args) -> None:
             inclination=args.inclination,
             heteroscedastic=args.heteroscedastic,
             svi_starts=args.starts,
+            lr_decay=args.lr_decay,
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
     try:
@@ -457,6 +458,13 @@ def build_parser() -> argparse.ArgumentParser:
         "distal_elevation, radial_elevation, palmar_elevation); default: the 15 flexion angles",
     )
     s.add_argument("--steps", type=int, default=3000, help="SVI steps")
+    s.add_argument(
+        "--lr-decay",
+        type=float,
+        default=1.0,
+        help="SVI's step size decays exponentially to this fraction of itself by the last "
+        "step (default 1: constant)",
+    )
     s.add_argument(
         "--draws",
         type=int,

@@ -428,6 +428,9 @@ def test_cli_fits_the_shared_map_on_our_features_and_reloads_it(tiny_recording, 
         "a frame-dependent map noise (heteroscedastic) needs the Bayesian routes and no shared"
         " offset" in capsys.readouterr().err
     )
+    bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--lr-decay", "0"]
+    assert main(bad) == 2
+    assert "lr_decay must be in (0, 1], not 0.0" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
 
 
@@ -436,13 +439,14 @@ def test_cli_fits_the_hands_inclination_with_its_fingers(tiny_recording, tmp_pat
     args = ["fit", str(tiny_recording), "--out", str(model), "--viewpoints", "v0",
             "--steps", "100", "--draws", "8", "--pca", "5", "--components", "2",
             "--window", "4", "--self-batch", "16", "--inclination", "--heteroscedastic",
-            "--json"]  # fmt: skip
+            "--lr-decay", "0.1", "--json"]  # fmt: skip
     assert main(args) == 0
     map_train = json.loads(capsys.readouterr().out)["diagnostics"]["map_train"]
     assert len(map_train["per_joint_rmse_deg"]) == 18
     assert {"rmse_deg", "inclination_rmse_deg", "inclination_sd_deg"} <= set(map_train)
     loaded = load_model(model)
     assert loaded.fit.motor_channels == FLEXION_JOINTS + INCLINATION_CHANNELS
+    assert loaded.fit.lr_decay == 0.1
     assert loaded.model.n_dims == 18 and loaded.motor.mean.shape == (18,)
     assert loaded.draws["noise"].shape[-1] == 18 and loaded.draws["loc"].shape[-1] == 18
     # The map's noise depends on the frame: one weight per visual feature and channel.
