@@ -10,6 +10,7 @@ against which skin segmentation is scored.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -44,11 +45,19 @@ class Camera:
         return uv + np.array([self.width / 2.0, self.height / 2.0])
 
     def rays(self) -> np.ndarray:
-        """Unit ray directions through every pixel centre, camera frame, `(H, W, 3)`."""
-        u = (np.arange(self.width) + 0.5 - self.width / 2.0) / self.focal
-        v = (np.arange(self.height) + 0.5 - self.height / 2.0) / self.focal
-        d = np.stack(np.broadcast_arrays(u[None, :], v[:, None], np.ones((1, 1))), axis=-1)
-        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+        """Unit ray directions through every pixel centre, camera frame,
+        `(H, W, 3)`, read-only (shared by every frame of the same optics)."""
+        return _rays(self.width, self.height, float(self.focal))
+
+
+@lru_cache(maxsize=16)
+def _rays(width: int, height: int, focal: float) -> np.ndarray:
+    u = (np.arange(width) + 0.5 - width / 2.0) / focal
+    v = (np.arange(height) + 0.5 - height / 2.0) / focal
+    d = np.stack(np.broadcast_arrays(u[None, :], v[:, None], np.ones((1, 1))), axis=-1)
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    d.flags.writeable = False
+    return d
 
 
 def look_at(

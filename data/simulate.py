@@ -92,8 +92,10 @@ def _render_sequence(traj, subject, obj, cameras, rng, noise_sd):
         for t in range(len(traj.angles)):
             scene = world.hand_scene(traj, t, subject, obj, yaw)
             img, labels = render(scene, cam, bg, lighting)
-            img = img + rng.normal(0.0, noise_sd, img.shape)
-            images.append(np.clip(np.rint(img), 0, 255).astype(np.uint8)[..., ::-1])
+            noisy = rng.normal(0.0, noise_sd, img.shape)
+            noisy += img  # in place: the same sums as img + noise
+            np.clip(np.rint(noisy, out=noisy), 0, 255, out=noisy)
+            images.append(noisy.astype(np.uint8)[..., ::-1])
             masks.append(labels == HAND)
         out[eye] = (np.array(images), np.array(masks))
     return out
