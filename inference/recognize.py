@@ -200,11 +200,11 @@ class Recognition(NamedTuple):
     log_draws: np.ndarray
 
 
-def _quantiles(x: np.ndarray, qs: tuple[float, ...]) -> list[np.ndarray]:
-    """`np.quantile(x, q, axis=0)` for each q (its default, linear method, to
-    the bit) from one sort: `np.quantile`'s own checks cost more than the
+def _quantiles(x: np.ndarray, qs: tuple[float, ...], axis: int = 0) -> list[np.ndarray]:
+    """`np.quantile(x, q, axis=axis)` for each q (its default, linear method,
+    to the bit) from one sort: `np.quantile`'s own checks cost more than the
     sort for the few hundred draws of a recognition."""
-    xs = np.sort(x, axis=0)
+    xs = np.moveaxis(np.sort(x, axis=axis), axis, 0)
     last = len(xs) - 1
     out = []
     for q in qs:
@@ -218,16 +218,40 @@ def _quantiles(x: np.ndarray, qs: tuple[float, ...]) -> list[np.ndarray]:
     return out
 
 
+def _argmax_first(x: np.ndarray) -> np.ndarray:
+    """`x.argmax(axis=0)` (ties to the first) for a short leading axis, as
+    elementwise comparisons of its slabs."""
+    best, idx = x[0], np.zeros(x.shape[1:], np.intp)
+    for g in range(1, len(x)):
+        better = x[g] > best
+        best = np.where(better, x[g], best)
+        idx = np.where(better, g, idx)
+    return idx
+
+
 def summarise(log_probs: np.ndarray) -> Recognition:
     """Posterior summary of `(S, N, G)` grasp log probabilities (normalised
-    here, in float64, if they are not yet)."""
-    lp = np.asarray(log_probs, np.float64)
-    top = lp.max(axis=2, keepdims=True)
-    lp = lp - (top + np.log(np.exp(lp - top).sum(axis=2, keepdims=True)))
+    here, in float64, if they are not yet).
+
+    The work is laid out grasps first, `(G, S, N)`: every reduction over the
+    few grasps is then an elementwise operation on long slabs, where numpy's
+    reductions over a last axis of 2 cost ~50x more (the same numbers, to the
+    bit, as the `(S, N, G)` layout: the sums run in the same order)."""
+    lp = np.ascontiguousarray(np.moveaxis(np.asarray(log_probs, np.float64), -1, 0))
+    top = lp.max(axis=0)
+    lp = lp - (top + np.log(np.exp(lp - top).sum(axis=0)))
     probs = np.exp(lp)
-    mean = probs.mean(axis=0)
+    mean = probs.mean(axis=1).T  # (N, G)
     tail = (1.0 - INTERVAL) / 2.0
-    lower, upper = _quantiles(probs, (tail, 1.0 - tail))
+    lower, upper = _quantiles(probs, (tail, 1.0 - tail), axis=1)
     decision = mean.argmax(axis=1)
-    flips = (probs.argmax(axis=2) != decision[None]).mean(axis=0)
-    return Recognition(mean, lower, upper, decision, flips > tail, probs, lp)
+    flips = (_argmax_first(probs) != decision[None]).mean(axis=0)
+    return Recognition(
+        mean,
+        lower.T,
+        upper.T,
+        decision,
+        flips > tail,
+        np.moveaxis(probs, 0, -1),
+        np.moveaxis(lp, 0, -1),
+    )

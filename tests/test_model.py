@@ -10,7 +10,7 @@ from numpyro import handlers
 from numpyro.distributions import constraints
 from numpyro.infer import Trace_ELBO
 from numpyro.infer.util import log_density
-from scipy import stats
+from scipy import special, stats
 
 from mirror_neurons.inference.fit import (
     FitConfig,
@@ -247,6 +247,29 @@ def test_recognition_intervals_are_numpys_quantiles_to_the_bit(n_draws):
     qs = (0.0, tail, 0.5, 1.0 - tail, 1.0)
     for ours, theirs in zip(_quantiles(probs, qs), np.quantile(probs, qs, axis=0), strict=True):
         np.testing.assert_array_equal(ours, theirs)
+
+
+@pytest.mark.parametrize(("n_draws", "n_grasps"), [(1, 2), (7, 3), (200, 2)])
+def test_recognition_summary_against_scipy_and_numpy(n_draws, n_grasps):
+    from mirror_neurons.inference.recognize import INTERVAL
+
+    rng = np.random.default_rng(n_draws + n_grasps)
+    log_probs = (rng.normal(size=(n_draws, 40, n_grasps)) * 30).astype(np.float32)
+    log_probs[:, :3] = log_probs[:1, :3]  # sequences on which every draw agrees
+    log_probs[:, 3] = 0.0  # exact ties between grasps: argmax takes the first
+    r = summarise(log_probs)
+    ref = special.log_softmax(log_probs.astype(np.float64), axis=2)
+    np.testing.assert_allclose(r.log_draws, ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(r.draws, np.exp(ref), rtol=1e-12, atol=1e-300)
+    np.testing.assert_array_equal(r.mean, r.draws.mean(axis=0))
+    tail = (1.0 - INTERVAL) / 2.0
+    np.testing.assert_array_equal(r.lower, np.quantile(r.draws, tail, axis=0))
+    np.testing.assert_array_equal(r.upper, np.quantile(r.draws, 1.0 - tail, axis=0))
+    np.testing.assert_array_equal(r.decision, r.mean.argmax(axis=1))
+    flips = (r.draws.argmax(axis=2) != r.decision[None]).mean(axis=0)
+    np.testing.assert_array_equal(r.uncertain, flips > tail)
+    assert r.decision[3] == 0 and not r.uncertain[:4].any()
+    assert r.draws.shape == r.log_draws.shape == (n_draws, 40, n_grasps)
 
 
 def test_missing_glove_frames_couple_map_and_mixtures():
