@@ -81,12 +81,9 @@ def recognize_inputs(
     evidence: str | None = None,
 ) -> Recognition:
     weight = dependence_of(fitted, evidence).weight(np.asarray(mask).sum(axis=1))
-    draws = fitted.flat_draws()
-    if max_draws is not None:
-        draws = {k: x[:max_draws] for k, x in draws.items()}
     logp = grasp_log_posterior(
         fitted.model,
-        draws,
+        fitted.device_draws(max_draws),
         # numpy in, so that the arguments are not each converted by a dispatch.
         np.asarray(v, np.float32),
         np.asarray(mask),

@@ -178,6 +178,26 @@ class FittedModel:
     motor: ds.Standardiser | None
     draws: dict[str, np.ndarray]
     diagnostics: dict
+    _on_device: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    _on_device_of: tuple = field(default=(), init=False, repr=False, compare=False)
+
+    def device_draws(self, max_draws: int | None = None) -> dict[str, jax.Array]:
+        """The first `max_draws` of `flat_draws` (None: all), as device
+        arrays, kept for the next call: recognising a few hundred sequences
+        then transfers no draws (one draw, 288 sequences: 0.26 of 0.9 ms).
+        The copies are made again when an array of `draws` is replaced."""
+        source = tuple(self.draws.items())  # held, so that identity means sameness
+        same = len(source) == len(self._on_device_of) and all(
+            k == k0 and v is v0 for (k, v), (k0, v0) in zip(source, self._on_device_of, strict=True)
+        )
+        if not same:
+            self._on_device, self._on_device_of = {}, source
+        if max_draws not in self._on_device:
+            flat = self.flat_draws()
+            if max_draws is not None:
+                flat = {k: x[:max_draws] for k, x in flat.items()}
+            self._on_device[max_draws] = jax.device_put(flat)
+        return self._on_device[max_draws]
 
     def flat_draws(self) -> dict[str, np.ndarray]:
         """Draws with chains merged, interleaved (draw 0 of every chain,

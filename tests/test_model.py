@@ -504,6 +504,15 @@ def test_svi_starts_run_at_once_and_the_first_is_the_single_start_fit():
     flat = FittedModel(None, cfg, None, None, None, None, draws, many).flat_draws()
     np.testing.assert_array_equal(flat["loc"][:3], draws["loc"][:, 0])
     np.testing.assert_array_equal(flat["loc"][3:], draws["loc"][:, 1])
+    # Kept on the device, the first k of the same order; made again when replaced.
+    fitted = FittedModel(None, cfg, None, None, None, None, draws, many)
+    on_device = fitted.device_draws(4)
+    assert isinstance(on_device["loc"], jax.Array)
+    np.testing.assert_array_equal(on_device["loc"], flat["loc"][:4])
+    assert fitted.device_draws(4) is on_device
+    fitted.draws = dict(draws, loc=draws["loc"] + 1.0)
+    np.testing.assert_array_equal(fitted.device_draws(4)["loc"], flat["loc"][:4] + 1.0)
+    assert len(fitted.device_draws()["loc"]) == len(flat["loc"])
     with pytest.raises(ValueError, match=r"svi_starts must be >= 1 and divide n_draws \(200\)"):
         FitConfig(svi_starts=3)
 
