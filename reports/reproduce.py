@@ -167,10 +167,14 @@ ALL_EXPERIMENTS = EXPERIMENTS + BEYOND
 
 @dataclass(frozen=True)
 class ReproduceConfig:
-    """The whole run: seeds, the simulated design, the fit."""
+    """The whole run: seeds, the simulated design, the fit. The recordings
+    are the default design without the ground-truth hand masks, which no
+    experiment reads (`mirror simulate` writes them)."""
 
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
-    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    simulation: SimulationConfig = field(
+        default_factory=lambda: SimulationConfig(write_masks=False)
+    )
     fit: FitConfig = field(default_factory=FitConfig)
     object: str = "box"
 
