@@ -187,6 +187,11 @@ def evaluate_sequences(
     out = scores(rec.mean, truth, len(fitted.labels.grasps))
     out["grasps"] = list(fitted.labels.grasps)
     out["uncertain"] = int(rec.uncertain.sum())
+    sure = ~rec.uncertain
+    out["sure"] = {
+        "n_sequences": int(sure.sum()),
+        "accuracy": float((rec.decision[sure] == truth[sure]).mean()) if sure.any() else None,
+    }
     for key, attr in (("per_viewpoint", "viewpoint"), ("per_object", "object")):
         groups: dict[str, list[int]] = {}
         for i, s in enumerate(seqs):

@@ -472,6 +472,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "",
         "![uncertain sequences](figures/uncertain.png)",
         "",
+        *_sure(results),
         "## Temporal integration",
         "",
         "Accuracy against the number of final frames integrated (the fit used the last "
@@ -697,6 +698,31 @@ def _evidence(exps: dict, a: dict | None, n: int) -> list[str]:
             f"{e['log_loss']:.2f} | {naive['brier']:.3f} → {e['brier']:.3f} |"
         )
     return out + [""]
+
+
+def _sure(results: list[dict]) -> list[str]:
+    """How often each experiment's decisions are flagged uncertain, and how
+    right the others are: test sequences pooled over seeds."""
+    pooled: dict[str, list[tuple[bool, bool]]] = {}
+    for r in results:
+        pooled.setdefault(r["experiment"], []).extend(
+            (q["uncertain"], q["decision"] == q["truth"]) for q in r["test_sequences"]
+        )
+
+    def rate(flags: list[tuple[bool, bool]], uncertain: bool) -> str:
+        right = [ok for u, ok in flags if u == uncertain]
+        return f"{len(right)} | " + (f"{np.mean(right):.3f}" if right else "–")
+
+    lines = [
+        "A decision the model is sure of (not flagged uncertain) against one it is not: test "
+        "sequences pooled over seeds.",
+        "",
+        "| | sure | accuracy when sure | uncertain | accuracy when uncertain |",
+        "|---|---|---|---|---|",
+    ]
+    for name, flags in pooled.items():
+        lines.append(f"| Exp {name} | {rate(flags, False)} | {rate(flags, True)} |")
+    return [*lines, ""]
 
 
 def _grasps(results: list[dict]) -> list[str]:

@@ -417,7 +417,12 @@ def test_cli_fits_the_shared_map_on_our_features_and_reloads_it(tiny_recording, 
     assert set(loaded.diagnostics["evidence"]) == {"frame_correlation", "effective_dims", "dims"}
     assert loaded.draws["map2_w"].shape[-2:] == (4, 15)
     assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1", "--json"]) == 0
-    assert 0.0 <= json.loads(capsys.readouterr().out)["accuracy"] <= 1.0
+    scored = json.loads(capsys.readouterr().out)
+    assert 0.0 <= scored["accuracy"] <= 1.0
+    # The decisions not flagged uncertain, counted apart.
+    sure = [q["decision"] == q["truth"] for q in scored["sequences"] if not q["uncertain"]]
+    assert scored["sure"]["n_sequences"] == len(sure) == scored["n_sequences"] - scored["uncertain"]
+    assert scored["sure"]["accuracy"] == (pytest.approx(np.mean(sure)) if sure else None)
     bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--map-layers", "8,x"]
     assert main(bad) == 2
     assert "--map-layers: '8,x' is not a list of widths like 64,32" in capsys.readouterr().err

@@ -130,6 +130,26 @@ def test_results_schema_is_checked(tiny_run, mutate, message):
         validate_results(results)
 
 
+def test_sure_decisions_are_counted_apart_from_the_uncertain_ones():
+    from mirror_neurons.reports.report import _sure
+
+    def run(name, *seqs):
+        keys = ("uncertain", "truth", "decision")
+        return {
+            "experiment": name,
+            "test_sequences": [dict(zip(keys, q, strict=True)) for q in seqs],
+        }
+
+    results = [
+        run("IV", (False, "power", "power"), (True, "power", "precision")),
+        run("IV", (False, "precision", "power"), (False, "power", "power")),
+        run("I", (False, "power", "power")),
+    ]
+    lines = _sure(results)
+    assert "| Exp IV | 3 | 0.667 | 1 | 0.000 |" in lines
+    assert "| Exp I | 1 | 1.000 | 0 | – |" in lines
+
+
 def test_ppc_reading_names_the_misses_and_their_side():
     from mirror_neurons.reports.report import _ppc_reading
 
