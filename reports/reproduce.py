@@ -221,9 +221,19 @@ def feature_options(exp: Experiment) -> list[str]:
     return seen + (["inclination"] if exp.inclination else [])
 
 
+def split_rng(exp: Experiment, seed: int) -> np.random.Generator:
+    """The random stream that splits `exp`'s sequences for `seed`, named by
+    the experiment's row: a variant of a row (`dataclasses.replace` of it,
+    with more starts, say) trains and tests on the row's sequences."""
+    names = [e.name for e in ALL_EXPERIMENTS]
+    if exp.name not in names:
+        raise ValueError(f"experiment {exp.name!r} is none of {', '.join(names)}")
+    return np.random.default_rng([seed, names.index(exp.name)])
+
+
 def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfig, seed: int):
     """Fits one experiment and scores it -> a JSON-able result."""
-    rng = np.random.default_rng([seed, ALL_EXPERIMENTS.index(exp)])
+    rng = split_rng(exp, seed)
     train, test = split(recording, exp, config.object, rng)
     rows = train + (list(recording.select(role="self")) if exp.features == "motor" else [])
     sub = Recording(recording.root, tuple(rows))

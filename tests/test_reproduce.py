@@ -1,6 +1,7 @@
 """`mirror reproduce` in a tiny configuration: a complete, valid report, and resume."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -128,6 +129,30 @@ def test_results_schema_is_checked(tiny_run, mutate, message):
     mutate(results)
     with pytest.raises(ValueError, match=message):
         validate_results(results)
+
+
+def test_a_variant_of_a_row_splits_as_the_row_does(tiny_recording):
+    from mirror_neurons.data.recording import load_recording
+    from mirror_neurons.reports.reproduce import BEYOND, EXPERIMENTS, split, split_rng
+
+    recording = load_recording(tiny_recording)
+    row = EXPERIMENTS[3]  # Exp IV
+    variant = replace(row, svi_starts=2, heteroscedastic=True)
+
+    def names(exp, seed):
+        return [
+            [s.sequence for s in part]
+            for part in split(recording, exp, "box", split_rng(exp, seed))
+        ]
+
+    assert names(variant, 0) == names(row, 0)
+    # The stream is the row's, not the variant's; other rows and seeds have their own.
+    first = split_rng(variant, 0).random(3)
+    np.testing.assert_array_equal(first, split_rng(row, 0).random(3))
+    assert not np.array_equal(first, split_rng(EXPERIMENTS[2], 0).random(3))
+    assert not np.array_equal(first, split_rng(row, 1).random(3))
+    with pytest.raises(ValueError, match=r"experiment 'V' is none of I, II, III, IV, IV\+"):
+        split_rng(replace(BEYOND[0], name="V"), 0)
 
 
 def test_sure_decisions_are_counted_apart_from_the_uncertain_ones():
