@@ -294,6 +294,11 @@ def _human_evaluate(r: dict) -> str:
         f"({r['uncertain']} uncertain); Brier {r['brier']:.3f}, log loss {r['log_loss']:.3f}, "
         f"ECE {r['ece']:.3f}"
     ]
+    sure = r["sure"]
+    if sure["n_sequences"]:
+        lines.append(
+            f"  sure of {sure['n_sequences']} decisions, right on {sure['accuracy']:.3f} of them"
+        )
     lines.append("  confusion (rows truth, columns decision): " + ", ".join(r["grasps"]))
     for g, row in zip(r["grasps"], r["confusion"], strict=True):
         lines.append(f"    {g:<12} " + " ".join(f"{x:5d}" for x in row))

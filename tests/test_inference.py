@@ -423,6 +423,11 @@ def test_cli_fits_the_shared_map_on_our_features_and_reloads_it(tiny_recording, 
     sure = [q["decision"] == q["truth"] for q in scored["sequences"] if not q["uncertain"]]
     assert scored["sure"]["n_sequences"] == len(sure) == scored["n_sequences"] - scored["uncertain"]
     assert scored["sure"]["accuracy"] == (pytest.approx(np.mean(sure)) if sure else None)
+    assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1"]) == 0
+    human = capsys.readouterr().out
+    assert human.startswith(f"accuracy {scored['accuracy']:.3f} on {scored['n_sequences']} ")
+    if sure:
+        assert f"  sure of {len(sure)} decisions, right on {np.mean(sure):.3f} of them\n" in human
     bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--map-layers", "8,x"]
     assert main(bad) == 2
     assert "--map-layers: '8,x' is not a list of widths like 64,32" in capsys.readouterr().err
