@@ -445,32 +445,62 @@ def step_size_schedule(learning_rate: float, lr_decay: float, steps: int):
 
 @lru_cache(maxsize=16)
 def _svi_program(
-    config: ModelConfig, learning_rate: float, chunk: int, lr_decay: float = 1.0, steps: int = 1
+    config: ModelConfig,
+    learning_rate: float,
+    chunk: int,
+    lr_decay: float = 1.0,
+    steps: int = 1,
+    starts: int = 1,
 ):
     """Compiled SVI init / chunk-of-steps / draw functions for one model
-    configuration, reused by every fit of the same shapes and settings."""
+    configuration, reused by every fit of the same shapes and settings.
+
+    Each function runs every start at once: a leading start axis on the
+    keys, the starting values and the state; the data are shared. One start
+    runs unbatched and gains its start axis outside, because a batch axis
+    of one changes how XLA computes a shared map's products, and with them
+    the rounding of every step: a single-start fit stays the fit it was
+    before starts existed."""
     guide = mean_field_guide(config)
     step_size = step_size_schedule(learning_rate, lr_decay, steps)
     optim = numpyro.optim.ClippedAdam(step_size=step_size, clip_norm=100.0)
     svi = SVI(grasp_model, guide, optim, Trace_ELBO())
 
-    # Each function runs every start at once (a leading start axis on the keys,
-    # the starting values and the state; the data are shared).
-    @jax.jit
-    @partial(jax.vmap, in_axes=(0, None, 0))
-    def init(key, data, init_values):
+    def init_one(key, data, init_values):
         return svi.init(key, config, data, init_values)
 
-    @jax.jit
-    @partial(jax.vmap, in_axes=(0, None, 0), out_axes=(0, 1))
-    def run_chunk(state, data, init_values):
+    def run_one(state, data, init_values):
         # A scan keeps the whole chunk inside one compiled loop.
         step = lambda st, _: svi.update(st, config, data, init_values)  # noqa: E731
         return jax.lax.scan(step, state, None, length=chunk)
 
+    def draw_one(state, key, n):
+        return sample_guide(config, svi.get_params(state), key, n)
+
+    if starts > 1:
+        init = jax.jit(jax.vmap(init_one, in_axes=(0, None, 0)))
+        run_chunk = jax.jit(jax.vmap(run_one, in_axes=(0, None, 0), out_axes=(0, 1)))
+        draw = jax.jit(jax.vmap(draw_one, in_axes=(0, 0, None)), static_argnums=(2,))
+        return init, run_chunk, draw
+
+    def lead(tree):
+        return jax.tree.map(lambda x: x[None], tree)
+
+    def first(tree):
+        return jax.tree.map(lambda x: x[0], tree)
+
+    @jax.jit
+    def init(key, data, init_values):
+        return lead(init_one(key[0], data, first(init_values)))
+
+    @jax.jit
+    def run_chunk(state, data, init_values):
+        state, losses = run_one(first(state), data, first(init_values))
+        return lead(state), losses[:, None]
+
     @partial(jax.jit, static_argnums=(2,))
     def draw(state, key, n):
-        return jax.vmap(lambda st, k: sample_guide(config, svi.get_params(st), k, n))(state, key)
+        return lead(draw_one(first(state), key[0], n))
 
     return init, run_chunk, draw
 
@@ -496,7 +526,7 @@ def fit_svi(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress:
     n_chunks = fit.svi_steps // chunk
     # A constant step size does not depend on the number of steps: one program.
     decay = (fit.lr_decay, fit.svi_steps) if fit.lr_decay != 1.0 else ()
-    init, run_chunk, draw = _svi_program(config, fit.learning_rate, chunk, *decay)
+    init, run_chunk, draw = _svi_program(config, fit.learning_rate, chunk, *decay, starts=r)
     t0 = time.perf_counter()
     state = init(key_svi, data, init_values)
     losses = []
