@@ -666,18 +666,24 @@ def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = No
     return np.asarray(fitted.motor.invert(np.asarray(y)))
 
 
+def noise_draws(draws: dict, v: np.ndarray, max_draws: int | None = None) -> np.ndarray:
+    """Each of the first `max_draws` draws' map noise sd on each frame of
+    `v`, standardised: `(S, N, J)`, or `(S, 1, J)` (one per joint for all
+    frames) unless the model is `heteroscedastic`."""
+    noise = np.asarray(draws["noise"][:max_draws])
+    if "noise_w" not in draws:
+        return noise[:, None, :]
+    per_draw = jax.vmap(frame_noise, in_axes=(0, 0, None))
+    return np.asarray(per_draw(noise, draws["noise_w"][:max_draws], jnp.asarray(v)))
+
+
 def map_noise(fitted: FittedModel, v: np.ndarray, max_draws: int = 50) -> np.ndarray:
     """The map's noise sd on each frame, in degrees, `(N, J)`: root mean
     square over at most `max_draws` draws (one value per joint for all
     frames unless the model is `heteroscedastic`)."""
-    draws = fitted.flat_draws()
-    noise, noise_w = draws["noise"][:max_draws], draws.get("noise_w")
-    v = jnp.asarray(v)
-    if noise_w is None:
-        sd = np.broadcast_to(np.asarray(noise)[:, None, :], (len(noise), len(v), noise.shape[-1]))
-    else:
-        sd = np.asarray(jax.vmap(lambda n, w: frame_noise(n, w, v))(noise, noise_w[:max_draws]))
-    return np.sqrt((sd**2).mean(axis=0)) * fitted.motor.sd
+    sd = noise_draws(fitted.flat_draws(), v, max_draws)
+    rms = np.sqrt((sd**2).mean(axis=0))
+    return np.broadcast_to(rms, (len(v), rms.shape[-1])) * fitted.motor.sd
 
 
 def evidence_dependence(fitted: FittedModel, data: ModelData) -> dict:

@@ -24,7 +24,6 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mirror_neurons.data import atomic
@@ -41,7 +40,6 @@ from mirror_neurons.inference.evaluate import (
     sequence_inputs,
 )
 from mirror_neurons.inference.fit import FitConfig, fit
-from mirror_neurons.model.vmm import frame_noise
 
 #: The study's Table 2 (its own numbers, typed in, labelled as such).
 STUDY = {
@@ -398,7 +396,7 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
     Returns `obs_<cell> (n,)` and `rep_<cell> (draws, n)`."""
     from mirror_neurons.data.recording import read_motor
     from mirror_neurons.inference import dataset as ds
-    from mirror_neurons.inference.fit import predict_motor
+    from mirror_neurons.inference.fit import noise_draws, predict_motor
 
     w = fitted.fit.window
     glove = fitted.fit.features == "motor" and fitted.fit.use_demo_glove
@@ -436,11 +434,7 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
             continue
         x = np.concatenate([feats[i] for i in rows])
         if through_map:  # the map's noise on these frames, every draw at once
-            noise = d["noise"][:n_draws, None, :]  # one per joint: (S, 1, J)
-            if "noise_w" in d:  # or one per frame: (S, N, J)
-                v = jnp.asarray(np.concatenate([vis[i] for i in rows]))
-                per_draw = jax.vmap(frame_noise, in_axes=(0, 0, None))
-                noise = np.asarray(per_draw(noise[:, 0], d["noise_w"][:n_draws], v))
+            noise = noise_draws(d, np.concatenate([vis[i] for i in rows]), n_draws)
         rep = np.empty((n_draws, len(x)))
         for s_i in range(n_draws):
             wts = d["weights"][s_i, c] / d["weights"][s_i, c].sum()
