@@ -43,7 +43,7 @@ from jaxtyping import Array, Float, Int
 
 from mirror_neurons.model.joint import ModelConfig, ModelData, motor_estimate
 from mirror_neurons.model.mixture import component_logpdf
-from mirror_neurons.model.vmm import frame_noise
+from mirror_neurons.model.vmm import component_noise_var, frame_noise
 
 #: Posterior draws over which the dependence is averaged.
 MAX_DRAWS = 20
@@ -106,8 +106,7 @@ def cell_residuals(
     y = v if config.features == "visual" else motor_estimate(params, v)
     var = params["scale"][cell] ** 2  # (F, K, D)
     if config.features == "motor":
-        noise = frame_noise(params["noise"], params.get("noise_w"), v)  # (D,) or (F, D)
-        var = var + (noise**2 if noise.ndim == 1 else noise[:, None, :] ** 2)
+        var = var + component_noise_var(frame_noise(params["noise"], params.get("noise_w"), v))
     loc = params["loc"][cell]
     log_w = jnp.log(params["weights"][cell])
     k = jnp.argmax(log_w + component_logpdf(y, loc, var), axis=-1)

@@ -41,6 +41,7 @@ from mirror_neurons.model.mixture import mixture_logpdf
 from mirror_neurons.model.vmm import (
     DeepWeights,
     VMMWeights,
+    component_noise_var,
     frame_loglik,
     frame_noise,
     map_forward,
@@ -309,8 +310,7 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         y = map_forward(vmm, data.demo_v)  # (F, J)
         # No glove: m is latent, integrated out against the mixture (frame by
         # frame: the offset a sequence shares is left out of the fit here).
-        noise_f = frame_noise(noise, noise_w, data.demo_v)  # (J,) or (F, J)
-        extra = noise_f**2 if noise_w is None else noise_f[:, None, :] ** 2  # per component
+        extra = component_noise_var(frame_noise(noise, noise_w, data.demo_v))
         marginal = mixture_logpdf(y, log_w[cell], loc[cell], scale[cell], extra)
         numpyro.factor("demo_map", jnp.where(~data.demo_glove & data.demo_seen, marginal, 0.0))
     # Glove worn: the map's error is measured, shared within each sequence.
