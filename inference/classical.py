@@ -234,11 +234,9 @@ def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.F
         weights[cell, k:] = 1e-30  # unused slots carry no weight
         g, o = labels.cells[cell]
         chosen[f"{labels.grasps[g]}/{labels.objects[o]}"] = {"components": k, "bic": bics}
-    counts = np.zeros((model_config.n_objects, model_config.n_grasps))
-    once = 1.0 if data.seq_weight is None else np.asarray(data.seq_weight)
-    np.add.at(counts, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), once)
-    pi = counts / counts.sum(axis=1, keepdims=True)
-    rho = counts.sum(axis=1) / counts.sum()
+    counts, objects = fitting.label_counts(model_config, data)
+    pi = counts / counts.sum(axis=1, keepdims=True)  # the study's relative frequencies
+    rho = objects / objects.sum()
     draws = {"pi": pi, "rho": rho, "weights": weights, "loc": loc, "scale": scale} | vmm
     diag["bic"] = chosen
     draws = {k: np.asarray(v, np.float32)[None, None] for k, v in draws.items()}

@@ -359,6 +359,39 @@ def kmeans_pp(key, x: np.ndarray, k: int, iters: int = 20) -> np.ndarray:
     return centres
 
 
+def label_counts(config: ModelConfig, data: ModelData) -> tuple[np.ndarray, np.ndarray]:
+    """Training trials per (object, grasp) `(O, G)` and per object `(O,)`; a
+    trial's cameras count one grasp between them (`seq_weight`)."""
+    once = np.ones(len(data.seq_object)) if data.seq_weight is None else np.asarray(data.seq_weight)
+    pairs = np.zeros((config.n_objects, config.n_grasps))
+    if data.seq_grasp is not None:
+        np.add.at(pairs, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), once)
+    return pairs, np.bincount(np.asarray(data.seq_object), once, minlength=config.n_objects)
+
+
+def conjugate_posterior(config: ModelConfig, data: ModelData) -> tuple[np.ndarray, np.ndarray]:
+    """The Dirichlet posteriors of the affordance prior pi `(O, G)` and the
+    object prior rho `(O,)`, as concentrations: the prior's plus the trials
+    counted (`label_counts`).
+
+    With every training sequence's grasp and object observed, pi and rho
+    appear in no other factor of the model, so these are their exact
+    posteriors whatever the rest of the model does."""
+    pairs, objects = label_counts(config, data)
+    return pairs + config.affordance_concentration, objects + 1.0
+
+
+def conjugate_draws(key, config: ModelConfig, data: ModelData, shape: tuple) -> dict:
+    """Draws `shape + (O, G)` of pi and `shape + (O,)` of rho from their exact
+    posteriors (`conjugate_posterior`)."""
+    key_pi, key_rho = jax.random.split(key)
+    pi, rho = (jnp.asarray(c, jnp.float32) for c in conjugate_posterior(config, data))
+    return {
+        "pi": np.asarray(jax.random.dirichlet(key_pi, pi, shape + pi.shape[:1])),
+        "rho": np.asarray(jax.random.dirichlet(key_rho, rho, shape)),
+    }
+
+
 def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
     """Starting point: k-means centres for each cell's components, broad
     scales, uniform weights and Glorot-scaled random map weights (an all-zero
@@ -375,15 +408,10 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
     # The simplex sites start at their conjugate posterior means given the labels
     # (SVI then moves them with everything else): from the uniform point, a few
     # hundred Adam steps do not reach an affordance near 0 or 1.
-    a = config.affordance_concentration
-    pairs = np.zeros((config.n_objects, config.n_grasps))
-    once = np.ones(len(data.seq_object)) if data.seq_weight is None else np.asarray(data.seq_weight)
-    if data.seq_grasp is not None:
-        np.add.at(pairs, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), once)
-    objects = np.bincount(np.asarray(data.seq_object), once, minlength=config.n_objects)
+    pi, rho = conjugate_posterior(config, data)
     init = {
-        "pi": jnp.asarray((pairs + a) / (pairs.sum(1, keepdims=True) + a * config.n_grasps)),
-        "rho": jnp.asarray((objects + 1.0) / (objects.sum() + config.n_objects)),
+        "pi": jnp.asarray(pi / pi.sum(-1, keepdims=True)),
+        "rho": jnp.asarray(rho / rho.sum()),
         "weights": jnp.full((c, k), 1.0 / k),
         "loc": jnp.asarray(np.array(locs)),
         "scale": jnp.full((c, k, d), 0.5),
@@ -508,8 +536,15 @@ def _svi_program(
 def fit_svi(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress: bool = True):
     """Mean-field SVI from `fit.svi_starts` starting points at once; returns
     (draws `(start, draw, ...)`, one chain per start, `fit.n_draws` in all;
-    diagnostics)."""
-    key_init, key_svi, key_draw = jax.random.split(key, 3)
+    diagnostics).
+
+    The affordance and object priors are drawn from their exact posteriors
+    (`conjugate_posterior`), not from the guide: a Gaussian on the simplex's
+    unconstrained coordinate missed a Beta(7, 1)'s mean by 0.025 and
+    its tails more. The guide still carries them (dropping them would
+    reorder its random stream, and so every fit); they share no factor
+    with the other sites, so what SVI makes of them does not touch the rest."""
+    key_init, key_svi, key_draw, key_conj = jax.random.split(key, 4)
     n_frames = int(np.asarray(data.self_v).shape[0] + np.asarray(data.demo_v).shape[0])
     r = fit.svi_starts
 
@@ -543,6 +578,8 @@ def fit_svi(key, config: ModelConfig, data: ModelData, fit: FitConfig, progress:
         raise FloatingPointError("SVI diverged: the final loss is not finite")
     draws = draw(state, key_draw, fit.n_draws // r)
     draws = {k: np.asarray(v) for k, v in draws.items()}  # (start, draw, ...)
+    if data.seq_grasp is not None:
+        draws |= conjugate_draws(key_conj, config, data, draws["pi"].shape[:2])
     tail = losses[-max(len(losses) // 10, 1) :]  # (steps, starts)
     diag = {
         "inference": "svi",
@@ -740,9 +777,10 @@ def fit(
     diag["evidence"] = evidence_dependence(fitted, data)
     diag["n_components"] = model_config.n_components
     diag |= selection
+    pi, _ = conjugate_posterior(model_config, data)  # exact, whichever the inference
     diag["pi_mean"] = {
         labels.objects[o]: dict(zip(labels.grasps, map(float, row), strict=True))
-        for o, row in enumerate(draws["pi"].mean(axis=(0, 1)))
+        for o, row in enumerate(pi / pi.sum(axis=1, keepdims=True))
     }
     if config.features == "motor":
         sv, sm = np.asarray(data.self_v), motor.invert(np.asarray(data.self_m))

@@ -613,7 +613,9 @@ def _affordance(a: dict | None) -> list[str]:
         "grasp (the two eyes of a trial saw one grasp and count once), the exact posterior "
         "mean of the other under the Dirichlet(1, 1) prior is 1/(n + 2): "
         + ", ".join(f"{o} n={n}: {1 / (n + 2):.3f}" for o, n in a["n_train_by_object"].items())
-        + "):",
+        + "; within 0.05 of such a truth takes n ≥ 18). With every training grasp observed "
+        "this posterior is closed-form, and the fit draws the prior from it exactly, so "
+        "what separates it from the truth is the number of trials, not the inference:",
         "",
         "| object | p(power) learned | true | p(precision) learned | true |",
         "|---|---|---|---|---|",

@@ -176,6 +176,18 @@ def test_fit_recognize_round_trip_through_a_model_folder(fitted_motor, tiny_reco
         save_model(fitted_motor, path)
 
 
+def test_fit_reports_the_exact_posterior_mean_of_the_affordance_prior(fitted_motor, tiny_recording):
+    """Dirichlet(1) updated by the training trials (both eyes of a trial
+    count one): computed from the recording's labels here."""
+    train = load_recording(tiny_recording).select(role="demonstration", viewpoints={"v0", "v1"})
+    trials = {s.motor or s.sequence.rsplit("-", 1)[0]: (s.object, s.grasp) for s in train}
+    for obj, learned in fitted_motor.diagnostics["pi_mean"].items():
+        n = {g: sum(t == (obj, g) for t in trials.values()) for g in ("power", "precision")}
+        assert n["power"] + n["precision"] > 0
+        for g in n:
+            assert learned[g] == pytest.approx((1 + n[g]) / (2 + sum(n.values())), abs=1e-12)
+
+
 def test_fit_estimates_the_dependence_recognition_weighs_by(fitted_motor, tiny_recording):
     dep = dependence_of(fitted_motor)
     assert dep == Dependence(**fitted_motor.diagnostics["evidence"]) and dep.dims == 15

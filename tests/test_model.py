@@ -561,6 +561,34 @@ def test_both_eyes_of_a_trial_count_as_one_grasp():
     assert np.abs(once - doubled).max() > 0.05
 
 
+def test_affordance_and_object_draws_are_their_exact_posteriors():
+    """With the labels observed, pi and rho have Dirichlet posteriors; SVI's
+    draws are those (scipy's Beta marginals), not the guide's Gaussian on
+    the simplex, with a trial's two cameras counted once."""
+    rng = np.random.default_rng(11)
+    planted = {(0, 0): 1, (1, 1): 1, (0, 2): 1, (1, 2): 1}
+    truth = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]])  # like the spheres and the box
+    cfg, data = _visual_data(rng, planted, n_seq=6, t=2, pi=truth)
+    twice = data._replace(
+        seq_grasp=jnp.repeat(data.seq_grasp, 2),
+        seq_object=jnp.repeat(data.seq_object, 2),
+        seq_weight=jnp.full(2 * len(data.seq_grasp), 0.5),
+    )
+    counts = np.zeros((3, 2))
+    np.add.at(counts, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), 1)
+    fit_config = FitConfig(svi_steps=300, n_draws=2000, svi_starts=2)
+    draws, _ = fit_svi(jax.random.PRNGKey(0), cfg, twice, fit_config, progress=False)
+    assert draws["pi"].shape == (2, 1000, 3, 2) and draws["rho"].shape == (2, 1000, 3)
+    for o in range(3):
+        p = draws["pi"][..., o, 0].ravel()
+        exact = stats.beta(1 + counts[o, 0], 1 + counts[o, 1])
+        assert stats.kstest(p, exact.cdf).pvalue > 0.001, (o, p.mean(), exact.mean())
+        q = draws["rho"][..., o].ravel()
+        exact_rho = stats.beta(1 + counts[o].sum(), 2 + counts.sum() - counts[o].sum())
+        assert stats.kstest(q, exact_rho.cdf).pvalue > 0.001
+    np.testing.assert_allclose(draws["pi"].sum(-1), 1.0, rtol=1e-5)
+
+
 def test_affordance_intervals_are_calibrated_sbc():
     """Simulation-based calibration: ranks of true pi among posterior draws
     are uniform, and 90 % intervals cover about 90 % of the time."""

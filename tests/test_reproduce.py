@@ -33,15 +33,17 @@ def test_report_is_complete_and_valid(tiny_run):
     aff = results["affordance"]
     assert set(aff["pi_learned"]) == {"box", "large_sphere", "small_sphere"}
     # One trial per sphere, seen by both eyes, is one grasp: the exact posterior
-    # mean of its impossible grasp is 1/3 (it would be 1/4 were the eyes two).
-    assert aff["pi_learned"]["small_sphere"]["power"] == pytest.approx(1 / 3, abs=0.05)
+    # mean of its impossible grasp is 1/3 (it would be 1/4 were the eyes two),
+    # and the fit reports it exactly.
+    assert aff["pi_learned"]["small_sphere"]["power"] == pytest.approx(1 / 3, abs=1e-9)
     assert {"with_prior", "flat_prior"} <= set(aff)
     # From every viewpoint: 6 views x 1 trial of each sphere (x 2 eyes), so 1/8.
     every = aff["all_viewpoints"]
     assert every["n_train_by_object"]["small_sphere"] == 6
-    assert every["pi_learned"]["small_sphere"]["power"] == pytest.approx(1 / 8, abs=0.03)
+    assert every["pi_learned"]["small_sphere"]["power"] == pytest.approx(1 / 8, abs=1e-9)
     assert every["pi_max_abs_error"] < aff["pi_max_abs_error"]
     assert "demonstrations of every viewpoint" in report
+    assert "within 0.05 of such a truth takes n ≥ 18" in report
     assert results["comparison"]["per_seed"][0]["n_sequences"] == exps["IV"]["n_test"]
     assert set(exps["IV"]["temporal"]) == {"1", "2", "4", "8", "12", "15"}
     assert "## Posterior predictive checks" in report
