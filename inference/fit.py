@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import numpyro
+from jax.scipy.special import betainc
 from numpyro.infer import MCMC, NUTS, SVI, Trace_ELBO, init_to_value
 
 from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
@@ -379,6 +380,19 @@ def conjugate_posterior(config: ModelConfig, data: ModelData) -> tuple[np.ndarra
     posteriors whatever the rest of the model does."""
     pairs, objects = label_counts(config, data)
     return pairs + config.affordance_concentration, objects + 1.0
+
+
+def beta_interval(a: float, b: float, prob: float = 0.94) -> tuple[float, float]:
+    """The shortest interval holding `prob` of Beta(a, b) (its highest-density
+    interval, Beta being unimodal for a, b >= 1), from the exact CDF: the
+    marginal of one grasp under a Dirichlet posterior is Beta(its
+    concentration, the others')."""
+    x = np.linspace(0.0, 1.0, 100_001)
+    cdf = np.asarray(betainc(float(a), float(b), jnp.asarray(x)), float)
+    low = np.linspace(0.0, 1.0 - prob, 2_001)
+    lo, hi = np.interp(low, cdf, x), np.interp(low + prob, cdf, x)
+    best = int(np.argmin(hi - lo))
+    return float(lo[best]), float(hi[best])
 
 
 def conjugate_draws(key, config: ModelConfig, data: ModelData, shape: tuple) -> dict:
@@ -781,6 +795,10 @@ def fit(
     diag["pi_mean"] = {
         labels.objects[o]: dict(zip(labels.grasps, map(float, row), strict=True))
         for o, row in enumerate(pi / pi.sum(axis=1, keepdims=True))
+    }
+    diag["pi_concentration"] = {
+        labels.objects[o]: dict(zip(labels.grasps, map(float, row), strict=True))
+        for o, row in enumerate(pi)
     }
     if config.features == "motor":
         sv, sm = np.asarray(data.self_v), motor.invert(np.asarray(data.self_m))

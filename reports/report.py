@@ -600,6 +600,28 @@ def _ppc_reading(pvalues: dict, features: str, tail: float = 0.05) -> str:
     return text
 
 
+def _interval(a: dict, obj: str, grasp: str = "power") -> str:
+    lo, hi = a.get("pi_interval_94", {}).get(obj, {}).get(grasp, (float("nan"),) * 2)
+    return f"{lo:.3f}–{hi:.3f}"
+
+
+def _covered(a: dict, truth: dict | None = None) -> str:
+    """How many of the true p(grasp | object) lie in their 94 % posterior
+    intervals (the shortest, as each is a Beta marginal of the Dirichlet)."""
+    truth = truth or a["pi_true"]
+    cells = [
+        (truth[o][g], lo, hi)
+        for o, row in a.get("pi_interval_94", {}).items()
+        for g, (lo, hi) in row.items()
+        if o in truth and g in truth[o]
+    ]
+    inside = sum(lo <= t <= hi for t, lo, hi in cells)
+    return (
+        f"The truth lies in {inside} of the {len(cells)} 94 % posterior intervals "
+        "(each the shortest interval of its exact Beta marginal)."
+    )
+
+
 def _affordance(a: dict | None) -> list[str]:
     if not a:
         return []
@@ -617,16 +639,17 @@ def _affordance(a: dict | None) -> list[str]:
         "this posterior is closed-form, and the fit draws the prior from it exactly, so "
         "what separates it from the truth is the number of trials, not the inference:",
         "",
-        "| object | p(power) learned | true | p(precision) learned | true |",
-        "|---|---|---|---|---|",
+        "| object | p(power) learned | 94 % interval | true | p(precision) learned | true |",
+        "|---|---|---|---|---|---|",
     ]
     for o, row in a["pi_learned"].items():
         t = a["pi_true"].get(o, {})
         out.append(
-            f"| {o} | {row.get('power', float('nan')):.3f} | {t.get('power', float('nan'))}"
-            f" | {row.get('precision', float('nan')):.3f} | "
+            f"| {o} | {row.get('power', float('nan')):.3f} | {_interval(a, o)} | "
+            f"{t.get('power', float('nan'))} | {row.get('precision', float('nan')):.3f} | "
             f"{t.get('precision', float('nan'))} |"
         )
+    out += ["", _covered(a)]
     every = a.get("all_viewpoints")
     if every:
         out += [
@@ -640,14 +663,15 @@ def _affordance(a: dict | None) -> list[str]:
             )
             + "):",
             "",
-            "| object | p(power) learned, every viewpoint | true |",
-            "|---|---|---|",
+            "| object | p(power) learned, every viewpoint | 94 % interval | true |",
+            "|---|---|---|---|",
         ]
         for o, row in every["pi_learned"].items():
             out.append(
-                f"| {o} | {row.get('power', float('nan')):.3f} | "
+                f"| {o} | {row.get('power', float('nan')):.3f} | {_interval(every, o)} | "
                 f"{a['pi_true'].get(o, {}).get('power', float('nan'))} |"
             )
+        out += ["", _covered(every, a["pi_true"])]
     out += [
         "",
         "Test accuracy with the learned prior and with a flat one (0.5 / 0.5):",

@@ -39,7 +39,7 @@ from mirror_neurons.inference.evaluate import (
     scores,
     sequence_inputs,
 )
-from mirror_neurons.inference.fit import FitConfig, fit
+from mirror_neurons.inference.fit import FitConfig, beta_interval, fit
 
 #: The study's Table 2 (its own numbers, typed in, labelled as such).
 STUDY = {
@@ -314,6 +314,11 @@ def _trials_by_object(seqs: list[SequenceInfo], objects) -> dict[str, int]:
     return {o: len({trial_key(s) for s in seqs if s.object == o}) for o in objects}
 
 
+#: What the affordance study writes: 2 added the posterior intervals. A kept
+#: result of another version is made again.
+AFFORDANCE_VERSION = 2
+
+
 def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -> dict:
     """Canonical neurons at work: Exp IV's design on all three objects, scored
     on the new viewpoints with the learned affordance prior and with a flat
@@ -353,18 +358,29 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
         progress=False,
     )
     learned_all = fitted_all.diagnostics["pi_mean"]
+
+    def interval(conc):
+        """Each p(grasp | object)'s 94 % shortest posterior interval."""
+        total = {o: sum(row.values()) for o, row in conc.items()}
+        return {
+            o: {g: beta_interval(c, total[o] - c) for g, c in row.items()}
+            for o, row in conc.items()
+        }
+
     return {
         "seed": seed,
         "n_train": len(train),
         "n_train_by_object": _trials_by_object(train, learned),
         "n_test": len(test),
         "pi_learned": learned,
+        "pi_interval_94": interval(fitted.diagnostics["pi_concentration"]),
         "pi_true": truth,
         "pi_max_abs_error": error(learned),
         "all_viewpoints": {
             "n_train": len(every),
             "n_train_by_object": _trials_by_object(every, learned_all),
             "pi_learned": learned_all,
+            "pi_interval_94": interval(fitted_all.diagnostics["pi_concentration"]),
             "pi_max_abs_error": error(learned_all),
         },
         "with_prior": {
@@ -632,7 +648,9 @@ def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> d
     summary["comparison"] = compare_models(out, config.seeds)
     first = config.seeds[0]
     path = out / "runs" / f"seed{first}" / "affordance.json"
-    stamp = fingerprint("affordance", config.fit, config.simulation, SIMULATOR_VERSION, first)
+    stamp = fingerprint(
+        "affordance", AFFORDANCE_VERSION, config.fit, config.simulation, SIMULATOR_VERSION, first
+    )
     if not path.exists() or json.loads(path.read_text()).get("fingerprint") != stamp:
         _log(f"seed {first}: the affordance prior on all objects")
         res = affordance_study(_recording(out, first, config), config, first)

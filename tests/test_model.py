@@ -14,6 +14,7 @@ from scipy import special, stats
 
 from mirror_neurons.inference.fit import (
     FitConfig,
+    beta_interval,
     fit_svi,
     initial_values,
     pad_self_observation,
@@ -587,6 +588,25 @@ def test_affordance_and_object_draws_are_their_exact_posteriors():
         exact_rho = stats.beta(1 + counts[o].sum(), 2 + counts.sum() - counts[o].sum())
         assert stats.kstest(q, exact_rho.cdf).pvalue > 0.001
     np.testing.assert_allclose(draws["pi"].sum(-1), 1.0, rtol=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "expected"),
+    [
+        (7.0, 1.0, (0.06 ** (1 / 7), 1.0)),  # density rising to 1: the interval ends there
+        (1.0, 2.0, (0.0, 1 - np.sqrt(0.06))),  # falling from 0
+        (7.0, 7.0, tuple(stats.beta(7, 7).ppf([0.03, 0.97]))),  # symmetric: central
+        (3.0, 9.0, None),  # skewed: as narrow as any interval of 94 %, and holds 94 %
+    ],
+)
+def test_beta_interval_is_the_shortest_holding_its_mass(a, b, expected):
+    lo, hi = beta_interval(a, b, 0.94)
+    exact = stats.beta(a, b)
+    assert exact.cdf(hi) - exact.cdf(lo) == pytest.approx(0.94, abs=1e-4)
+    if expected is not None:
+        np.testing.assert_allclose((lo, hi), expected, atol=1e-4)
+    p = np.linspace(0, 0.06, 601)
+    assert hi - lo <= (exact.ppf(p + 0.94) - exact.ppf(p)).min() + 1e-4
 
 
 def test_affordance_intervals_are_calibrated_sbc():

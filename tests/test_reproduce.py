@@ -44,6 +44,10 @@ def test_report_is_complete_and_valid(tiny_run):
     assert every["pi_max_abs_error"] < aff["pi_max_abs_error"]
     assert "demonstrations of every viewpoint" in report
     assert "within 0.05 of such a truth takes n ≥ 18" in report
+    # One trial of the small sphere: p(power) ~ Beta(1, 2), 94 % shortest 0-0.755.
+    lo, hi = aff["pi_interval_94"]["small_sphere"]["power"]
+    assert lo == pytest.approx(0.0, abs=1e-4) and hi == pytest.approx(1 - 0.06**0.5, abs=1e-4)
+    assert "The truth lies in 6 of the 6 94 % posterior intervals" in report
     assert results["comparison"]["per_seed"][0]["n_sequences"] == exps["IV"]["n_test"]
     assert set(exps["IV"]["temporal"]) == {"1", "2", "4", "8", "12", "15"}
     assert "## Posterior predictive checks" in report
