@@ -244,10 +244,7 @@ def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.F
     diag["seconds"] = time.perf_counter() - t0
     diag["modes"] = {k: float(v["components"]) for k, v in chosen.items()}
     diag["evidence"] = fitting.evidence_dependence(fitted, data)
-    diag["pi_mean"] = {
-        labels.objects[o]: dict(zip(labels.grasps, map(float, row), strict=True))
-        for o, row in enumerate(pi)
-    }
+    diag["pi_mean"] = fitting.by_object_and_grasp(labels, pi)
     if config.features == "motor":
         diag["map_train"] = fitting.map_error(
             fitted, np.asarray(data.self_v), motor.invert(np.asarray(data.self_m))

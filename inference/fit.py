@@ -370,6 +370,14 @@ def label_counts(config: ModelConfig, data: ModelData) -> tuple[np.ndarray, np.n
     return pairs, np.bincount(np.asarray(data.seq_object), once, minlength=config.n_objects)
 
 
+def by_object_and_grasp(labels, table: np.ndarray) -> dict[str, dict[str, float]]:
+    """An `(O, G)` table keyed by the labels' names: {object: {grasp: value}}."""
+    return {
+        labels.objects[o]: dict(zip(labels.grasps, map(float, row), strict=True))
+        for o, row in enumerate(table)
+    }
+
+
 def conjugate_posterior(config: ModelConfig, data: ModelData) -> tuple[np.ndarray, np.ndarray]:
     """The Dirichlet posteriors of the affordance prior pi `(O, G)` and the
     object prior rho `(O,)`, as concentrations: the prior's plus the trials
@@ -792,14 +800,8 @@ def fit(
     diag["n_components"] = model_config.n_components
     diag |= selection
     pi, _ = conjugate_posterior(model_config, data)  # exact, whichever the inference
-    diag["pi_mean"] = {
-        labels.objects[o]: dict(zip(labels.grasps, map(float, row), strict=True))
-        for o, row in enumerate(pi / pi.sum(axis=1, keepdims=True))
-    }
-    diag["pi_concentration"] = {
-        labels.objects[o]: dict(zip(labels.grasps, map(float, row), strict=True))
-        for o, row in enumerate(pi)
-    }
+    diag["pi_mean"] = by_object_and_grasp(labels, pi / pi.sum(axis=1, keepdims=True))
+    diag["pi_concentration"] = by_object_and_grasp(labels, pi)
     if config.features == "motor":
         sv, sm = np.asarray(data.self_v), motor.invert(np.asarray(data.self_m))
         diag["map_train"] = map_error(fitted, sv, sm)

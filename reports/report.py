@@ -605,9 +605,10 @@ def _interval(a: dict, obj: str, grasp: str = "power") -> str:
     return f"{lo:.3f}–{hi:.3f}"
 
 
-def _covered(a: dict, truth: dict | None = None) -> str:
+def _covered(a: dict, truth: dict | None = None) -> list[str]:
     """How many of the true p(grasp | object) lie in their 94 % posterior
-    intervals (the shortest, as each is a Beta marginal of the Dirichlet)."""
+    intervals (the shortest, as each is a Beta marginal of the Dirichlet);
+    nothing where there are none."""
     truth = truth or a["pi_true"]
     cells = [
         (truth[o][g], lo, hi)
@@ -615,11 +616,14 @@ def _covered(a: dict, truth: dict | None = None) -> str:
         for g, (lo, hi) in row.items()
         if o in truth and g in truth[o]
     ]
+    if not cells:
+        return []
     inside = sum(lo <= t <= hi for t, lo, hi in cells)
-    return (
+    return [
+        "",
         f"The truth lies in {inside} of the {len(cells)} 94 % posterior intervals "
-        "(each the shortest interval of its exact Beta marginal)."
-    )
+        "(each the shortest interval of its exact Beta marginal).",
+    ]
 
 
 def _affordance(a: dict | None) -> list[str]:
@@ -649,7 +653,7 @@ def _affordance(a: dict | None) -> list[str]:
             f"{t.get('power', float('nan'))} | {row.get('precision', float('nan')):.3f} | "
             f"{t.get('precision', float('nan'))} |"
         )
-    out += ["", _covered(a)]
+    out += _covered(a)
     every = a.get("all_viewpoints")
     if every:
         out += [
@@ -671,7 +675,7 @@ def _affordance(a: dict | None) -> list[str]:
                 f"| {o} | {row.get('power', float('nan')):.3f} | {_interval(every, o)} | "
                 f"{a['pi_true'].get(o, {}).get('power', float('nan'))} |"
             )
-        out += ["", _covered(every, a["pi_true"])]
+        out += _covered(every, a["pi_true"])
     out += [
         "",
         "Test accuracy with the learned prior and with a flat one (0.5 / 0.5):",

@@ -359,8 +359,10 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
     )
     learned_all = fitted_all.diagnostics["pi_mean"]
 
-    def interval(conc):
-        """Each p(grasp | object)'s 94 % shortest posterior interval."""
+    def interval(model):
+        """Each p(grasp | object)'s 94 % shortest posterior interval (none
+        for the classical route's relative frequencies)."""
+        conc = model.diagnostics.get("pi_concentration", {})
         total = {o: sum(row.values()) for o, row in conc.items()}
         return {
             o: {g: beta_interval(c, total[o] - c) for g, c in row.items()}
@@ -373,14 +375,14 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
         "n_train_by_object": _trials_by_object(train, learned),
         "n_test": len(test),
         "pi_learned": learned,
-        "pi_interval_94": interval(fitted.diagnostics["pi_concentration"]),
+        "pi_interval_94": interval(fitted),
         "pi_true": truth,
         "pi_max_abs_error": error(learned),
         "all_viewpoints": {
             "n_train": len(every),
             "n_train_by_object": _trials_by_object(every, learned_all),
             "pi_learned": learned_all,
-            "pi_interval_94": interval(fitted_all.diagnostics["pi_concentration"]),
+            "pi_interval_94": interval(fitted_all),
             "pi_max_abs_error": error(learned_all),
         },
         "with_prior": {
