@@ -7,6 +7,7 @@ numbers are the only ones typed in, and are labelled as the study's.
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -639,7 +640,9 @@ def _affordance(a: dict | None) -> list[str]:
         "grasp (the two eyes of a trial saw one grasp and count once), the exact posterior "
         "mean of the other under the Dirichlet(1, 1) prior is 1/(n + 2): "
         + ", ".join(f"{o} n={n}: {1 / (n + 2):.3f}" for o, n in a["n_train_by_object"].items())
-        + "; within 0.05 of such a truth takes n ≥ 18). With every training grasp observed "
+        # 1 / (n + 2) <= 0.05, the tolerance: derived here, not typed in.
+        + f"; within 0.05 of such a truth takes n ≥ {math.ceil(1 / 0.05 - 2)}). With every "
+        "training grasp observed "
         "this posterior is closed-form, and the fit draws the prior from it exactly, so "
         "what separates it from the truth is the number of trials, not the inference:",
         "",
