@@ -9,8 +9,10 @@ out before anything reaches a sampler.
 
 from __future__ import annotations
 
+import os
 import sys
 from collections import Counter, OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -98,31 +100,52 @@ def _stamp(path: Path) -> tuple[int, int, int]:
     return len(stats), max(st.st_mtime_ns for st in stats), sum(st.st_size for st in stats)
 
 
-def _cached_raw(seq: SequenceInfo, config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
-    key = (str(seq.frames), _stamp(seq.frames), config)
-    if key in _cache:
-        _cache.move_to_end(key)
-        return _cache[key]
-    raw = extract_raw(read_frames(seq), config)
+def _raw_key(seq: SequenceInfo, config: SegmentationConfig) -> tuple:
+    return (str(seq.frames), _stamp(seq.frames), config)
+
+
+def _extract(seq: SequenceInfo, config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
+    raw = extract_raw(read_frames(seq), config, workers=1)
     for arr in raw:
         arr.flags.writeable = False  # shared between callers
-    _cache[key] = (raw.values, raw.found)
-    while sum(len(v[1]) for v in _cache.values()) > CACHE_FRAMES and len(_cache) > 1:
-        _cache.popitem(last=False)
-    return _cache[key]
+    return raw.values, raw.found
 
 
 def raw_features(
-    sequences: list[SequenceInfo], config: SegmentationConfig, progress: bool = True
+    sequences: list[SequenceInfo],
+    config: SegmentationConfig,
+    progress: bool = True,
+    workers: int | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Pre-PCA features of every sequence -> [(values (T, D), found (T,))],
-    read-only (recently computed ones come from an in-memory cache)."""
-    out = []
-    for i, seq in enumerate(sequences):
-        out.append(_cached_raw(seq, config))
-        if progress:
-            _progress("features", i + 1, len(sequences))
-    return out
+    read-only (recently computed ones come from an in-memory cache).
+
+    Sequences not in the cache are decoded and segmented on `workers`
+    threads (default: one per core), a sequence to a thread: OpenCV and
+    numpy release the GIL, and a sequence's frames are too few to share
+    out among threads themselves. Each frame's features are the same
+    whichever thread computes them."""
+    keys = [_raw_key(seq, config) for seq in sequences]
+    found: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+    for key in keys:
+        if key in _cache:
+            _cache.move_to_end(key)
+            found[key] = _cache[key]
+    todo = {key: seq for key, seq in zip(keys, sequences, strict=True) if key not in found}
+    done = len(sequences) - len(todo)
+    if progress and not todo:
+        _progress("features", done, len(sequences))
+    workers = min(workers or os.cpu_count() or 1, max(len(todo), 1))
+    with ThreadPoolExecutor(workers) as pool:
+        computed = pool.map(lambda seq: _extract(seq, config), todo.values())
+        for key, raw in zip(todo, computed, strict=True):
+            found[key] = _cache[key] = raw
+            while sum(len(v[1]) for v in _cache.values()) > CACHE_FRAMES and len(_cache) > 1:
+                _cache.popitem(last=False)
+            done += 1
+            if progress:
+                _progress("features", done, len(sequences))
+    return [found[key] for key in keys]
 
 
 def fit_features(
@@ -182,6 +205,19 @@ class Labels:
         return self.grasps.index(name)
 
 
+def sequence_labels(
+    labels: Labels, demos: list[SequenceInfo]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each demonstration's grasp and object index, and its weight as
+    evidence of its trial's grasp: 1 over the trial's sequences (its cameras),
+    so that a trial's eyes count one grasp between them."""
+    per_trial = Counter(trial_key(s) for s in demos)
+    grasp = np.array([labels.grasps.index(s.grasp) for s in demos], int)
+    obj = np.array([labels.objects.index(s.object or NO_OBJECT) for s in demos], int)
+    weight = np.array([1.0 / per_trial[trial_key(s)] for s in demos])
+    return grasp, obj, weight
+
+
 def labels_of(demos: list[SequenceInfo]) -> Labels:
     grasps = tuple(sorted({s.grasp for s in demos}))
     objects = tuple(sorted({s.object or NO_OBJECT for s in demos}))
@@ -211,12 +247,9 @@ def build_model_data(
     else:
         sv, sm, s_seq = np.zeros((0, d_in)), np.zeros((0, d_m)), np.zeros(0, int)
     cell_of = {c: i for i, c in enumerate(labels.cells)}
-    dv, dm, dc, dg, ds, sg, so, dq = [], [], [], [], [], [], [], []
-    for seq, f in zip(demos, demo_feats, strict=True):
-        g = labels.grasps.index(seq.grasp)
-        o = labels.objects.index(seq.object or NO_OBJECT)
-        sg.append(g)
-        so.append(o)
+    sg, so, sw = sequence_labels(labels, demos)
+    dv, dm, dc, dg, ds, dq = [], [], [], [], [], []
+    for i, (f, g, o) in enumerate(zip(demo_feats, sg, so, strict=True)):
         w = window(len(f.v), window_size)
         v = f.v[w]
         seen = f.found[w]
@@ -226,14 +259,12 @@ def build_model_data(
         dc.append(np.full(len(v), cell_of[(g, o)]))
         dg.append(np.full(len(v), glove))
         ds.append(seen)
-        dq.append(np.full(len(v), len(sg) - 1))
-    trials = [trial_key(s) for s in demos]
-    per_trial = Counter(trials)
+        dq.append(np.full(len(v), i))
     data = ModelData(
         self_v=sv,
         self_m=sm,
-        seq_grasp=np.array(sg),
-        seq_object=np.array(so),
+        seq_grasp=sg,
+        seq_object=so,
         demo_v=np.concatenate(dv),
         demo_m=np.concatenate(dm),
         demo_cell=np.concatenate(dc),
@@ -241,7 +272,7 @@ def build_model_data(
         demo_seen=np.concatenate(ds).astype(bool),
         self_seq=s_seq,
         demo_seq=np.concatenate(dq),
-        seq_weight=np.array([1.0 / per_trial[t] for t in trials]),
+        seq_weight=sw,
     )
     for name, arr in data._asdict().items():
         if arr is not None and not np.isfinite(np.asarray(arr, float)).all():
