@@ -23,7 +23,7 @@ from numpyro.infer import MCMC, NUTS, SVI, Trace_ELBO, init_to_value
 
 from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
 from mirror_neurons.data.hand import FLEXION_JOINTS, motor_channels
-from mirror_neurons.data.recording import Recording
+from mirror_neurons.data.recording import Recording, SequenceInfo
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import estimate_dependence
 from mirror_neurons.inference.guide import mean_field_guide, sample_guide
@@ -388,6 +388,29 @@ def conjugate_posterior(config: ModelConfig, data: ModelData) -> tuple[np.ndarra
     posteriors whatever the rest of the model does."""
     pairs, objects = label_counts(config, data)
     return pairs + config.affordance_concentration, objects + 1.0
+
+
+def affordance_summary(labels, pi: np.ndarray) -> dict[str, dict]:
+    """`fit`'s diagnostics of the affordance prior from its Dirichlet
+    concentrations `pi (O, G)`: the posterior mean and the concentrations,
+    each as {object: {grasp: value}}."""
+    return {
+        "pi_mean": by_object_and_grasp(labels, pi / pi.sum(axis=1, keepdims=True)),
+        "pi_concentration": by_object_and_grasp(labels, pi),
+    }
+
+
+def affordance_from_labels(
+    demos: list[SequenceInfo], concentration: float = ModelConfig.affordance_concentration
+) -> dict[str, dict]:
+    """The affordance prior's exact posterior from demonstrations' labels
+    alone (`affordance_summary`): what `fit` on them reports, without their
+    frames (see `conjugate_posterior`)."""
+    labels = ds.labels_of(demos)
+    grasp, obj, once = ds.sequence_labels(labels, demos)
+    pairs = np.zeros((len(labels.objects), len(labels.grasps)))
+    np.add.at(pairs, (obj, grasp), once)
+    return affordance_summary(labels, pairs + concentration)
 
 
 def beta_interval(a: float, b: float, prob: float = 0.94) -> tuple[float, float]:
@@ -800,8 +823,7 @@ def fit(
     diag["n_components"] = model_config.n_components
     diag |= selection
     pi, _ = conjugate_posterior(model_config, data)  # exact, whichever the inference
-    diag["pi_mean"] = by_object_and_grasp(labels, pi / pi.sum(axis=1, keepdims=True))
-    diag["pi_concentration"] = by_object_and_grasp(labels, pi)
+    diag |= affordance_summary(labels, pi)
     if config.features == "motor":
         sv, sm = np.asarray(data.self_v), motor.invert(np.asarray(data.self_m))
         diag["map_train"] = map_error(fitted, sv, sm)

@@ -39,7 +39,7 @@ from mirror_neurons.inference.evaluate import (
     scores,
     sequence_inputs,
 )
-from mirror_neurons.inference.fit import FitConfig, beta_interval, fit
+from mirror_neurons.inference.fit import FitConfig, affordance_from_labels, beta_interval, fit
 
 #: The study's Table 2 (its own numbers, typed in, labelled as such).
 STUDY = {
@@ -348,21 +348,17 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
 
     learned = fitted.diagnostics["pi_mean"]
     # The prior does not depend on the viewpoint: learned from every viewpoint's
-    # demonstrations it is a recovery test with more data (pi rests on the labels
-    # alone, so the quick appearance-only fit serves). Not used for the scores above.
+    # demonstrations it is a recovery test with more data. Its posterior rests on
+    # the labels alone (`conjugate_posterior`), so no fit is needed: this is what
+    # a fit on those demonstrations reports. Not used for the scores above.
     every = recording.select(role="demonstration")
-    fitted_all = fit(
-        Recording(recording.root, tuple(every)),
-        replace(config.fit, features="visual", n_pca=5, viewpoints=None),
-        key=jax.random.PRNGKey(seed),
-        progress=False,
-    )
-    learned_all = fitted_all.diagnostics["pi_mean"]
+    prior_all = affordance_from_labels(every)
+    learned_all = prior_all["pi_mean"]
 
-    def interval(model):
+    def interval(diagnostics):
         """Each p(grasp | object)'s 94 % shortest posterior interval (none
         for the classical route's relative frequencies)."""
-        conc = model.diagnostics.get("pi_concentration", {})
+        conc = diagnostics.get("pi_concentration", {})
         total = {o: sum(row.values()) for o, row in conc.items()}
         return {
             o: {g: beta_interval(c, total[o] - c) for g, c in row.items()}
@@ -375,14 +371,14 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
         "n_train_by_object": _trials_by_object(train, learned),
         "n_test": len(test),
         "pi_learned": learned,
-        "pi_interval_94": interval(fitted),
+        "pi_interval_94": interval(fitted.diagnostics),
         "pi_true": truth,
         "pi_max_abs_error": error(learned),
         "all_viewpoints": {
             "n_train": len(every),
             "n_train_by_object": _trials_by_object(every, learned_all),
             "pi_learned": learned_all,
-            "pi_interval_94": interval(fitted_all),
+            "pi_interval_94": interval(prior_all),
             "pi_max_abs_error": error(learned_all),
         },
         "with_prior": {
@@ -588,9 +584,11 @@ def _kept(out: Path, exp: Experiment, config: ReproduceConfig, seed: int) -> dic
 def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> dict:
     """Runs every experiment for every seed (resuming), then writes the report.
 
-    While one seed's experiments run, the next seed's recording is simulated
-    in a background process (the fits leave about a quarter of two cores
-    idle); a recording does not depend on how many processes made it."""
+    The first seed's affordance study runs right after its experiments,
+    whose decoded frames it reuses. While one seed's experiments run, the
+    next seed's recording is simulated in a background process (the fits
+    leave about a quarter of two cores idle); a recording does not depend on
+    how many processes made it."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results = []
@@ -642,25 +640,36 @@ def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> d
                     f"{res['train_accuracy']:.3f}, test {res['test_accuracy']:.3f} "
                     f"({res['seconds']:.0f} s; {time.perf_counter() - t0:.0f} s so far)"
                 )
+            if i == 0:
+                # Now, while this recording's features are still in memory.
+                _affordance(out, config, recording)
     finally:
         background.shutdown(wait=True, cancel_futures=True)
     from mirror_neurons.reports.report import write_report
 
     summary = summarise(results, config)
     summary["comparison"] = compare_models(out, config.seeds)
+    summary["affordance"] = _affordance(out, config)
+    write_report(out, summary, results)
+    return summary
+
+
+def _affordance(out: Path, config: ReproduceConfig, recording: Recording | None = None) -> dict:
+    """The first seed's affordance study: kept, or run now (on `recording`,
+    that seed's, if given)."""
     first = config.seeds[0]
     path = out / "runs" / f"seed{first}" / "affordance.json"
     stamp = fingerprint(
         "affordance", AFFORDANCE_VERSION, config.fit, config.simulation, SIMULATOR_VERSION, first
     )
-    if not path.exists() or json.loads(path.read_text()).get("fingerprint") != stamp:
-        _log(f"seed {first}: the affordance prior on all objects")
-        res = affordance_study(_recording(out, first, config), config, first)
-        res["fingerprint"] = stamp
-        atomic.write_text(path, json.dumps(res, indent=1, sort_keys=True) + "\n")
-    summary["affordance"] = json.loads(path.read_text())
-    write_report(out, summary, results)
-    return summary
+    if path.exists() and (kept := json.loads(path.read_text())).get("fingerprint") == stamp:
+        return kept
+    _log(f"seed {first}: the affordance prior on all objects")
+    res = affordance_study(recording or _recording(out, first, config), config, first)
+    res["fingerprint"] = stamp
+    text = json.dumps(res, indent=1, sort_keys=True) + "\n"
+    atomic.write_text(path, text)
+    return json.loads(text)
 
 
 def compare_models(out: Path, seeds) -> dict:

@@ -32,6 +32,7 @@ from mirror_neurons.inference.evaluate import (
 )
 from mirror_neurons.inference.fit import (
     FitConfig,
+    affordance_from_labels,
     convergence,
     fit,
     map_noise,
@@ -186,6 +187,10 @@ def test_fit_reports_the_exact_posterior_mean_of_the_affordance_prior(fitted_mot
         assert n["power"] + n["precision"] > 0
         for g in n:
             assert learned[g] == pytest.approx((1 + n[g]) / (2 + sum(n.values())), abs=1e-12)
+    # The same from the labels alone, without a fit (as the affordance study uses it).
+    alone = affordance_from_labels(train)
+    assert alone["pi_mean"] == fitted_motor.diagnostics["pi_mean"]
+    assert alone["pi_concentration"] == fitted_motor.diagnostics["pi_concentration"]
 
 
 def test_fit_estimates_the_dependence_recognition_weighs_by(fitted_motor, tiny_recording):
