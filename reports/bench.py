@@ -18,6 +18,7 @@ import os
 import shutil
 import tempfile
 import time
+import timeit
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
@@ -36,6 +37,16 @@ def _best_of(fn, repeats: int = 3) -> float:
         fn()
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def _per_call(fn, repeats: int = 5) -> float:
+    """Seconds per call of a quick `fn`, as `timeit` measures: each of
+    `repeats` rounds times enough calls to last at least 0.2 s, and the best
+    round counts. Three single calls of a millisecond (`_best_of`) are at the
+    mercy of one scheduler tick; both sides of a ratio are timed so."""
+    timer = timeit.Timer(fn)
+    number, _ = timer.autorange()
+    return min(timer.repeat(repeats, number)) / number
 
 
 def bench_features(files: list[Path], workers: int) -> dict:
@@ -226,7 +237,7 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
         out = {}
         for k in draw_counts:
             recognize_inputs(fitted, *inputs, max_draws=k)  # compile
-            out[k] = _best_of(lambda k=k: recognize_inputs(fitted, *inputs, max_draws=k))
+            out[k] = _per_call(lambda k=k: recognize_inputs(fitted, *inputs, max_draws=k))
         return out
 
     timings = recognition_seconds((v, mask, objs), (n_draws, 100, 1))
@@ -239,7 +250,7 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     het_draws = draws | {"noise_w": zeros.astype(np.float32)}
     het = FittedModel(config, het_config, labels, pipe, whiten, motor, het_draws, {})
     recognize_inputs(het, v, mask, objs)  # compile
-    t_het = _best_of(lambda: recognize_inputs(het, v, mask, objs))
+    t_het = _per_call(lambda: recognize_inputs(het, v, mask, objs))
     # Peer: scikit-learn scores the same frames under per-cell mixtures.
     from sklearn.mixture import GaussianMixture
 
@@ -255,12 +266,12 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     def sklearn_scores(frames):
         return [g.predict_proba(frames) for g in gmms] + [g.score_samples(frames) for g in gmms]
 
-    t_sk_rec = _best_of(lambda: sklearn_scores(frames))
+    t_sk_rec = _per_call(lambda: sklearn_scores(frames))
     # The same at SCALE times the frames (the demonstrations repeated): both
     # sides' fixed costs per call (argument checks, dispatch) weigh less.
     big = [np.concatenate([x] * SCALE) for x in (v, mask, objs)]
     big_timings = recognition_seconds(big, (n_draws, 1))
-    t_sk_big = _best_of(lambda: sklearn_scores(big[0][big[1]]))
+    t_sk_big = _per_call(lambda: sklearn_scores(big[0][big[1]]))
     res = {
         "fit": {
             "svi_seconds": t_svi,
