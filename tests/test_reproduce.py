@@ -92,6 +92,7 @@ def test_resume_keeps_finished_experiments(tiny_run, capsys):
     err = capsys.readouterr().err
     assert err.count("done before, kept") == 4  # I, II, IV and IV+
     assert "experiment III: train" in err
+    assert "the affordance prior on all objects" not in err  # kept too
     after = json.loads((tiny_run / "results.json").read_text())
     for name in ("I", "II", "IV"):
         assert after["experiments"][name] == before["experiments"][name]
@@ -104,6 +105,16 @@ def test_resume_keeps_finished_experiments(tiny_run, capsys):
     assert "experiment II: kept result is stale (another configuration); running it again" in err
     assert err.count("done before, kept") == 4  # I, III, IV and IV+
     assert json.loads(path.read_text())["fingerprint"] != "old"
+    # The affordance study, lost, is made again after the first seed's
+    # experiments (all kept here), the same as before.
+    (tiny_run / "runs" / "seed0" / "affordance.json").unlink()
+    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1"]) == 0
+    err = capsys.readouterr().err
+    assert err.index("experiment IV+: done before, kept") < err.index(
+        "seed 0: the affordance prior on all objects"
+    )
+    after = json.loads((tiny_run / "results.json").read_text())
+    assert after["affordance"] == before["affordance"]
 
 
 def test_a_recording_of_another_simulator_version_is_stale(tiny_run):
