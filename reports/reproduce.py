@@ -557,6 +557,8 @@ def _recording(out: Path, seed: int, config: ReproduceConfig, ahead: Future | No
     """Seed's recording: kept, awaited from the background, or simulated now."""
     path = _recording_path(out, seed)
     if ahead is not None:
+        if not ahead.done():
+            _log(f"seed {seed}: waiting for the recording from the background")
         ahead.result()  # simulated while the previous seed's experiments ran
     elif (state := _recording_state(out, seed, config)) != "ready":
         _log(

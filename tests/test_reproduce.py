@@ -232,6 +232,8 @@ def test_next_seed_is_simulated_in_the_background_and_alike(tmp_path, monkeypatc
     rp.reproduce(tmp_path / "out", config)
     err = capsys.readouterr().err
     assert err.count("seed 1: simulating the recording in the background") == 1
+    # The stubbed experiments take no time, so seed 1 waits for its recording, and says so.
+    assert err.count("seed 1: waiting for the recording from the background") == 1
     assert "seed 0: simulating the recording\n" in err
     assert "seed 1: simulating the recording\n" not in err  # not again in the foreground
 
