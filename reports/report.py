@@ -474,6 +474,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "![uncertain sequences](figures/uncertain.png)",
         "",
         *_sure(results),
+        *_ece_noise(results),
         "## Temporal integration",
         "",
         "Accuracy against the number of final frames integrated (the fit used the last "
@@ -755,6 +756,47 @@ def _sure(results: list[dict]) -> list[str]:
     ]
     for name, flags in pooled.items():
         lines.append(f"| Exp {name} | {rate(flags, False)} | {rate(flags, True)} |")
+    return [*lines, ""]
+
+
+#: Replicates of a calibrated model's ECE (`_ece_noise`), from a fixed seed.
+ECE_REPLICATES = 1000
+
+
+def _ece_noise(results: list[dict]) -> list[str]:
+    """Each experiment's ECE (mean over seeds) beside the ECE a perfectly
+    calibrated model would score with the same decisions' probabilities on
+    as many test sequences: what sampling alone puts into the measurement."""
+    from mirror_neurons.inference.evaluate import calibrated_ece
+
+    rng = np.random.default_rng(0)
+    per_exp: dict[str, list[tuple[float, np.ndarray]]] = {}
+    for r in results:
+        conf = [q["p_decision"] for q in r["test_sequences"]]
+        if conf:
+            per_exp.setdefault(r["experiment"], []).append(
+                (r["test"]["ece"], calibrated_ece(conf, rng, ECE_REPLICATES))
+            )
+    if not per_exp:
+        return []
+    lines = [
+        "ECE against its sampling noise: the ECE a perfectly calibrated model would score "
+        "with the same probabilities on as many test sequences (each decision right with the "
+        f"probability it states; {ECE_REPLICATES} replicates; means over seeds, as in the "
+        "tables above). A measured ECE inside the calibrated model's range is what "
+        "calibration looks like on so few sequences.",
+        "",
+        "| | ECE | calibrated: mean | calibrated: 95th percentile | the measured ECE is |",
+        "|---|---|---|---|---|",
+    ]
+    for name, runs in per_exp.items():
+        measured = float(np.mean([e for e, _ in runs]))
+        calibrated = np.mean([c for _, c in runs], axis=0)  # (replicates,)
+        top = float(np.quantile(calibrated, 0.95))
+        verdict = "above that range" if measured > top else "within that range"
+        lines.append(
+            f"| Exp {name} | {measured:.3f} | {calibrated.mean():.3f} | {top:.3f} | {verdict} |"
+        )
     return [*lines, ""]
 
 

@@ -30,6 +30,10 @@ def test_report_is_complete_and_valid(tiny_run):
     assert "| | N=1 | N=2 | N=4 | N=8 | N=12 | N=15 |" in report  # in numeric order
     assert "study's claim (0.97)" in report
     assert "## Model comparison" in report and "## Temporal integration" in report
+    assert "| | ECE | calibrated: mean | calibrated: 95th percentile | the measured ECE is |" in (
+        report
+    )
+    assert f"| Exp IV | {exps['IV']['ece']:.3f} | " in report
     aff = results["affordance"]
     assert set(aff["pi_learned"]) == {"box", "large_sphere", "small_sphere"}
     # One trial per sphere, seen by both eyes, is one grasp: the exact posterior
