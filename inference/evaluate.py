@@ -206,6 +206,9 @@ def evaluate_sequences(
     if keep is not None:
         keep.append(rec)
     out = scores(rec.mean, truth, len(fitted.labels.grasps))
+    # What a calibrated model's ECE would be on these sequences (a fixed seed).
+    noise = calibrated_ece(rec.mean.max(axis=1), np.random.default_rng(0))
+    out["ece_calibrated"] = {"mean": float(noise.mean()), "p95": float(np.quantile(noise, 0.95))}
     out["grasps"] = list(fitted.labels.grasps)
     out["uncertain"] = int(rec.uncertain.sum())
     sure = ~rec.uncertain

@@ -294,6 +294,11 @@ def _human_evaluate(r: dict) -> str:
         f"({r['uncertain']} uncertain); Brier {r['brier']:.3f}, log loss {r['log_loss']:.3f}, "
         f"ECE {r['ece']:.3f}"
     ]
+    calibrated = r["ece_calibrated"]
+    lines.append(
+        f"  a calibrated model's ECE on as many sequences: {calibrated['mean']:.3f} "
+        f"(95 % of the time up to {calibrated['p95']:.3f})"
+    )
     sure = r["sure"]
     if sure["n_sequences"]:
         lines.append(

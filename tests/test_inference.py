@@ -462,11 +462,21 @@ def test_cli_fits_the_shared_map_on_our_features_and_reloads_it(tiny_recording, 
     sure = [q["decision"] == q["truth"] for q in scored["sequences"] if not q["uncertain"]]
     assert scored["sure"]["n_sequences"] == len(sure) == scored["n_sequences"] - scored["uncertain"]
     assert scored["sure"]["accuracy"] == (pytest.approx(np.mean(sure)) if sure else None)
+    # Beside the ECE, what a calibrated model would score with these probabilities.
+    noise = calibrated_ece([q["p_decision"] for q in scored["sequences"]], np.random.default_rng(0))
+    assert scored["ece_calibrated"] == {
+        "mean": pytest.approx(noise.mean(), abs=1e-12),
+        "p95": pytest.approx(np.quantile(noise, 0.95), abs=1e-12),
+    }
     assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1"]) == 0
     human = capsys.readouterr().out
     assert human.startswith(f"accuracy {scored['accuracy']:.3f} on {scored['n_sequences']} ")
     if sure:
         assert f"  sure of {len(sure)} decisions, right on {np.mean(sure):.3f} of them\n" in human
+    assert (
+        f"  a calibrated model's ECE on as many sequences: {noise.mean():.3f} "
+        f"(95 % of the time up to {np.quantile(noise, 0.95):.3f})\n" in human
+    )
     bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--map-layers", "8,x"]
     assert main(bad) == 2
     assert "--map-layers: '8,x' is not a list of widths like 64,32" in capsys.readouterr().err
