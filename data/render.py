@@ -93,43 +93,115 @@ class Scene:
     boxes: list = field(default_factory=list)  # (center, axes(3x3 cols), half, rgb, label)
 
 
-def _hit_capsule(rd, a, b, r):
-    """Ray (origin 0) / capsule intersection; returns distance (inf on miss)
-    and a function giving the normal at the rays selected by a mask (only
-    the rays that win the depth test need one)."""
+def _capsule_terms(a, b, r):
+    """What a ray / capsule intersection shares across rays: `(ba, oa, baba,
+    baoa, qc)` for the capsule `a`-`b` of radius `r`, origin at the eye."""
     ba = b - a
     oa = -a
     baba = ba @ ba
-    bard = rd @ ba
     baoa = oa @ ba
-    rdoa = rd @ oa
     oaoa = oa @ oa
+    return ba, oa, baba, baoa, baba * oaoa - baoa * baoa - r * r * baba
+
+
+def _hit_capsules(rd, bard, rdoa, oa, minus_b, baba, baoa, qc, rr):
+    """Rays (origin 0) / capsules, each ray against its own capsule: `rd`
+    `(n, 3)`, the ray's `rd @ (b - a)` and `rd @ -a` `(n,)`, and its capsule's
+    terms (`_capsule_terms`; `oa`, `minus_b` `(n, 3)`, the rest `(n,)`, `rr`
+    the squared radius) -> distances `(n,)`, inf on a miss. Elementwise, so
+    gathering rays from many capsules changes no rounding."""
     qa = baba - bard * bard
     qb = baba * rdoa - baoa * bard
-    qc = baba * oaoa - baoa * baoa - r * r * baba
     h = qb * qb - qa * qc
-    t = np.full(rd.shape[:-1], np.inf)
+    t = np.full(len(rd), np.inf)
     with np.errstate(invalid="ignore", divide="ignore"):
         t_body = (-qb - np.sqrt(h)) / qa
         y = baoa + t_body * bard
         body = (h >= 0) & (y > 0) & (y < baba) & (t_body > 0)
         t = np.where(body, t_body, t)
         # End caps: spheres at a (y <= 0) or b.
-        oc = np.where((y <= 0)[..., None], oa, -b)
+        oc = np.where((y <= 0)[:, None], oa, minus_b)
         cb = np.einsum("...i,...i->...", rd, oc)
-        cc = np.einsum("...i,...i->...", oc, oc) - r * r
+        cc = np.einsum("...i,...i->...", oc, oc) - rr
         hc = cb * cb - cc
         t_cap = -cb - np.sqrt(hc)
         cap = ~body & (hc > 0) & (t_cap > 0)
         t = np.where(cap, t_cap, t)
+    return t
 
-    def normal(sel):
-        p = t[sel][:, None] * rd[sel]  # selected rays hit: t is finite there
-        w = np.clip(((p - a) @ ba) / baba, 0.0, 1.0)
-        n = p - (a + w[:, None] * ba)
-        return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
 
-    return t, normal
+def _capsule_normals(rd, t, a, ba, baba):
+    """Unit normals where rays `rd` `(n, 3)` hit their capsules at distances
+    `t`; `a`, `ba` `(n, 3)` and `baba` `(n,)` are each ray's capsule's."""
+    p = t[:, None] * rd
+    w = np.clip(np.einsum("...i,...i->...", p - a, ba) / baba, 0.0, 1.0)
+    n = p - (a + w[:, None] * ba)
+    return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+
+
+def _square(camera: Camera, center_cam: np.ndarray, radius: float):
+    """The projected bounding square `(v0, v1, u0, u1)` of a sphere (camera
+    frame), clipped to the image; None if empty or reaching behind the eye.
+    It is not quite conservative off the optical axis (the projection of a
+    sphere there is a little wider than `focal * radius / (z - radius)`);
+    what it clips is part of the world as it is rendered."""
+    h, w = camera.height, camera.width
+    cz = center_cam[2]
+    if cz - radius <= 1e-3:
+        return None
+    u = camera.focal * center_cam[0] / cz + w / 2.0
+    v = camera.focal * center_cam[1] / cz + h / 2.0
+    rp = camera.focal * radius / (cz - radius) + 1.0
+    u0, u1 = max(int(u - rp), 0), min(int(u + rp) + 1, w)
+    v0, v1 = max(int(v - rp), 0), min(int(v + rp) + 1, h)
+    if u0 >= u1 or v0 >= v1:
+        return None
+    return v0, v1, u0, u1
+
+
+def _stadium_pixels(camera: Camera, a, b, r, squares):
+    """The pixels of each capsule's square whose centres may see the capsule.
+
+    A capsule is the convex hull of its end balls, so its image lies in the
+    hull of theirs; a ball of radius r at c projects within
+    `focal * r * |c| / (c_z (c_z - r))` of its centre's image. So the
+    capsule's image lies within that reach (plus a pixel) of the segment
+    between its ends' images: a row's pixels are those within the reach,
+    in x, of the part of the segment within the reach in y.
+
+    **Arguments:** `a`, `b` `(k, 3)` ends (camera frame), `r` `(k,)`, and
+    `squares` `(k, 4)` (`_square`'s).
+
+    **Returns:** `(rows, cols, capsule)`, each `(n,)`, row by row within a
+    capsule and capsule by capsule.
+    """
+    f, c0 = camera.focal, np.array([camera.width / 2.0, camera.height / 2.0])
+    pa, pb = f * a[:, :2] / a[:, 2:] + c0, f * b[:, :2] / b[:, 2:] + c0
+    reach = (
+        np.maximum.reduce(
+            [f * r * np.linalg.norm(e, axis=-1) / (e[:, 2] * (e[:, 2] - r)) for e in (a, b)]
+        )
+        + 1.0
+    )
+    v0, v1, u0, u1 = squares.T
+    cap = np.repeat(np.arange(len(r)), v1 - v0)
+    row = v0[cap] + np.arange(len(cap)) - np.repeat(np.cumsum(v1 - v0) - (v1 - v0), v1 - v0)
+    y = row + 0.5
+    ay, dy, ax, dx, rc = pa[cap, 1], (pb - pa)[cap, 1], pa[cap, 0], (pb - pa)[cap, 0], reach[cap]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s0, s1 = (y - rc - ay) / dy, (y + rc - ay) / dy
+    flat = dy == 0.0  # a level segment: all of it or none
+    near = np.abs(y - ay) <= rc
+    lo = np.where(flat, np.where(near, 0.0, 2.0), np.minimum(s0, s1))
+    hi = np.where(flat, np.where(near, 1.0, -1.0), np.maximum(s0, s1))
+    lo, hi = np.maximum(lo, 0.0), np.minimum(hi, 1.0)
+    xa, xb = ax + lo * dx, ax + hi * dx
+    first = np.maximum(np.ceil(np.minimum(xa, xb) - rc - 0.5), u0[cap]).astype(int)
+    last = np.minimum(np.floor(np.maximum(xa, xb) + rc - 0.5), u1[cap] - 1).astype(int)
+    n = np.where(lo <= hi, np.maximum(last - first + 1, 0), 0)
+    run = np.repeat(np.arange(len(n)), n)
+    cols = first[run] + np.arange(len(run)) - np.repeat(np.cumsum(n) - n, n)
+    return row[run], cols, cap[run]
 
 
 def _hit_ellipsoid(rd, center, axes, radii):
@@ -178,6 +250,57 @@ def _hit_box(rd, center, axes, half):
     return t, normal
 
 
+def _nearest_capsules(camera: Camera, capsules: list):
+    """The capsules' nearest hit per pixel, the earlier capsule on a tie (as
+    painting them in order with a strict depth test leaves it).
+
+    **Arguments:** `capsules`, the scene's `(a, b, r, rgb, label)` in world
+    coordinates.
+
+    **Returns:** `(pixels, t, normals, rgb, labels)` of the pixels hit: flat
+    indices `(n,)`, distances `(n,)`, unit normals `(n, 3)` (camera frame),
+    colours `(n, 3)` and labels `(n,)`.
+    """
+    kept = []
+    for a, b, r, rgb, label in capsules:
+        ac, bc = camera.to_camera(a), camera.to_camera(b)
+        square = _square(camera, 0.5 * (ac + bc), 0.5 * np.linalg.norm(bc - ac) + r)
+        if square is not None:
+            kept.append((ac, bc, r, square, rgb, label))
+    if not kept:
+        return (np.zeros(0, int), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), 0)
+    a, b, r, squares, rgb, label = (np.array(x) for x in zip(*kept, strict=True))
+    terms = [_capsule_terms(*c[:3]) for c in kept]
+    ba, oa = (np.array([x[i] for x in terms]) for i in (0, 1))
+    baba, baoa, qc = (np.array([x[i] for x in terms]) for i in (2, 3, 4))
+    rows, cols, which = _stadium_pixels(camera, a, b, r, squares)
+    pix = rows * camera.width + cols
+    rd = camera.rays().reshape(-1, 3)[pix]
+    # The ray products as each capsule's whole square computes them (a
+    # matrix product's rounding depends on the shape it is given), so that
+    # every distance is the one the capsule alone would give.
+    bard, rdoa = np.empty(len(pix)), np.empty(len(pix))
+    ends = np.cumsum(np.bincount(which, minlength=len(kept)))
+    for k, (v0, v1, u0, u1) in enumerate(squares):
+        at = slice(ends[k - 1] if k else 0, ends[k])
+        local = (rows[at] - v0) * (u1 - u0) + cols[at] - u0
+        square_rays = camera.rays()[v0:v1, u0:u1]
+        bard[at] = (square_rays @ ba[k]).reshape(-1)[local]
+        rdoa[at] = (square_rays @ oa[k]).reshape(-1)[local]
+    t = _hit_capsules(
+        rd, bard, rdoa, oa[which], -b[which], baba[which], baoa[which], qc[which], (r * r)[which]
+    )
+    depth = np.full(camera.width * camera.height, np.inf)
+    np.minimum.at(depth, pix, t)
+    nearest = np.isfinite(t) & (t == depth[pix])
+    owner = np.full(len(depth), len(kept))
+    np.minimum.at(owner, pix[nearest], which[nearest])
+    win = nearest & (which == owner[pix])
+    k = which[win]
+    normals = _capsule_normals(rd[win], t[win], a[k], ba[k], baba[k])
+    return pix[win], t[win], normals, rgb[k].astype(float), label[k]
+
+
 @dataclass(frozen=True)
 class Lighting:
     """A directional light (camera frame, pointing from the surface to the light)."""
@@ -191,6 +314,12 @@ def render(
     scene: Scene, camera: Camera, background: np.ndarray, lighting: Lighting = Lighting()
 ) -> tuple[np.ndarray, np.ndarray]:
     """Renders `scene` over `background`.
+
+    Primitives are painted in order (capsules, ellipsoids, spheres, boxes),
+    each over the rays of its projected bounding square and with a strict
+    depth test. The capsules, most of a hand, are intersected all at once
+    and only on the rays near their image (`_stadium_pixels`); the others
+    (a few per frame) on their whole square.
 
     **Arguments:**
 
@@ -209,30 +338,26 @@ def render(
     light = lighting.direction / np.linalg.norm(lighting.direction)
     rot = camera.rotation
 
+    def paint(pix, t, normals, rgb, label):
+        shade = lighting.ambient + lighting.diffuse * np.clip(normals @ light, 0.0, 1.0)
+        depth.reshape(-1)[pix] = t
+        image.reshape(-1, 3)[pix] = shade[:, None] * np.asarray(rgb)
+        labels.reshape(-1)[pix] = label
+
+    if scene.capsules:
+        paint(*_nearest_capsules(camera, scene.capsules))
+
     def splat(center_cam, radius, rgb, label, hit_fn, *args):
-        cz = center_cam[2]
-        if cz - radius <= 1e-3:
+        square = _square(camera, center_cam, radius)
+        if square is None:
             return
-        u = camera.focal * center_cam[0] / cz + w / 2.0
-        v = camera.focal * center_cam[1] / cz + h / 2.0
-        rp = camera.focal * radius / (cz - radius) + 1.0
-        u0, u1 = max(int(u - rp), 0), min(int(u + rp) + 1, w)
-        v0, v1 = max(int(v - rp), 0), min(int(v + rp) + 1, h)
-        if u0 >= u1 or v0 >= v1:
-            return
+        v0, v1, u0, u1 = square
         t, n = hit_fn(rays[v0:v1, u0:u1], *args)
         win = t < depth[v0:v1, u0:u1]
-        if not win.any():
-            return
-        shade = lighting.ambient + lighting.diffuse * np.clip(n(win) @ light, 0.0, 1.0)
-        depth[v0:v1, u0:u1][win] = t[win]
-        image[v0:v1, u0:u1][win] = shade[:, None] * np.asarray(rgb)[None, :]
-        labels[v0:v1, u0:u1][win] = label
+        if win.any():
+            pix = np.arange(v0, v1)[:, None] * w + np.arange(u0, u1)
+            paint(pix[win], t[win], n(win), rgb, label)
 
-    for a, b, r, rgb, label in scene.capsules:
-        ac, bc = camera.to_camera(a), camera.to_camera(b)
-        mid = 0.5 * (ac + bc)
-        splat(mid, 0.5 * np.linalg.norm(bc - ac) + r, rgb, label, _hit_capsule, ac, bc, r)
     for center, axes, radii, rgb, label in scene.ellipsoids:
         cc, ac = camera.to_camera(center), rot @ axes
         splat(cc, radii.max(), rgb, label, _hit_ellipsoid, cc, ac, radii)

@@ -157,3 +157,139 @@ def test_flexion_moves_fingertips_towards_the_palm_side():
     closed = pose_hand(bent, HandShape())
     assert closed.fingertips[1, 2] > open_.fingertips[1, 2] + 0.03  # +z is palmar
     np.testing.assert_allclose(closed.fingertips[2], open_.fingertips[2])  # others still
+
+
+def _painter(scene, camera, background, lighting):
+    """The renderer's reference: every primitive intersected on the rays of
+    its whole projected bounding square, painted in order with a strict
+    depth test (what `render` computes, without its batching and culling)."""
+    from mirror_neurons.data import render as R
+
+    depth = np.full((camera.height, camera.width), np.inf)
+    image, labels = background.copy(), np.zeros(depth.shape, np.uint8)
+    light = lighting.direction / np.linalg.norm(lighting.direction)
+    rays = camera.rays()
+
+    def capsule(rd, a, b, r):
+        ba, oa, baba, baoa, qc = R._capsule_terms(a, b, r)
+        flat = rd.reshape(-1, 3)
+        n = len(flat)
+        t = R._hit_capsules(
+            flat,
+            flat @ ba,
+            flat @ oa,
+            np.tile(oa, (n, 1)),
+            np.tile(-b, (n, 1)),
+            *(np.full(n, x) for x in (baba, baoa, qc, r * r)),
+        ).reshape(rd.shape[:-1])
+
+        def normal(sel):
+            k = int(sel.sum())
+            return R._capsule_normals(
+                rd[sel], t[sel], np.tile(a, (k, 1)), np.tile(ba, (k, 1)), np.full(k, baba)
+            )
+
+        return t, normal
+
+    prims = [
+        (
+            0.5 * (camera.to_camera(a) + camera.to_camera(b)),
+            0.5 * np.linalg.norm(camera.to_camera(b) - camera.to_camera(a)) + r,
+            rgb,
+            lab,
+            capsule,
+            (camera.to_camera(a), camera.to_camera(b), r),
+        )
+        for a, b, r, rgb, lab in scene.capsules
+    ]
+    prims += [
+        (
+            camera.to_camera(c),
+            rad.max(),
+            rgb,
+            lab,
+            R._hit_ellipsoid,
+            (camera.to_camera(c), camera.rotation @ ax, rad),
+        )
+        for c, ax, rad, rgb, lab in scene.ellipsoids
+    ]
+    prims += [
+        (
+            camera.to_camera(c),
+            r,
+            rgb,
+            lab,
+            R._hit_ellipsoid,
+            (camera.to_camera(c), np.eye(3), np.full(3, r)),
+        )
+        for c, r, rgb, lab in scene.spheres
+    ]
+    prims += [
+        (
+            camera.to_camera(c),
+            np.linalg.norm(half),
+            rgb,
+            lab,
+            R._hit_box,
+            (camera.to_camera(c), camera.rotation @ ax, half),
+        )
+        for c, ax, half, rgb, lab in scene.boxes
+    ]
+    for center, radius, rgb, lab, hit, args in prims:
+        square = R._square(camera, center, radius)
+        if square is None:
+            continue
+        v0, v1, u0, u1 = square
+        t, normal = hit(rays[v0:v1, u0:u1], *args)
+        win = t < depth[v0:v1, u0:u1]
+        if win.any():
+            shade = lighting.ambient + lighting.diffuse * np.clip(normal(win) @ light, 0, 1)
+            depth[v0:v1, u0:u1][win] = t[win]
+            image[v0:v1, u0:u1][win] = shade[:, None] * np.asarray(rgb)
+            labels[v0:v1, u0:u1][win] = lab
+    return image, labels
+
+
+def test_renderer_matches_a_painter_of_whole_bounding_squares():
+    # Hands of the world from random viewpoints, and long capsules anywhere
+    # in view (off the optical axis, across the image, near the eye), where
+    # the renderer's tighter search region would be first to miss a pixel.
+    from mirror_neurons.data.render import Lighting, Scene, look_at, render
+
+    rng = np.random.default_rng(5)
+    subject = world.make_subject(rng, "s1")
+    checked = 0
+    for trial in range(12):
+        grasp = world.GRASPS[trial % 2]
+        obj = world.OBJECT_SPECS[world.OBJECTS[trial % 3]]
+        traj = world.grasp_trajectory(grasp, obj, subject, rng, 5)
+        camera = look_at(
+            np.array([0, 0, 0.06]),
+            rng.uniform(0, 360),
+            rng.uniform(10, 70),
+            rng.uniform(0.3, 0.6),
+            175.0,
+            96,
+        )
+        scene = world.hand_scene(traj, int(rng.integers(5)), subject, obj, rng.uniform(0, 90))
+        for _ in range(20):
+            a = rng.uniform(-0.25, 0.25, 3) + [0, 0, 0.06]
+            scene.capsules.append(
+                (
+                    a,
+                    a + rng.normal(0, 0.15, 3),
+                    rng.uniform(0.003, 0.08),
+                    tuple(rng.uniform(0, 255, 3)),
+                    2,
+                )
+            )
+        background = rng.uniform(0, 255, (96, 96, 3))
+        lighting = Lighting(np.array([-0.3, -0.6, -0.75]), 0.45, 0.55)
+        image, labels = render(scene, camera, background, lighting)
+        ref_image, ref_labels = _painter(scene, camera, background, lighting)
+        np.testing.assert_array_equal(labels, ref_labels)
+        np.testing.assert_allclose(image, ref_image, rtol=0, atol=1e-9)
+        checked += int((labels > 0).sum())
+    assert checked > 12 * 500  # the scenes were in view
+    empty = render(Scene(), camera, background, lighting)
+    np.testing.assert_array_equal(empty[0], background)
