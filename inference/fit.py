@@ -13,6 +13,7 @@ import time
 import warnings
 from dataclasses import dataclass, field
 from functools import lru_cache, partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -28,6 +29,7 @@ from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import estimate_dependence
 from mirror_neurons.inference.guide import mean_field_guide, sample_guide
 from mirror_neurons.model.joint import (
+    LOG_ALPHA_GRID,
     ModelConfig,
     ModelData,
     grasp_model,
@@ -104,6 +106,10 @@ class FitConfig:
       self-observation like the map, so that recognition widens each frame's
       evidence where the map reads the hand badly. Off by default: the
       study's map has one noise per joint.
+    - `affordance_concentration`: fixes the Dirichlet concentration of each
+      object's p(grasp | object); None (the default) learns it, shared by
+      the objects (`model.joint.HierarchicalDirichlet`). The classical route
+      keeps the study's relative frequencies either way.
     """
 
     features: str = "motor"
@@ -130,6 +136,7 @@ class FitConfig:
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     inclination: bool = False
     heteroscedastic: bool = False
+    affordance_concentration: float | None = None
 
     @property
     def motor_channels(self) -> tuple[str, ...]:
@@ -137,6 +144,11 @@ class FitConfig:
         return motor_channels(self.inclination)
 
     def __post_init__(self):
+        if self.affordance_concentration is not None and not self.affordance_concentration > 0:
+            raise ValueError(
+                "affordance_concentration must be positive (or None: learned), "
+                f"not {self.affordance_concentration!r}"
+            )
         if self.features not in ("motor", "visual"):
             raise ValueError(f"features must be 'motor' or 'visual', not {self.features!r}")
         if self.inference not in ("svi", "nuts", "classical"):
@@ -280,6 +292,7 @@ def prepare(recording: Recording, config: FitConfig, *, key: jax.Array, progress
         shared_offset=config.shared_offset,
         map_layers=tuple(config.map_layers),
         heteroscedastic=config.heteroscedastic and config.features == "motor",
+        affordance_concentration=config.affordance_concentration,
         # Subsamples are for SVI's stochastic gradients; NUTS needs the exact density.
         self_batch=config.self_batch if config.inference == "svi" else None,
     )
@@ -378,30 +391,133 @@ def by_object_and_grasp(labels, table: np.ndarray) -> dict[str, dict[str, float]
     }
 
 
-def conjugate_posterior(config: ModelConfig, data: ModelData) -> tuple[np.ndarray, np.ndarray]:
-    """The Dirichlet posteriors of the affordance prior pi `(O, G)` and the
-    object prior rho `(O,)`, as concentrations: the prior's plus the trials
-    counted (`label_counts`).
+_lgamma = np.vectorize(math.lgamma, otypes=[float])
 
-    With every training sequence's grasp and object observed, pi and rho
-    appear in no other factor of the model, so these are their exact
-    posteriors whatever the rest of the model does."""
+
+class AffordancePosterior(NamedTuple):
+    """The affordance prior's exact posterior given the training labels.
+
+    Each pi[o] is Dirichlet(alpha + counts[o]) given the concentration
+    alpha; alpha's own posterior (when it is learned) is one-dimensional and
+    is held on a grid, so the posterior of pi is a mixture of Dirichlets
+    over that grid. A fixed concentration is a grid of one point.
+
+    **Fields:** `counts` `(O, G)` training trials; `alpha` `(A,)` and
+    `weight` `(A,)` (summing to 1).
+    """
+
+    counts: np.ndarray
+    alpha: np.ndarray
+    weight: np.ndarray
+
+    def mean(self) -> np.ndarray:
+        """The posterior mean of pi `(O, G)`."""
+        a = self.alpha[:, None, None]
+        conc = a + self.counts
+        return np.einsum("a,aog->og", self.weight, conc / conc.sum(-1, keepdims=True))
+
+    def interval(self, prob: float = 0.94) -> np.ndarray:
+        """Each pi[o, g]'s shortest interval holding `prob` `(O, G, 2)`, from
+        the mixture's exact CDF on 2,001 points of x (the grid of alpha
+        taken five points at a time, negligible weights dropped)."""
+        weight, alpha = self.weight, self.alpha
+        if len(alpha) > 1:
+            keep = weight > 1e-9 * weight.max()
+            weight, alpha = weight[keep], alpha[keep]
+            pad = -len(alpha) % 5
+            weight = np.pad(weight, (0, pad)).reshape(-1, 5)
+            alpha = np.pad(alpha, (0, pad), mode="edge").reshape(-1, 5)
+            alpha = (weight * alpha).sum(1) / np.maximum(weight.sum(1), 1e-300)
+            weight = weight.sum(1)
+        a = alpha[:, None, None] + self.counts  # (A, O, G)
+        b = a.sum(-1, keepdims=True) - a
+        x = np.linspace(0.0, 1.0, 2_001)
+        each = betainc(jnp.asarray(a)[..., None], jnp.asarray(b)[..., None], jnp.asarray(x))
+        cdf = np.einsum("a,aogx->ogx", weight / weight.sum(), np.asarray(each, float))
+        low = np.linspace(0.0, 1.0 - prob, 2_001)
+        out = np.empty(self.counts.shape + (2,))
+        for o, g in np.ndindex(self.counts.shape):
+            lo, hi = np.interp(low, cdf[o, g], x), np.interp(low + prob, cdf[o, g], x)
+            best = int(np.argmin(hi - lo))
+            out[o, g] = lo[best], hi[best]
+        return out
+
+    def draw(self, key, shape: tuple) -> tuple[np.ndarray | None, np.ndarray]:
+        """Draws of alpha `shape` (None when it is fixed) and of pi `shape + (O, G)`."""
+        if len(self.alpha) == 1:
+            conc = jnp.asarray(self.counts + self.alpha[0], jnp.float32)
+            return None, np.asarray(jax.random.dirichlet(key, conc, shape + conc.shape[:1]))
+        key_alpha, key_pi = jax.random.split(key)
+        which = jax.random.choice(
+            key_alpha, len(self.alpha), shape, p=jnp.asarray(self.weight, jnp.float32)
+        )
+        alpha = jnp.asarray(self.alpha, jnp.float32)[which]
+        conc = alpha[..., None, None] + jnp.asarray(self.counts, jnp.float32)
+        return np.asarray(alpha), np.asarray(jax.random.dirichlet(key_pi, conc))
+
+
+def affordance_posterior(
+    counts: np.ndarray, concentration: float | None = None, rate: float = 1.0
+) -> AffordancePosterior:
+    """The exact posterior of the affordance prior given trial `counts`
+    `(O, G)`: with the concentration fixed, or learned under an
+    `Exponential(rate)` prior (`model.joint`), its marginal likelihood being
+    each object's Dirichlet-multinomial (the counts' order aside)."""
+    counts = np.asarray(counts, float)
+    if concentration is not None:
+        return AffordancePosterior(counts, np.array([float(concentration)]), np.ones(1))
+    alpha = np.exp(LOG_ALPHA_GRID)[:, None]
+    g = counts.shape[1]
+    n = counts.sum(-1)
+    per_grasp = _lgamma(counts[None] + alpha[..., None]) - _lgamma(alpha[..., None])  # (A, O, G)
+    loglik = (_lgamma(g * alpha) - _lgamma(n + g * alpha) + per_grasp.sum(-1)).sum(-1)
+    # A uniform grid in log alpha: the density in alpha times alpha.
+    log_post = loglik - rate * alpha[:, 0] + LOG_ALPHA_GRID
+    weight = np.exp(log_post - log_post.max())
+    return AffordancePosterior(counts, alpha[:, 0], weight / weight.sum())
+
+
+def conjugate_posterior(
+    config: ModelConfig, data: ModelData
+) -> tuple[AffordancePosterior, np.ndarray]:
+    """The exact posteriors of the affordance prior pi (`AffordancePosterior`)
+    and of the object prior rho (Dirichlet concentrations `(O,)`): the
+    priors' updated by the trials counted (`label_counts`).
+
+    With every training sequence's grasp and object observed, pi, its
+    concentration and rho appear in no other factor of the model, so these
+    are their exact posteriors whatever the rest of the model does."""
     pairs, objects = label_counts(config, data)
-    return pairs + config.affordance_concentration, objects + 1.0
+    pi = affordance_posterior(pairs, config.affordance_concentration, config.affordance_rate)
+    return pi, objects + 1.0
 
 
-def affordance_summary(labels, pi: np.ndarray) -> dict[str, dict]:
-    """`fit`'s diagnostics of the affordance prior from its Dirichlet
-    concentrations `pi (O, G)`: the posterior mean and the concentrations,
-    each as {object: {grasp: value}}."""
+def affordance_summary(labels, pi: AffordancePosterior) -> dict[str, dict]:
+    """`fit`'s diagnostics of the affordance prior from its exact posterior:
+    the posterior mean and 94 % shortest interval of each p(grasp | object)
+    and the trials counted, each as {object: {grasp: value}}, and the
+    concentration's posterior mean and 94 % interval (a point when fixed)."""
+    cdf = np.cumsum(pi.weight)
+    lo, hi = (float(pi.alpha[min(np.searchsorted(cdf, q), len(cdf) - 1)]) for q in (0.03, 0.97))
     return {
-        "pi_mean": by_object_and_grasp(labels, pi / pi.sum(axis=1, keepdims=True)),
-        "pi_concentration": by_object_and_grasp(labels, pi),
+        "pi_mean": by_object_and_grasp(labels, pi.mean()),
+        "pi_interval_94": {
+            o: dict(zip(labels.grasps, row, strict=True))
+            for o, row in zip(labels.objects, pi.interval(0.94).tolist(), strict=True)
+        },
+        "pi_trials": by_object_and_grasp(labels, pi.counts),
+        "affordance_concentration": {
+            "learned": len(pi.alpha) > 1,
+            "mean": float(pi.weight @ pi.alpha),
+            "interval_94": [lo, hi],
+        },
     }
 
 
 def affordance_from_labels(
-    demos: list[SequenceInfo], concentration: float = ModelConfig.affordance_concentration
+    demos: list[SequenceInfo],
+    concentration: float | None = ModelConfig.affordance_concentration,
+    rate: float = ModelConfig.affordance_rate,
 ) -> dict[str, dict]:
     """The affordance prior's exact posterior from demonstrations' labels
     alone (`affordance_summary`): what `fit` on them reports, without their
@@ -410,7 +526,7 @@ def affordance_from_labels(
     grasp, obj, once = ds.sequence_labels(labels, demos)
     pairs = np.zeros((len(labels.objects), len(labels.grasps)))
     np.add.at(pairs, (obj, grasp), once)
-    return affordance_summary(labels, pairs + concentration)
+    return affordance_summary(labels, affordance_posterior(pairs, concentration, rate))
 
 
 def beta_interval(a: float, b: float, prob: float = 0.94) -> tuple[float, float]:
@@ -427,14 +543,17 @@ def beta_interval(a: float, b: float, prob: float = 0.94) -> tuple[float, float]
 
 
 def conjugate_draws(key, config: ModelConfig, data: ModelData, shape: tuple) -> dict:
-    """Draws `shape + (O, G)` of pi and `shape + (O,)` of rho from their exact
-    posteriors (`conjugate_posterior`)."""
+    """Draws `shape + (O, G)` of pi (and `shape` of its concentration, when
+    learned) and `shape + (O,)` of rho from their exact posteriors
+    (`conjugate_posterior`)."""
     key_pi, key_rho = jax.random.split(key)
-    pi, rho = (jnp.asarray(c, jnp.float32) for c in conjugate_posterior(config, data))
-    return {
-        "pi": np.asarray(jax.random.dirichlet(key_pi, pi, shape + pi.shape[:1])),
-        "rho": np.asarray(jax.random.dirichlet(key_rho, rho, shape)),
-    }
+    pi_post, rho = conjugate_posterior(config, data)
+    alpha, pi = pi_post.draw(key_pi, shape)
+    rho = jnp.asarray(rho, jnp.float32)
+    draws = {"pi": pi, "rho": np.asarray(jax.random.dirichlet(key_rho, rho, shape))}
+    if alpha is not None:
+        draws["alpha"] = alpha
+    return draws
 
 
 def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
@@ -455,7 +574,7 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
     # hundred Adam steps do not reach an affordance near 0 or 1.
     pi, rho = conjugate_posterior(config, data)
     init = {
-        "pi": jnp.asarray(pi / pi.sum(-1, keepdims=True)),
+        "pi": jnp.asarray(pi.mean()),
         "rho": jnp.asarray(rho / rho.sum()),
         "weights": jnp.full((c, k), 1.0 / k),
         "loc": jnp.asarray(np.array(locs)),
@@ -685,7 +804,7 @@ def convergence(draws: dict[str, np.ndarray]) -> dict:
         "rho": draws["rho"],
         "weights_sorted": np.sort(draws["weights"], axis=-1)[..., ::-1],
     }
-    for name in ("noise", "offset", "noise_w"):
+    for name in ("alpha", "noise", "offset", "noise_w"):
         if name in draws:
             invariant[name] = draws[name]
     tree = az.from_dict({"posterior": invariant})

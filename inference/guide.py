@@ -37,8 +37,13 @@ def latent_sites(config: ModelConfig) -> dict[str, tuple[tuple, object]]:
         config.n_components,
         config.n_dims,
     )
+    # One simplex per object; one event of all objects when they share an
+    # unknown concentration (`model.joint.HierarchicalDirichlet`).
+    pi_support = dist.constraints.simplex
+    if config.affordance_concentration is None:
+        pi_support = dist.constraints.independent(pi_support, 1)
     sites = {
-        "pi": ((o, g), dist.constraints.simplex),
+        "pi": ((o, g), pi_support),
         "rho": ((o,), dist.constraints.simplex),
         "weights": ((c, k), dist.constraints.simplex),
         "loc": ((c, k, d), dist.constraints.real),

@@ -3,9 +3,13 @@
 Indices: objects o, grasps g, cells c = (g, o) pairs seen in training,
 mixture components k, joints j, frames n.
 
-- Canonical neurons: pi[o] ~ Dirichlet(affordance_concentration),
-  grasp[s] ~ Categorical(pi[object[s]]); an object prior rho ~ Dirichlet
-  lets a sequence with no object label be recognised by marginalising it.
+- Canonical neurons: pi[o] ~ Dirichlet(alpha), grasp[s] ~
+  Categorical(pi[object[s]]), with the concentration alpha ~
+  Exponential(1), shared by the objects (how sharply an object affords
+  one grasp: a hierarchical prior, `HierarchicalDirichlet`, alpha
+  integrated out; `affordance_concentration` fixes it instead); an object
+  prior rho ~ Dirichlet lets a sequence with no object label be
+  recognised by marginalising it.
 - Likelihoods: each cell c has a diagonal Gaussian mixture over the motor
   state m (or, for the appearance-only baseline, over the visual features
   v) with weights ~ Dirichlet(mode_concentration / K): a sparse prior, so
@@ -32,9 +36,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 import numpyro
 import numpyro.distributions as dist
+from jax.scipy.special import gammaln, logsumexp
 from jaxtyping import Array, Bool, Float, Int
 
 from mirror_neurons.model.mixture import mixture_logpdf
@@ -60,7 +67,10 @@ class ModelConfig:
     - `n_components`: the most mixture components per cell (K).
     - `mode_concentration`: total Dirichlet concentration over the K
       weights; below 1 it is sparse and switches surplus components off.
-    - `affordance_concentration`: Dirichlet concentration of each pi[o].
+    - `affordance_concentration`: Dirichlet concentration of each pi[o];
+      None (the default) learns it, shared by the objects, under an
+      `Exponential(affordance_rate)` prior (whose mean 1 is the flat
+      Dirichlet).
     - `n_hidden`: hidden tanh units per joint network.
     - `loc_scale`: prior scale of mixture means (data are standardised).
     - `scale_loc`, `scale_sd`: log-normal prior of mixture standard deviations.
@@ -90,7 +100,8 @@ class ModelConfig:
     features: str = "motor"
     n_components: int = 5
     mode_concentration: float = 0.5
-    affordance_concentration: float = 1.0
+    affordance_concentration: float | None = None
+    affordance_rate: float = 1.0
     n_hidden: int = 5
     loc_scale: float = 2.0
     scale_loc: float = -1.0
@@ -150,6 +161,48 @@ class ModelData(NamedTuple):
     self_valid: Bool[Array, " Nb"] | None = None
 
 
+#: The grid on which the affordance concentration is integrated out, uniform
+#: in log alpha (spacing 0.01, alpha from 1.2e-4 to 1,100).
+LOG_ALPHA_GRID = np.linspace(-9.0, 7.0, 1601)
+
+
+class HierarchicalDirichlet(dist.Distribution):
+    """Affordances that share how sharp they are: pi[o] ~ Dirichlet(alpha)
+    for each of `n_objects` objects over `n_grasps` grasps, with alpha ~
+    Exponential(`rate`) shared, and integrated out.
+
+    The density is a one-dimensional integral over alpha, a sum over
+    `LOG_ALPHA_GRID`; sampling draws alpha, then each pi[o]. Event shape
+    `(n_objects, n_grasps)`, each row on the simplex.
+    """
+
+    arg_constraints = {}
+    support = dist.constraints.independent(dist.constraints.simplex, 1)
+
+    def __init__(self, n_objects: int, n_grasps: int, rate: float = 1.0, validate_args=None):
+        self.rate = rate
+        super().__init__(
+            batch_shape=(), event_shape=(n_objects, n_grasps), validate_args=validate_args
+        )
+
+    def sample(self, key, sample_shape=()):
+        key_alpha, key_pi = jax.random.split(key)
+        alpha = jax.random.exponential(key_alpha, sample_shape) / self.rate
+        conc = jnp.broadcast_to(alpha[..., None, None], sample_shape + self.event_shape)
+        return jax.random.dirichlet(key_pi, conc)
+
+    def log_prob(self, value):
+        log_alpha = jnp.asarray(LOG_ALPHA_GRID)
+        alpha = jnp.exp(log_alpha)
+        step = float(LOG_ALPHA_GRID[1] - LOG_ALPHA_GRID[0])
+        # Exponential(rate) as a density in log alpha, times the grid's step.
+        log_w = jnp.log(self.rate) - self.rate * alpha + log_alpha + jnp.log(step)  # (A,)
+        g = self.event_shape[1]
+        log_x = jnp.sum(jnp.log(value), axis=-1)  # (..., O)
+        per_object = gammaln(g * alpha) - g * gammaln(alpha) + (alpha - 1) * log_x[..., None]
+        return logsumexp(log_w + per_object.sum(axis=-2), axis=-1)
+
+
 def sample_priors(config: ModelConfig, n_joints: int):
     """Samples every global site -> (pi, rho, mixture params, map weights,
     (noise, offset, noise_w)); `noise_w` is None unless `heteroscedastic`."""
@@ -161,9 +214,15 @@ def sample_priors(config: ModelConfig, n_joints: int):
         config.n_dims,
     )
     with numpyro.plate("objects", o, dim=-1):
-        pi = numpyro.sample(
-            "pi", dist.Dirichlet(jnp.full(g, config.affordance_concentration))
-        )  # (O, G)
+        if config.affordance_concentration is not None:
+            pi = numpyro.sample(
+                "pi", dist.Dirichlet(jnp.full(g, config.affordance_concentration))
+            )  # (O, G)
+    if config.affordance_concentration is None:
+        # One site for all objects (they share alpha); the plate above is
+        # still entered, so that the model's random stream (the
+        # self-observation subsample) is the one a fixed concentration sees.
+        pi = numpyro.sample("pi", HierarchicalDirichlet(o, g, config.affordance_rate))
     rho = numpyro.sample("rho", dist.Dirichlet(jnp.ones(o)))  # (O,)
     with numpyro.plate("cells", c, dim=-1):
         weights = numpyro.sample(

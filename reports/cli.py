@@ -171,6 +171,7 @@ def cmd_fit(args) -> None:
             heteroscedastic=args.heteroscedastic,
             svi_starts=args.starts,
             lr_decay=args.lr_decay,
+            affordance_concentration=args.affordance_concentration,
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
     try:
@@ -188,7 +189,12 @@ def cmd_fit(args) -> None:
 def _human_fit(p: dict) -> str:
     d = p["diagnostics"]
     lines = [f"wrote {p['model']} ({d['inference']}, {d['seconds']:.1f} s)"]
-    lines.append("  affordance prior p(grasp | object), posterior mean:")
+    conc = d.get("affordance_concentration")
+    how = ""
+    if conc and conc["learned"]:
+        lo, hi = conc["interval_94"]
+        how = f"; concentration learned: {conc['mean']:.2f} ({lo:.2f}-{hi:.2f})"
+    lines.append(f"  affordance prior p(grasp | object), posterior mean{how}:")
     for obj, row in d["pi_mean"].items():
         lines.append(f"    {obj:<14} " + "  ".join(f"{g} {v:.3f}" for g, v in row.items()))
     lines.append("  modes per mixture (median over draws, weight >= 0.05):")
@@ -426,6 +432,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=1,
         help="SVI from this many random starts at once, one chain each, their draws pooled "
         "(must divide --draws; default 1)",
+    )
+    s.add_argument(
+        "--affordance-concentration",
+        type=float,
+        default=None,
+        help="fix the Dirichlet concentration of each object's p(grasp | object) (default: "
+        "learned from all objects at once under an Exponential(1) prior)",
     )
     s.add_argument(
         "--heteroscedastic",

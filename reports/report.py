@@ -609,8 +609,8 @@ def _interval(a: dict, obj: str, grasp: str = "power") -> str:
 
 def _covered(a: dict, truth: dict | None = None) -> list[str]:
     """How many of the true p(grasp | object) lie in their 94 % posterior
-    intervals (the shortest, as each is a Beta marginal of the Dirichlet);
-    nothing where there are none."""
+    intervals (the shortest of each exact marginal); nothing where there are
+    none."""
     truth = truth or a["pi_true"]
     cells = [
         (truth[o][g], lo, hi)
@@ -624,8 +624,24 @@ def _covered(a: dict, truth: dict | None = None) -> list[str]:
     return [
         "",
         f"The truth lies in {inside} of the {len(cells)} 94 % posterior intervals "
-        "(each the shortest interval of its exact Beta marginal).",
+        "(each the shortest interval of its exact marginal).",
     ]
+
+
+def _concentration(a: dict) -> str:
+    """How sharply objects afford one grasp, as the fit learned it."""
+    c = a.get("affordance_concentration")
+    if not c:
+        return ""
+    if not c["learned"]:
+        return f"The Dirichlet concentration was fixed at {c['mean']:g}."
+    lo, hi = c["interval_94"]
+    return (
+        "The prior is hierarchical: each object's p(grasp | object) is Dirichlet(alpha), and "
+        "alpha, shared by the objects (how sharply an object affords one grasp), is learned "
+        f"from all of them under an Exponential(1) prior: posterior mean {c['mean']:.2f}, "
+        f"94 % interval {lo:.2f}–{hi:.2f}."
+    )
 
 
 def _affordance(a: dict | None) -> list[str]:
@@ -637,15 +653,15 @@ def _affordance(a: dict | None) -> list[str]:
         f"Exp IV's design on all three objects (seed {a['seed']}: {a['n_train']} demonstrations "
         f"from v0, {a['n_test']} test sequences from v1–v4). The learned p(grasp | object), "
         "posterior mean, against the simulator's truth (largest error "
-        f"{a['pi_max_abs_error']:.3f}; with n trials of an object that affords one "
-        "grasp (the two eyes of a trial saw one grasp and count once), the exact posterior "
-        "mean of the other under the Dirichlet(1, 1) prior is 1/(n + 2): "
+        f"{a['pi_max_abs_error']:.3f}). " + _concentration(a) + " With every training grasp "
+        "observed, this posterior is exact (one dimension on a grid, Dirichlet given it), and "
+        "the fit draws the prior from it, so what separates it from the truth is the number "
+        "of trials, not the inference. For comparison, under a flat Dirichlet(1, 1) the other "
+        "grasp of an object that affords one would keep 1/(n + 2) after n trials (the two eyes "
+        "of a trial saw one grasp and count once): "
         + ", ".join(f"{o} n={n}: {1 / (n + 2):.3f}" for o, n in a["n_train_by_object"].items())
         # 1 / (n + 2) <= 0.05, the issue's tolerance: derived here, not typed in.
-        + f"; within 0.05 of such a truth takes n ≥ {math.ceil(1 / 0.05 - 2)}). With every "
-        "training grasp observed "
-        "this posterior is closed-form, and the fit draws the prior from it exactly, so "
-        "what separates it from the truth is the number of trials, not the inference:",
+        + f" (within 0.05 would take n ≥ {math.ceil(1 / 0.05 - 2)}).",
         "",
         "| object | p(power) learned | 94 % interval | true | p(precision) learned | true |",
         "|---|---|---|---|---|---|",
@@ -664,11 +680,9 @@ def _affordance(a: dict | None) -> list[str]:
             "",
             f"The prior does not depend on the viewpoint. Learned from the {every['n_train']} "
             "demonstrations of every viewpoint (a recovery test only; the scores below use "
-            f"the prior from v0), its largest error is {every['pi_max_abs_error']:.3f} (exact "
-            "posterior: "
-            + ", ".join(
-                f"{o} n={n}: {1 / (n + 2):.3f}" for o, n in every["n_train_by_object"].items()
-            )
+            f"the prior from v0), its largest error is {every['pi_max_abs_error']:.3f} "
+            f"({', '.join(f'{o} n={n}' for o, n in every['n_train_by_object'].items())}; "
+            + _concentration(every)
             + "):",
             "",
             "| object | p(power) learned, every viewpoint | 94 % interval | true |",

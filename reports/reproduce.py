@@ -39,7 +39,7 @@ from mirror_neurons.inference.evaluate import (
     scores,
     sequence_inputs,
 )
-from mirror_neurons.inference.fit import FitConfig, affordance_from_labels, beta_interval, fit
+from mirror_neurons.inference.fit import FitConfig, affordance_from_labels, fit
 
 #: The study's Table 2 (its own numbers, typed in, labelled as such).
 STUDY = {
@@ -358,12 +358,7 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
     def interval(diagnostics):
         """Each p(grasp | object)'s 94 % shortest posterior interval (none
         for the classical route's relative frequencies)."""
-        conc = diagnostics.get("pi_concentration", {})
-        total = {o: sum(row.values()) for o, row in conc.items()}
-        return {
-            o: {g: beta_interval(c, total[o] - c) for g, c in row.items()}
-            for o, row in conc.items()
-        }
+        return diagnostics.get("pi_interval_94", {})
 
     return {
         "seed": seed,
@@ -372,6 +367,7 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
         "n_test": len(test),
         "pi_learned": learned,
         "pi_interval_94": interval(fitted.diagnostics),
+        "affordance_concentration": fitted.diagnostics.get("affordance_concentration"),
         "pi_true": truth,
         "pi_max_abs_error": error(learned),
         "all_viewpoints": {
@@ -379,6 +375,7 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
             "n_train_by_object": _trials_by_object(every, learned_all),
             "pi_learned": learned_all,
             "pi_interval_94": interval(prior_all),
+            "affordance_concentration": prior_all["affordance_concentration"],
             "pi_max_abs_error": error(learned_all),
         },
         "with_prior": {

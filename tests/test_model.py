@@ -14,6 +14,7 @@ from scipy import special, stats
 
 from mirror_neurons.inference.fit import (
     FitConfig,
+    affordance_posterior,
     beta_interval,
     fit_svi,
     initial_values,
@@ -28,6 +29,7 @@ from mirror_neurons.inference.recognize import (
     summarise,
 )
 from mirror_neurons.model.joint import (
+    HierarchicalDirichlet,
     ModelConfig,
     ModelData,
     grasp_model,
@@ -530,8 +532,8 @@ def test_recovers_affordance_prior_within_005():
     counts = np.zeros((3, 2))
     np.add.at(counts, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), 1)
     assert np.abs(est - truth).max() < 0.05
-    # ... and agrees with the exact conjugate posterior mean (Dirichlet(1 + counts)).
-    np.testing.assert_allclose(est, (counts + 1) / (counts + 1).sum(1, keepdims=True), atol=0.01)
+    # ... and agrees with the exact posterior mean (the concentration learned).
+    np.testing.assert_allclose(est, affordance_posterior(counts).mean(), atol=0.01)
 
 
 def test_both_eyes_of_a_trial_count_as_one_grasp():
@@ -555,15 +557,18 @@ def test_both_eyes_of_a_trial_count_as_one_grasp():
     one, _ = log_density(grasp_model, (cfg, data), {}, values)
     two, _ = log_density(grasp_model, (cfg, twice), {}, values)
     assert float(two) == pytest.approx(float(one), rel=1e-6)
-    # ... so the fit's start is the conjugate posterior of 5 trials, not of 10.
-    once = (counts + 1) / (counts + 1).sum(1, keepdims=True)
-    np.testing.assert_allclose(initial_values(jax.random.PRNGKey(0), cfg, twice)["pi"], once)
-    doubled = (2 * counts + 1) / (2 * counts + 1).sum(1, keepdims=True)
-    assert np.abs(once - doubled).max() > 0.05
+    # ... so the fit's start is the exact posterior of 5 trials, not of 10.
+    once = affordance_posterior(counts).mean()
+    np.testing.assert_allclose(
+        initial_values(jax.random.PRNGKey(0), cfg, twice)["pi"], once, rtol=1e-6
+    )
+    doubled = affordance_posterior(2 * counts).mean()
+    assert np.abs(once - doubled).max() > 0.02  # (the check above tells them apart)
 
 
 def test_affordance_and_object_draws_are_their_exact_posteriors():
-    """With the labels observed, pi and rho have Dirichlet posteriors; SVI's
+    """With the labels observed, pi and rho have exact posteriors (pi a
+    mixture of Dirichlets over its concentration, rho a Dirichlet); SVI's
     draws are those (scipy's Beta marginals), not the guide's Gaussian on
     the simplex, with a trial's two cameras counted once."""
     rng = np.random.default_rng(11)
@@ -580,10 +585,18 @@ def test_affordance_and_object_draws_are_their_exact_posteriors():
     fit_config = FitConfig(svi_steps=300, n_draws=2000, svi_starts=2)
     draws, _ = fit_svi(jax.random.PRNGKey(0), cfg, twice, fit_config, progress=False)
     assert draws["pi"].shape == (2, 1000, 3, 2) and draws["rho"].shape == (2, 1000, 3)
+    post = affordance_posterior(counts)
     for o in range(3):
-        p = draws["pi"][..., o, 0].ravel()
-        exact = stats.beta(1 + counts[o, 0], 1 + counts[o, 1])
-        assert stats.kstest(p, exact.cdf).pvalue > 0.001, (o, p.mean(), exact.mean())
+        # The rarer grasp's share: float32 holds it near 0, but rounds near 1.
+        k = int(np.argmin(post.mean()[o]))
+        p = draws["pi"][..., o, k].ravel()
+
+        def cdf(x, o=o, k=k):
+            a = post.alpha + counts[o, k]
+            b = post.alpha + counts[o].sum() - counts[o, k]
+            return post.weight @ special.betainc(a[:, None], b[:, None], np.atleast_1d(x)[None, :])
+
+        assert stats.kstest(p, cdf).pvalue > 0.001, (o, p.mean(), post.mean()[o])
         q = draws["rho"][..., o].ravel()
         exact_rho = stats.beta(1 + counts[o].sum(), 2 + counts.sum() - counts[o].sum())
         assert stats.kstest(q, exact_rho.cdf).pvalue > 0.001
@@ -616,7 +629,8 @@ def test_affordance_intervals_are_calibrated_sbc():
     planted = {(0, 0): 1, (1, 0): 1, (0, 1): 1, (1, 1): 1, (0, 2): 1, (1, 2): 1}
     ranks, covered = [], []
     for rep in range(40):
-        truth = rng.dirichlet(np.ones(2), size=3)
+        # Drawn from the model's prior: a shared concentration, then each object.
+        truth = rng.dirichlet(np.full(2, rng.exponential(1.0)), size=3)
         cfg, data = _visual_data(rng, planted, n_seq=12, t=1, pi=truth)
         draws, _ = fit_svi(
             jax.random.PRNGKey(rep),
@@ -792,7 +806,7 @@ def test_motor_recognition_matches_a_direct_numpy_reference(layers, het):
     rng = np.random.default_rng(11)
     draws = {}
     for name, (shape, support) in latent_sites(cfg).items():
-        if support is constraints.simplex:
+        if getattr(support, "base_constraint", support) is constraints.simplex:
             x = rng.dirichlet(np.ones(shape[-1]), size=(23, *shape[:-1]))
         elif support is constraints.positive:
             x = rng.lognormal(-0.5, 0.3, size=(23, *shape))
@@ -954,3 +968,32 @@ def test_recovers_a_known_shared_map_from_subsamples():
     assert m[1200:].std() > 0.6
     assert rmse < 0.2  # noise 0.1
     assert abs(np.median(np.asarray(d["noise"].mean(0))) - 0.1) < 0.03
+
+
+def test_hierarchical_dirichlet_integrates_its_concentration_out():
+    """Its density against quadrature over alpha (scipy), and its draws
+    against the probability, by quadrature, that a grasp takes 90 % of an
+    object's affordance."""
+    from scipy import integrate
+
+    d = HierarchicalDirichlet(3, 2, rate=1.5)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        pi = rng.dirichlet([0.7, 0.7], size=3)
+
+        def integrand(a, pi=pi):
+            return stats.expon(scale=1 / 1.5).pdf(a) * np.prod(
+                [stats.dirichlet([a, a]).pdf(row) for row in pi]
+            )
+
+        ref = integrate.quad(integrand, 0, np.inf, limit=500)[0]
+        assert float(d.log_prob(jnp.asarray(pi))) == pytest.approx(np.log(ref), abs=1e-4)
+    draws = np.asarray(d.sample(jax.random.PRNGKey(0), (100_000,)))
+    assert draws.shape == (100_000, 3, 2) and np.allclose(draws.sum(-1), 1, atol=1e-5)
+    sharp = integrate.quad(
+        lambda a: stats.expon(scale=1 / 1.5).pdf(a) * 2 * special.betainc(a, a, 0.1), 0, np.inf
+    )[0]
+    assert (np.abs(draws[:, 0, 0] - 0.5) > 0.4).mean() == pytest.approx(sharp, abs=0.005)
+    # The objects share alpha: how sharp one is says how sharp another is.
+    a, b = (np.abs(draws[:, k, 0] - 0.5) for k in (0, 1))
+    assert np.corrcoef(a, b)[0, 1] > 0.1

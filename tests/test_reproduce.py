@@ -6,6 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from mirror_neurons.inference.fit import affordance_posterior
 from mirror_neurons.reports.cli import main
 from mirror_neurons.reports.report import validate_results
 
@@ -36,21 +37,28 @@ def test_report_is_complete_and_valid(tiny_run):
     assert f"| Exp IV | {exps['IV']['ece']:.3f} | " in report
     aff = results["affordance"]
     assert set(aff["pi_learned"]) == {"box", "large_sphere", "small_sphere"}
-    # One trial per sphere, seen by both eyes, is one grasp: the exact posterior
-    # mean of its impossible grasp is 1/3 (it would be 1/4 were the eyes two),
-    # and the fit reports it exactly.
-    assert aff["pi_learned"]["small_sphere"]["power"] == pytest.approx(1 / 3, abs=1e-9)
+    # One trial per sphere, seen by both eyes, is one grasp (three of each
+    # grasp on the box), and the fit reports the exact posterior of those
+    # counts (the hierarchical prior's; tested against quadrature elsewhere).
+    counts = np.array([[3.0, 3.0], [1.0, 0.0], [0.0, 1.0]])  # box, large, small sphere
+    post = affordance_posterior(counts)
+    assert aff["pi_learned"]["small_sphere"]["power"] == pytest.approx(post.mean()[2, 0], abs=1e-9)
+    lo, hi = aff["pi_interval_94"]["small_sphere"]["power"]
+    np.testing.assert_allclose((lo, hi), post.interval()[2, 0], atol=1e-9)
+    assert lo == 0.0 and 0.5 < hi < 1.0
+    assert aff["affordance_concentration"]["learned"]
     assert {"with_prior", "flat_prior"} <= set(aff)
-    # From every viewpoint: 6 views x 1 trial of each sphere (x 2 eyes), so 1/8.
+    # From every viewpoint: 6 views x 1 trial of each sphere (x 2 eyes).
     every = aff["all_viewpoints"]
     assert every["n_train_by_object"]["small_sphere"] == 6
-    assert every["pi_learned"]["small_sphere"]["power"] == pytest.approx(1 / 8, abs=1e-9)
+    every_post = affordance_posterior(6 * counts)
+    assert every["pi_learned"]["small_sphere"]["power"] == pytest.approx(
+        every_post.mean()[2, 0], abs=1e-9
+    )
     assert every["pi_max_abs_error"] < aff["pi_max_abs_error"]
     assert "demonstrations of every viewpoint" in report
-    assert "within 0.05 of such a truth takes n ≥ 18" in report
-    # One trial of the small sphere: p(power) ~ Beta(1, 2), 94 % shortest 0-0.755.
-    lo, hi = aff["pi_interval_94"]["small_sphere"]["power"]
-    assert lo == pytest.approx(0.0, abs=1e-4) and hi == pytest.approx(1 - 0.06**0.5, abs=1e-4)
+    assert "(within 0.05 would take n ≥ 18)" in report
+    assert "The prior is hierarchical" in report
     assert "The truth lies in 6 of the 6 94 % posterior intervals" in report
     assert results["comparison"]["per_seed"][0]["n_sequences"] == exps["IV"]["n_test"]
     assert set(exps["IV"]["temporal"]) == {"1", "2", "4", "8", "12", "15"}
