@@ -628,7 +628,7 @@ def _covered(a: dict, truth: dict | None = None) -> list[str]:
     ]
 
 
-def _concentration(a: dict) -> str:
+def _concentration(a: dict, short: bool = False) -> str:
     """How sharply objects afford one grasp, as the fit learned it."""
     c = a.get("affordance_concentration")
     if not c:
@@ -636,6 +636,8 @@ def _concentration(a: dict) -> str:
     if not c["learned"]:
         return f"The Dirichlet concentration was fixed at {c['mean']:g}."
     lo, hi = c["interval_94"]
+    if short:
+        return f"alpha's posterior mean {c['mean']:.2f}, 94 % interval {lo:.2f}–{hi:.2f}"
     return (
         "The prior is hierarchical: each object's p(grasp | object) is Dirichlet(alpha), and "
         "alpha, shared by the objects (how sharply an object affords one grasp), is learned "
@@ -682,7 +684,7 @@ def _affordance(a: dict | None) -> list[str]:
             "demonstrations of every viewpoint (a recovery test only; the scores below use "
             f"the prior from v0), its largest error is {every['pi_max_abs_error']:.3f} "
             f"({', '.join(f'{o} n={n}' for o, n in every['n_train_by_object'].items())}; "
-            + _concentration(every)
+            + _concentration(every, short=True)
             + "):",
             "",
             "| object | p(power) learned, every viewpoint | 94 % interval | true |",

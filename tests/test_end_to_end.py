@@ -110,3 +110,29 @@ def test_the_hands_inclination_decides_the_box_from_new_viewpoints(motor_on_new,
     assert both["accuracy"] >= 0.85 and both["ece"] <= 0.09
     # The fingers are read no better: the gain is the inclination's.
     assert both["map_error"]["rmse_deg"] > 12.0
+
+
+def test_our_motor_model_transfers_to_new_viewpoints(fits, default_recording):
+    """Issue 3's claim, for our model (Exp IV+'s fit: the hand's
+    inclination in the motor state, one shared 64-32 map whose noise depends
+    on the frame, four pooled SVI starts, the hierarchical affordance
+    prior): fitted on v0's demonstrations, it classifies all objects from
+    the four other viewpoints at 0.95 or better, and appearance only,
+    trained on the same viewpoint, falls far lower."""
+    ours = _fit_v0(
+        default_recording,
+        inclination=True,
+        map_layers=(64, 32),
+        heteroscedastic=True,
+        svi_starts=4,
+        self_batch=512,
+        svi_steps=9000,
+        lr_decay=0.1,
+    )
+    on_new = evaluate(ours, default_recording, viewpoints=NEW)
+    visual = evaluate(fits[1], default_recording, viewpoints=NEW)
+    # measured: 0.964 (box 0.948, spheres 0.96-1.00), ECE 0.045; five seeds
+    # 0.961 +- 0.023; appearance only 0.427
+    assert on_new["accuracy"] >= 0.95 and on_new["ece"] <= 0.08
+    assert visual["accuracy"] < on_new["accuracy"] - 0.3
+    assert min(o["accuracy"] for o in on_new["per_object"].values()) >= 0.9
