@@ -146,8 +146,8 @@ class FitConfig:
     def __post_init__(self):
         if self.affordance_concentration is not None and not self.affordance_concentration > 0:
             raise ValueError(
-                "affordance_concentration must be positive (or None: learned), "
-                f"not {self.affordance_concentration!r}"
+                f"affordance_concentration must be positive, not {self.affordance_concentration!r} "
+                "(leave it unset to learn it)"
             )
         if self.features not in ("motor", "visual"):
             raise ValueError(f"features must be 'motor' or 'visual', not {self.features!r}")

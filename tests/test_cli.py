@@ -63,6 +63,17 @@ def test_simulate_refuses_existing_output(tiny_recording, capsys):
     assert "already exists" in capsys.readouterr().err
 
 
+def test_fit_refuses_a_concentration_that_is_not_positive(tiny_recording, tmp_path, capsys):
+    out = tmp_path / "m"
+    args = ["fit", str(tiny_recording), "--out", str(out), "--affordance-concentration", "0"]
+    assert main(args) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"mirror fit: {tiny_recording}: affordance_concentration must be positive, not 0.0 "
+        "(leave it unset to learn it)"
+    )
+    assert not out.exists()
+
+
 def test_contact_sheet(tmp_path, capsys):
     assert main(["contact-sheet", str(tmp_path / "sheet.png")]) == 0
     img = cv2.imread(str(tmp_path / "sheet.png"))

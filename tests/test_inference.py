@@ -317,7 +317,7 @@ def test_learning_the_affordance_concentration_leaves_the_rest_of_the_fit_alone(
         if site != "pi":
             np.testing.assert_array_equal(learned.draws[site], x, err_msg=site)
     assert not fixed.diagnostics["affordance_concentration"]["learned"]
-    with pytest.raises(ValueError, match="affordance_concentration must be positive"):
+    with pytest.raises(ValueError, match="affordance_concentration must be positive, not 0.0"):
         FitConfig(affordance_concentration=0.0)
 
 
