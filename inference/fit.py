@@ -11,6 +11,7 @@ import math
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache, partial
 from typing import NamedTuple
@@ -457,12 +458,19 @@ class AffordancePosterior(NamedTuple):
 
 
 def affordance_posterior(
-    counts: np.ndarray, concentration: float | None = None, rate: float = 1.0
+    counts: np.ndarray,
+    concentration: float | None = None,
+    rate: float = 1.0,
+    log_prior: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> AffordancePosterior:
     """The exact posterior of the affordance prior given trial `counts`
     `(O, G)`: with the concentration fixed, or learned under an
     `Exponential(rate)` prior (`model.joint`), its marginal likelihood being
-    each object's Dirichlet-multinomial (the counts' order aside)."""
+    each object's Dirichlet-multinomial (the counts' order aside).
+
+    `log_prior`, if given, replaces the Exponential: the log density of
+    alpha (up to a constant) at an array of alphas, to measure how much the
+    hyperprior matters."""
     counts = np.asarray(counts, float)
     if concentration is not None:
         return AffordancePosterior(counts, np.array([float(concentration)]), np.ones(1))
@@ -471,8 +479,9 @@ def affordance_posterior(
     n = counts.sum(-1)
     per_grasp = _lgamma(counts[None] + alpha[..., None]) - _lgamma(alpha[..., None])  # (A, O, G)
     loglik = (_lgamma(g * alpha) - _lgamma(n + g * alpha) + per_grasp.sum(-1)).sum(-1)
+    log_density = -rate * alpha[:, 0] if log_prior is None else log_prior(alpha[:, 0])
     # A uniform grid in log alpha: the density in alpha times alpha.
-    log_post = loglik - rate * alpha[:, 0] + LOG_ALPHA_GRID
+    log_post = loglik + log_density + LOG_ALPHA_GRID
     weight = np.exp(log_post - log_post.max())
     return AffordancePosterior(counts, alpha[:, 0], weight / weight.sum())
 

@@ -201,26 +201,24 @@ def test_fit_recognize_round_trip_through_a_model_folder(fitted_motor, tiny_reco
         save_model(fitted_motor, path)
 
 
-def _hierarchical_posterior(counts, rate=1.0):
+def _hierarchical_posterior(counts, rate=1.0, prior=None):
     """By quadrature (scipy): the posterior mean of each pi[o, g] and of the
     concentration alpha, and the posterior mass of pi[o, g] in [lo, hi],
-    when pi[o] ~ Dirichlet(alpha) share alpha ~ Exponential(rate)."""
+    when pi[o] ~ Dirichlet(alpha) share alpha ~ Exponential(rate) (or the
+    density `prior`)."""
     from scipy import integrate, special
 
     counts = np.asarray(counts, float)
     g = counts.shape[1]
+    prior = prior or (lambda a: rate * np.exp(-rate * a))
 
     def lik(a):
-        return (
-            rate
-            * np.exp(-rate * a)
-            * np.exp(
-                sum(
-                    special.gammaln(g * a)
-                    - special.gammaln(n.sum() + g * a)
-                    + (special.gammaln(n + a) - special.gammaln(a)).sum()
-                    for n in counts
-                )
+        return prior(a) * np.exp(
+            sum(
+                special.gammaln(g * a)
+                - special.gammaln(n.sum() + g * a)
+                + (special.gammaln(n + a) - special.gammaln(a)).sum()
+                for n in counts
             )
         )
 
@@ -278,6 +276,22 @@ def test_fit_reports_the_exact_posterior_of_the_affordance_prior(fitted_motor, t
             )
             a, b = 1 + counts[o][k], 1 + sum(counts[o]) - counts[o][k]
             assert fixed["pi_interval_94"][obj][g] == pytest.approx(beta_interval(a, b), abs=1e-3)
+
+
+def test_affordance_posterior_takes_another_hyperprior():
+    """For measuring how much the hyperprior matters: a log-normal prior on
+    alpha against quadrature; the Exponential given as a function is the
+    default to the bit."""
+    from scipy import stats
+
+    counts = np.array([[6.0, 6.0], [6.0, 0.0], [0.0, 6.0]])
+    same = affordance_posterior(counts, log_prior=lambda a: -a)
+    np.testing.assert_array_equal(same.weight, affordance_posterior(counts).weight)
+    lognormal = stats.lognorm(1.0)
+    post = affordance_posterior(counts, log_prior=lognormal.logpdf)
+    mean, alpha, _ = _hierarchical_posterior(counts, prior=lognormal.pdf)
+    np.testing.assert_allclose(post.mean(), mean, atol=1e-6)
+    assert post.weight @ post.alpha == pytest.approx(alpha, rel=1e-4)
 
 
 def test_affordance_draws_follow_their_exact_posterior(fitted_motor):
