@@ -159,6 +159,13 @@ def _square(camera: Camera, center_cam: np.ndarray, radius: float):
     return v0, v1, u0, u1
 
 
+def _runs(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Runs of `lengths` laid end to end: for each element, its run and its
+    place in the run (`[2, 0, 3]` -> `[0, 0, 2, 2, 2]`, `[0, 1, 0, 1, 2]`)."""
+    run = np.repeat(np.arange(len(lengths)), lengths)
+    return run, np.arange(len(run)) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+
+
 def _stadium_pixels(camera: Camera, a, b, r, squares):
     """The pixels of each capsule's square whose centres may see the capsule.
 
@@ -184,8 +191,8 @@ def _stadium_pixels(camera: Camera, a, b, r, squares):
         + 1.0
     )
     v0, v1, u0, u1 = squares.T
-    cap = np.repeat(np.arange(len(r)), v1 - v0)
-    row = v0[cap] + np.arange(len(cap)) - np.repeat(np.cumsum(v1 - v0) - (v1 - v0), v1 - v0)
+    cap, k = _runs(v1 - v0)
+    row = v0[cap] + k
     y = row + 0.5
     ay, dy, ax, dx, rc = pa[cap, 1], (pb - pa)[cap, 1], pa[cap, 0], (pb - pa)[cap, 0], reach[cap]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -198,10 +205,8 @@ def _stadium_pixels(camera: Camera, a, b, r, squares):
     xa, xb = ax + lo * dx, ax + hi * dx
     first = np.maximum(np.ceil(np.minimum(xa, xb) - rc - 0.5), u0[cap]).astype(int)
     last = np.minimum(np.floor(np.maximum(xa, xb) + rc - 0.5), u1[cap] - 1).astype(int)
-    n = np.where(lo <= hi, np.maximum(last - first + 1, 0), 0)
-    run = np.repeat(np.arange(len(n)), n)
-    cols = first[run] + np.arange(len(run)) - np.repeat(np.cumsum(n) - n, n)
-    return row[run], cols, cap[run]
+    run, k = _runs(np.where(lo <= hi, np.maximum(last - first + 1, 0), 0))
+    return row[run], first[run] + k, cap[run]
 
 
 def _hit_ellipsoid(rd, center, axes, radii):
