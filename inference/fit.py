@@ -435,12 +435,9 @@ class AffordancePosterior(NamedTuple):
         x = np.linspace(0.0, 1.0, 2_001)
         each = betainc(jnp.asarray(a)[..., None], jnp.asarray(b)[..., None], jnp.asarray(x))
         cdf = np.einsum("a,aogx->ogx", weight / weight.sum(), np.asarray(each, float))
-        low = np.linspace(0.0, 1.0 - prob, 2_001)
         out = np.empty(self.counts.shape + (2,))
         for o, g in np.ndindex(self.counts.shape):
-            lo, hi = np.interp(low, cdf[o, g], x), np.interp(low + prob, cdf[o, g], x)
-            best = int(np.argmin(hi - lo))
-            out[o, g] = lo[best], hi[best]
+            out[o, g] = shortest_interval(x, cdf[o, g], prob)
         return out
 
     def draw(self, key, shape: tuple) -> tuple[np.ndarray | None, np.ndarray]:
@@ -544,7 +541,16 @@ def beta_interval(a: float, b: float, prob: float = 0.94) -> tuple[float, float]
     marginal of one grasp under a Dirichlet posterior is Beta(its
     concentration, the others')."""
     x = np.linspace(0.0, 1.0, 100_001)
-    cdf = np.asarray(betainc(float(a), float(b), jnp.asarray(x)), float)
+    return shortest_interval(
+        x, np.asarray(betainc(float(a), float(b), jnp.asarray(x)), float), prob
+    )
+
+
+def shortest_interval(x: np.ndarray, cdf: np.ndarray, prob: float) -> tuple[float, float]:
+    """The shortest interval holding `prob` of a distribution on [0, 1] given
+    its CDF at the points `x`: of the intervals from each of 2,001 lower
+    tails in [0, 1 - prob], the narrowest (inverting the CDF by
+    interpolation)."""
     low = np.linspace(0.0, 1.0 - prob, 2_001)
     lo, hi = np.interp(low, cdf, x), np.interp(low + prob, cdf, x)
     best = int(np.argmin(hi - lo))
