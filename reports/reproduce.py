@@ -355,18 +355,14 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
     prior_all = affordance_from_labels(every)
     learned_all = prior_all["pi_mean"]
 
-    def interval(diagnostics):
-        """Each p(grasp | object)'s 94 % shortest posterior interval (none
-        for the classical route's relative frequencies)."""
-        return diagnostics.get("pi_interval_94", {})
-
     return {
         "seed": seed,
         "n_train": len(train),
         "n_train_by_object": _trials_by_object(train, learned),
         "n_test": len(test),
         "pi_learned": learned,
-        "pi_interval_94": interval(fitted.diagnostics),
+        # (none for the classical route's relative frequencies)
+        "pi_interval_94": fitted.diagnostics.get("pi_interval_94", {}),
         "affordance_concentration": fitted.diagnostics.get("affordance_concentration"),
         "pi_true": truth,
         "pi_max_abs_error": error(learned),
@@ -374,7 +370,7 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
             "n_train": len(every),
             "n_train_by_object": _trials_by_object(every, learned_all),
             "pi_learned": learned_all,
-            "pi_interval_94": interval(prior_all),
+            "pi_interval_94": prior_all["pi_interval_94"],
             "affordance_concentration": prior_all["affordance_concentration"],
             "pi_max_abs_error": error(learned_all),
         },
