@@ -6,7 +6,9 @@ turned so the hand's long axis points up (removing the in-plane rotation,
 which changes with the viewpoint, not with the grasp), and *shape
 descriptors* of the skin mask (solidity, extent, compactness, thickness,
 elongation, Hu moments, convexity defects), which summarise how closed the
-hand is independently of the image plane's rotation.
+hand is independently of the image plane's rotation. A third goes further:
+features *learned* from self-observation by a small convolutional network
+(`data.encoder`), in place of the PCA.
 
 A frame in which no hand is found is *reported* (`found=False`) and its
 feature row is NaN, so it can never pass silently as a real observation.
@@ -24,6 +26,8 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 from jaxtyping import Bool, Float, UInt8
+
+from mirror_neurons.data.encoder import ConvEncoder
 
 FORMAT_VERSION = 1
 
@@ -381,36 +385,52 @@ def descriptor_scale(x: Float[np.ndarray, "N D"], config: SegmentationConfig) ->
 
 @dataclass(frozen=True)
 class FeaturePipeline:
-    """Segmentation settings plus the fitted PCA: frames in, `(N, K)` features out."""
+    """Segmentation settings plus what turns a frame's raw features into its
+    `(K,)` features: the fitted PCA (the study's), or an encoder learned from
+    self-observation (`data.encoder`), exactly one of them."""
 
     segmentation: SegmentationConfig
-    pca: PCA
+    pca: PCA | None = None
+    encoder: ConvEncoder | None = None
+
+    def __post_init__(self):
+        if (self.pca is None) == (self.encoder is None):
+            raise ValueError("FeaturePipeline: give a PCA or an encoder, exactly one")
+
+    @property
+    def n_features(self) -> int:
+        return self.pca.n_components if self.encoder is None else self.encoder.n_outputs
+
+    def transform(self, raw: Float[np.ndarray, "N D"]) -> Float[np.ndarray, "N K"]:
+        """Features of frames with a hand, from their raw features."""
+        return self.pca.transform(raw) if self.encoder is None else self.encoder(raw)
 
     def __call__(self, frames, workers: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """-> `(features (N, K), found (N,))`; rows without a hand are NaN."""
         raw = extract_raw(frames, self.segmentation, workers)
-        z = np.full((len(raw.values), self.pca.n_components), np.nan)
-        z[raw.found] = self.pca.transform(raw.values[raw.found])
+        z = np.full((len(raw.values), self.n_features), np.nan)
+        if raw.found.any():
+            z[raw.found] = self.transform(raw.values[raw.found])
         return z, raw.found
 
     def save(self, folder: str | os.PathLike) -> None:
-        """Writes `features.json` and `pca.npz` (no pickle) into `folder`."""
+        """Writes `features.json` and `pca.npz` or `encoder.npz` (no pickle) into `folder`."""
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        meta = {
-            "format_version": FORMAT_VERSION,
-            "segmentation": asdict(self.segmentation),
-            "total_variance": self.pca.total_variance,
-            "n_samples": self.pca.n_samples,
-        }
-        scale = {} if self.pca.scale is None else {"scale": self.pca.scale}
-        np.savez(
-            folder / "pca.npz",
-            mean=self.pca.mean,
-            components=self.pca.components,
-            explained_variance=self.pca.explained_variance,
-            **scale,
-        )
+        meta = {"format_version": FORMAT_VERSION, "segmentation": asdict(self.segmentation)}
+        if self.encoder is not None:
+            meta["kind"] = "encoder"
+            self.encoder.save(folder / "encoder.npz")
+        else:
+            meta |= {"total_variance": self.pca.total_variance, "n_samples": self.pca.n_samples}
+            scale = {} if self.pca.scale is None else {"scale": self.pca.scale}
+            np.savez(
+                folder / "pca.npz",
+                mean=self.pca.mean,
+                components=self.pca.components,
+                explained_variance=self.pca.explained_variance,
+                **scale,
+            )
         (folder / "features.json").write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
 
     @classmethod
@@ -419,12 +439,16 @@ class FeaturePipeline:
         meta_path = folder / "features.json"
         try:
             meta = json.loads(meta_path.read_text())
-            with np.load(folder / "pca.npz", allow_pickle=False) as z:
-                arrays = {k: z[k] for k in ("mean", "components", "explained_variance")}
-                scale = z["scale"] if "scale" in z.files else None
+            if meta.get("kind", "pca") == "encoder":
+                encoder, pca = ConvEncoder.load(folder / "encoder.npz"), None
+            else:
+                encoder = None
+                with np.load(folder / "pca.npz", allow_pickle=False) as z:
+                    arrays = {k: z[k] for k in ("mean", "components", "explained_variance")}
+                    scale = z["scale"] if "scale" in z.files else None
         except FileNotFoundError as err:
             raise ValueError(f"{err.filename}: missing from the feature pipeline") from None
-        except (json.JSONDecodeError, KeyError, ValueError) as err:
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
             raise ValueError(f"{meta_path.parent}: corrupt feature pipeline ({err})") from None
         if meta.get("format_version") != FORMAT_VERSION:
             raise ValueError(
@@ -434,6 +458,13 @@ class FeaturePipeline:
         seg = SegmentationConfig(
             **{k: tuple(v) if isinstance(v, list) else v for k, v in seg.items()}
         )
+        if encoder is not None:
+            if encoder.crop_size != seg.crop_size:
+                raise ValueError(
+                    f"{meta_path.parent}: corrupt feature pipeline (an encoder of "
+                    f"{encoder.crop_size}-pixel crops, segmentation gives {seg.crop_size})"
+                )
+            return cls(seg, encoder=encoder)
         pca = PCA(
             arrays["mean"],
             arrays["components"],

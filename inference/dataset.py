@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from mirror_neurons.data.encoder import EncoderConfig, fit_encoder
 from mirror_neurons.data.features import (
     FeaturePipeline,
     SegmentationConfig,
@@ -160,14 +161,45 @@ def fit_features(
     return FeaturePipeline(config, pca), whiten
 
 
+def fit_learned_features(
+    raws: list[tuple[np.ndarray, np.ndarray]],
+    motor: list[np.ndarray],
+    config: SegmentationConfig,
+    encoder_config: EncoderConfig,
+    *,
+    key,
+    progress: bool = False,
+) -> tuple[FeaturePipeline, Standardiser]:
+    """An encoder trained to read the standardised motor states `motor` (one
+    `(T, D)` array per sequence of `raws`, the glove of self-observation)
+    from the frames with a hand, then whitening of its outputs over them."""
+    values = np.concatenate([v[f] for v, f in raws])[:, : config.crop_size**2]
+    targets = np.concatenate([m[f] for (_, f), m in zip(raws, motor, strict=True)])
+    if len(values) < encoder_config.batch:
+        raise ValueError(
+            f"only {len(values)} self-observation frames with a hand found: too few to learn "
+            f"features from (one batch is {encoder_config.batch})"
+        )
+    encoder = fit_encoder(
+        values,
+        Standardiser.fit(targets)(targets),
+        config.crop_size,
+        encoder_config,
+        key=key,
+        progress=progress,
+    )
+    pipe = FeaturePipeline(config, encoder=encoder)
+    return pipe, Standardiser.fit(pipe.transform(values))
+
+
 def project(
     raws: list[tuple[np.ndarray, np.ndarray]], pipe: FeaturePipeline, whiten: Standardiser
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     out = []
     for values, found in raws:
-        z = np.full((len(values), pipe.pca.n_components), np.nan)
+        z = np.full((len(values), pipe.n_features), np.nan)
         if found.any():
-            z[found] = whiten(pipe.pca.transform(values[found]))
+            z[found] = whiten(pipe.transform(values[found]))
         out.append((z, found))
     return out
 

@@ -45,7 +45,7 @@ def sequence_inputs(
     if proj is None:
         proj = project_sequences(fitted, sequences, progress)
     t_max = max((len(range(len(v))[ds.window(len(v), w)]) for v, _ in proj), default=1)
-    d = fitted.pipeline.pca.n_components
+    d = fitted.pipeline.n_features
     v_out = np.zeros((len(sequences), t_max, d))
     m_out = np.zeros((len(sequences), t_max), bool)
     for i, (v, found) in enumerate(proj):

@@ -23,9 +23,10 @@ import numpyro
 from jax.scipy.special import betainc
 from numpyro.infer import MCMC, NUTS, SVI, Trace_ELBO, init_to_value
 
+from mirror_neurons.data.encoder import EncoderConfig
 from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
 from mirror_neurons.data.hand import FLEXION_JOINTS, motor_channels
-from mirror_neurons.data.recording import Recording, SequenceInfo
+from mirror_neurons.data.recording import Recording, SequenceInfo, read_motor
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import estimate_dependence
 from mirror_neurons.inference.guide import mean_field_guide, sample_guide
@@ -107,6 +108,12 @@ class FitConfig:
       self-observation like the map, so that recognition widens each frame's
       evidence where the map reads the hand badly. Off by default: the
       study's map has one noise per joint.
+    - `learned_features`: the map reads features learned from
+      self-observation (`data.encoder`: a convolutional network trained on
+      the learner's own frames to predict its glove's motor state, one
+      output per motor channel) instead of the crop's `n_pca` principal
+      components (`n_pca` is then unused); `encoder` says how it is built
+      and trained. Off by default: the study's features are the PCA.
     - `affordance_concentration`: fixes the Dirichlet concentration of each
       object's p(grasp | object); None (the default) learns it, shared by
       the objects (`model.joint.HierarchicalDirichlet`). The classical route
@@ -138,6 +145,8 @@ class FitConfig:
     inclination: bool = False
     heteroscedastic: bool = False
     affordance_concentration: float | None = None
+    learned_features: bool = False
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
 
     @property
     def motor_channels(self) -> tuple[str, ...]:
@@ -152,6 +161,13 @@ class FitConfig:
             )
         if self.features not in ("motor", "visual"):
             raise ValueError(f"features must be 'motor' or 'visual', not {self.features!r}")
+        if self.learned_features and self.features != "motor":
+            raise ValueError(
+                "learned features are learned from self-observation's glove: they need the "
+                "motor route, not appearance only"
+            )
+        if self.learned_features and self.segmentation.descriptors:
+            raise ValueError("learned features read the crop alone: they take no shape descriptors")
         if self.inference not in ("svi", "nuts", "classical"):
             raise ValueError(f"inference must be svi, nuts or classical, not {self.inference!r}")
         if self.map_layers and self.inference == "classical":
@@ -245,9 +261,21 @@ def prepare(recording: Recording, config: FitConfig, *, key: jax.Array, progress
         selfs = []  # the appearance-only baseline has no map to learn
     labels = ds.labels_of(demos)
     raws = ds.raw_features(selfs + demos, config.segmentation, progress)
-    pipe, whiten = ds.fit_features(raws, config.n_pca, config.segmentation)
-    proj = ds.project(raws, pipe, whiten)
     channels = config.motor_channels
+    if config.learned_features:
+        # A key of its own (folded in, not split off), so that the other
+        # choices' keys are those of a fit on the study's features.
+        pipe, whiten = ds.fit_learned_features(
+            raws[: len(selfs)],
+            [read_motor(s, channels) for s in selfs],
+            config.segmentation,
+            config.encoder,
+            key=jax.random.fold_in(key, 1),
+            progress=progress,
+        )
+    else:
+        pipe, whiten = ds.fit_features(raws, config.n_pca, config.segmentation)
+    proj = ds.project(raws, pipe, whiten)
     self_feats = ds.sequence_features(selfs, proj[: len(selfs)], with_motor=True, joints=channels)
     demo_feats = ds.sequence_features(
         demos,
@@ -285,7 +313,7 @@ def prepare(recording: Recording, config: FitConfig, *, key: jax.Array, progress
         n_objects=len(labels.objects),
         cells=labels.cells,
         n_dims=len(channels) if config.features == "motor" else config.n_pca,
-        n_inputs=config.n_pca,
+        n_inputs=pipe.n_features,
         features=config.features,
         n_components=n_components,
         mode_concentration=config.mode_concentration,

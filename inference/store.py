@@ -4,7 +4,9 @@
       model.json       configs, labels, standardisers, diagnostics, package
                        and format versions, and the SHA-256 of every file
       posterior.nc     the posterior draws as an arviz/xarray DataTree (netCDF)
-      features/        the visual feature pipeline (features.json, pca.npz)
+      features/        the visual feature pipeline (features.json, and pca.npz
+                       or, for features learned from self-observation,
+                       encoder.npz)
 
 Loading checks that every file is there and unchanged and that the model
 was written by a compatible version, and refuses it otherwise with a
@@ -23,13 +25,19 @@ from pathlib import Path
 import numpy as np
 
 from mirror_neurons.data import atomic
+from mirror_neurons.data.encoder import EncoderConfig
 from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
 from mirror_neurons.inference.dataset import Labels, Standardiser
 from mirror_neurons.inference.fit import FitConfig, FittedModel
 from mirror_neurons.model.joint import ModelConfig
 
 FORMAT_VERSION = 1
-FILES = ("posterior.nc", "features/features.json", "features/pca.npz")
+FILES = ("posterior.nc", "features/features.json")
+
+
+def _files(learned_features: bool) -> tuple[str, ...]:
+    """Every file of a model folder but `model.json`."""
+    return (*FILES, "features/encoder.npz" if learned_features else "features/pca.npz")
 
 
 class ModelFileError(ValueError):
@@ -86,7 +94,7 @@ def save_model(fitted: FittedModel, folder: str | os.PathLike, force: bool = Fal
             "whiten": _jsonable(fitted.whiten),
             "motor": _jsonable(fitted.motor),
             "diagnostics": _jsonable(fitted.diagnostics),
-            "sha256": {name: _sha256(tmp / name) for name in FILES},
+            "sha256": {name: _sha256(tmp / name) for name in _files(fitted.fit.learned_features)},
         }
         atomic.write_text(tmp / "model.json", json.dumps(meta, indent=1, sort_keys=True) + "\n")
     return Path(folder)
@@ -117,7 +125,9 @@ def load_model(folder: str | os.PathLike) -> FittedModel:
             f"{meta_path}: written by mirror-neurons {written}, incompatible with "
             f"{package_version()}; refit the model"
         )
-    for name in FILES:
+    fit_meta = meta.get("fit")
+    learned = isinstance(fit_meta, dict) and bool(fit_meta.get("learned_features", False))
+    for name in _files(learned):
         path = folder / name
         if not path.is_file():
             raise ModelFileError(f"{path}: missing from the model folder")
@@ -132,6 +142,10 @@ def load_model(folder: str | os.PathLike) -> FittedModel:
         fit_cfg["segmentation"] = SegmentationConfig(
             **{k: _tuples(v) for k, v in fit_cfg["segmentation"].items()}
         )
+        if "encoder" in fit_cfg:
+            fit_cfg["encoder"] = EncoderConfig(
+                **{k: _tuples(v) for k, v in fit_cfg["encoder"].items()}
+            )
         fit_cfg["viewpoints"] = _tuples(fit_cfg["viewpoints"])
         fit_cfg["map_layers"] = _tuples(fit_cfg.get("map_layers", []))
         model_cfg = {k: _tuples(v) for k, v in meta["model"].items()}

@@ -172,6 +172,7 @@ def cmd_fit(args) -> None:
             svi_starts=args.starts,
             lr_decay=args.lr_decay,
             affordance_concentration=args.affordance_concentration,
+            learned_features=args.learned_features,
         )
         fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
     try:
@@ -439,6 +440,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="fix the Dirichlet concentration of each object's p(grasp | object) (default: "
         "learned from all objects at once under an Exponential(1) prior)",
+    )
+    s.add_argument(
+        "--learned-features",
+        action="store_true",
+        help="the map reads features a convolutional network learned from self-observation "
+        "(default: the study's PCA of the crop)",
     )
     s.add_argument(
         "--heteroscedastic",
