@@ -24,8 +24,15 @@ from dataclasses import replace
 from pathlib import Path
 
 import cv2
+import numpy as np
 
-from mirror_neurons.data.features import SegmentationConfig, extract_raw, frame_features
+from mirror_neurons.data.encoder import ConvEncoder, EncoderConfig, init_params
+from mirror_neurons.data.features import (
+    SegmentationConfig,
+    extract_raw,
+    fit_pca,
+    frame_features,
+)
 from mirror_neurons.data.recording import frame_files, load_recording
 from mirror_neurons.data.simulate import SimulationConfig, simulate
 
@@ -82,6 +89,16 @@ def bench_features(files: list[Path], workers: int) -> dict:
     t_feat = _best_of(features)
     t_ours = _best_of(features_ours)
     t_both = _best_of(decode_and_features)
+    # The last step of each pipeline on the same crops: the study's PCA
+    # projection, and the learned features' network (its speed does not
+    # depend on its weights, so an untrained one is timed).
+    raw = extract_raw(frames, config, workers=workers)
+    crops = raw.values[raw.found]
+    pca = fit_pca(crops, 15)
+    encoder = ConvEncoder(EncoderConfig(), config.crop_size, _untrained_params(config.crop_size))
+    encoder(crops[:1])  # compile once
+    t_pca = _best_of(lambda: pca.transform(crops))
+    t_enc = _best_of(lambda: encoder(crops))
     return {
         "frames": n,
         "workers": workers,
@@ -91,7 +108,16 @@ def bench_features(files: list[Path], workers: int) -> dict:
         "decode_and_features_fps": n / t_both,
         "features_cost_vs_decode": t_feat / t_dec,
         "pipeline_cost_vs_decode": t_both / t_dec,
+        "pca_projection_fps": len(crops) / t_pca,
+        "learned_features_fps": len(crops) / t_enc,
     }
+
+
+def _untrained_params(crop_size: int) -> dict:
+    import jax
+
+    params = init_params(jax.random.PRNGKey(0), crop_size, 15, EncoderConfig())
+    return {k: np.asarray(v) for k, v in params.items()}
 
 
 def run_benchmarks(args) -> tuple[dict, str]:
@@ -136,6 +162,9 @@ def run_benchmarks(args) -> tuple[dict, str]:
             f"  decode + features       {feat['decode_and_features_fps']:9.0f} frames/s",
             f"  features cost {feat['features_cost_vs_decode']:.2f}x decoding; whole pipeline "
             f"{feat['pipeline_cost_vs_decode']:.2f}x decoding",
+            f"  from crops: PCA projection {feat['pca_projection_fps']:9.0f} frames/s, learned "
+            f"features (the network) {feat['learned_features_fps']:9.0f} frames/s "
+            f"({feat['pca_projection_fps'] / feat['learned_features_fps']:.0f}x the cost)",
         ]
         if not args.skip_model:
             model_results, model_lines = bench_model(rec, workers)
