@@ -349,6 +349,7 @@ def _ours(e: dict) -> str:
     options = {
         "upright": "the crop turned upright",
         "descriptors": "shape descriptors",
+        "learned_features": "features learned from self-observation",
         "inclination": "the hand's inclination in the motor state",
     }
     parts = [options[o] for o in e.get("feature_options", [])]
@@ -370,10 +371,15 @@ def _motor_state(e: dict) -> str:
 def _table2_row(label: str, e: dict, study: str) -> str:
     lo, hi = e["test_rate_interval_94_by_seed"][0]
     modes = ", ".join(f"{c} {m:.1f}" for c, m in e["modes"].items())
+    read = (
+        "features learned from self-observation"
+        if "learned_features" in e.get("feature_options", [])
+        else f"{e['n_pca']} PCA"
+    )
     features = (
         f"visual ({e['n_pca']} PCA)"
         if e["features"] == "visual"
-        else f"motor ({_motor_state(e)}, the map's reading of {e['n_pca']} PCA)"
+        else f"motor ({_motor_state(e)}, the map's reading of {read})"
     )
     return (
         f"| {label} | {features} | {', '.join(e['train_viewpoints'])} "

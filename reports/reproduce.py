@@ -107,6 +107,7 @@ class Experiment:
     lr_decay: float = 1.0
     svi_starts: int = 1
     heteroscedastic: bool = False
+    learned_features: bool = False
 
 
 #: Frames counted back from the completed grasp, for the temporal-integration study.
@@ -216,6 +217,7 @@ def split(recording: Recording, exp: Experiment, obj: str, rng: np.random.Genera
 def feature_options(exp: Experiment) -> list[str]:
     """Which of the options beyond the study an experiment's features use."""
     seen = [name for name in ("upright", "descriptors") if getattr(exp.segmentation, name)]
+    seen += ["learned_features"] if exp.learned_features else []
     return seen + (["inclination"] if exp.inclination else [])
 
 
@@ -247,6 +249,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         lr_decay=exp.lr_decay,
         svi_starts=exp.svi_starts,
         heteroscedastic=exp.heteroscedastic,
+        learned_features=exp.learned_features,
         # The starts share the self-observation frames one start would see per step.
         self_batch=config.fit.self_batch and max(config.fit.self_batch // exp.svi_starts, 1),
     )
