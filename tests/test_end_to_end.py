@@ -136,3 +136,44 @@ def test_our_motor_model_transfers_to_new_viewpoints(fits, default_recording):
     assert on_new["accuracy"] >= 0.95 and on_new["ece"] <= 0.08
     assert visual["accuracy"] < on_new["accuracy"] - 0.3
     assert min(o["accuracy"] for o in on_new["per_object"].values()) >= 0.9
+
+
+def test_learned_features_read_the_fingers_better_on_new_viewpoints(
+    motor_on_new, default_recording
+):
+    """The study's map and motor state (the 15 flexion angles), reading
+    features a convolutional network learned from self-observation instead
+    of the crop's principal components."""
+    learned = _fit_v0(default_recording, learned_features=True)
+    study = motor_on_new
+    better = evaluate(learned, default_recording, viewpoints=NEW)
+    # measured: map RMSE 15.0 -> 11.2 degrees, box 0.708 -> 0.885, all
+    # objects 0.839 -> 0.906, ECE 0.084 -> 0.062
+    assert better["map_error"]["rmse_deg"] < study["map_error"]["rmse_deg"] - 3.0
+    box = better["per_object"]["box"]["accuracy"]
+    assert box >= 0.85 and box > study["per_object"]["box"]["accuracy"] + 0.1
+    assert better["accuracy"] >= 0.88 and better["ece"] <= 0.1
+    # The closed hand is still read worst: the last four frames, against the
+    # three before them (measured: 16.7-17.0 against 5.3-5.7 degrees).
+    per_frame = better["map_error"]["per_frame_from_end"]
+    assert min(per_frame[k] for k in range(4)) > 2 * max(per_frame[k] for k in (5, 6, 7))
+
+
+def test_learned_features_with_the_inclination_decide_every_new_viewpoint(default_recording):
+    """Exp IV+'s fit on features learned from self-observation."""
+    ours = _fit_v0(
+        default_recording,
+        learned_features=True,
+        inclination=True,
+        map_layers=(64, 32),
+        heteroscedastic=True,
+        svi_starts=4,
+        self_batch=512,
+        svi_steps=9000,
+        lr_decay=0.1,
+    )
+    on_new = evaluate(ours, default_recording, viewpoints=NEW)
+    # measured: 1.000 on all 192 sequences, ECE 0.001, none flagged
+    # uncertain; map 10.8 degrees (PCA: 12.6), inclination 15.6 (20.6)
+    assert on_new["accuracy"] >= 0.98 and on_new["ece"] <= 0.03
+    assert on_new["map_error"]["inclination_rmse_deg"] < 18.0
