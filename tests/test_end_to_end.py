@@ -19,6 +19,16 @@ from mirror_neurons.inference.fit import FitConfig, fit
 
 pytestmark = pytest.mark.slow
 NEW = ("v1", "v2", "v3", "v4")
+#: Exp IV+'s fit (`reports.reproduce.BEYOND`), as `FitConfig` options.
+EXP_IV_PLUS = dict(
+    inclination=True,
+    map_layers=(64, 32),
+    heteroscedastic=True,
+    svi_starts=4,
+    self_batch=512,
+    svi_steps=9000,
+    lr_decay=0.1,
+)
 
 
 @pytest.fixture(scope="module")
@@ -119,16 +129,7 @@ def test_our_motor_model_transfers_to_new_viewpoints(fits, default_recording):
     prior): fitted on v0's demonstrations, it classifies all objects from
     the four other viewpoints at 0.95 or better, and appearance only,
     trained on the same viewpoint, falls far lower."""
-    ours = _fit_v0(
-        default_recording,
-        inclination=True,
-        map_layers=(64, 32),
-        heteroscedastic=True,
-        svi_starts=4,
-        self_batch=512,
-        svi_steps=9000,
-        lr_decay=0.1,
-    )
+    ours = _fit_v0(default_recording, **EXP_IV_PLUS)
     on_new = evaluate(ours, default_recording, viewpoints=NEW)
     visual = evaluate(fits[1], default_recording, viewpoints=NEW)
     # measured: 0.964 (box 0.948, spheres 0.96-1.00), ECE 0.045; five seeds
@@ -161,17 +162,7 @@ def test_learned_features_read_the_fingers_better_on_new_viewpoints(
 
 def test_learned_features_with_the_inclination_decide_every_new_viewpoint(default_recording):
     """Exp IV+'s fit on features learned from self-observation."""
-    ours = _fit_v0(
-        default_recording,
-        learned_features=True,
-        inclination=True,
-        map_layers=(64, 32),
-        heteroscedastic=True,
-        svi_starts=4,
-        self_batch=512,
-        svi_steps=9000,
-        lr_decay=0.1,
-    )
+    ours = _fit_v0(default_recording, learned_features=True, **EXP_IV_PLUS)
     on_new = evaluate(ours, default_recording, viewpoints=NEW)
     # measured: 1.000 on all 192 sequences, ECE 0.001, none flagged
     # uncertain; map 10.8 degrees (PCA: 12.6), inclination 15.6 (20.6)
