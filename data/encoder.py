@@ -129,14 +129,18 @@ class ConvEncoder:
 
     def __call__(self, crops: Float[np.ndarray, "N P"], chunk: int = 1024) -> np.ndarray:
         """The features of every crop (float64), computed in chunks of `chunk`
-        crops (the last one padded, so that one compiled program serves all)."""
+        crops. A shorter last chunk is padded to a power of two (at least 16),
+        so that a few compiled programs serve every call, and a sequence's 15
+        frames cost 16 frames' work, not a whole chunk's (outputs do not
+        depend on the padding: tested)."""
         x = np.asarray(crops, np.float32)[:, : self.crop_size**2]
         x = x.reshape(-1, self.crop_size, self.crop_size)
         out = np.zeros((len(x), self.n_outputs))
         params = jax.device_put(self.params)
         for i in range(0, len(x), chunk):
             part = x[i : i + chunk]
-            padded = np.zeros((chunk, *part.shape[1:]), np.float32)
+            size = min(chunk, max(16, 1 << (len(part) - 1).bit_length()))
+            padded = np.zeros((size, *part.shape[1:]), np.float32)
             padded[: len(part)] = part
             out[i : i + len(part)] = np.asarray(_predict(params, padded))[: len(part)]
         return out

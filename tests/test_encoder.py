@@ -65,6 +65,9 @@ def test_encoder_is_reproducible_and_round_trips_without_pickle(tmp_path):
     assert not np.array_equal(a.params["out"], c.params["out"])
     # Outputs do not depend on how the frames are chunked (the last chunk is padded).
     np.testing.assert_allclose(a(x, chunk=100), a(x, chunk=256), rtol=1e-5, atol=1e-6)
+    # ... nor on how far a short call is padded (5 frames: to 16; 40: to 64).
+    np.testing.assert_allclose(a(x[:5]), a(x)[:5], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(a(x[:40]), a(x)[:40], rtol=1e-5, atol=1e-6)
     a.save(tmp_path / "enc.npz")
     loaded = ConvEncoder.load(tmp_path / "enc.npz")
     assert loaded.config == cfg and loaded.crop_size == 32
