@@ -33,6 +33,13 @@ from jaxtyping import Array, Float
 #: biases `bias{k}`, the hidden layer `dense` `(F, H)` / `dense_bias`, the
 #: output layer `out` `(H, D)` / `out_bias`.
 CONV_LAYERS = 3
+PARAMETERS = (
+    *(f"{name}{k}" for k in range(CONV_LAYERS) for name in ("conv", "bias")),
+    "dense",
+    "dense_bias",
+    "out",
+    "out_bias",
+)
 
 
 @dataclass(frozen=True)
@@ -157,7 +164,7 @@ class ConvEncoder:
             params = {k: z[k] for k in z.files if k != "meta"}
         cfg = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()}
         encoder = cls(EncoderConfig(**cfg), int(meta["crop_size"]), params)
-        expected = set(init_params(jax.random.PRNGKey(0), encoder.crop_size, 1, encoder.config))
+        expected = set(PARAMETERS)
         if set(params) != expected:
             raise ValueError(f"{path}: parameters {sorted(params)}, expected {sorted(expected)}")
         return encoder
