@@ -17,7 +17,7 @@ import multiprocessing
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -46,8 +46,10 @@ MANIFEST_COLUMNS = (
 )
 
 #: What the simulator writes, beyond its design: 2 added the hand's
-#: inclination to the motor files. A recording of another version is stale.
-SIMULATOR_VERSION = 2
+#: inclination to the motor files, 3 each trial's grip habit (`tuck`) to
+#: `truth.json` (the frames and motor files of 2 unchanged). A recording of
+#: another version is stale.
+SIMULATOR_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,10 @@ class SimulationConfig:
     - `n_babble`: self-observation sequences, each from a random viewpoint;
       `babble_with_object` of them show the learner handling an object.
     - `demo_frames`, `babble_frames`: frames per sequence.
+    - `self_both_grips`: the learner also grips the other way people do.
+      Half of its self-observation sequences (alternately) fold ring and
+      little fingers away in a precision grip and half do not, in babbling
+      closures and in handling alike; otherwise it keeps its own habit.
     """
 
     trials: tuple = (("small_sphere", 6), ("large_sphere", 6), ("box", 12))
@@ -73,6 +79,7 @@ class SimulationConfig:
     rig: world.RigConfig = world.RigConfig()
     noise_sd: float = 3.0
     write_masks: bool = True
+    self_both_grips: bool = False
 
 
 def _background(camera, rng):
@@ -164,6 +171,8 @@ def _plan(config: SimulationConfig, rng: np.random.Generator) -> list[_Job]:
 def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str):
     rng = np.random.default_rng(seed)
     subject = subjects[job.subject]
+    if job.subject == -1 and config.self_both_grips:
+        subject = replace(subject, tuck=job.index % 2 == 0)
     obj = world.OBJECT_SPECS[job.object] if job.object else None
     if job.kind == "babble":
         traj = world.babble_trajectory(subject, rng, config.babble_frames)
@@ -216,6 +225,7 @@ def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: st
         "grasp": job.grasp,
         "object": job.object,
         "subject": subject.name,
+        "tuck": subject.tuck,
         "sequences": [r["sequence"] for r in rows],
     }
     return job.index, rows, truth

@@ -51,6 +51,7 @@ def cmd_simulate(args) -> None:
         demo_frames=args.frames,
         babble_frames=max(args.frames + 5, 2),
         write_masks=not args.no_masks,
+        self_both_grips=args.self_both_grips,
     )
     t0 = time.perf_counter()
     try:
@@ -391,6 +392,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--frames", type=int, default=15, help="frames per demonstration")
     s.add_argument("--workers", type=int, default=None)
     s.add_argument("--no-masks", action="store_true", help="skip the ground-truth hand masks")
+    s.add_argument(
+        "--self-both-grips",
+        action="store_true",
+        help="the learner grips both ways people do: half its sequences tuck ring and little "
+        "fingers away in a precision grip, half do not",
+    )
     s.add_argument("--force", action="store_true", help="replace OUT if it exists")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_simulate)

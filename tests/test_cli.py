@@ -26,11 +26,16 @@ def test_simulate_then_inspect_json(tmp_path, capsys):
             "3",
             "--workers",
             "1",
+            "--self-both-grips",
             "--json",
         ]
     )
     assert code == 0
     sim = json.loads(capsys.readouterr().out)
+    truth = json.loads((out / "truth" / "truth.json").read_text())
+    assert truth["config"]["self_both_grips"] is True
+    tucks = [t["tuck"] for t in truth["trials"] if t["kind"] != "demo"]
+    assert tucks in ([True, False], [False, True])
     assert sim["n_sequences"] == 6 * 3 * 2 + 2
     assert main(["inspect", str(out), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)

@@ -15,7 +15,7 @@ from mirror_neurons.data.hand import (
     inclination,
     pose_hand,
 )
-from mirror_neurons.data.recording import load_recording, read_motor, summarize
+from mirror_neurons.data.recording import load_recording, read_motor, read_motor_table, summarize
 from mirror_neurons.data.simulate import SimulationConfig, simulate
 
 SMALL = SimulationConfig(trials=(("box", 2),), n_babble=2, demo_frames=4, babble_frames=4)
@@ -58,6 +58,42 @@ def test_existing_output_is_refused_and_force_replaces(tmp_path):
     simulate(out, seed=2, config=SMALL, workers=1, progress=False, force=True)
     assert json.loads((out / "truth" / "truth.json").read_text())["seed"] == 2
     assert [p.name for p in tmp_path.iterdir()] == ["r"]  # no temporary left behind
+
+
+def test_a_learner_with_both_grips_tucks_every_other_sequence_and_nothing_else_changes(tmp_path):
+    own = SimulationConfig(trials=(("box", 1),), n_babble=12, babble_with_object=1.0,
+                           demo_frames=4, babble_frames=4, write_masks=False)  # fmt: skip
+    both = SimulationConfig(**{**own.__dict__, "self_both_grips": True})
+    a = simulate(tmp_path / "own", seed=5, config=own, workers=1, progress=False)
+    b = simulate(tmp_path / "both", seed=5, config=both, workers=1, progress=False)
+    ta, tb = (json.loads((r / "truth" / "truth.json").read_text()) for r in (a, b))
+    habit = ta["subjects"]["self"]["tuck"]
+    assert tb["config"]["self_both_grips"] and not ta["config"]["self_both_grips"]
+    pairs = list(zip(ta["trials"], tb["trials"], strict=True))
+    selves = [(x, y) for x, y in pairs if x["kind"] != "demo"]
+    assert [x["tuck"] for x, _ in selves] == [habit] * 12
+    tucks = [y["tuck"] for _, y in selves]
+    assert sum(tucks) == 6  # alternately:
+    assert all(u != v for u, v in zip(tucks[:-1], tucks[1:], strict=True))
+    # Only the learner's precision grips of the other habit look different:
+    # the people, the learner's own habit and its power grasps are the same bytes.
+    for x, y in pairs:
+        changed = x["kind"] != "demo" and y["tuck"] != habit and x["grasp"] == "precision"
+        for seq in x["sequences"]:
+            frames = sorted(p.name for p in (a / "frames" / seq).iterdir())
+            same = [(a / "frames" / seq / f).read_bytes() == (b / "frames" / seq / f).read_bytes()
+                    for f in frames]  # fmt: skip
+            assert not all(same) if changed else all(same), seq
+    # A tucked precision grip folds ring and little fingers far more.
+    columns, _ = read_motor_table(b / "motor" / f"{selves[0][1]['trial']}.csv", "test")
+    ring = columns.index("ring_pip")
+    final = {True: [], False: []}
+    for _, y in selves:
+        if y["grasp"] == "precision":
+            _, m = read_motor_table(b / "motor" / f"{y['trial']}.csv", "test")
+            final[y["tuck"]].append(m[-1, ring])
+    assert final[True] and final[False]
+    assert min(final[True]) > max(final[False]) + 30.0
 
 
 def test_default_design_matches_the_study(tiny_recording):
