@@ -1,5 +1,6 @@
 """The simulated world: determinism, design, ground truth, kinematics."""
 
+import dataclasses
 import filecmp
 import json
 
@@ -63,7 +64,7 @@ def test_existing_output_is_refused_and_force_replaces(tmp_path):
 def test_a_learner_with_both_grips_tucks_every_other_sequence_and_nothing_else_changes(tmp_path):
     own = SimulationConfig(trials=(("box", 1),), n_babble=12, babble_with_object=1.0,
                            demo_frames=4, babble_frames=4, write_masks=False)  # fmt: skip
-    both = SimulationConfig(**{**own.__dict__, "self_both_grips": True})
+    both = dataclasses.replace(own, self_both_grips=True)
     a = simulate(tmp_path / "own", seed=5, config=own, workers=1, progress=False)
     b = simulate(tmp_path / "both", seed=5, config=both, workers=1, progress=False)
     ta, tb = (json.loads((r / "truth" / "truth.json").read_text()) for r in (a, b))
@@ -85,13 +86,11 @@ def test_a_learner_with_both_grips_tucks_every_other_sequence_and_nothing_else_c
                     for f in frames]  # fmt: skip
             assert not all(same) if changed else all(same), seq
     # A tucked precision grip folds ring and little fingers far more.
-    columns, _ = read_motor_table(b / "motor" / f"{selves[0][1]['trial']}.csv", "test")
-    ring = columns.index("ring_pip")
     final = {True: [], False: []}
     for _, y in selves:
         if y["grasp"] == "precision":
-            _, m = read_motor_table(b / "motor" / f"{y['trial']}.csv", "test")
-            final[y["tuck"]].append(m[-1, ring])
+            columns, m = read_motor_table(b / "motor" / f"{y['trial']}.csv", "test")
+            final[y["tuck"]].append(m[-1, columns.index("ring_pip")])
     assert final[True] and final[False]
     assert min(final[True]) > max(final[False]) + 30.0
 
