@@ -162,12 +162,10 @@ class ConvEncoder:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             params = {k: z[k] for k in z.files if k != "meta"}
+        if set(params) != set(PARAMETERS):
+            raise ValueError(f"{path}: parameters {sorted(params)}, expected {sorted(PARAMETERS)}")
         cfg = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()}
-        encoder = cls(EncoderConfig(**cfg), int(meta["crop_size"]), params)
-        expected = set(PARAMETERS)
-        if set(params) != expected:
-            raise ValueError(f"{path}: parameters {sorted(params)}, expected {sorted(expected)}")
-        return encoder
+        return cls(EncoderConfig(**cfg), int(meta["crop_size"]), params)
 
 
 def fit_encoder(
