@@ -68,6 +68,10 @@ class SimulationConfig:
       Half of its self-observation sequences (alternately) fold ring and
       little fingers away in a precision grip and half do not, in babbling
       closures and in handling alike; otherwise it keeps its own habit.
+    - `preshape_molding`: how far every reach's preshape has moved toward
+      its grasp's final posture (`world.grasp_trajectory`'s `molding`): 0,
+      the default, gives both grasps one preshape; the learner's own
+      handling molds as the people's reaches do.
     """
 
     trials: tuple = (("small_sphere", 6), ("large_sphere", 6), ("box", 12))
@@ -80,6 +84,11 @@ class SimulationConfig:
     noise_sd: float = 3.0
     write_masks: bool = True
     self_both_grips: bool = False
+    preshape_molding: float = 0.0
+
+    def __post_init__(self):
+        if not 0.0 <= self.preshape_molding <= 1.0:
+            raise ValueError(f"preshape_molding must be in [0, 1], not {self.preshape_molding!r}")
 
 
 def _background(camera, rng):
@@ -178,7 +187,9 @@ def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: st
         traj = world.babble_trajectory(subject, rng, config.babble_frames)
     else:
         n = config.demo_frames if job.kind == "demo" else config.babble_frames
-        traj = world.grasp_trajectory(job.grasp, obj, subject, rng, n)
+        traj = world.grasp_trajectory(
+            job.grasp, obj, subject, rng, n, molding=config.preshape_molding
+        )
         if job.kind == "handle":
             # The learner explores: closure and orientation vary beyond a clean grasp.
             explore = rng.normal(0.0, 6.0, traj.angles.shape[1])

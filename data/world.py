@@ -276,8 +276,20 @@ def grasp_trajectory(
     rng: np.random.Generator,
     n_frames: int = 15,
     approach_deg: float | None = None,
+    molding: float = 0.0,
 ) -> Trajectory:
-    """Reach, preshape and close `grasp` on `obj`, ending closed on it."""
+    """Reach, preshape and close `grasp` on `obj`, ending closed on it.
+
+    The fingers open, take a preshape over the first 55 % of the movement,
+    then close on the object. `molding` in [0, 1] is how far that preshape
+    has already moved toward the grasp's final posture: at 0 (the default)
+    every grasp passes through one preshape, so only the closing frames,
+    where the object hides the fingers, tell the grasps apart; above 0 the
+    hand anticipates the grasp during the reach, as people's hands are
+    reported to mold gradually to the object (Santello & Soechting, 1998).
+    It draws nothing: the same `rng` gives the same trial otherwise."""
+    if not 0.0 <= molding <= 1.0:
+        raise ValueError(f"molding must be in [0, 1], not {molding!r}")
     if approach_deg is None:
         approach_deg = subject.side_deg + rng.normal(0.0, 12.0)
     noise = rng.normal(0.0, subject.noise_deg, len(GLOVE_CHANNELS))
@@ -302,6 +314,7 @@ def grasp_trajectory(
 
     open_ = OPEN + subject.offsets * 0.5 + rng.normal(0.0, 3.0, len(GLOVE_CHANNELS))
     pre = PRESHAPE + subject.offsets * 0.5 + rng.normal(0.0, 3.0, len(GLOVE_CHANNELS))
+    pre = pre + molding * (final - pre)
     s1 = _min_jerk(t / 0.55)[:, None]
     s2 = _min_jerk((t - 0.55) / 0.35)[:, None]
     angles = np.where(t[:, None] < 0.55, open_ + s1 * (pre - open_), pre + s2 * (final - pre))

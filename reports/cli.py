@@ -44,6 +44,8 @@ def cmd_simulate(args) -> None:
         args.babble = SimulationConfig.n_babble
     if args.trials < 1 or args.babble < 0 or args.frames < 2:
         raise UsageError("--trials must be >= 1, --babble >= 0 and --frames >= 2")
+    if not 0.0 <= args.preshape_molding <= 1.0:
+        raise UsageError(f"--preshape-molding must be in [0, 1], not {args.preshape_molding}")
     sphere = max(args.trials // 2, 1)
     config = SimulationConfig(
         trials=(("small_sphere", sphere), ("large_sphere", sphere), ("box", args.trials)),
@@ -52,6 +54,7 @@ def cmd_simulate(args) -> None:
         babble_frames=max(args.frames + 5, 2),
         write_masks=not args.no_masks,
         self_both_grips=args.self_both_grips,
+        preshape_molding=args.preshape_molding,
     )
     t0 = time.perf_counter()
     try:
@@ -397,6 +400,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="the learner grips both ways people do: half its sequences tuck ring and little "
         "fingers away in a precision grip, half do not",
+    )
+    s.add_argument(
+        "--preshape-molding",
+        type=float,
+        default=0.0,
+        metavar="W",
+        help="how far each reach's preshape moves toward its grasp's final posture, in [0, 1] "
+        "(default 0: one preshape for both grasps)",
     )
     s.add_argument("--force", action="store_true", help="replace OUT if it exists")
     s.add_argument("--json", action="store_true")

@@ -44,6 +44,14 @@ def test_simulate_then_inspect_json(tmp_path, capsys):
     assert info["n_frames"] == sim["n_frames"]
 
 
+def test_simulate_refuses_a_molding_outside_0_1_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "rec"
+    assert main(["simulate", str(out), "--preshape-molding", "1.5"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "mirror simulate: --preshape-molding must be in [0, 1], not 1.5"
+    assert not out.exists()
+
+
 def test_inspect_exit_2_names_file_row_and_rule(tiny_recording, tmp_path):
     import shutil
 

@@ -155,6 +155,38 @@ def test_the_grasps_hold_the_hand_differently():
     assert prec[:, 2].mean() < -45.0 and abs(prec[:, 1].mean()) < 10.0
 
 
+def test_a_molding_preshape_anticipates_the_grasp_and_changes_nothing_else():
+    subject = dataclasses.replace(world.make_subject(np.random.default_rng(3), "p"), tuck=False)
+    obj = world.OBJECT_SPECS["box"]
+
+    def reach(grasp, molding):  # 21 frames: frame 11 is t = 0.55, the preshape
+        rng = np.random.default_rng(8)
+        return world.grasp_trajectory(grasp, obj, subject, rng, 21, 270.0, molding)
+
+    flat = {g: reach(g, 0.0) for g in world.GRASPS}
+    molded = {g: reach(g, 0.5) for g in world.GRASPS}
+    # One preshape for both grasps: the same draws give the same reach until
+    # the closing starts (frame 11), whatever the grasp.
+    np.testing.assert_array_equal(flat["power"].angles[:12], flat["precision"].angles[:12])
+    gap = np.abs(molded["power"].angles[11] - molded["precision"].angles[11])
+    assert gap[[GLOVE_CHANNELS.index(f"{f}_pip") for f in ("ring", "little")]].min() > 15.0
+    for g in world.GRASPS:
+        a, b = flat[g], molded[g]
+        np.testing.assert_allclose(a.angles[[0, -2, -1]], b.angles[[0, -2, -1]], atol=1e-9)
+        np.testing.assert_array_equal(a.rotation, b.rotation)
+        np.testing.assert_array_equal(a.wrist, b.wrist)
+        # Halfway to the final posture at the preshape (up to the joints' range).
+        np.testing.assert_allclose(
+            np.abs(b.angles[11] - b.angles[-1]).sum(),
+            0.5 * np.abs(a.angles[11] - a.angles[-1]).sum(),
+            rtol=0.1,
+        )
+    with pytest.raises(ValueError, match=r"^molding must be in \[0, 1\], not 1.5$"):
+        reach("power", 1.5)
+    with pytest.raises(ValueError, match=r"^preshape_molding must be in \[0, 1\], not -0.1$"):
+        SimulationConfig(preshape_molding=-0.1)
+
+
 def test_motor_files_hold_the_inclination_of_an_orthonormal_hand(tiny_recording):
     for seq in load_recording(tiny_recording).sequences:
         incl = np.deg2rad(read_motor(seq, INCLINATION_CHANNELS))
