@@ -35,8 +35,11 @@ def _exp_iv(tmp_path_factory, both: bool) -> dict:
 def test_a_learner_reads_the_grips_it_makes_itself(tmp_path_factory):
     own = _exp_iv(tmp_path_factory, both=False)
     both = _exp_iv(tmp_path_factory, both=True)
-    # measured: 0.531 (ECE 0.178; v2 0.25, v3 0.33) -> 0.896 (ECE 0.032)
-    assert own["test_accuracy"] <= 0.65
-    assert both["test_accuracy"] >= 0.85
+    # Measured on two CPUs (the same code and package versions; one fit
+    # rounds differently on each, see README): 0.531 (ECE 0.178; v2 0.25,
+    # v3 0.33) -> 0.896 (ECE 0.032) on one, 0.698 (ECE 0.082; v3 0.50) ->
+    # 0.938 (ECE 0.029) on an AMD EPYC without AVX-512.
+    assert own["test_accuracy"] <= 0.75
+    assert both["test_accuracy"] >= max(0.85, own["test_accuracy"] + 0.2)
     assert both["test"]["ece"] <= 0.06 < own["test"]["ece"]
     assert min(v["accuracy"] for v in both["test"]["per_viewpoint"].values()) >= 0.7
