@@ -1,5 +1,7 @@
 """The source study's visual features: skin segmentation in YCrCb, a bounding
 box from row and column projections, a scale-normalised crop, and PCA.
+(Longer than 400 lines: the pipeline from frame to feature vector, whose
+steps share one crop geometry, reads best in one place.)
 
 Two options go beyond the study, both off by default: an *upright* crop,
 turned so the hand's long axis points up (removing the in-plane rotation,

@@ -1,4 +1,4 @@
-"""Reads and validates recordings in the format of `shared/spec/dataset.md`.
+"""Reads and validates recordings in the format of `data/FORMAT.md`.
 
 `load_recording` checks the whole recording up front and raises
 `RecordingError` on the first violation, naming the file, the manifest row

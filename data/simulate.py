@@ -1,4 +1,4 @@
-"""Writes a synthetic recording (see `shared/spec/dataset.md`) with its ground truth.
+"""Writes a synthetic recording (see `data/FORMAT.md`) with its ground truth.
 
 The default design mirrors the source study: two grasps on three objects,
 six viewpoints around the table, a binocular rig, demonstrators who differ,
@@ -85,6 +85,19 @@ class SimulationConfig:
     write_masks: bool = True
     self_both_grips: bool = False
     preshape_molding: float = 0.0
+
+    @classmethod
+    def tiny(cls, **changes) -> SimulationConfig:
+        """A tiny design that still covers every object, grasp and viewpoint
+        (one trial per sphere, two on the box, six self-observation
+        sequences, six frames): seconds to simulate, for tests and examples."""
+        design = dict(
+            trials=(("small_sphere", 1), ("large_sphere", 1), ("box", 2)),
+            n_babble=6,
+            demo_frames=6,
+            babble_frames=6,
+        )
+        return cls(**(design | changes))
 
     def __post_init__(self):
         if not 0.0 <= self.preshape_molding <= 1.0:

@@ -1,5 +1,8 @@
 """The simulated grasping world: objects, grasps, people, movements, cameras.
 
+(Longer than 400 lines on purpose: every parameter that shapes hands,
+reaches and cameras sits beside its source in this one table of the world.)
+
 Ground truth the model must recover lives here: the affordance of each object
 (`AFFORDANCES`), the grasp posture each person forms on it, and the joint
 angles of every frame. The world is meant to be honest rather than easy: the

@@ -9,24 +9,42 @@
   the step when it rises) on standardised data, stopping at a mean squared
   error of 0.01 or after `max_epochs`.
 
-The result is a `FittedModel` with a single "draw", so recognition,
-evaluation and saving are shared with the Bayesian fits.
+`inference.classical_fit` runs the route end to end; its result is a
+`FittedModel` with a single "draw", so recognition, evaluation and saving
+are shared with the Bayesian fits.
 """
 
 from __future__ import annotations
 
-import sys
-import time
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mirror_neurons.inference import fit as fitting
 from mirror_neurons.model.vmm import VMMWeights, vmm_forward
 
 LOG_2PI = np.log(2 * np.pi)
+
+
+def kmeans_pp(key, x: np.ndarray, k: int, iters: int = 20) -> np.ndarray:
+    """k-means with k-means++ seeding; `(k, D)` centres (used to initialise)."""
+    rng = np.random.default_rng(int(jax.random.randint(key, (), 0, 2**31 - 1)))
+    x = np.asarray(x, float)
+    if len(x) < k:
+        x = np.concatenate([x, x[rng.integers(len(x), size=k - len(x))] + 1e-3])
+    centres = [x[rng.integers(len(x))]]
+    for _ in range(1, k):
+        d2 = np.min([((x - c) ** 2).sum(1) for c in centres], axis=0)
+        p = d2 / d2.sum() if d2.sum() > 0 else np.full(len(x), 1 / len(x))
+        centres.append(x[rng.choice(len(x), p=p)])
+    centres = np.array(centres)
+    for _ in range(iters):
+        lab = ((x[:, None] - centres[None]) ** 2).sum(-1).argmin(1)
+        for j in range(k):
+            if (lab == j).any():
+                centres[j] = x[lab == j].mean(0)
+    return centres
 
 
 class GMM(NamedTuple):
@@ -90,7 +108,7 @@ def em(
 
 def init_gmm(key, x: np.ndarray, k: int, reg_covar: float = 1e-6) -> GMM:
     """k-means++ centres, per-cluster variances and frequencies."""
-    centres = fitting.kmeans_pp(key, x, k)
+    centres = kmeans_pp(key, x, k)
     lab = ((x[:, None] - centres[None]) ** 2).sum(-1).argmin(1)
     weights = np.array([(lab == j).mean() for j in range(k)])
     weights = np.maximum(weights, 1.0 / len(x))
@@ -162,94 +180,6 @@ def train_vmm_backprop(
     hit = np.flatnonzero(history <= target_mse)
     epochs = int(hit[0]) + 1 if hit.size else max_epochs
     return BackpropResult(carry[0], history, epochs)
-
-
-def fit_classical(recording, config, *, key, progress: bool = True) -> fitting.FittedModel:
-    """The study's route end to end (see the module docstring)."""
-    t0 = time.perf_counter()
-    key_prep, key = jax.random.split(key)
-    data, model_config, labels, pipe, whiten, motor, _ = fitting.prepare(
-        recording, config, key=key_prep, progress=progress
-    )
-    key_gmm, key_vmm = jax.random.split(key)
-    diag: dict = {"inference": "classical"}
-    vmm: dict = {}
-    if config.features == "motor":
-        sv = np.concatenate(
-            [
-                np.asarray(data.self_v),
-                np.asarray(data.demo_v)[np.asarray(data.demo_glove & data.demo_seen)],
-            ]
-        )
-        sm = np.concatenate(
-            [
-                np.asarray(data.self_m),
-                np.asarray(data.demo_m)[np.asarray(data.demo_glove & data.demo_seen)],
-            ]
-        )
-        res = train_vmm_backprop(key_vmm, sv, sm, model_config.n_hidden)
-        w = res.weights
-        resid = np.asarray(vmm_forward(w, jnp.asarray(sv))) - sm
-        vmm = {
-            "w1": np.transpose(np.asarray(w.w1), (2, 1, 0)),
-            "b1": np.asarray(w.b1).T,
-            "w2": np.asarray(w.w2).T,
-            "b2": np.asarray(w.b2),
-            "noise": resid.std(axis=0),
-        }
-        diag["backprop"] = {
-            "epochs": res.epochs,
-            "final_mse": float(res.mse[-1]),
-            "reached_target": bool(res.mse.min() <= 0.01),
-        }
-        if progress:
-            print(
-                f"backprop: {res.epochs} epochs, final MSE {res.mse[-1]:.3f} (target 0.01)",
-                file=sys.stderr,
-            )
-        if fitting.lacks_glove(config.features, data):
-            # The study's order: EM on what its trained map makes of the frames.
-            guess = np.asarray(vmm_forward(w, jnp.asarray(data.demo_v)))
-            data = data._replace(demo_guess=guess)
-    k_max = model_config.n_components
-    c, d = model_config.n_cells, model_config.n_dims
-    weights = np.zeros((c, k_max))
-    loc = np.zeros((c, k_max, d))
-    scale = np.ones((c, k_max, d))
-    chosen = {}
-    target, usable = fitting.mixture_targets(config.features, data)
-    deconvolve = data.demo_guess is not None and not np.asarray(data.demo_glove).any()
-    for cell, kk in zip(range(c), jax.random.split(key_gmm, c), strict=True):
-        x = target[(np.asarray(data.demo_cell) == cell) & usable]
-        if len(x) < 2:
-            raise ValueError(f"cell {labels.cells[cell]} has {len(x)} usable frames: EM needs more")
-        gmm, bics = fit_gmm_bic(kk, x, k_max)
-        k = len(gmm.weights)
-        var = gmm.variances
-        if deconvolve:
-            # Fitted to the map's outputs, the mixture already holds the map's
-            # noise, which recognition adds again: take it out (floored).
-            var = np.maximum(var - vmm["noise"] ** 2, 0.05 * var)
-        weights[cell, :k], loc[cell, :k], scale[cell, :k] = gmm.weights, gmm.means, np.sqrt(var)
-        weights[cell, k:] = 1e-30  # unused slots carry no weight
-        g, o = labels.cells[cell]
-        chosen[f"{labels.grasps[g]}/{labels.objects[o]}"] = {"components": k, "bic": bics}
-    counts, objects = fitting.label_counts(model_config, data)
-    pi = counts / counts.sum(axis=1, keepdims=True)  # the study's relative frequencies
-    rho = objects / objects.sum()
-    draws = {"pi": pi, "rho": rho, "weights": weights, "loc": loc, "scale": scale} | vmm
-    diag["bic"] = chosen
-    draws = {k: np.asarray(v, np.float32)[None, None] for k, v in draws.items()}
-    fitted = fitting.FittedModel(config, model_config, labels, pipe, whiten, motor, draws, diag)
-    diag["seconds"] = time.perf_counter() - t0
-    diag["modes"] = {k: float(v["components"]) for k, v in chosen.items()}
-    diag["evidence"] = fitting.evidence_dependence(fitted, data)
-    diag["pi_mean"] = fitting.by_object_and_grasp(labels, pi)
-    if config.features == "motor":
-        diag["map_train"] = fitting.map_error(
-            fitted, np.asarray(data.self_v), motor.invert(np.asarray(data.self_m))
-        )
-    return fitted
 
 
 def heldout_components(

@@ -11,11 +11,12 @@ from __future__ import annotations
 import numpy as np
 
 from mirror_neurons.data.hand import FLEXION_JOINTS
-from mirror_neurons.data.recording import Recording, RecordingError, SequenceInfo
+from mirror_neurons.data.recording import Recording, RecordingError, SequenceInfo, read_motor
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import INDEPENDENT, Dependence
-from mirror_neurons.inference.fit import EVIDENCE, FittedModel
+from mirror_neurons.inference.fitted import FittedModel, map_noise, predict_motor
 from mirror_neurons.inference.recognize import Recognition, grasp_log_posterior, summarise
+from mirror_neurons.inference.settings import RecognitionSettings
 
 ECE_BINS = 10
 
@@ -41,7 +42,7 @@ def sequence_inputs(
     `window="fit"` uses the window the model was fitted with; an int or None
     overrides it (the temporal-integration study). `proj`, from
     `project_sequences`, saves extracting the features again."""
-    w = fitted.fit.window if window == "fit" else window
+    w = fitted.fit.data.window if window == "fit" else window
     if proj is None:
         proj = project_sequences(fitted, sequences, progress)
     t_max = max((len(range(len(v))[ds.window(len(v), w)]) for v, _ in proj), default=1)
@@ -64,9 +65,10 @@ def dependence_of(fitted: FittedModel, evidence: str | None = None) -> Dependenc
     """How recognition counts a sequence's frames: `evidence` ("dependent" or
     "naive"; None: as the model was fitted to) -> the `Dependence` to weigh by.
     A model without an estimate counts naively."""
-    evidence = evidence or fitted.fit.evidence
-    if evidence not in EVIDENCE:
-        raise ValueError(f"evidence must be one of {EVIDENCE}, not {evidence!r}")
+    # (RecognitionSettings checks the name)
+    evidence = (
+        RecognitionSettings(evidence).evidence if evidence else fitted.fit.recognition.evidence
+    )
     est = fitted.diagnostics.get("evidence")
     return Dependence(**est) if evidence == "dependent" and est else INDEPENDENT
 
@@ -249,9 +251,6 @@ def map_error_by_view(
     motor data: overall, per viewpoint, and per frame position counted back
     from the last frame; and over the inclination, if modelled, on the
     sequences whose motor files hold it."""
-    from mirror_neurons.data.recording import read_motor
-    from mirror_neurons.inference.fit import map_noise, predict_motor
-
     if proj is None:
         proj = project_sequences(fitted, sequences)
     pairs = [(s, p) for s, p in zip(sequences, proj, strict=True) if s.motor is not None]

@@ -1,15 +1,17 @@
 """Saving and loading fitted models: a folder, no pickle.
 
     MODEL/
-      model.json       configs, labels, standardisers, diagnostics, package
-                       and format versions, and the SHA-256 of every file
+      model.json       settings (and the preset and overrides they came from),
+                       labels, standardisers, diagnostics, package and format
+                       versions, the SHA-256 of every other file, and a
+                       digest of its own content
       posterior.nc     the posterior draws as an arviz/xarray DataTree (netCDF)
       features/        the visual feature pipeline (features.json, and pca.npz
                        or, for features learned from self-observation,
                        encoder.npz)
 
-Loading checks that every file is there and unchanged and that the model
-was written by a compatible version, and refuses it otherwise with a
+Loading checks that every file is there and unchanged (`model.json`
+included) and that the model was written by a compatible version, and refuses it otherwise with a
 message naming the file.
 """
 
@@ -19,19 +21,23 @@ import dataclasses
 import hashlib
 import json
 import os
+import typing
 from importlib import metadata
 from pathlib import Path
 
+import arviz as az
 import numpy as np
+import xarray as xr
 
 from mirror_neurons.data import atomic
-from mirror_neurons.data.encoder import EncoderConfig
-from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
+from mirror_neurons.data.features import FeaturePipeline
 from mirror_neurons.inference.dataset import Labels, Standardiser
-from mirror_neurons.inference.fit import FitConfig, FittedModel
-from mirror_neurons.model.joint import ModelConfig
+from mirror_neurons.inference.fitted import FittedModel
+from mirror_neurons.inference.settings import FitConfig
+from mirror_neurons.model.config import ModelConfig
 
-FORMAT_VERSION = 1
+#: 2: settings by concern, the preset and overrides, and a digest of model.json.
+FORMAT_VERSION = 2
 FILES = ("posterior.nc", "features/features.json")
 
 
@@ -77,10 +83,32 @@ def _tuples(x):
     return tuple(_tuples(v) for v in x) if isinstance(x, list) else x
 
 
-def save_model(fitted: FittedModel, folder: str | os.PathLike, force: bool = False) -> Path:
-    """Writes `fitted` into `folder` atomically (a temporary folder, then rename)."""
-    import arviz as az
+def _canonical(meta: dict) -> bytes:
+    """`model.json`'s content without its own digest, in one byte form."""
+    body = {k: v for k, v in meta.items() if k != "digest"}
+    return json.dumps(body, sort_keys=True, separators=(",", ":")).encode()
 
+
+def _from_dict(cls, values: dict):
+    """A (frozen) dataclass from its `_jsonable` form: nested dataclasses
+    rebuilt, lists made tuples; an unknown or missing field is a TypeError."""
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for name, value in values.items():
+        tp = hints.get(name)
+        if dataclasses.is_dataclass(tp) and isinstance(value, dict):
+            out[name] = _from_dict(tp, value)
+        else:
+            out[name] = _tuples(value)
+    return cls(**out)
+
+
+def save_model(fitted: FittedModel, folder: str | os.PathLike, force: bool = False) -> Path:
+    """Writes `fitted` into `folder` atomically (a temporary folder, then rename).
+
+    `model.json` records every file's SHA-256 and, in `digest`, the SHA-256
+    of its own content (canonical JSON without the digest), so that a change
+    to any byte that affects a decision is refused on loading."""
     with atomic.directory(folder, force=force) as tmp:
         tree = az.from_dict({"posterior": fitted.draws})
         tree.to_netcdf(tmp / "posterior.nc")
@@ -88,22 +116,27 @@ def save_model(fitted: FittedModel, folder: str | os.PathLike, force: bool = Fal
         meta = {
             "format_version": FORMAT_VERSION,
             "package_version": package_version(),
+            "preset": fitted.origin.get("preset"),
+            "overrides": _jsonable(fitted.origin.get("overrides", {})),
             "fit": _jsonable(fitted.fit),
             "model": _jsonable(fitted.model),
             "labels": _jsonable(fitted.labels),
             "whiten": _jsonable(fitted.whiten),
             "motor": _jsonable(fitted.motor),
             "diagnostics": _jsonable(fitted.diagnostics),
-            "sha256": {name: _sha256(tmp / name) for name in _files(fitted.fit.learned_features)},
+            "sha256": {
+                name: _sha256(tmp / name) for name in _files(fitted.fit.vision.learned_features)
+            },
         }
+        meta["digest"] = hashlib.sha256(_canonical(meta)).hexdigest()
         atomic.write_text(tmp / "model.json", json.dumps(meta, indent=1, sort_keys=True) + "\n")
     return Path(folder)
 
 
 def load_model(folder: str | os.PathLike) -> FittedModel:
-    """Loads a model folder written by `save_model`, after checking it."""
-    import xarray as xr
-
+    """Loads a model folder written by `save_model`, after checking it: every
+    file there, `model.json` and every file it lists unchanged (SHA-256), and
+    written by a compatible version. Refuses otherwise, naming the file."""
     folder = Path(folder)
     meta_path = folder / "model.json"
     if not folder.is_dir():
@@ -114,20 +147,26 @@ def load_model(folder: str | os.PathLike) -> FittedModel:
         meta = json.loads(meta_path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ModelFileError(f"{meta_path}: not valid JSON ({err})") from None
+    if not isinstance(meta, dict):
+        raise ModelFileError(f"{meta_path}: not a model description (a JSON object)")
     if meta.get("format_version") != FORMAT_VERSION:
         raise ModelFileError(
             f"{meta_path}: model format {meta.get('format_version')} cannot be read by this "
             f"version (format {FORMAT_VERSION}); refit the model"
         )
+    if meta.get("digest") != hashlib.sha256(_canonical(meta)).hexdigest():
+        raise ModelFileError(f"{meta_path}: changed since the model was written (digest differs)")
     written = str(meta.get("package_version", "?"))
     if _major(written) != _major(package_version()):
         raise ModelFileError(
             f"{meta_path}: written by mirror-neurons {written}, incompatible with "
             f"{package_version()}; refit the model"
         )
-    fit_meta = meta.get("fit")
-    learned = isinstance(fit_meta, dict) and bool(fit_meta.get("learned_features", False))
-    for name in _files(learned):
+    try:
+        fit_cfg = _from_dict(FitConfig, meta["fit"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise ModelFileError(f"{meta_path}: corrupt fit settings ({err})") from None
+    for name in _files(fit_cfg.vision.learned_features):
         path = folder / name
         if not path.is_file():
             raise ModelFileError(f"{path}: missing from the model folder")
@@ -138,35 +177,19 @@ def load_model(folder: str | os.PathLike) -> FittedModel:
         draws = {k: np.asarray(v.values) for k, v in tree["posterior"].data_vars.items()}
         tree.close()
         pipeline = FeaturePipeline.load(folder / "features")
-        fit_cfg = meta["fit"]
-        fit_cfg["segmentation"] = SegmentationConfig(
-            **{k: _tuples(v) for k, v in fit_cfg["segmentation"].items()}
-        )
-        if "encoder" in fit_cfg:
-            fit_cfg["encoder"] = EncoderConfig(
-                **{k: _tuples(v) for k, v in fit_cfg["encoder"].items()}
-            )
-        fit_cfg["viewpoints"] = _tuples(fit_cfg["viewpoints"])
-        fit_cfg["map_layers"] = _tuples(fit_cfg.get("map_layers", []))
-        model_cfg = {k: _tuples(v) for k, v in meta["model"].items()}
+        model_cfg = _from_dict(ModelConfig, meta["model"])
         labels = Labels(**{k: _tuples(v) for k, v in meta["labels"].items()})
         whiten = Standardiser(np.array(meta["whiten"]["mean"]), np.array(meta["whiten"]["sd"]))
         motor = None
         if meta["motor"] is not None:
             motor = Standardiser(np.array(meta["motor"]["mean"]), np.array(meta["motor"]["sd"]))
-            if len(motor.mean) != model_cfg["n_dims"]:
+            if len(motor.mean) != model_cfg.n_dims:
                 raise ValueError(
-                    f"{len(motor.mean)} motor channels standardised, {model_cfg['n_dims']} modelled"
+                    f"{len(motor.mean)} motor channels standardised, {model_cfg.n_dims} modelled"
                 )
+        origin = {"preset": meta.get("preset"), "overrides": meta.get("overrides") or {}}
         return FittedModel(
-            FitConfig(**fit_cfg),
-            ModelConfig(**model_cfg),
-            labels,
-            pipeline,
-            whiten,
-            motor,
-            draws,
-            meta["diagnostics"],
+            fit_cfg, model_cfg, labels, pipeline, whiten, motor, draws, meta["diagnostics"], origin
         )
     except (KeyError, TypeError, ValueError) as err:
         raise ModelFileError(f"{folder}: corrupt model ({type(err).__name__}: {err})") from None

@@ -33,7 +33,6 @@ generative (see `inference.fit.simulate_prior` and the tests).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
@@ -44,6 +43,7 @@ import numpyro.distributions as dist
 from jax.scipy.special import gammaln, logsumexp
 from jaxtyping import Array, Bool, Float, Int
 
+from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.mixture import mixture_logpdf
 from mirror_neurons.model.vmm import (
     DeepWeights,
@@ -54,74 +54,6 @@ from mirror_neurons.model.vmm import (
     map_forward,
     shared_error_loglik,
 )
-
-
-@dataclass(frozen=True)
-class ModelConfig:
-    """Sizes and priors of the joint model.
-
-    **Arguments:**
-
-    - `features`: `"motor"` (classify in motor space through the map) or
-      `"visual"` (the appearance-only baseline: mixtures on v, no map).
-    - `n_components`: the most mixture components per cell (K).
-    - `mode_concentration`: total Dirichlet concentration over the K
-      weights; below 1 it is sparse and switches surplus components off.
-    - `affordance_concentration`: Dirichlet concentration of each pi[o];
-      None (the default) learns it, shared by the objects, under an
-      `Exponential(affordance_rate)` prior (whose mean 1 is the flat
-      Dirichlet).
-    - `n_hidden`: hidden tanh units per joint network.
-    - `loc_scale`: prior scale of mixture means (data are standardised).
-    - `scale_loc`, `scale_sd`: log-normal prior of mixture standard deviations.
-    - `weight_scale`: prior scale of the map's weights (times 1/sqrt(fan-in)).
-    - `noise_scale`: half-normal prior scale of the map's per-joint noise.
-    - `shared_offset`: model a per-sequence offset of the map's error, shared
-      by the sequence's frames (off by default: see README, it measured worse).
-    - `offset_scale`: half-normal prior scale of that offset.
-    - `map_layers`: hidden widths of one shared tanh network over all joints
-      (ours, e.g. `(64, 32)`); empty: the study's per-joint networks of
-      `n_hidden` units.
-    - `heteroscedastic`: the map's noise depends on the frame, log-linearly
-      in its visual features within a bound (`model.vmm.frame_noise`), so
-      that the map can say where it reads the hand badly; its weights
-      `noise_w (D_in, J)` have prior `N(0, noise_w_scale / sqrt(D_in))`.
-      Needs `shared_offset=False`.
-    - `self_batch`: self-observation frames per SVI step, a random subsample
-      whose log density is scaled up to all of them (None: every frame).
-      Needs `shared_offset=False` (frames are then independent given the map).
-    """
-
-    n_grasps: int
-    n_objects: int
-    cells: tuple[tuple[int, int], ...]  # (grasp, object) of each cell
-    n_dims: int  # dimension the mixtures live in
-    n_inputs: int  # visual features fed to the map
-    features: str = "motor"
-    n_components: int = 5
-    mode_concentration: float = 0.5
-    affordance_concentration: float | None = None
-    affordance_rate: float = 1.0
-    n_hidden: int = 5
-    loc_scale: float = 2.0
-    scale_loc: float = -1.0
-    scale_sd: float = 0.75
-    weight_scale: float = 1.0
-    noise_scale: float = 0.5
-    offset_scale: float = 0.5
-    shared_offset: bool = False
-    map_layers: tuple[int, ...] = ()
-    self_batch: int | None = None
-    heteroscedastic: bool = False
-    noise_w_scale: float = 0.5
-
-    def __post_init__(self):
-        if self.heteroscedastic and self.shared_offset:
-            raise ValueError("a frame-dependent map noise needs shared_offset=False")
-
-    @property
-    def n_cells(self) -> int:
-        return len(self.cells)
 
 
 class ModelData(NamedTuple):

@@ -14,6 +14,7 @@ same run (never as timed unit tests).
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 import tempfile
@@ -35,6 +36,7 @@ from mirror_neurons.data.features import (
 )
 from mirror_neurons.data.recording import frame_files, load_recording
 from mirror_neurons.data.simulate import SimulationConfig, simulate
+from mirror_neurons.inference.init import mixture_targets
 
 
 def _best_of(fn, repeats: int = 3) -> float:
@@ -120,8 +122,19 @@ def _untrained_params(crop_size: int) -> dict:
     return {k: np.asarray(v) for k, v in params.items()}
 
 
+class MissingPeer(RuntimeError):
+    """A benchmark's peer library is not installed."""
+
+
 def run_benchmarks(args) -> tuple[dict, str]:
-    """Runs every benchmark -> (results, human-readable text)."""
+    """Runs every benchmark -> (results, human-readable text). The model
+    benchmarks' peer is scikit-learn, the `bench` extra: without it they are
+    refused before any work (`MissingPeer`)."""
+    if not args.skip_model and importlib.util.find_spec("sklearn") is None:
+        raise MissingPeer(
+            "the model benchmarks measure against scikit-learn, which is not installed: "
+            "pip install 'mirror-neurons[bench]' (or give --skip-model)"
+        )
     workers = os.cpu_count() or 1
     results: dict = {"cores": workers}
     lines = [f"benchmarks on {workers} cores"]
@@ -185,8 +198,6 @@ def _sklearn_classical(data, model_config, seed: int = 0) -> None:
     from sklearn.mixture import GaussianMixture
     from sklearn.neural_network import MLPRegressor
 
-    from mirror_neurons.inference.fit import mixture_targets
-
     cells = np.asarray(data.demo_cell)
     x, usable = mixture_targets(model_config.features, data)
     for c in range(model_config.n_cells):
@@ -222,37 +233,35 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     import jax
     import numpy as np
 
-    from mirror_neurons.inference.classical import fit_classical
+    from mirror_neurons.inference.classical_fit import fit_classical
     from mirror_neurons.inference.evaluate import recognize_inputs, sequence_inputs
-    from mirror_neurons.inference.fit import (
-        SVI_CHUNK,
-        FitConfig,
-        FittedModel,
-        fit_svi,
-        mixture_targets,
-        prepare,
-    )
+    from mirror_neurons.inference.fitted import FittedModel
+    from mirror_neurons.inference.prepare import prepare
+    from mirror_neurons.inference.presets import configure
+    from mirror_neurons.inference.svi import SVI_CHUNK, fit_svi
 
-    config = FitConfig(viewpoints=("v0",))
-    data, model_config, labels, pipe, whiten, motor, _ = prepare(
-        rec, config, key=jax.random.PRNGKey(2), progress=False
-    )
+    config = configure("study", {"viewpoints": ("v0",)})
+    prep = prepare(rec, config, key=jax.random.PRNGKey(2), progress=False)
+    data, model_config, labels = prep.data, prep.model, prep.labels
+    pipe, whiten, motor = prep.pipeline, prep.whiten, prep.motor
+    run = config.inference
     # A first fit of one chunk compiles the very programs the timed fit runs
     # (same shapes, chunk length and number of draws): the ratio is taken at
     # steady state, and the compilation is reported beside it.
-    warm = FitConfig(svi_steps=SVI_CHUNK, n_draws=config.n_draws)
+    warm = replace(run, svi_steps=SVI_CHUNK)
     t0 = time.perf_counter()
     fit_svi(jax.random.PRNGKey(1), model_config, data, warm, progress=False)
     t_first = time.perf_counter() - t0
     t0 = time.perf_counter()
-    draws, _ = fit_svi(jax.random.PRNGKey(0), model_config, data, config, progress=False)
+    draws, _ = fit_svi(jax.random.PRNGKey(0), model_config, data, run, progress=False)
     t_svi = time.perf_counter() - t0
-    t_compile = max(t_first - t_svi * SVI_CHUNK / config.svi_steps, 0.0)
+    t_compile = max(t_first - t_svi * SVI_CHUNK / run.svi_steps, 0.0)
     t0 = time.perf_counter()
     _sklearn_classical(data, model_config)
     t_sk = time.perf_counter() - t0
     t0 = time.perf_counter()
-    fit_classical(rec, config, key=jax.random.PRNGKey(0), progress=False)
+    classical = config.replace(inference="classical")
+    fit_classical(rec, classical, key=jax.random.PRNGKey(0), progress=False)
     t_ours = time.perf_counter() - t0  # includes its own feature extraction
     fitted = FittedModel(config, model_config, labels, pipe, whiten, motor, draws, {})
 
@@ -305,7 +314,7 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
         "fit": {
             "svi_seconds": t_svi,
             "svi_compile_seconds": t_compile,
-            "svi_steps": config.svi_steps,
+            "svi_steps": run.svi_steps,
             "sklearn_classical_seconds": t_sk,
             "ours_classical_seconds": t_ours,
             "svi_vs_sklearn": t_svi / t_sk,
@@ -333,7 +342,7 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     }
     lines = [
         f"joint fit on {data.self_v.shape[0]} self + {data.demo_v.shape[0]} demo frames:",
-        f"  SVI ({config.svi_steps} steps)          {t_svi:7.1f} s   (compiling it once: "
+        f"  SVI ({run.svi_steps} steps)          {t_svi:7.1f} s   (compiling it once: "
         f"{t_compile:.1f} s more)",
         f"  scikit-learn GMM+15 MLP       {t_sk:7.1f} s   SVI/classical {t_svi / t_sk:.2f}x "
         f"(goal <= 2x); {(t_svi + t_compile) / t_sk:.2f}x with the compilation",

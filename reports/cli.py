@@ -1,4 +1,6 @@
-"""The `mirror` command line (see `shared/spec/cli.md`).
+"""The `mirror` command line (reference: `reports/CLI.md`, generated from
+this parser). Longer than 400 lines: one parser and one thin handler per
+command, whose options are documented where they are declared.
 
 Human-readable output by default; `--json` prints one JSON object on stdout.
 Progress goes to stderr. Exit 0 on success, 2 on bad input (one line naming
@@ -13,6 +15,7 @@ import json
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 from mirror_neurons.data.recording import RecordingError
 
@@ -103,16 +106,6 @@ def cmd_inspect(args) -> None:
     _emit(args, summary, _human_summary(f"{args.recording}: valid recording (format version 1)"))
 
 
-def _widths(text: str) -> tuple[int, ...]:
-    try:
-        widths = tuple(int(w) for w in text.split(",") if w.strip())
-    except ValueError:
-        raise UsageError(f"--map-layers: {text!r} is not a list of widths like 64,32") from None
-    if any(w < 1 for w in widths):
-        raise UsageError(f"--map-layers: every width must be >= 1, not {text!r}")
-    return widths
-
-
 def _viewpoints(text: str | None) -> tuple[str, ...] | None:
     if text is None:
         return None
@@ -142,53 +135,90 @@ def _load_model(path):
         raise UsageError(str(err)) from None
 
 
+def fit_config(args):
+    """The preset and overrides `mirror fit`'s options name -> (name, overrides,
+    FitConfig), refused (exit 2) before any work when invalid."""
+    from mirror_neurons.inference.presets import PresetError, configure, parse_assignment
+
+    name = args.preset
+    overrides: dict = {}
+    if args.features == "visual" and name is None:
+        name = "study-visual"  # the contract's --features visual: the appearance route
+    elif args.features is not None:
+        overrides["features"] = args.features
+    if args.viewpoints is not None:
+        overrides["viewpoints"] = _viewpoints(args.viewpoints)
+    if args.inference is not None:
+        overrides["inference"] = args.inference
+    try:
+        for text in args.set or ():
+            key, value = parse_assignment(text)
+            overrides[key] = value
+        name = name or "best"
+        return name, overrides, configure(name, overrides)
+    except PresetError as err:
+        raise UsageError(str(err)) from None
+    except ValueError as err:
+        raise UsageError(f"preset {name!r} with {_spell(overrides)}: {err}") from None
+
+
+def _spell(overrides: dict) -> str:
+    """Overrides as the command line spells them."""
+    if not overrides:
+        return "no --set"
+    return " ".join(f"--set {k}={_value(v)}" for k, v in overrides.items())
+
+
+def _value(v) -> str:
+    if isinstance(v, tuple):
+        return ",".join(map(_value, v))
+    return str(v).lower() if isinstance(v, bool) or v is None else str(v)
+
+
 def cmd_fit(args) -> None:
     import jax
 
-    from mirror_neurons.data.features import SegmentationConfig
     from mirror_neurons.data.recording import load_recording
-    from mirror_neurons.inference.fit import FitConfig, fit
+    from mirror_neurons.inference.fit import fit
     from mirror_neurons.inference.store import save_model
 
+    name, overrides, _ = fit_config(args)
+    if Path(args.out).exists() and not args.force:
+        raise UsageError(f"{args.out}: already exists (give --force to replace it)")
     rec = load_recording(args.recording)
-    n_pca = args.pca if args.pca is not None else 15
     with _bad_input(args.recording):
-        config = FitConfig(
-            features=args.features,
-            n_pca=n_pca,
-            viewpoints=_viewpoints(args.viewpoints),
-            inference=args.inference,
-            window=args.window or None,
-            n_components=args.components,
-            svi_steps=args.steps,
-            n_draws=args.draws,
-            nuts_warmup=args.warmup,
-            nuts_chains=args.chains,
-            shared_offset=args.shared_offset,
-            map_layers=_widths(args.map_layers),
-            heldout_components=not args.all_components,
-            self_batch=args.self_batch or None,
-            evidence="naive" if args.naive_bayes else "dependent",
-            use_demo_glove=args.demo_glove,
-            segmentation=SegmentationConfig(upright=args.upright, descriptors=args.descriptors),
-            inclination=args.inclination,
-            heteroscedastic=args.heteroscedastic,
-            svi_starts=args.starts,
-            lr_decay=args.lr_decay,
-            affordance_concentration=args.affordance_concentration,
-            learned_features=args.learned_features,
-        )
-        fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed))
+        fitted = fit(rec, key=jax.random.PRNGKey(args.seed), preset=name, overrides=overrides)
     try:
         save_model(fitted, args.out, force=args.force)
     except FileExistsError as err:
         raise UsageError(str(err)) from None
     payload = {
         "model": args.out,
+        "preset": name,
+        "overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in overrides.items()},
         "labels": {"grasps": list(fitted.labels.grasps), "objects": list(fitted.labels.objects)},
         "diagnostics": fitted.diagnostics,
     }
     _emit(args, payload, _human_fit)
+
+
+def cmd_presets(args) -> None:
+    from mirror_neurons.inference.presets import DEFAULT, PRESETS
+
+    payload = {
+        "default": DEFAULT,
+        "presets": {p.name: {"summary": p.summary, "doc": " ".join(p.doc.split())}
+                    for p in PRESETS.values()},
+    }  # fmt: skip
+    width = max(map(len, PRESETS))
+    _emit(
+        args,
+        payload,
+        lambda d: "\n".join(
+            f"{n:<{width}}  {v['summary']}" + ("  (default)" if n == DEFAULT else "")
+            for n, v in d["presets"].items()
+        ),
+    )
 
 
 def _human_fit(p: dict) -> str:
@@ -236,12 +266,18 @@ def _human_fit(p: dict) -> str:
     return "\n".join(lines)
 
 
-def cmd_recognize(args) -> None:
+def _model_and_recording(args):
+    """The model folder and the recording a command reads, both checked
+    (exit 2 naming the file) before any work."""
     from mirror_neurons.data.recording import load_recording
+
+    return _load_model(args.model), load_recording(args.recording)
+
+
+def cmd_recognize(args) -> None:
     from mirror_neurons.inference.evaluate import recognize_sequences
 
-    fitted = _load_model(args.model)
-    rec = load_recording(args.recording)
+    fitted, rec = _model_and_recording(args)
     with _bad_input(args.recording):
         result = recognize_sequences(fitted, list(rec.sequences), progress=True)
     grasps = fitted.labels.grasps
@@ -289,11 +325,9 @@ def _human_recognize(p: dict) -> str:
 
 
 def cmd_evaluate(args) -> None:
-    from mirror_neurons.data.recording import load_recording
     from mirror_neurons.inference.evaluate import evaluate
 
-    fitted = _load_model(args.model)
-    rec = load_recording(args.recording)
+    fitted, rec = _model_and_recording(args)
     with _bad_input(args.recording):
         result = evaluate(fitted, rec, viewpoints=_viewpoints(args.viewpoints), progress=True)
     _emit(args, result, _human_evaluate)
@@ -370,9 +404,12 @@ def cmd_contact_sheet(args) -> None:
 
 
 def cmd_bench(args) -> None:
-    from mirror_neurons.reports.bench import run_benchmarks
+    from mirror_neurons.reports.bench import MissingPeer, run_benchmarks
 
-    results, text = run_benchmarks(args)
+    try:
+        results, text = run_benchmarks(args)
+    except MissingPeer as err:
+        raise UsageError(str(err)) from None
     _emit(args, results, lambda _: text)
 
 
@@ -421,109 +458,34 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("fit", help="fit the joint model to a recording")
     s.add_argument("recording")
     s.add_argument("--out", required=True, help="model folder to write")
-    s.add_argument("--features", choices=("motor", "visual"), default="motor")
-    s.add_argument("--viewpoints", help="demonstration viewpoints to train on, e.g. v0,v1")
-    s.add_argument("--inference", choices=("svi", "nuts", "classical"), default="svi")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--pca", type=int, default=None, help="PCA components (default 15)")
-    s.add_argument("--window", type=int, default=8, help="last N frames per sequence (0: all)")
-    s.add_argument("--components", type=int, default=5, help="most mixture components per cell")
     s.add_argument(
-        "--all-components",
-        action="store_true",
-        help="keep --components as K (default: the K in 1..--components that best "
-        "predicts held-out trials)",
-    )
-    s.add_argument(
-        "--shared-offset",
-        action="store_true",
-        help="model a per-sequence offset of the map's error (experimental)",
-    )
-    s.add_argument(
-        "--map-layers",
-        default="",
-        help="hidden widths of one shared map over all joints, e.g. 64,32 "
-        "(default: the study's 15-5-1 network per joint)",
-    )
-    s.add_argument(
-        "--starts",
-        type=int,
-        default=1,
-        help="SVI from this many random starts at once, one chain each, their draws pooled "
-        "(must divide --draws; default 1)",
-    )
-    s.add_argument(
-        "--affordance-concentration",
-        type=float,
+        "--preset",
         default=None,
-        help="fix the Dirichlet concentration of each object's p(grasp | object) (default: "
-        "learned from all objects at once under an Exponential(1) prior)",
+        help="a named configuration (mirror presets lists them; default: best)",
     )
     s.add_argument(
-        "--learned-features",
-        action="store_true",
-        help="the map reads features a convolutional network learned from self-observation "
-        "(default: the study's PCA of the crop)",
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override one setting of the preset, e.g. --set svi_steps=9000 "
+        "--set map_layers=64,32 (repeatable)",
     )
     s.add_argument(
-        "--heteroscedastic",
-        action="store_true",
-        help="the map's noise depends on the frame, so that it says where it reads the hand "
-        "badly (default: one noise per joint, the study's)",
+        "--features",
+        choices=("motor", "visual"),
+        default=None,
+        help="the route; visual without --preset is the preset study-visual",
     )
-    s.add_argument(
-        "--self-batch",
-        type=int,
-        default=2048,
-        help="self-observation frames per SVI step, a random subsample (default 2048; 0: all)",
-    )
-    s.add_argument(
-        "--demo-glove",
-        action="store_true",
-        help="condition on the demonstrators' glove where worn (default: their motor states "
-        "are latent and reached through the map only, as recognition reaches them)",
-    )
-    s.add_argument(
-        "--naive-bayes",
-        action="store_true",
-        help="count every frame and dimension as independent evidence (default: weigh "
-        "a sequence's evidence by the dependence its training frames show)",
-    )
-    s.add_argument(
-        "--upright",
-        action="store_true",
-        help="turn each hand crop so its long axis points up (default: the study's crop)",
-    )
-    s.add_argument(
-        "--descriptors",
-        action="store_true",
-        help="append 17 shape descriptors of the skin mask to the crop before PCA",
-    )
-    s.add_argument(
-        "--inclination",
-        action="store_true",
-        help="the motor state also holds the hand's inclination (motor-file columns "
-        "distal_elevation, radial_elevation, palmar_elevation); default: the 15 flexion angles",
-    )
-    s.add_argument("--steps", type=int, default=3000, help="SVI steps")
-    s.add_argument(
-        "--lr-decay",
-        type=float,
-        default=1.0,
-        help="SVI's step size decays exponentially to this fraction of itself by the last "
-        "step (default 1: constant)",
-    )
-    s.add_argument(
-        "--draws",
-        type=int,
-        default=200,
-        help="posterior draws (in all for SVI, per chain for NUTS)",
-    )
-    s.add_argument("--warmup", type=int, default=500, help="NUTS warm-up steps")
-    s.add_argument("--chains", type=int, default=4, help="NUTS chains")
+    s.add_argument("--viewpoints", help="demonstration viewpoints to train on, e.g. v0,v1")
+    s.add_argument("--inference", choices=("svi", "nuts", "classical"), default=None)
+    s.add_argument("--seed", type=int, default=0)
     s.add_argument("--force", action="store_true", help="replace the model folder if it exists")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_fit)
+
+    s = sub.add_parser("presets", help="list the named fit configurations")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_presets)
 
     s = sub.add_parser("recognize", help="posterior grasp probabilities of each sequence")
     s.add_argument("model")

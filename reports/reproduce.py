@@ -1,5 +1,8 @@
 """`mirror reproduce`: the source study's four experiments (its Table 2)
 end to end on simulated recordings, repeated over seeds, with a report.
+(Longer than 400 lines: the run's orchestration, the splits, one experiment,
+the affordance study and resuming, which share their state; the checks of
+each fit live in `reports.checks`, the report in `reports.report`.)
 
 Each (seed, experiment) result is written atomically to
 `OUT/runs/seed<S>/<E>.json` as soon as it exists, so an interrupted run
@@ -18,7 +21,6 @@ import json
 import multiprocessing
 import sys
 import time
-import warnings
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -27,10 +29,10 @@ import jax
 import numpy as np
 
 from mirror_neurons.data import atomic
-from mirror_neurons.data.features import SegmentationConfig
-from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.data.recording import Recording, SequenceInfo, load_recording
 from mirror_neurons.data.simulate import SIMULATOR_VERSION, SimulationConfig, simulate
+from mirror_neurons.data.world import AFFORDANCES, GRASPS
+from mirror_neurons.inference.affordance import affordance_from_labels
 from mirror_neurons.inference.dataset import trial_key, trial_of
 from mirror_neurons.inference.evaluate import (
     evaluate_sequences,
@@ -39,7 +41,15 @@ from mirror_neurons.inference.evaluate import (
     scores,
     sequence_inputs,
 )
-from mirror_neurons.inference.fit import FitConfig, affordance_from_labels, fit
+from mirror_neurons.inference.fit import fit
+from mirror_neurons.inference.presets import configure
+from mirror_neurons.inference.settings import FitConfig
+from mirror_neurons.reports.checks import (
+    _ppc_pvalues,
+    compare_models,
+    predictive_check,
+    reconstruction,
+)
 
 #: The study's Table 2 (its own numbers, typed in, labelled as such).
 STUDY = {
@@ -80,34 +90,22 @@ STUDY = {
 
 @dataclass(frozen=True)
 class Experiment:
-    """One row of Table 2.
+    """One row of Table 2: a preset (`inference.presets`) and a split.
 
+    - `preset`: the fit's named configuration; `overrides`: `(setting,
+      value)` pairs on top of it, for a variant of a row (e.g.
+      `(("learned_features", True),)`), applied after the run's own.
     - `train_fraction`: share of each training viewpoint's trials (per grasp)
       used for training; with `test_views` None the rest of those trials are
       the test set, otherwise every trial of `test_views` is.
-    - `svi_factor`: SVI steps as a multiple of the fit's (a larger map needs
-      more to converge); `lr_decay`: the fit's step size decays to this
-      fraction of itself by the last step (`FitConfig.lr_decay`);
-      `svi_starts`: SVI starts fitted at once and pooled
-      (`FitConfig.svi_starts`), which share the self-observation frames a
-      single start would see per step; `heteroscedastic`: the map's noise
-      depends on the frame (`FitConfig.heteroscedastic`).
     """
 
     name: str
-    features: str
-    n_pca: int
+    preset: str
     train_views: tuple[str, ...]
     train_fraction: float
     test_views: tuple[str, ...] | None
-    map_layers: tuple[int, ...] = ()
-    segmentation: SegmentationConfig = SegmentationConfig()
-    inclination: bool = False
-    svi_factor: int = 1
-    lr_decay: float = 1.0
-    svi_starts: int = 1
-    heteroscedastic: bool = False
-    learned_features: bool = False
+    overrides: tuple[tuple[str, object], ...] = ()
 
 
 #: Frames counted back from the completed grasp, for the temporal-integration study.
@@ -116,65 +114,33 @@ TEMPORAL_WINDOWS = (1, 2, 4, 8, 12, 15)
 EVIDENCE_SCORES = ("accuracy", "ece", "brier", "log_loss")
 
 EXPERIMENTS = (
-    Experiment("I", "visual", 5, ("v0",), 2 / 3, None),
-    Experiment("II", "visual", 5, ("v0",), 1.0, ("v1", "v2", "v3", "v4")),
-    Experiment("III", "visual", 5, ("v0", "v1", "v2", "v3"), 2 / 3, None),
-    Experiment("IV", "motor", 15, ("v0",), 1.0, ("v1", "v2", "v3", "v4")),
+    Experiment("I", "study-visual", ("v0",), 2 / 3, None),
+    Experiment("II", "study-visual", ("v0",), 1.0, ("v1", "v2", "v3", "v4")),
+    Experiment("III", "study-visual", ("v0", "v1", "v2", "v3"), 2 / 3, None),
+    Experiment("IV", "study", ("v0",), 1.0, ("v1", "v2", "v3", "v4")),
 )
-#: Beyond the study: Exp IV's design and the study's features, with our map
-#: (one 64-32 tanh network shared by the channels instead of the study's
-#: 15-5-1 per joint) and a motor state that also holds the hand's
-#: inclination, which the self-observing learner feels and the grasp
-#: dictates (power from the side, thumb up; precision from above, palm
-#: down), while walking around the table does not change it. Its 18-output
-#: map gets three times the SVI steps: at the default 3,000, seed 0's
-#: posterior predictive check misses the closure's mean by 0.11 and 0.13
-#: standard units (power, precision); at 9,000 by 0.03 and 0.09, and the
-#: check's means fit on seeds 1-4 (p 0.19-0.76). Its step size decays to a
-#: tenth by the last step, so that the fit settles: seed 4's loss per frame
-#: over three starts was 16.40-16.47 with the decay and 16.64-16.78 over
-#: four at a constant step. (Exp IV's 3,000 steps do not gain: seed 0's
-#: loss per frame 17.49 with the decay, 17.47 without.) It pools four SVI
-#: starts, fitted at once on 512 self-observation frames each per step (the
-#: 2,048 of one start): one start's luck moved its box rate by up to 0.3 on
-#: a fixed recording (seed 4: 0.646-0.948), and over the five seeds four
-#: pooled starts gave 0.940 +- 0.021 against one start's 0.919 +- 0.052, in
-#: the same time. (Exp IV, the study's configuration, keeps one start: four
-#: gave 0.744 on average over the five seeds against one's 0.754.) Its map
-#: says where it is unsure (a frame-dependent noise): with four starts,
-#: 0.960 +- 0.045 against 0.940 +- 0.021 over the five seeds, better on four
-#: of them, and log loss 0.134 against 0.194 (with one start it was
-#: within that start's luck: 0.902 against 0.919).
-BEYOND = (
-    Experiment(
-        "IV+",
-        "motor",
-        15,
-        ("v0",),
-        1.0,
-        ("v1", "v2", "v3", "v4"),
-        (64, 32),
-        inclination=True,
-        svi_factor=3,
-        lr_decay=0.1,
-        svi_starts=4,
-        heteroscedastic=True,
-    ),
-)
+#: Beyond the study: Exp IV's design with our route on the study's features
+#: (the `best-pca` preset: one 64-32 tanh map shared by the channels instead
+#: of the study's 15-5-1 per joint, a motor state that also holds the hand's
+#: inclination, a frame-dependent map noise, four pooled SVI starts of 9,000
+#: steps with a decaying step size; why each, measured, in the preset's
+#: docstring and reports/findings.md).
+BEYOND = (Experiment("IV+", "best-pca", ("v0",), 1.0, ("v1", "v2", "v3", "v4")),)
 ALL_EXPERIMENTS = EXPERIMENTS + BEYOND
 
 
 @dataclass(frozen=True)
 class ReproduceConfig:
-    """The whole run: seeds, the simulated design, the fit. The recordings
-    are the default design without the ground-truth hand masks, which no
-    experiment reads (`mirror simulate` writes them)."""
+    """The whole run: seeds, the simulated design, and `overrides` of every
+    experiment's preset (`(setting, value)` pairs; none by default). The
+    recordings are the default design without the ground-truth hand masks,
+    which no experiment reads (`mirror simulate` writes them)."""
 
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     simulation: SimulationConfig = field(
         default_factory=lambda: SimulationConfig(write_masks=False)
     )
-    fit: FitConfig = field(default_factory=FitConfig)
+    overrides: tuple[tuple[str, object], ...] = ()
     object: str = "box"
 
 
@@ -188,8 +154,13 @@ TINY = ReproduceConfig(
         babble_frames=8,
         write_masks=False,
     ),
-    fit=FitConfig(svi_steps=250, n_draws=100, window=4, n_components=2),
+    overrides=(("svi_steps", 250), ("n_draws", 100), ("window", 4), ("n_components", 2)),
 )
+
+
+def experiment_config(exp: Experiment, config: ReproduceConfig) -> FitConfig:
+    """`exp`'s fit: its preset with the run's overrides, then its own."""
+    return configure(exp.preset, dict(config.overrides) | dict(exp.overrides))
 
 
 def _log(msg: str) -> None:
@@ -214,11 +185,13 @@ def split(recording: Recording, exp: Experiment, obj: str, rng: np.random.Genera
     return train, test
 
 
-def feature_options(exp: Experiment) -> list[str]:
+def feature_options(fit_cfg: FitConfig) -> list[str]:
     """Which of the options beyond the study an experiment's features use."""
-    seen = [name for name in ("upright", "descriptors") if getattr(exp.segmentation, name)]
-    seen += ["learned_features"] if exp.learned_features else []
-    return seen + (["inclination"] if exp.inclination else [])
+    seen = [
+        name for name in ("upright", "descriptors") if getattr(fit_cfg.vision.segmentation, name)
+    ]
+    seen += ["learned_features"] if fit_cfg.vision.learned_features else []
+    return seen + (["inclination"] if fit_cfg.data.inclination != "off" else [])
 
 
 def split_rng(exp: Experiment, seed: int) -> np.random.Generator:
@@ -235,24 +208,10 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     """Fits one experiment and scores it -> a JSON-able result."""
     rng = split_rng(exp, seed)
     train, test = split(recording, exp, config.object, rng)
-    rows = train + (list(recording.select(role="self")) if exp.features == "motor" else [])
+    motor = experiment_config(exp, config).features == "motor"
+    rows = train + (list(recording.select(role="self")) if motor else [])
     sub = Recording(recording.root, tuple(rows))
-    fit_cfg = replace(
-        config.fit,
-        features=exp.features,
-        n_pca=exp.n_pca,
-        viewpoints=None,
-        map_layers=exp.map_layers,
-        segmentation=exp.segmentation,
-        inclination=exp.inclination,
-        svi_steps=config.fit.svi_steps * exp.svi_factor,
-        lr_decay=exp.lr_decay,
-        svi_starts=exp.svi_starts,
-        heteroscedastic=exp.heteroscedastic,
-        learned_features=exp.learned_features,
-        # The starts share the self-observation frames one start would see per step.
-        self_batch=config.fit.self_batch and max(config.fit.self_batch // exp.svi_starts, 1),
-    )
+    fit_cfg = experiment_config(exp, config)
     t0 = time.perf_counter()
     fitted = fit(sub, fit_cfg, key=jax.random.PRNGKey(seed), progress=False)
     train_scores = evaluate_sequences(fitted, train)
@@ -275,8 +234,8 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     result = {
         "experiment": exp.name,
         "seed": seed,
-        "features": exp.features,
-        "n_pca": exp.n_pca,
+        "features": fit_cfg.features,
+        "n_pca": fit_cfg.vision.n_pca,
         "train_viewpoints": list(exp.train_views),
         "test_viewpoints": sorted({s.viewpoint for s in test}),
         "n_train": len(train),
@@ -304,7 +263,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         "map_train": fitted.diagnostics.get("map_train", {}),
         "temporal": temporal,
         "test_sequences": test_scores["sequences"],
-        "reconstruction": reconstruction(fitted, test) if exp.features == "motor" else [],
+        "reconstruction": reconstruction(fitted, test) if motor else [],
         "seconds": time.perf_counter() - t0,
     }
     ppc = predictive_check(fitted, train, seed)
@@ -326,13 +285,11 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
     """Canonical neurons at work: Exp IV's design on all three objects, scored
     on the new viewpoints with the learned affordance prior and with a flat
     one, and the learned prior against the simulator's truth."""
-    from mirror_neurons.data.world import AFFORDANCES, GRASPS
-
     train = recording.select(role="demonstration", viewpoints={"v0"})
     rows = train + recording.select(role="self")
     fitted = fit(
         Recording(recording.root, tuple(rows)),
-        replace(config.fit, features="motor", n_pca=15, viewpoints=None),
+        configure("study", dict(config.overrides)),
         key=jax.random.PRNGKey(seed),
         progress=False,
     )
@@ -392,126 +349,6 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
     }
 
 
-PPC_DRAWS = 100
-
-
-def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, np.ndarray]:
-    """Replicated training features from the fitted mixtures against the data
-    the model explains, per (grasp, object) cell: the statistic is each
-    frame's mean standardised flexion (motor; the hand's closure) or its
-    first PCA component (visual). In motor space that data is the map's
-    reading of the frames (posterior mean), and a replicate is a mixture
-    draw plus the map's noise; with the demonstrators' glove in the fit
-    (`use_demo_glove`) it is the glove, and a replicate is a mixture draw.
-    Returns `obs_<cell> (n,)` and `rep_<cell> (draws, n)`."""
-    from mirror_neurons.data.recording import read_motor
-    from mirror_neurons.inference import dataset as ds
-    from mirror_neurons.inference.fit import noise_draws, predict_motor
-
-    w = fitted.fit.window
-    glove = fitted.fit.features == "motor" and fitted.fit.use_demo_glove
-    through_map = fitted.fit.features == "motor" and not glove
-    if glove:
-        gloves = [read_motor(s, fitted.fit.motor_channels) for s in train]
-        feats = [fitted.motor(m[ds.window(len(m), w)]) for m in gloves]
-    else:
-        feats = [
-            v[ds.window(len(v), w)][f[ds.window(len(v), w)]]
-            for v, f in project_sequences(fitted, train)
-        ]
-        vis = feats  # the frames' visual features (the map's noise may depend on them)
-        if through_map:  # the map's readings of those frames
-            y = predict_motor(fitted, np.concatenate(feats), PPC_DRAWS).mean(axis=0)
-            feats = np.split(fitted.motor(y), np.cumsum([len(v) for v in feats])[:-1])
-    flex = len(FLEXION_JOINTS)  # the closure: the flexion angles, not the inclination
-    stat = (
-        (lambda x: x[:, :flex].mean(axis=1))
-        if fitted.fit.features == "motor"
-        else (lambda x: x[:, 0])
-    )
-    d = {k: np.asarray(v) for k, v in fitted.flat_draws().items()}
-    n_draws = min(PPC_DRAWS, d["weights"].shape[0])
-    rng = np.random.default_rng([seed, 7])
-    out = {}
-    for c, (g, o) in enumerate(fitted.labels.cells):
-        name = f"{fitted.labels.grasps[g]}/{fitted.labels.objects[o]}".replace("/", "__")
-        rows = [
-            i
-            for i, s in enumerate(train)
-            if (s.grasp, s.object) == (fitted.labels.grasps[g], fitted.labels.objects[o])
-        ]
-        if not rows:
-            continue
-        x = np.concatenate([feats[i] for i in rows])
-        if through_map:  # the map's noise on these frames, every draw at once
-            noise = noise_draws(d, np.concatenate([vis[i] for i in rows]), n_draws)
-        rep = np.empty((n_draws, len(x)))
-        for s_i in range(n_draws):
-            wts = d["weights"][s_i, c] / d["weights"][s_i, c].sum()
-            k = rng.choice(len(wts), size=len(x), p=wts)
-            sample = d["loc"][s_i, c, k] + d["scale"][s_i, c, k] * rng.standard_normal(x.shape)
-            if through_map:  # what the map reports of that motor state
-                sample = sample + noise[s_i] * rng.standard_normal(x.shape)
-            rep[s_i] = stat(sample)
-        out[f"obs_{name}"], out[f"rep_{name}"] = stat(x), rep
-    return out
-
-
-def _ppc_pvalues(ppc: dict) -> dict:
-    """Posterior predictive p-values of the mean and the sd of the statistic."""
-    out = {}
-    for key in ppc:
-        if key.startswith("obs_"):
-            obs, rep = ppc[key], ppc["rep_" + key[4:]]
-            out[key] = {
-                "mean": float((rep.mean(1) >= obs.mean()).mean()),
-                "sd": float((rep.std(1) >= obs.std()).mean()),
-            }
-    return out
-
-
-def reconstruction(fitted, test: list[SequenceInfo], per_grasp: int = 2) -> list[dict]:
-    """The map's estimate of every joint over a few test trials, with its 90 %
-    band over posterior draws, beside the glove (the study's Figures 2 and 5)."""
-    from mirror_neurons.data.recording import read_motor
-    from mirror_neurons.inference.fit import predict_motor
-
-    chosen = []
-    for grasp in fitted.labels.grasps:
-        # One eye per trial, from as many viewpoints as there are.
-        pool = [s for s in test if s.grasp == grasp and s.motor is not None]
-        picks: list[SequenceInfo] = []
-        for new_view_only in (True, False):
-            for s in pool:
-                fresh = s.viewpoint not in {p.viewpoint for p in picks}
-                if (
-                    len(picks) < per_grasp
-                    and trial_of(s) not in {trial_of(p) for p in picks}
-                    and (fresh or not new_view_only)
-                ):
-                    picks.append(s)
-        chosen += picks
-    out = []
-    for seq, (v, found) in zip(chosen, project_sequences(fitted, chosen), strict=True):
-        pred = np.full((fitted.flat_draws()["pi"].shape[0], len(v), fitted.model.n_dims), np.nan)
-        if found.any():
-            pred[:, found] = predict_motor(fitted, v[found])
-        out.append(
-            {
-                "sequence": seq.sequence,
-                "grasp": seq.grasp,
-                "viewpoint": seq.viewpoint,
-                "frames": str(seq.frames),
-                "glove": read_motor(seq, fitted.fit.motor_channels).tolist(),
-                "mean": np.nanmean(pred, axis=0).tolist() if found.any() else [],
-                "lower": np.nanquantile(pred, 0.05, axis=0).tolist() if found.any() else [],
-                "upper": np.nanquantile(pred, 0.95, axis=0).tolist() if found.any() else [],
-                "found": found.tolist(),
-            }
-        )
-    return out
-
-
 def fingerprint(*parts) -> str:
     """A short hash of configurations (dataclasses, dicts, strings): a result
     or recording made under another one is stale."""
@@ -524,7 +361,14 @@ def fingerprint(*parts) -> str:
 
 
 def _experiment_fingerprint(exp: Experiment, config: ReproduceConfig, seed: int) -> str:
-    return fingerprint(exp, config.fit, config.simulation, SIMULATOR_VERSION, config.object, seed)
+    return fingerprint(
+        exp,
+        experiment_config(exp, config),
+        config.simulation,
+        SIMULATOR_VERSION,
+        config.object,
+        seed,
+    )
 
 
 def _recording_path(out: Path, seed: int) -> Path:
@@ -658,7 +502,12 @@ def _affordance(out: Path, config: ReproduceConfig, recording: Recording | None 
     first = config.seeds[0]
     path = out / "runs" / f"seed{first}" / "affordance.json"
     stamp = fingerprint(
-        "affordance", AFFORDANCE_VERSION, config.fit, config.simulation, SIMULATOR_VERSION, first
+        "affordance",
+        AFFORDANCE_VERSION,
+        configure("study", dict(config.overrides)),
+        config.simulation,
+        SIMULATOR_VERSION,
+        first,
     )
     if path.exists() and (kept := json.loads(path.read_text())).get("fingerprint") == stamp:
         return kept
@@ -668,74 +517,6 @@ def _affordance(out: Path, config: ReproduceConfig, recording: Recording | None 
     text = json.dumps(res, indent=1, sort_keys=True) + "\n"
     atomic.write_text(path, text)
     return json.loads(text)
-
-
-def compare_models(out: Path, seeds) -> dict:
-    """Motor (Exp IV) against appearance only (Exp II) on the same held-out
-    sequences, by the grasp label's predictive log score log p(grasp |
-    frames, object): the held-out ELPD directly, and arviz-stats `compare`
-    on it as a log-likelihood (an ELPD of the features themselves would not
-    compare the models, which explain different data)."""
-    import arviz as az
-
-    per_seed = []
-    for seed in seeds:
-        files = {e: out / "runs" / f"seed{seed}" / f"{e}.npz" for e in ("II", "IV")}
-        if not all(f.exists() for f in files.values()):
-            continue
-        data = {}
-        for e, f in files.items():
-            with np.load(f, allow_pickle=False) as z:
-                data[e] = (z["log_score"], z["sequences"])
-        if list(data["II"][1]) != list(data["IV"][1]):
-            continue  # not the same test sequences
-        trees = {
-            name: az.from_dict(
-                {
-                    "posterior": {"draw_index": np.arange(ls.shape[0])[None] * 1.0},
-                    "log_likelihood": {"grasp": ls[None]},
-                }
-            )
-            for name, (ls, _) in (("motor (Exp IV)", data["IV"]), ("visual (Exp II)", data["II"]))
-        }
-        constant = {
-            name: int((ls.std(axis=0) == 0).sum())
-            for name, (ls, _) in (("motor (Exp IV)", data["IV"]), ("visual (Exp II)", data["II"]))
-        }
-        try:
-            if any(constant.values()):
-                raise ValueError(
-                    "PSIS-LOO needs log scores that vary over draws; they are constant (certain "
-                    "to float64 precision) for "
-                    + ", ".join(f"{n} sequences of {k}" for k, n in constant.items() if n)
-                )
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
-                table = az.compare(trees)
-            khat_warning = any("Pareto" in str(w.message) for w in caught)
-            arviz = {
-                name: {
-                    k: float(table.loc[name, k])
-                    for k in ("elpd", "se", "elpd_diff", "dse", "weight")
-                }
-                for name in table.index
-            }
-            arviz["pareto_k_above_0.5"] = khat_warning  # PSIS unreliable for some sequences
-        except ValueError as err:  # e.g. too few draws for PSIS tails
-            arviz = {"error": str(err)}
-        direct = {
-            name: float(np.sum(np.log(np.mean(np.exp(ls), axis=0))))
-            for name, (ls, _) in (("motor (Exp IV)", data["IV"]), ("visual (Exp II)", data["II"]))
-        }
-        per_seed.append(
-            {
-                "seed": seed,
-                "n_sequences": int(data["IV"][0].shape[1]),
-                "heldout_log_score": direct,
-                "arviz_compare": arviz,
-            }
-        )
-    return {"per_seed": per_seed}
 
 
 def _evidence_summary(rs: list[dict]) -> dict:
@@ -764,13 +545,14 @@ def summarise(results: list[dict], config: ReproduceConfig) -> dict:
         test = np.array([r["test_accuracy"] for r in rs])
         train = np.array([r["train_accuracy"] for r in rs])
         modes = {cell: float(np.mean([r["modes"][cell] for r in rs])) for cell in rs[0]["modes"]}
+        cfg = experiment_config(exp, config)
         (experiments if exp in EXPERIMENTS else beyond)[exp.name] = {
-            "features": exp.features,
-            "map_layers": list(exp.map_layers),
-            "feature_options": feature_options(exp),
-            "svi_starts": exp.svi_starts,
-            "heteroscedastic": exp.heteroscedastic,
-            "n_pca": exp.n_pca,
+            "features": cfg.features,
+            "map_layers": list(cfg.model.map_layers),
+            "feature_options": feature_options(cfg),
+            "svi_starts": cfg.inference.svi_starts,
+            "heteroscedastic": cfg.model.heteroscedastic,
+            "n_pca": cfg.vision.n_pca,
             "train_viewpoints": rs[0]["train_viewpoints"],
             "test_viewpoints": rs[0]["test_viewpoints"],
             "n_train": rs[0]["n_train"],

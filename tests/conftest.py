@@ -11,12 +11,7 @@ import pytest  # noqa: E402
 from mirror_neurons.data.simulate import SimulationConfig, simulate  # noqa: E402
 
 #: A tiny design that still covers every object, grasp and viewpoint.
-TINY = SimulationConfig(
-    trials=(("small_sphere", 1), ("large_sphere", 1), ("box", 2)),
-    n_babble=6,
-    demo_frames=6,
-    babble_frames=6,
-)
+TINY = SimulationConfig.tiny()
 
 
 @pytest.fixture(scope="session")

@@ -15,20 +15,13 @@ from mirror_neurons.data.features import SegmentationConfig
 from mirror_neurons.data.recording import load_recording
 from mirror_neurons.data.simulate import simulate
 from mirror_neurons.inference.evaluate import evaluate
-from mirror_neurons.inference.fit import FitConfig, fit
+from mirror_neurons.inference.fit import fit
+from mirror_neurons.inference.presets import configure
 
 pytestmark = pytest.mark.slow
 NEW = ("v1", "v2", "v3", "v4")
-#: Exp IV+'s fit (`reports.reproduce.BEYOND`), as `FitConfig` options.
-EXP_IV_PLUS = dict(
-    inclination=True,
-    map_layers=(64, 32),
-    heteroscedastic=True,
-    svi_starts=4,
-    self_batch=512,
-    svi_steps=9000,
-    lr_decay=0.1,
-)
+#: Exp IV+'s fit (`reports.reproduce.BEYOND`): the preset best-pca.
+EXP_IV_PLUS = dict(preset="best-pca")
 
 
 @pytest.fixture(scope="module")
@@ -36,10 +29,10 @@ def default_recording(tmp_path_factory):
     return load_recording(simulate(tmp_path_factory.mktemp("e2e") / "rec", seed=0, progress=False))
 
 
-def _fit_v0(recording, **options):
-    """The model fitted on viewpoint v0's demonstrations (and all
+def _fit_v0(recording, preset="study", **overrides):
+    """The model of `preset` fitted on viewpoint v0's demonstrations (and all
     self-observation), seed 0."""
-    config = FitConfig(viewpoints=("v0",), **options)
+    config = configure(preset, {"viewpoints": ("v0",)} | overrides)
     return fit(recording, config, key=jax.random.PRNGKey(0), progress=False)
 
 
@@ -105,7 +98,7 @@ def test_our_features_read_the_hand_better_on_new_viewpoints(motor_on_new, defau
 def test_the_hands_inclination_decides_the_box_from_new_viewpoints(motor_on_new, default_recording):
     incl = _fit_v0(
         default_recording,
-        inclination=True,
+        inclination="on",
         map_layers=(64, 32),
         segmentation=SegmentationConfig(descriptors=True),
     )

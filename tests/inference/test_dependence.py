@@ -12,8 +12,8 @@ from mirror_neurons.inference.dependence import (
     cell_residuals,
     residual_dependence,
 )
-from mirror_neurons.inference.fit import FitConfig
 from mirror_neurons.inference.recognize import grasp_log_posterior
+from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.model.joint import ModelConfig
 
 
@@ -114,4 +114,4 @@ def test_unknown_evidence_rule_is_refused():
     with pytest.raises(
         ValueError, match=r"evidence must be one of \('dependent', 'naive'\), not 'x'"
     ):
-        FitConfig(evidence="x")
+        FitConfig().replace(evidence="x")

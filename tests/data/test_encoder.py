@@ -12,7 +12,8 @@ from mirror_neurons.data.encoder import ConvEncoder, EncoderConfig, fit_encoder
 from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
 from mirror_neurons.data.recording import load_recording
 from mirror_neurons.inference.evaluate import recognize_sequences
-from mirror_neurons.inference.fit import FitConfig, fit
+from mirror_neurons.inference.fit import fit
+from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.inference.store import ModelFileError, load_model, save_model
 from mirror_neurons.reports.cli import main
 
@@ -97,7 +98,7 @@ TINY_ENCODER = EncoderConfig(channels=(4, 8, 8), hidden=16, epochs=2, batch=8)
 
 @pytest.fixture(scope="module")
 def fitted_learned(tiny_recording):
-    config = FitConfig(
+    config = FitConfig().replace(
         **QUICK, viewpoints=("v0", "v1"), learned_features=True, encoder=TINY_ENCODER
     )
     return fit(load_recording(tiny_recording), config, key=jax.random.PRNGKey(0), progress=False)
@@ -142,4 +143,6 @@ def test_learned_features_need_the_motor_route_and_the_crop_alone(tiny_recording
     )
     assert not out.exists()
     with pytest.raises(ValueError, match=r"learned features read the crop alone"):
-        FitConfig(learned_features=True, segmentation=SegmentationConfig(descriptors=True))
+        FitConfig().replace(
+            learned_features=True, segmentation=SegmentationConfig(descriptors=True)
+        )

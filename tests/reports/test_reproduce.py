@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mirror_neurons.inference.fit import affordance_posterior
+from mirror_neurons.inference.affordance import affordance_posterior
 from mirror_neurons.reports.cli import main
 from mirror_neurons.reports.report import validate_results
 

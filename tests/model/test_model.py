@@ -12,15 +12,9 @@ from numpyro.infer import Trace_ELBO
 from numpyro.infer.util import log_density
 from scipy import special, stats
 
-from mirror_neurons.inference.fit import (
-    FitConfig,
-    affordance_posterior,
-    beta_interval,
-    fit_svi,
-    initial_values,
-    pad_self_observation,
-)
+from mirror_neurons.inference.affordance import affordance_posterior, beta_interval
 from mirror_neurons.inference.guide import latent_sites, mean_field_guide
+from mirror_neurons.inference.init import initial_values, pad_self_observation
 from mirror_neurons.inference.recognize import (
     draw_chunk,
     grasp_log_posterior,
@@ -28,6 +22,8 @@ from mirror_neurons.inference.recognize import (
     pooling,
     summarise,
 )
+from mirror_neurons.inference.settings import FitConfig, InferenceSettings
+from mirror_neurons.inference.svi import fit_svi
 from mirror_neurons.model.joint import (
     HierarchicalDirichlet,
     ModelConfig,
@@ -473,7 +469,11 @@ def test_recovers_planted_numbers_of_modes():
     planted = {(0, 0): 1, (1, 1): 2, (0, 2): 3, (1, 2): 2}
     cfg, data = _visual_data(rng, planted, n_seq=40, t=6)
     draws, _ = fit_svi(
-        jax.random.PRNGKey(0), cfg, data, FitConfig(svi_steps=3000, n_draws=100), progress=False
+        jax.random.PRNGKey(0),
+        cfg,
+        data,
+        InferenceSettings(svi_steps=3000, n_draws=100),
+        progress=False,
     )
     n_modes = np.median(count_modes(draws["weights"][0], draws["loc"][0], draws["scale"][0]), 0)
     assert dict(zip(cfg.cells, n_modes.tolist(), strict=True)) == planted
@@ -483,13 +483,17 @@ def test_svi_starts_run_at_once_and_the_first_is_the_single_start_fit():
     rng = np.random.default_rng(15)
     cfg, data = _visual_data(rng, {(0, 0): 1, (1, 1): 2, (0, 2): 2, (1, 2): 1}, n_seq=12, t=4)
     one_draws, one = fit_svi(
-        jax.random.PRNGKey(4), cfg, data, FitConfig(svi_steps=500, n_draws=2), progress=False
+        jax.random.PRNGKey(4),
+        cfg,
+        data,
+        InferenceSettings(svi_steps=500, n_draws=2),
+        progress=False,
     )
     draws, many = fit_svi(
         jax.random.PRNGKey(4),
         cfg,
         data,
-        FitConfig(svi_steps=500, n_draws=6, svi_starts=3),
+        InferenceSettings(svi_steps=500, n_draws=6, svi_starts=3),
         progress=False,
     )
     assert draws["loc"].shape[:2] == (3, 2) and one_draws["loc"].shape[:2] == (1, 2)
@@ -502,7 +506,7 @@ def test_svi_starts_run_at_once_and_the_first_is_the_single_start_fit():
     assert len(set(np.round(many["loss_per_frame_by_start"], 6))) == 3
     assert not np.allclose(draws["loc"][1], draws["loc"][2])
     # Merged, the chains interleave: the first three draws come from every start.
-    from mirror_neurons.inference.fit import FittedModel
+    from mirror_neurons.inference.fitted import FittedModel
 
     flat = FittedModel(None, cfg, None, None, None, None, draws, many).flat_draws()
     np.testing.assert_array_equal(flat["loc"][:3], draws["loc"][:, 0])
@@ -517,7 +521,7 @@ def test_svi_starts_run_at_once_and_the_first_is_the_single_start_fit():
     np.testing.assert_array_equal(fitted.device_draws(4)["loc"], flat["loc"][:4] + 1.0)
     assert len(fitted.device_draws()["loc"]) == len(flat["loc"])
     with pytest.raises(ValueError, match=r"svi_starts must be >= 1 and divide n_draws \(200\)"):
-        FitConfig(svi_starts=3)
+        FitConfig().replace(svi_starts=3)
 
 
 def test_recovers_affordance_prior_within_005():
@@ -526,7 +530,11 @@ def test_recovers_affordance_prior_within_005():
     planted = {(0, 0): 1, (1, 0): 1, (0, 1): 1, (1, 1): 1, (0, 2): 1, (1, 2): 1}
     cfg, data = _visual_data(rng, planted, n_seq=300, t=2, pi=truth)
     draws, _ = fit_svi(
-        jax.random.PRNGKey(1), cfg, data, FitConfig(svi_steps=2000, n_draws=200), progress=False
+        jax.random.PRNGKey(1),
+        cfg,
+        data,
+        InferenceSettings(svi_steps=2000, n_draws=200),
+        progress=False,
     )
     est = draws["pi"][0].mean(0)
     counts = np.zeros((3, 2))
@@ -582,7 +590,7 @@ def test_affordance_and_object_draws_are_their_exact_posteriors():
     )
     counts = np.zeros((3, 2))
     np.add.at(counts, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), 1)
-    fit_config = FitConfig(svi_steps=300, n_draws=2000, svi_starts=2)
+    fit_config = InferenceSettings(svi_steps=300, n_draws=2000, svi_starts=2)
     draws, _ = fit_svi(jax.random.PRNGKey(0), cfg, twice, fit_config, progress=False)
     assert draws["pi"].shape == (2, 1000, 3, 2) and draws["rho"].shape == (2, 1000, 3)
     post = affordance_posterior(counts)
@@ -636,7 +644,7 @@ def test_affordance_intervals_are_calibrated_sbc():
             jax.random.PRNGKey(rep),
             cfg,
             data,
-            FitConfig(svi_steps=1000, n_draws=99),
+            InferenceSettings(svi_steps=1000, n_draws=99),
             progress=False,
         )
         p = draws["pi"][0][:, :, 0]  # (draws, objects) p(power | object)
@@ -687,7 +695,7 @@ def test_recovers_a_known_map():
         jax.random.PRNGKey(2),
         cfg,
         data,
-        FitConfig(svi_steps=4000, n_draws=50, learning_rate=0.01),
+        InferenceSettings(svi_steps=4000, n_draws=50, learning_rate=0.01),
         progress=False,
     )
     d = {k: jnp.asarray(x[0]) for k, x in draws.items()}
@@ -726,7 +734,7 @@ def test_recovers_a_frame_dependent_noise():
         jax.random.PRNGKey(3),
         cfg,
         _map_data(v, m),
-        FitConfig(svi_steps=4000, n_draws=50, learning_rate=0.01),
+        InferenceSettings(svi_steps=4000, n_draws=50, learning_rate=0.01),
         progress=False,
     )
     d = {k: jnp.asarray(x[0]) for k, x in draws.items()}
@@ -945,9 +953,9 @@ def test_self_observation_subsample_is_scaled_to_every_frame():
     padded_estimates = jax.jit(jax.vmap(padded_term))(jax.random.split(jax.random.PRNGKey(3), 400))
     assert float(padded_estimates.mean()) == pytest.approx(exact, rel=0.03)
     with pytest.raises(ValueError, match="self_batch must be >= 1"):
-        FitConfig(self_batch=0)
+        FitConfig().replace(self_batch=0)
     with pytest.raises(ValueError, match="classical route"):
-        FitConfig(map_layers=(8,), inference="classical")
+        FitConfig().replace(map_layers=(8,), inference="classical")
 
 
 def test_recovers_a_known_shared_map_from_subsamples():
@@ -961,7 +969,7 @@ def test_recovers_a_known_shared_map_from_subsamples():
                       map_layers=(16,), self_batch=256)  # fmt: skip
     data = _map_data(v, m)
     draws, _ = fit_svi(jax.random.PRNGKey(3), cfg, data,
-                       FitConfig(svi_steps=4000, n_draws=50), progress=False)  # fmt: skip
+                       InferenceSettings(svi_steps=4000, n_draws=50), progress=False)  # fmt: skip
     d = {k: jnp.asarray(x[0]) for k, x in draws.items()}
     pred = np.asarray(jax.vmap(lambda p: motor_estimate(p, jnp.asarray(v[1200:])))(d)).mean(0)
     rmse = np.sqrt(((pred - m[1200:]) ** 2).mean())

@@ -13,6 +13,11 @@ from sklearn.mixture import GaussianMixture
 
 from mirror_neurons.data.hand import FLEXION_JOINTS, INCLINATION_CHANNELS
 from mirror_neurons.data.recording import load_recording
+from mirror_neurons.inference.affordance import (
+    affordance_from_labels,
+    affordance_posterior,
+    beta_interval,
+)
 from mirror_neurons.inference.classical import (
     GMM,
     em,
@@ -32,20 +37,14 @@ from mirror_neurons.inference.evaluate import (
     scores,
     sequence_inputs,
 )
-from mirror_neurons.inference.fit import (
-    FitConfig,
-    affordance_from_labels,
-    affordance_posterior,
-    beta_interval,
-    convergence,
-    fit,
-    map_noise,
-    mixture_targets,
-    prepare,
-    step_size_schedule,
-    warn_on_diagnostics,
-)
+from mirror_neurons.inference.fit import fit
+from mirror_neurons.inference.fitted import map_noise
+from mirror_neurons.inference.init import mixture_targets
+from mirror_neurons.inference.nuts import convergence, warn_on_diagnostics
+from mirror_neurons.inference.prepare import prepare
+from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.inference.store import ModelFileError, load_model, save_model
+from mirror_neurons.inference.svi import step_size_schedule
 from mirror_neurons.model.vmm import VMMWeights, vmm_forward
 from mirror_neurons.reports.cli import main
 
@@ -120,7 +119,7 @@ def test_step_size_decays_to_its_fraction_at_the_last_step():
     schedule = step_size_schedule(0.01, 0.1, 101)
     got = [float(schedule(i)) for i in (0, 50, 100)]
     np.testing.assert_allclose(got, [0.01, 0.01 * np.sqrt(0.1), 0.001], rtol=1e-6)
-    assert FitConfig().lr_decay == 1.0
+    assert FitConfig().replace().lr_decay == 1.0
 
 
 def test_convergence_diagnostics_flag_disagreeing_chains():
@@ -181,7 +180,10 @@ QUICK = dict(svi_steps=300, n_draws=20, n_pca=5, n_components=2, window=4)
 def fitted_motor(tiny_recording):
     rec = load_recording(tiny_recording)
     return fit(
-        rec, FitConfig(**QUICK, viewpoints=("v0", "v1")), key=jax.random.PRNGKey(0), progress=False
+        rec,
+        FitConfig().replace(**QUICK, viewpoints=("v0", "v1")),
+        key=jax.random.PRNGKey(0),
+        progress=False,
     )
 
 
@@ -318,7 +320,7 @@ def test_learning_the_affordance_concentration_leaves_the_rest_of_the_fit_alone(
     draws are the same to the bit (the self-observation subsampled, so the
     model's random stream is checked too)."""
     rec = load_recording(tiny_recording)
-    config = FitConfig(**QUICK, viewpoints=("v0", "v1"), self_batch=64)
+    config = FitConfig().replace(**QUICK, viewpoints=("v0", "v1"), self_batch=64)
     fixed = fit(
         rec,
         replace(config, affordance_concentration=1.0),
@@ -332,7 +334,7 @@ def test_learning_the_affordance_concentration_leaves_the_rest_of_the_fit_alone(
             np.testing.assert_array_equal(learned.draws[site], x, err_msg=site)
     assert not fixed.diagnostics["affordance_concentration"]["learned"]
     with pytest.raises(ValueError, match="affordance_concentration must be positive, not 0.0"):
-        FitConfig(affordance_concentration=0.0)
+        FitConfig().replace(affordance_concentration=0.0)
 
 
 def test_fit_estimates_the_dependence_recognition_weighs_by(fitted_motor, tiny_recording):
@@ -400,7 +402,7 @@ def test_unseen_labels_are_refused(fitted_motor, tiny_recording, tmp_path):
 def test_only_svi_subsamples_self_observation(tiny_recording):
     rec = load_recording(tiny_recording)
     for inference, batch in (("svi", 5), ("nuts", None)):
-        cfg = FitConfig(**QUICK, viewpoints=("v0",), inference=inference, self_batch=5)
+        cfg = FitConfig().replace(**QUICK, viewpoints=("v0",), inference=inference, self_batch=5)
         model_config = prepare(rec, cfg, key=jax.random.PRNGKey(0), progress=False)[1]
         assert model_config.self_batch == batch  # NUTS needs the exact density
 
@@ -416,7 +418,7 @@ def test_frames_without_a_hand_never_reach_the_sampler(tiny_recording, tmp_path)
         cv2.imwrite(str(f), blank)
     data, *_ = prepare(
         load_recording(bad),
-        FitConfig(**QUICK, viewpoints=("v0",)),
+        FitConfig().replace(**QUICK, viewpoints=("v0",)),
         key=jax.random.PRNGKey(0),
         progress=False,
     )
@@ -433,7 +435,7 @@ def test_nuts_runs_and_reports_diagnostics(tiny_recording):
         warnings.simplefilter("always")
         fitted = fit(
             rec,
-            FitConfig(
+            FitConfig().replace(
                 features="visual",
                 inference="nuts",
                 n_pca=3,
@@ -464,7 +466,7 @@ def test_nuts_runs_and_reports_diagnostics(tiny_recording):
 
 def test_without_the_demonstrators_glove_mixtures_live_in_the_maps_space(tiny_recording):
     rec = load_recording(tiny_recording)
-    cfg = FitConfig(**QUICK, viewpoints=("v0", "v1"))
+    cfg = FitConfig().replace(**QUICK, viewpoints=("v0", "v1"))
     data = prepare(rec, cfg, key=jax.random.PRNGKey(0), progress=False)[0]
     assert not np.asarray(data.demo_glove).any()  # the default: no glove on others
     target, usable = mixture_targets("motor", data)
@@ -497,7 +499,7 @@ def test_classical_route_fits_and_recognises(tiny_recording):
     rec = load_recording(tiny_recording)
     fitted = fit(
         rec,
-        FitConfig(**QUICK, inference="classical", viewpoints=("v0", "v1")),
+        FitConfig().replace(**QUICK, inference="classical", viewpoints=("v0", "v1")),
         key=jax.random.PRNGKey(0),
         progress=False,
     )

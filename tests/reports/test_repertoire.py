@@ -20,7 +20,7 @@ from mirror_neurons.data.simulate import SimulationConfig, simulate
 from mirror_neurons.reports.reproduce import EXPERIMENTS, ReproduceConfig, run_experiment
 
 pytestmark = pytest.mark.slow
-EXP_IV_LEARNED = dataclasses.replace(EXPERIMENTS[3], learned_features=True)
+EXP_IV_LEARNED = dataclasses.replace(EXPERIMENTS[3], overrides=(("learned_features", True),))
 
 
 def _exp_iv(tmp_path_factory, both: bool) -> dict:

@@ -1,5 +1,5 @@
 """The recording reader accepts what `simulate` writes and refuses every
-malformed case of `shared/spec/dataset.md` with a message naming the file,
+malformed case of `data/FORMAT.md` with a message naming the file,
 the row and the rule."""
 
 import csv

@@ -1,0 +1,140 @@
+"""A fitted model (`FittedModel`) and what it says beyond recognition: the
+map's readings and error, its noise, the mixtures' modes, the evidence's
+dependence.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mirror_neurons.data.features import FeaturePipeline
+from mirror_neurons.data.hand import FLEXION_JOINTS
+from mirror_neurons.inference import dataset as ds
+from mirror_neurons.inference.dependence import estimate_dependence
+from mirror_neurons.inference.settings import FitConfig
+from mirror_neurons.model.config import ModelConfig
+from mirror_neurons.model.joint import ModelData, motor_estimates
+from mirror_neurons.model.mixture import count_modes
+from mirror_neurons.model.vmm import frame_noise
+
+
+@dataclass
+class FittedModel:
+    """A fitted model: everything recognition needs, and what the fit saw.
+
+    - `draws`: posterior draws by site, leading axes `(chain, draw)`.
+    - `diagnostics`: convergence and fit summaries (JSON-able).
+    - `origin`: the preset the configuration came from (None: a
+      configuration given directly) and the overrides applied to it.
+    """
+
+    fit: FitConfig
+    model: ModelConfig
+    labels: ds.Labels
+    pipeline: FeaturePipeline
+    whiten: ds.Standardiser
+    motor: ds.Standardiser | None
+    draws: dict[str, np.ndarray]
+    diagnostics: dict
+    origin: dict = field(default_factory=lambda: {"preset": None, "overrides": {}})
+    _on_device: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    _on_device_of: tuple = field(default=(), init=False, repr=False, compare=False)
+
+    def device_draws(self, max_draws: int | None = None) -> dict[str, jax.Array]:
+        """The first `max_draws` of `flat_draws` (None: all), as device
+        arrays, kept for the next call: recognising a few hundred sequences
+        then transfers no draws (one draw, 288 sequences: 0.26 of 0.9 ms).
+        The copies are made again when an array of `draws` is replaced."""
+        source = tuple(self.draws.items())  # held, so that identity means sameness
+        same = len(source) == len(self._on_device_of) and all(
+            k == k0 and v is v0 for (k, v), (k0, v0) in zip(source, self._on_device_of, strict=True)
+        )
+        if not same:
+            self._on_device, self._on_device_of = {}, source
+        if max_draws not in self._on_device:
+            flat = self.flat_draws()
+            if max_draws is not None:
+                flat = {k: x[:max_draws] for k, x in flat.items()}
+            self._on_device[max_draws] = jax.device_put(flat)
+        return self._on_device[max_draws]
+
+    def flat_draws(self) -> dict[str, np.ndarray]:
+        """Draws with chains merged, interleaved (draw 0 of every chain,
+        then draw 1, ...), so that the first few draws sample every chain:
+        each site `(S, ...)` (numpy arrays, so that taking the first few
+        draws costs no device dispatch)."""
+        return {
+            k: np.swapaxes(np.asarray(v), 0, 1).reshape((-1,) + v.shape[2:])
+            for k, v in self.draws.items()
+        }
+
+
+def map_error(fitted: FittedModel, v: np.ndarray, m_deg: np.ndarray, max_draws: int = 50) -> dict:
+    """The map's error in degrees on frames with known angles `m_deg (N, J)`
+    (the model's motor channels): RMSE of the posterior-mean prediction (over
+    at most `max_draws` draws) per channel, and over the 15 flexion joints
+    (`rmse_deg`, the study's quantity) and the inclination, if modelled."""
+    pred = predict_motor(fitted, v, max_draws)  # (S, N, J) degrees
+    sq = (pred.mean(axis=0) - m_deg) ** 2
+    flex = len(FLEXION_JOINTS)
+    out = {
+        "rmse_deg": float(np.sqrt(sq[:, :flex].mean())),
+        "per_joint_rmse_deg": np.sqrt(sq.mean(axis=0)).tolist(),
+        "angle_sd_deg": float(m_deg[:, :flex].std(axis=0).mean()),
+    }
+    if sq.shape[1] > flex:
+        out["inclination_rmse_deg"] = float(np.sqrt(sq[:, flex:].mean()))
+        out["inclination_sd_deg"] = float(m_deg[:, flex:].std(axis=0).mean())
+    return out
+
+
+def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = None) -> np.ndarray:
+    """The map's output `(S, N, J)` in degrees for each draw (the first
+    `max_draws` of them if given)."""
+    draws = fitted.flat_draws()
+    if max_draws is not None:
+        draws = {k: d[:max_draws] for k, d in draws.items()}
+    y = motor_estimates(draws, jnp.asarray(v))
+    return np.asarray(fitted.motor.invert(np.asarray(y)))
+
+
+def noise_draws(draws: dict, v: np.ndarray, max_draws: int | None = None) -> np.ndarray:
+    """Each of the first `max_draws` draws' map noise sd on each frame of
+    `v`, standardised: `(S, N, J)`, or `(S, 1, J)` (one per joint for all
+    frames) unless the model is `heteroscedastic`."""
+    noise = np.asarray(draws["noise"][:max_draws])
+    if "noise_w" not in draws:
+        return noise[:, None, :]
+    per_draw = jax.vmap(frame_noise, in_axes=(0, 0, None))
+    return np.asarray(per_draw(noise, draws["noise_w"][:max_draws], jnp.asarray(v)))
+
+
+def map_noise(fitted: FittedModel, v: np.ndarray, max_draws: int = 50) -> np.ndarray:
+    """The map's noise sd on each frame, in degrees, `(N, J)`: root mean
+    square over at most `max_draws` draws (one value per joint for all
+    frames unless the model is `heteroscedastic`)."""
+    sd = noise_draws(fitted.flat_draws(), v, max_draws)
+    rms = np.sqrt((sd**2).mean(axis=0))
+    return np.broadcast_to(rms, (len(v), rms.shape[-1])) * fitted.motor.sd
+
+
+def evidence_dependence(fitted: FittedModel, data: ModelData) -> dict:
+    """The training demonstrations' frame dependence (JSON-able), which
+    recognition weighs evidence by when `recognition.evidence == "dependent"`."""
+    return estimate_dependence(fitted.model, fitted.flat_draws(), data)._asdict()
+
+
+def modes(fitted: FittedModel, threshold: float = 0.05) -> dict[str, float]:
+    """Median over draws of the number of modes of each cell's mixture
+    (`model.mixture.count_modes`: components with >= `threshold` weight,
+    overlapping ones merged)."""
+    d = fitted.flat_draws()
+    n = count_modes(d["weights"], d["loc"], d["scale"], threshold)  # (S, C)
+    out = {}
+    for c, (g, o) in enumerate(fitted.labels.cells):
+        out[f"{fitted.labels.grasps[g]}/{fitted.labels.objects[o]}"] = float(np.median(n[:, c]))
+    return out

@@ -1,0 +1,150 @@
+"""From a recording to the model's data: the training rows, their visual
+features (PCA or learned), standardised arrays, the provisional motor
+guesses and the sized model configuration (`Prepared`)."""
+
+from __future__ import annotations
+
+import csv
+from typing import NamedTuple
+
+import jax
+import numpy as np
+
+from mirror_neurons.data.console import log
+from mirror_neurons.data.features import FeaturePipeline
+from mirror_neurons.data.hand import INCLINATION_CHANNELS
+from mirror_neurons.data.recording import Recording, RecordingError, SequenceInfo, read_motor
+from mirror_neurons.inference import dataset as ds
+from mirror_neurons.inference.init import heldout_choice, lacks_glove, provisional_motor
+from mirror_neurons.inference.settings import FitConfig
+from mirror_neurons.model.config import ModelConfig, sized
+from mirror_neurons.model.joint import ModelData
+
+
+class Prepared(NamedTuple):
+    """What a fit conditions on and how the model is sized.
+
+    - `config`: the fit's settings with `inclination` resolved (`"on"` or
+      `"off"`) against the recording.
+    - `data`: the standardised arrays (`model.joint.ModelData`).
+    - `model`: the sized model configuration.
+    - `labels`, `pipeline`, `whiten`, `motor`: what recognition needs to read
+      new frames the same way (`motor` is None on the visual route).
+    - `selection`: diagnostics of the choices made before the fit.
+    """
+
+    config: FitConfig
+    data: ModelData
+    model: ModelConfig
+    labels: ds.Labels
+    pipeline: FeaturePipeline
+    whiten: ds.Standardiser
+    motor: ds.Standardiser | None
+    selection: dict
+
+
+def resolve_inclination(
+    config: FitConfig, selfs: list[SequenceInfo], progress: bool = True
+) -> FitConfig:
+    """`config` with `inclination` `"on"` or `"off"`: `"if-present"` becomes
+    `"on"` where every self-observation glove has the inclination columns
+    and `"off"` otherwise (with a one-line notice); `"on"` is refused, naming
+    the columns and the first file, where one lacks them."""
+    wanted = config.data.inclination
+    if wanted == "off" or config.features != "motor":
+        return config.replace(inclination="off") if wanted != "off" else config
+    for s in selfs:
+        with open(s.motor, newline="", encoding="utf-8") as f:
+            header = [h.strip() for h in next(csv.reader(f), [])]
+        missing = [c for c in INCLINATION_CHANNELS if c not in header]
+        if missing and wanted == "on":
+            raise RecordingError(
+                f"{s.motor}: the fit reads the hand's inclination (inclination='on'), and "
+                f"this motor file lacks column(s) {', '.join(missing)}"
+            )
+        if missing:
+            if progress:
+                log(
+                    f"fit: {s.motor} has no inclination columns ({', '.join(missing)}): "
+                    "the motor state is the 15 flexion angles"
+                )
+            return config.replace(inclination="off")
+    return config.replace(inclination="on")
+
+
+def prepare(
+    recording: Recording, config: FitConfig, *, key: jax.Array, progress: bool = True
+) -> Prepared:
+    """Features and standardised model data of the training rows.
+
+    `key` drives the choices made before the fit: the provisional map (when
+    demonstration frames lack the glove) and the held-out choice of K."""
+    key_guess, key_k = jax.random.split(key)
+    selfs, demos = ds.select_training(recording, config.data.viewpoints)
+    motor_route = config.features == "motor"
+    if motor_route:
+        if not selfs:
+            raise ValueError(f"{recording.root}: no self-observation rows to learn the map from")
+        missing = [s.sequence for s in demos if s.motor is None]
+        if not config.data.use_demo_glove:
+            missing = []
+    else:
+        selfs = []  # the appearance-only baseline has no map to learn
+    config = resolve_inclination(config, selfs, progress)
+    vision, use_glove = config.vision, config.data.use_demo_glove
+    labels = ds.labels_of(demos)
+    raws = ds.raw_features(selfs + demos, vision.segmentation, progress)
+    channels = config.motor_channels
+    if vision.learned_features:
+        # A key of its own (folded in, not split off), so that the other
+        # choices' keys are those of a fit on the study's features.
+        pipe, whiten = ds.fit_learned_features(
+            raws[: len(selfs)],
+            [read_motor(s, channels) for s in selfs],
+            vision.segmentation,
+            vision.encoder,
+            key=jax.random.fold_in(key, 1),
+            progress=progress,
+        )
+    else:
+        pipe, whiten = ds.fit_features(raws, vision.n_pca, vision.segmentation)
+    proj = ds.project(raws, pipe, whiten)
+    self_feats = ds.sequence_features(selfs, proj[: len(selfs)], with_motor=True, joints=channels)
+    demo_feats = ds.sequence_features(
+        demos, proj[len(selfs) :], with_motor=motor_route and use_glove, joints=channels
+    )
+    motor = None
+    if motor_route:
+        glove = [f.m for f in self_feats + demo_feats if f.m is not None]
+        motor = ds.Standardiser.fit(np.concatenate(glove))
+        if missing and progress:
+            log(f"fit: {len(missing)} demonstrations without glove: their motor states are latent")
+    data = ds.build_model_data(
+        self_feats, demo_feats, demos, labels, motor, config.data.window, use_demo_glove=use_glove
+    )
+    engine = config.inference.inference
+    settings = config.model
+    if engine != "classical" and lacks_glove(config.features, data):
+        # (the classical route makes its guesses with the map it trains itself)
+        data = data._replace(demo_guess=provisional_motor(key_guess, data, settings.n_hidden))
+    selection = {}
+    n_components = settings.n_components
+    if config.inference.heldout_components and engine != "classical" and n_components > 1:
+        n_components, per_cell = heldout_choice(key_k, data, demos, config.features, n_components)
+        selection = {"heldout_components_per_cell": per_cell}
+        if progress:
+            log(f"fit: {n_components} components at most per cell (held-out trials)")
+    model_config = sized(
+        settings,
+        n_grasps=len(labels.grasps),
+        n_objects=len(labels.objects),
+        cells=labels.cells,
+        n_dims=len(channels) if motor_route else vision.n_pca,
+        n_inputs=pipe.n_features,
+        n_components=n_components,
+        map_layers=tuple(settings.map_layers),
+        heteroscedastic=settings.heteroscedastic and motor_route,
+        # Subsamples are for SVI's stochastic gradients; NUTS needs the exact density.
+        self_batch=config.inference.self_batch if engine == "svi" else None,
+    )
+    return Prepared(config, data, model_config, labels, pipe, whiten, motor, selection)

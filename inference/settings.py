@@ -1,0 +1,296 @@
+"""How to fit: the settings of a fit, split by what they configure, each
+declared once.
+
+- `DataSelection`: which rows and frames of a recording train the model.
+- `VisionSettings`: how frames become visual features.
+- `model.config.ModelSettings`: the model's structure and priors.
+- `InferenceSettings`: how the posterior is computed.
+- `RecognitionSettings`: how recognition weighs a sequence's evidence.
+
+`FitConfig` holds one of each. Its fields are reached by one flat name each
+(`FitConfig.keys()`: `svi_steps`, `map_layers`, ...; the nested
+segmentation and encoder settings as `segmentation.upright`,
+`encoder.epochs`), which is how presets are overridden
+(`FitConfig.replace`, `mirror fit --set KEY=VALUE`). A rule that involves
+two groups is checked once, in `FitConfig.__post_init__`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+
+from mirror_neurons.data.encoder import EncoderConfig
+from mirror_neurons.data.features import SegmentationConfig
+from mirror_neurons.data.hand import motor_channels
+from mirror_neurons.model.config import ModelSettings
+
+#: How recognition counts a sequence's frames (`inference.dependence`).
+EVIDENCE = ("dependent", "naive")
+#: The inference engines (`classical` is the study's EM + backprop).
+ENGINES = ("svi", "nuts", "classical")
+#: Whether the motor state holds the hand's inclination: never, always (a
+#: recording without those glove columns is refused), or where the
+#: recording's glove has them (otherwise the 15 flexion angles, with a
+#: one-line notice).
+INCLINATION = ("off", "on", "if-present")
+
+
+@dataclass(frozen=True)
+class DataSelection:
+    """Which rows and frames train the model.
+
+    **Arguments:**
+
+    - `viewpoints`: demonstration viewpoints to train on (None: all).
+    - `window`: the last N frames of a sequence that count (None: all).
+    - `use_demo_glove`: condition on demonstrators' glove data where worn.
+      False (the default, and the study's Exp IV: "15 motor features via the
+      VMM"): the demonstrations' motor states are latent, as when observing
+      someone else, and only the map reaches them, so the mixtures are learned
+      in the space recognition decides in.
+    - `inclination`: one of `INCLINATION`. The motor state may also hold the
+      hand's inclination (`data.hand.INCLINATION_CHANNELS`, what an inertial
+      sensor on the glove reads), so the map reads it from the frames and the
+      mixtures decide on it with the 15 flexion angles. `"off"` by default:
+      the study's motor space is the flexion angles alone.
+    """
+
+    viewpoints: tuple[str, ...] | None = None
+    window: int | None = 8
+    use_demo_glove: bool = False
+    inclination: str = "off"
+
+    def __post_init__(self):
+        if self.window is not None and self.window < 1:
+            raise ValueError(f"window must be >= 1 frame, not {self.window}")
+        if self.inclination not in INCLINATION:
+            raise ValueError(
+                f"inclination must be one of {', '.join(INCLINATION)}, not {self.inclination!r}"
+            )
+        if self.viewpoints is not None and not (self.viewpoints and all(self.viewpoints)):
+            raise ValueError(f"viewpoints must be non-empty names, not {self.viewpoints!r}")
+
+    @property
+    def motor_channels(self) -> tuple[str, ...]:
+        """The motor files' columns the motor state is made of (`"if-present"`
+        counts as on: `inference.prepare` resolves it against the recording)."""
+        return motor_channels(self.inclination != "off")
+
+
+@dataclass(frozen=True)
+class VisionSettings:
+    """How frames become visual features.
+
+    **Arguments:**
+
+    - `n_pca`: visual features (PCA components of the crop) per frame.
+    - `segmentation`: skin segmentation and cropping (`data.features`).
+    - `learned_features`: the map reads features learned from
+      self-observation (`data.encoder`: a convolutional network trained on
+      the learner's own frames to predict its glove) instead of the crop's
+      `n_pca` principal components (`n_pca` is then unused); `encoder` says
+      how it is built and trained. Off by default: the study's features are
+      the PCA.
+    """
+
+    n_pca: int = 15
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    learned_features: bool = False
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+
+    def __post_init__(self):
+        if self.n_pca < 1:
+            raise ValueError(f"n_pca must be >= 1 component, not {self.n_pca}")
+        if self.learned_features and self.segmentation.descriptors:
+            raise ValueError("learned features read the crop alone: they take no shape descriptors")
+
+
+@dataclass(frozen=True)
+class InferenceSettings:
+    """How the posterior is computed.
+
+    **Arguments:**
+
+    - `inference`: one of `ENGINES`: `"svi"` (mean-field, the fast default),
+      `"nuts"` (the reference) or `"classical"` (the study's EM + backprop).
+    - `svi_steps`, `learning_rate`: Adam steps and step size for SVI;
+      `lr_decay`: the step size decays exponentially to `lr_decay` times
+      `learning_rate` at the last step (1: constant). At a constant step the
+      subsampled gradients' noise keeps the fit moving about its optimum; the
+      decay lets it settle.
+    - `svi_starts`: SVI runs from this many random starting points at once
+      (one compiled program, vectorised over the starts) and keeps
+      `n_draws / svi_starts` draws of each, one chain per start: the
+      posterior then also holds the optimisation's spread between local
+      optima, which a single start hides.
+    - `self_batch`: self-observation frames per SVI step, a random subsample
+      scaled up to all (None: every frame; NUTS and `shared_offset` always
+      use every frame).
+    - `n_draws`: posterior draws kept (in all for SVI; per chain for NUTS).
+    - `nuts_warmup`, `nuts_chains`: NUTS's warm-up steps and chains.
+    - `heldout_components`: choose the most components K in
+      1..`n_components` by how well mixtures predict held-out demonstration
+      trials (`classical.heldout_components`); the sparse prior on the weights
+      then works within it. False: K = `n_components`, the prior alone.
+    """
+
+    inference: str = "svi"
+    svi_steps: int = 3000
+    learning_rate: float = 0.01
+    lr_decay: float = 1.0
+    svi_starts: int = 1
+    self_batch: int | None = 2048
+    n_draws: int = 200
+    nuts_warmup: int = 500
+    nuts_chains: int = 4
+    heldout_components: bool = True
+
+    def __post_init__(self):
+        if self.inference not in ENGINES:
+            raise ValueError(f"inference must be svi, nuts or classical, not {self.inference!r}")
+        if self.self_batch is not None and self.self_batch < 1:
+            raise ValueError(f"self_batch must be >= 1 frame, not {self.self_batch}")
+        if not 0.0 < self.lr_decay <= 1.0:
+            raise ValueError(f"lr_decay must be in (0, 1], not {self.lr_decay}")
+        if self.svi_starts < 1 or self.n_draws % self.svi_starts:
+            raise ValueError(
+                f"svi_starts must be >= 1 and divide n_draws ({self.n_draws}), "
+                f"not {self.svi_starts}"
+            )
+        if self.svi_steps < 1 or self.n_draws < 1:
+            raise ValueError(
+                f"svi_steps and n_draws must be >= 1, not {self.svi_steps}, {self.n_draws}"
+            )
+
+
+@dataclass(frozen=True)
+class RecognitionSettings:
+    """How recognition counts a sequence's frames.
+
+    - `evidence`: `"dependent"` weighs a sequence's frame evidence by how
+      correlated the training demonstrations show frames and dimensions to
+      be (`inference.dependence`); `"naive"`: naive Bayes, every frame and
+      dimension in full. The dependence is estimated and saved either way.
+    """
+
+    evidence: str = "dependent"
+
+    def __post_init__(self):
+        if self.evidence not in EVIDENCE:
+            raise ValueError(f"evidence must be one of {EVIDENCE}, not {self.evidence!r}")
+
+
+#: FitConfig's groups, in order, and the class of each.
+GROUPS = {
+    "data": DataSelection,
+    "vision": VisionSettings,
+    "model": ModelSettings,
+    "inference": InferenceSettings,
+    "recognition": RecognitionSettings,
+}
+#: Settings nested one level down, reached as `NAME.FIELD`.
+NESTED = {"segmentation": SegmentationConfig, "encoder": EncoderConfig}
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Every setting of a fit, by concern (see the module docstring)."""
+
+    data: DataSelection = field(default_factory=DataSelection)
+    vision: VisionSettings = field(default_factory=VisionSettings)
+    model: ModelSettings = field(default_factory=ModelSettings)
+    inference: InferenceSettings = field(default_factory=InferenceSettings)
+    recognition: RecognitionSettings = field(default_factory=RecognitionSettings)
+
+    def __post_init__(self):
+        motor = self.model.features == "motor"
+        engine = self.inference.inference
+        if self.vision.learned_features and not motor:
+            raise ValueError(
+                "learned features are learned from self-observation's glove: they need the "
+                "motor route, not appearance only"
+            )
+        if self.model.map_layers and engine == "classical":
+            raise ValueError("the classical route trains the study's per-joint networks only")
+        if self.model.heteroscedastic and engine == "classical":
+            raise ValueError(
+                "a frame-dependent map noise (heteroscedastic) needs the Bayesian routes"
+            )
+
+    @staticmethod
+    def keys() -> dict[str, tuple[str, ...]]:
+        """Every setting's flat name -> its path of attributes from a FitConfig,
+        e.g. `svi_steps` -> `("inference", "svi_steps")`, `encoder.epochs` ->
+        `("vision", "encoder", "epochs")`."""
+        out: dict[str, tuple[str, ...]] = {}
+        for group, cls in GROUPS.items():
+            for f in dataclasses.fields(cls):
+                out[f.name] = (group, f.name)
+                if f.name in NESTED:
+                    for g in dataclasses.fields(NESTED[f.name]):
+                        out[f"{f.name}.{g.name}"] = (group, f.name, g.name)
+        return out
+
+    def get(self, key: str):
+        """The value of the setting `key` (a flat name of `keys()`)."""
+        value = self
+        for part in _path(key):
+            value = getattr(value, part)
+        return value
+
+    def replace(self, **settings) -> FitConfig:
+        """A copy with settings replaced by flat name (`keys()`); a nested one
+        may be given as a dict (`replace(**{"encoder.epochs": 2})`)."""
+        groups = {g: getattr(self, g) for g in GROUPS}
+        nested: dict[tuple[str, str], dict] = {}
+        plain: dict[str, dict] = {}
+        for key, value in settings.items():
+            path = _path(key)
+            if len(path) == 3:
+                nested.setdefault(path[:2], {})[path[2]] = value
+            else:
+                plain.setdefault(path[0], {})[path[1]] = value
+        for (group, name), values in nested.items():
+            inner = getattr(groups[group], name)
+            plain.setdefault(group, {})[name] = dataclasses.replace(inner, **values)
+        for group, values in plain.items():
+            groups[group] = dataclasses.replace(groups[group], **values)
+        return FitConfig(**groups)
+
+    # The settings read most, by their flat names.
+    @property
+    def features(self) -> str:
+        return self.model.features
+
+    @property
+    def motor_channels(self) -> tuple[str, ...]:
+        return self.data.motor_channels
+
+
+def _path(key: str) -> tuple[str, ...]:
+    keys = FitConfig.keys()
+    if key not in keys:
+        raise KeyError(key)
+    return keys[key]
+
+
+def field_type(key: str) -> object:
+    """The declared type of the setting `key`, resolved (`int | None`, ...)."""
+    *parents, name = _path(key)
+    cls = NESTED[parents[1]] if len(parents) == 2 else GROUPS[parents[0]]
+    return typing.get_type_hints(cls)[name]
+
+
+def type_name(tp) -> str:
+    """A reader's name of a setting's type: `int`, `int or none`, `tuple of int`."""
+    args = typing.get_args(tp)
+    if isinstance(tp, types.UnionType) or typing.get_origin(tp) is typing.Union:
+        names = [type_name(a) for a in args if a is not type(None)]
+        return " or ".join(names) + (" or none" if type(None) in args else "")
+    if typing.get_origin(tp) is tuple:
+        inner = [a for a in args if a is not Ellipsis]
+        return f"tuple of {type_name(inner[0])}" if inner else "tuple"
+    return getattr(tp, "__name__", str(tp))

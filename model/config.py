@@ -1,0 +1,124 @@
+"""The joint model's structure and priors: each setting declared once.
+
+`ModelSettings` is what a user chooses (the route, the mixtures' size and
+prior, the map's architecture and priors). `ModelConfig` is those settings
+plus the sizes a recording decides (grasps, objects, cells, dimensions) and
+the one inference setting the model's density itself reads (`self_batch`).
+The fit builds a `ModelConfig` from a `ModelSettings` with `sized`; nothing
+copies the fields by hand.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+#: The routes: classify in motor space through the map, or on appearance alone.
+ROUTES = ("motor", "visual")
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """Structure and priors of the joint model (`model.joint.grasp_model`).
+
+    **Arguments:**
+
+    - `features`: `"motor"` (classify in motor space through the map) or
+      `"visual"` (the appearance-only baseline: mixtures on v, no map).
+    - `n_components`: the most mixture components per cell (K).
+    - `mode_concentration`: total Dirichlet concentration over the K
+      weights; below 1 it is sparse and switches surplus components off.
+    - `affordance_concentration`: Dirichlet concentration of each pi[o];
+      None (the default) learns it, shared by the objects, under an
+      `Exponential(affordance_rate)` prior (whose mean 1 is the flat
+      Dirichlet: `model.joint.HierarchicalDirichlet`).
+    - `n_hidden`: hidden tanh units per joint network (the study's 5).
+    - `map_layers`: hidden widths of one shared tanh network over all joints
+      (ours, e.g. `(64, 32)`); empty: the study's per-joint networks of
+      `n_hidden` units.
+    - `heteroscedastic`: the map's noise depends on the frame, log-linearly
+      in its visual features within a bound (`model.vmm.frame_noise`), so
+      that the map can say where it reads the hand badly; its weights
+      `noise_w (D_in, J)` have prior `N(0, noise_w_scale / sqrt(D_in))`.
+      Ignored on the visual route (there is no map).
+    - `shared_offset`: model a per-sequence offset of the map's error, shared
+      by the sequence's frames (off by default: it measured worse, see
+      `reports/findings.md`); `offset_scale` its half-normal prior scale.
+    - `loc_scale`: prior scale of mixture means (data are standardised).
+    - `scale_loc`, `scale_sd`: log-normal prior of mixture standard deviations.
+    - `weight_scale`: prior scale of the map's weights (times 1/sqrt(fan-in)).
+    - `noise_scale`: half-normal prior scale of the map's per-joint noise.
+    """
+
+    features: str = "motor"
+    n_components: int = 5
+    mode_concentration: float = 0.5
+    affordance_concentration: float | None = None
+    affordance_rate: float = 1.0
+    n_hidden: int = 5
+    loc_scale: float = 2.0
+    scale_loc: float = -1.0
+    scale_sd: float = 0.75
+    weight_scale: float = 1.0
+    noise_scale: float = 0.5
+    offset_scale: float = 0.5
+    shared_offset: bool = False
+    map_layers: tuple[int, ...] = ()
+    heteroscedastic: bool = False
+    noise_w_scale: float = 0.5
+
+    def __post_init__(self):
+        if self.features not in ROUTES:
+            raise ValueError(f"features must be 'motor' or 'visual', not {self.features!r}")
+        if self.affordance_concentration is not None and not self.affordance_concentration > 0:
+            raise ValueError(
+                f"affordance_concentration must be positive, not {self.affordance_concentration!r} "
+                "(leave it unset to learn it)"
+            )
+        if self.heteroscedastic and self.shared_offset:
+            raise ValueError("a frame-dependent map noise needs shared_offset=False")
+        if self.n_components < 1 or self.n_hidden < 1:
+            raise ValueError(
+                f"n_components and n_hidden must be >= 1, not {self.n_components}, {self.n_hidden}"
+            )
+        if any(int(w) < 1 for w in self.map_layers):
+            raise ValueError(f"map_layers must be positive widths, not {self.map_layers}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ModelConfig(ModelSettings):
+    """`ModelSettings` sized for one recording's training data.
+
+    - `n_grasps`, `n_objects`: labels seen in training.
+    - `cells`: `(grasp, object)` of each cell, the pairs seen in training.
+    - `n_dims`: dimension the mixtures live in (motor channels, or PCA).
+    - `n_inputs`: visual features fed to the map.
+    - `self_batch`: self-observation frames per SVI step, a random subsample
+      whose log density is scaled up to all of them (None: every frame).
+      Needs `shared_offset=False` (frames are then independent given the map).
+    """
+
+    n_grasps: int
+    n_objects: int
+    cells: tuple[tuple[int, int], ...]
+    n_dims: int
+    n_inputs: int
+    self_batch: int | None = None
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.cells)
+
+    @property
+    def settings(self) -> ModelSettings:
+        """The user's settings, without the sizes."""
+        return ModelSettings(
+            **{f.name: getattr(self, f.name) for f in dataclasses.fields(ModelSettings)}
+        )
+
+
+def sized(settings: ModelSettings, **sizes) -> ModelConfig:
+    """`settings` with the sizes of a recording (`ModelConfig`'s own fields);
+    a size may also replace a setting (the fit's choice of `n_components`)."""
+    values = {f.name: getattr(settings, f.name) for f in dataclasses.fields(ModelSettings)}
+    return ModelConfig(**(values | sizes))

@@ -1,0 +1,117 @@
+"""The headline table: Table 2 of a reference run beside the study's numbers.
+
+`table2_markdown` renders it from a `results.json` of `mirror reproduce`;
+`update_readme` writes it between the markers `<!-- table2:begin -->` and
+`<!-- table2:end -->` of a Markdown file, so the table is generated, never
+typed in. `python -m mirror_neurons.reports.headline` rewrites the block in
+README.md and reports/findings.md from reports/reference/results.json.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+BEGIN = "<!-- table2:begin -->"
+END = "<!-- table2:end -->"
+STUDY_ROWS = ("I", "II", "III", "IV")
+ROOT = Path(__file__).resolve().parents[1]
+DOCUMENTS = ("README.md", "reports/findings.md")
+RESULTS = "reports/reference/results.json"
+
+_OPTIONS = {
+    "upright": "the crop turned upright",
+    "descriptors": "shape descriptors",
+    "inclination": "the hand's inclination",
+}
+
+
+def _features(e: dict, n_hidden: int) -> str:
+    """What an experiment classifies on, in a few words."""
+    if e["features"] == "visual":
+        return f"appearance: {e['n_pca']} PCA"
+    options = e.get("feature_options", [])
+    read = "learned features" if "learned_features" in options else f"{e['n_pca']} PCA"
+    state = ["15 flexion angles"] + [_OPTIONS[o] for o in options if o == "inclination"]
+    how = [_OPTIONS[o] for o in options if o in ("upright", "descriptors")]
+    layers = e.get("map_layers") or []
+    how.append(
+        f"one {'-'.join(map(str, layers))} map"
+        if layers
+        else f"per-joint {e['n_pca']}-{n_hidden}-1 maps"
+    )
+    if e.get("heteroscedastic"):
+        how.append("frame-dependent map noise")
+    if e.get("svi_starts", 1) > 1:
+        how.append(f"{e['svi_starts']} SVI starts pooled")
+    return f"motor: {' + '.join(state)}, read from {read} ({', '.join(how)})"
+
+
+def _row(label: str, e: dict, study: str, n_hidden: int) -> str:
+    cells = [
+        label,
+        _features(e, n_hidden),
+        ", ".join(e["train_viewpoints"]),
+        f"{e['n_train']} / {e['n_test']}",
+        f"{e['train_accuracy']:.3f}",
+        f"{e['test_accuracy']:.3f} ± {e['test_accuracy_sd']:.3f}",
+        f"{e['ece']:.3f}",
+        study,
+    ]
+    return "| " + " | ".join(cells) + " |"
+
+
+def table2_markdown(results: dict) -> str:
+    """Table 2 of a reference `results.json` as a Markdown table (no trailing newline).
+
+    **Arguments:**
+
+    - `results`: the parsed `results.json`; `results["experiments"]` holds
+      the study's rows I-IV (each with the study's own number under
+      `study`), `results["beyond"]` our rows, shown without a study number.
+    """
+    n_seeds = len(results.get("seeds", [])) or "?"
+    n_hidden = results.get("config", {}).get("fit", {}).get("n_hidden", 5)
+    lines = [
+        "| experiment | features | train views | n train / test | train acc. "
+        f"| test acc. (mean ± sd over {n_seeds} seeds) | ECE | the study's test acc. |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name in STUDY_ROWS:
+        e = results["experiments"][name]
+        study = f"{e['study']['test_accuracy']:.2f}"
+        lines.append(_row(f"Exp {name}", e, study, n_hidden))
+    for name, e in results.get("beyond", {}).items():
+        lines.append(_row(f"Exp {name} (ours)", e, "–", n_hidden))
+    return "\n".join(lines)
+
+
+def replace_block(text: str, table: str, where: str = "the document") -> str:
+    """`text` with everything between the markers replaced by `table`."""
+    start, end = text.find(BEGIN), text.find(END)
+    if start < 0 or end < start:
+        raise ValueError(f"{where}: lacks the markers {BEGIN} ... {END}")
+    return text[: start + len(BEGIN)] + "\n" + table + "\n" + text[end:]
+
+
+def update_readme(readme_path: str | Path, results_path: str | Path) -> bool:
+    """Rewrites the table between the markers of `readme_path` from
+    `results_path`; returns whether the file changed (it is written only then)."""
+    readme_path = Path(readme_path)
+    results = json.loads(Path(results_path).read_text(encoding="utf-8"))
+    old = readme_path.read_text(encoding="utf-8")
+    new = replace_block(old, table2_markdown(results), str(readme_path))
+    if new != old:
+        readme_path.write_text(new, encoding="utf-8")
+    return new != old
+
+
+def main() -> None:
+    """Rewrites the headline table of every document in `DOCUMENTS`."""
+    for doc in DOCUMENTS:
+        changed = update_readme(ROOT / doc, ROOT / RESULTS)
+        print(f"{doc}: {'rewritten' if changed else 'already up to date'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,111 @@
+"""The documentation stays short, true to the reference run, and self-contained.
+
+Fast and without jax: README.md's length and its generated Table 2, the
+relative links of the Markdown documents, and no path that leaves the
+repository for the shared workspace.
+"""
+
+import json
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from mirror_neurons.reports.headline import BEGIN, END, table2_markdown
+from mirror_neurons.reports.headline import DOCUMENTS as HEADLINE_DOCUMENTS
+
+ROOT = Path(__file__).resolve().parents[2]
+DOCUMENTS = (
+    "README.md",
+    "reports/findings.md",
+    "reports/benchmarks.md",
+    "reports/CLI.md",
+    "data/FORMAT.md",
+)
+LINK = re.compile(r"\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
+
+
+def test_readme_is_short():
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= 200, f"README.md has {len(lines)} lines (at most 200)"
+
+
+@pytest.mark.parametrize("doc", HEADLINE_DOCUMENTS)
+def test_table2_is_the_reference_run(doc):
+    """README.md (and the findings) show Table 2 as generated, never typed in."""
+    text = (ROOT / doc).read_text(encoding="utf-8")
+    assert text.count(BEGIN) == 1 and text.count(END) == 1
+    block = text[text.index(BEGIN) + len(BEGIN) : text.index(END)].strip("\n")
+    results = json.loads((ROOT / "reports/reference/results.json").read_text(encoding="utf-8"))
+    assert block == table2_markdown(results), (
+        f"{doc}'s Table 2 is stale: run python -m mirror_neurons.reports.headline"
+    )
+
+
+def _links(doc: str) -> list[str]:
+    text = (ROOT / doc).read_text(encoding="utf-8")
+    out = []
+    for target in LINK.findall(text):
+        if re.match(r"https?://", target) or target.startswith("#"):
+            continue
+        out.append(target.split("#", 1)[0])
+    return out
+
+
+@pytest.mark.parametrize("doc", DOCUMENTS)
+def test_relative_links_resolve(doc):
+    assert (ROOT / doc).is_file(), f"{doc} is missing"
+    broken = []
+    for target in _links(doc):
+        path = ((ROOT / doc).parent / target).resolve()
+        if not path.is_relative_to(ROOT) or not path.exists():
+            broken.append(target)
+    assert not broken, f"{doc}: links that do not resolve inside the repository: {broken}"
+
+
+def test_no_tracked_file_points_outside_the_repository():
+    files = subprocess.run(
+        ["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True
+    ).stdout.split(b"\0")
+    here = Path(__file__).resolve()
+    offenders = []
+    for name in filter(None, files):
+        path = ROOT / name.decode()
+        if path.resolve() == here or not path.is_file():
+            continue
+        data = path.read_bytes()
+        if b"\0" in data:  # binary
+            continue
+        if b"../shared" in data:
+            offenders.append(name.decode())
+    assert not offenders, f"files that mention ../shared: {offenders}"
+
+
+def test_cli_reference_is_current():
+    """reports/CLI.md is what the parser itself says (no hand-kept copy)."""
+    from mirror_neurons.reports.cli_reference import PATH, reference
+
+    assert PATH.read_text(encoding="utf-8") == reference(), (
+        "reports/CLI.md is stale: run python -m mirror_neurons.reports.cli_reference"
+    )
+
+
+def _code_blocks(doc: str, language: str) -> list[str]:
+    text = (ROOT / doc).read_text(encoding="utf-8")
+    return re.findall(rf"```{language}\n(.*?)```", text, flags=re.DOTALL)
+
+
+def test_readme_python_quickstart_runs_as_written(tmp_path, monkeypatch, capsys):
+    """The README's Python block, exactly as written, in an empty folder: it
+    simulates its tiny recording, fits, recognises, evaluates, saves and
+    loads; what it prints is the model's own accuracy and ECE."""
+    (block,) = _code_blocks("README.md", "python")
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - our own README
+    accuracy, ece = map(float, capsys.readouterr().out.split())
+    assert accuracy == namespace["scores"]["accuracy"] and ece == namespace["scores"]["ece"]
+    assert (tmp_path / "m" / "model.json").is_file()
+    assert namespace["model"].origin == {"preset": "study", "overrides": {}}
+    assert len(namespace["result"].decision) == len(namespace["rec"].sequences)
