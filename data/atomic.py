@@ -39,7 +39,7 @@ def directory(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
     """
     path = Path(path)
     if path.exists() and not force:
-        raise FileExistsError(f"{path}: already exists (pass force=True / --force to replace it)")
+        raise FileExistsError(f"{path}: already exists (pass force=True to replace it)")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
     os.chmod(tmp, 0o755)

@@ -291,7 +291,7 @@ def simulate(
     """
     out = Path(out)
     if out.exists() and not force:  # refuse before any work
-        raise FileExistsError(f"{out}: already exists (pass force=True / --force to replace it)")
+        raise FileExistsError(f"{out}: already exists (pass force=True to replace it)")
     root_seq = np.random.SeedSequence(seed)
     plan_seq, subj_seq, job_seq = root_seq.spawn(3)
     plan_rng = np.random.default_rng(plan_seq)

@@ -329,6 +329,13 @@ def select_training(recording: Recording, viewpoints=None) -> tuple[list, list]:
     """Self-observation rows (all viewpoints) and demonstration rows
     (restricted to `viewpoints` when given)."""
     selfs = recording.select(role="self")
+    known = sorted({s.viewpoint for s in recording.sequences})
+    unknown = [v for v in viewpoints or () if v not in known]
+    if unknown:
+        raise ValueError(
+            f"{recording.root}: no viewpoint {', '.join(unknown)} in the recording "
+            f"(its viewpoints: {', '.join(known)})"
+        )
     demos = recording.select(role="demonstration", viewpoints=viewpoints)
     if not demos:
         where = f" from viewpoints {','.join(viewpoints)}" if viewpoints else ""

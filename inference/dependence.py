@@ -42,8 +42,7 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from mirror_neurons.model.joint import ModelConfig, ModelData, motor_estimate
-from mirror_neurons.model.mixture import component_logpdf
-from mirror_neurons.model.vmm import component_noise_var, frame_noise
+from mirror_neurons.model.likelihood import nearest_component, observation
 
 #: Posterior draws over which the dependence is averaged.
 MAX_DRAWS = 20
@@ -103,13 +102,12 @@ def cell_residuals(
     the observation (the map's output, or v itself for the appearance-only
     model) minus the mean of the cell's most responsible component, over that
     component's predictive standard deviation."""
-    y = v if config.features == "visual" else motor_estimate(params, v)
-    var = params["scale"][cell] ** 2  # (F, K, D)
-    if config.features == "motor":
-        var = var + component_noise_var(frame_noise(params["noise"], params.get("noise_w"), v))
+    y = None if config.features == "visual" else motor_estimate(params, v)
+    obs = observation(config.features, y, params.get("noise"), params.get("noise_w"), v)
     loc = params["loc"][cell]
     log_w = jnp.log(params["weights"][cell])
-    k = jnp.argmax(log_w + component_logpdf(y, loc, var), axis=-1)
+    k, var = nearest_component(obs, log_w, loc, params["scale"][cell])  # var (F, K, D)
+    y = obs.y
     pick = partial(jnp.take_along_axis, indices=k[:, None, None], axis=1)
     return (y - pick(loc)[:, 0]) / jnp.sqrt(pick(var)[:, 0])
 

@@ -8,6 +8,10 @@ per viewpoint and per object.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+
 import numpy as np
 
 from mirror_neurons.data.hand import FLEXION_JOINTS
@@ -19,6 +23,55 @@ from mirror_neurons.inference.recognize import Recognition, grasp_log_posterior,
 from mirror_neurons.inference.settings import RecognitionSettings
 
 ECE_BINS = 10
+
+
+@dataclass(frozen=True)
+class Evaluation(Mapping):
+    """Scores of a model on labelled sequences (`evaluate`), also readable as
+    the JSON object `mirror evaluate --json` prints (`scores["accuracy"]`,
+    `dict(scores)`; `map_error` only on the motor route).
+
+    - `accuracy`, `n_sequences`, `brier`, `log_loss`, `ece`: of the MAP
+      decisions and their probabilities (`scores`).
+    - `confusion`: `(G, G)` counts, rows the truth, columns the decision,
+      in the order of `grasps`.
+    - `ece_calibrated`: the ECE a calibrated model would score with the same
+      probabilities on as many sequences (`mean`, `p95`).
+    - `uncertain`: how many decisions are flagged uncertain; `sure`: the
+      others' count and accuracy.
+    - `per_viewpoint`, `per_object`: accuracy and count by group.
+    - `sequences`: one row per sequence (truth, decision, probabilities).
+    - `map_error`: the map's error against the glove (`map_error_by_view`).
+    """
+
+    accuracy: float
+    n_sequences: int
+    brier: float
+    log_loss: float
+    ece: float
+    confusion: list
+    ece_calibrated: dict
+    grasps: list
+    uncertain: int
+    sure: dict
+    per_viewpoint: dict
+    per_object: dict
+    sequences: list
+    map_error: dict | None = None
+
+    def _present(self) -> list[str]:
+        return [f.name for f in dataclasses.fields(self) if getattr(self, f.name) is not None]
+
+    def __getitem__(self, key: str):
+        if key not in self._present():
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._present())
+
+    def __len__(self) -> int:
+        return len(self._present())
 
 
 def project_sequences(
@@ -171,8 +224,9 @@ def evaluate(
     progress: bool = False,
     prior_per_frame: bool = False,
     evidence: str | None = None,
-) -> dict:
-    """Scores the model on the labelled sequences of a recording."""
+) -> Evaluation:
+    """Scores the model on the labelled sequences of a recording (in
+    `viewpoints` and of `objects`, when given)."""
     seqs = [
         s
         for s in recording.select(role="demonstration", viewpoints=viewpoints)
@@ -192,7 +246,7 @@ def evaluate_sequences(
     keep: list | None = None,
     evidence: str | None = None,
     proj: list | None = None,
-) -> dict:
+) -> Evaluation:
     """Scores the model on labelled sequences (see the module docstring).
 
     `keep`, a list, receives the `Recognition` (per-draw probabilities);
@@ -240,7 +294,7 @@ def evaluate_sequences(
         }
         for i, s in enumerate(seqs)
     ]
-    return out
+    return Evaluation(**out)
 
 
 def map_error_by_view(

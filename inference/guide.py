@@ -23,52 +23,8 @@ import numpyro.distributions as dist
 from jaxtyping import Array
 from numpyro.distributions.transforms import biject_to
 
-from mirror_neurons.model.joint import ModelConfig, map_shapes
-
-
-def latent_sites(config: ModelConfig) -> dict[str, tuple[tuple, object]]:
-    """Shape and support of every latent site of `grasp_model` (in motor
-    space the map has one output per motor dimension)."""
-    n_joints = config.n_dims
-    o, g, c, k, d = (
-        config.n_objects,
-        config.n_grasps,
-        config.n_cells,
-        config.n_components,
-        config.n_dims,
-    )
-    # One simplex per object; one event of all objects when they share an
-    # unknown concentration (`model.joint.HierarchicalDirichlet`).
-    pi_support = dist.constraints.simplex
-    if config.affordance_concentration is None:
-        pi_support = dist.constraints.independent(pi_support, 1)
-    sites = {
-        "pi": ((o, g), pi_support),
-        "rho": ((o,), dist.constraints.simplex),
-        "weights": ((c, k), dist.constraints.simplex),
-        "loc": ((c, k, d), dist.constraints.real),
-        "scale": ((c, k, d), dist.constraints.positive),
-    }
-    if config.features == "motor":
-        sites["noise"] = ((n_joints,), dist.constraints.positive)
-    if config.features == "motor" and config.map_layers:
-        for i, (fan_in, fan_out) in enumerate(map_shapes(config, n_joints)):
-            sites[f"map{i}_b"] = ((fan_out,), dist.constraints.real)
-            sites[f"map{i}_w"] = ((fan_in, fan_out), dist.constraints.real)
-    elif config.features == "motor":
-        h, din, j = config.n_hidden, config.n_inputs, n_joints
-        sites |= {
-            "b2": ((j,), dist.constraints.real),
-            "b1": ((h, j), dist.constraints.real),
-            "w2": ((h, j), dist.constraints.real),
-            "w1": ((din, h, j), dist.constraints.real),
-        }
-    if config.features == "motor" and config.shared_offset:
-        # Last, so that the other sites' draws do not depend on it.
-        sites["offset"] = ((n_joints,), dist.constraints.positive)
-    if config.features == "motor" and config.heteroscedastic:
-        sites["noise_w"] = ((config.n_inputs, n_joints), dist.constraints.real)
-    return sites
+from mirror_neurons.model.config import ModelConfig
+from mirror_neurons.model.sites import latent_sites
 
 
 class _Block(NamedTuple):

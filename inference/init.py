@@ -15,9 +15,9 @@ import numpy as np
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.affordance import conjugate_posterior
 from mirror_neurons.inference.classical import heldout_components, kmeans_pp, train_vmm_backprop
-from mirror_neurons.inference.guide import latent_sites
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import ModelData, map_shapes
+from mirror_neurons.model.sites import latent_sites
 from mirror_neurons.model.vmm import vmm_forward
 
 #: SVI pads subsampled self-observation rows up to a multiple of this.

@@ -82,10 +82,18 @@ def convergence(draws: dict[str, np.ndarray]) -> dict:
     ess_tail = node(az.ess(tree, method="tail"))
     out = {"rhat_max": {}, "ess_bulk_min": {}, "ess_tail_min": {}}
     for name in invariant:
-        out["rhat_max"][name] = float(np.nanmax(rhat[name].values))
-        out["ess_bulk_min"][name] = float(np.nanmin(ess_bulk[name].values))
-        out["ess_tail_min"][name] = float(np.nanmin(ess_tail[name].values))
+        out["rhat_max"][name] = _extreme(np.nanmax, rhat[name].values)
+        out["ess_bulk_min"][name] = _extreme(np.nanmin, ess_bulk[name].values)
+        out["ess_tail_min"][name] = _extreme(np.nanmin, ess_tail[name].values)
     return out
+
+
+def _extreme(reduce, values: np.ndarray) -> float:
+    """`reduce` (nanmax, nanmin) of what is defined; NaN where nothing is (a
+    quantity constant over draws, such as the weight of a one-component
+    mixture, has no R-hat or ESS)."""
+    values = np.asarray(values, float)
+    return float(reduce(values)) if np.isfinite(values).any() else float("nan")
 
 
 def warn_on_diagnostics(diag: dict) -> list[str]:

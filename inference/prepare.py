@@ -59,8 +59,8 @@ def resolve_inclination(
         missing = [c for c in INCLINATION_CHANNELS if c not in header]
         if missing and wanted == "on":
             raise RecordingError(
-                f"{s.motor}: the fit reads the hand's inclination (inclination='on'), and "
-                f"this motor file lacks column(s) {', '.join(missing)}"
+                f"{s.motor}: motor file lacks column(s) {', '.join(missing)}, which a fit of "
+                "the hand's inclination reads (inclination on; if-present falls back)"
             )
         if missing:
             if progress:
@@ -72,6 +72,20 @@ def resolve_inclination(
     return config.replace(inclination="on")
 
 
+def check_inputs(recording: Recording, config: FitConfig, progress: bool = True) -> FitConfig:
+    """Refuses what a fit of `config` cannot use in `recording`, before any
+    work: viewpoints it lacks, no demonstrations to fit on, no
+    self-observation for the map, glove columns the configuration reads and
+    the recording lacks. Returns `config` with `inclination` resolved
+    (`resolve_inclination`)."""
+    selfs, _ = ds.select_training(recording, config.data.viewpoints)
+    if config.features != "motor":
+        return resolve_inclination(config, [], progress)
+    if not selfs:
+        raise ValueError(f"{recording.root}: no self-observation rows to learn the map from")
+    return resolve_inclination(config, selfs, progress)
+
+
 def prepare(
     recording: Recording, config: FitConfig, *, key: jax.Array, progress: bool = True
 ) -> Prepared:
@@ -80,17 +94,15 @@ def prepare(
     `key` drives the choices made before the fit: the provisional map (when
     demonstration frames lack the glove) and the held-out choice of K."""
     key_guess, key_k = jax.random.split(key)
+    config = check_inputs(recording, config, progress)
     selfs, demos = ds.select_training(recording, config.data.viewpoints)
     motor_route = config.features == "motor"
     if motor_route:
-        if not selfs:
-            raise ValueError(f"{recording.root}: no self-observation rows to learn the map from")
         missing = [s.sequence for s in demos if s.motor is None]
         if not config.data.use_demo_glove:
             missing = []
     else:
         selfs = []  # the appearance-only baseline has no map to learn
-    config = resolve_inclination(config, selfs, progress)
     vision, use_glove = config.vision, config.data.use_demo_glove
     labels = ds.labels_of(demos)
     raws = ds.raw_features(selfs + demos, vision.segmentation, progress)

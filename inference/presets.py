@@ -166,7 +166,10 @@ def _parse(key: str, raw: str, tp):
         if len(inner) > 1 and len(inner) != len(parts):
             raise _type_error(key, raw, tp)
         kinds = inner if len(inner) > 1 else inner * len(parts)
-        return tuple(_parse(key, p, a) for p, a in zip(parts, kinds, strict=True))
+        try:
+            return tuple(_parse(key, p, a) for p, a in zip(parts, kinds, strict=True))
+        except PresetError:
+            raise _type_error(key, raw, tp) from None
     if tp is bool:
         if raw.lower() in ("true", "false"):
             return raw.lower() == "true"

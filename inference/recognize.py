@@ -29,8 +29,7 @@ from jax.scipy.special import logsumexp
 from jaxtyping import Array, Bool, Float, Int
 
 from mirror_neurons.model.joint import ModelConfig, motor_estimates
-from mirror_neurons.model.mixture import cell_logpdf_columns
-from mirror_neurons.model.vmm import frame_noise
+from mirror_neurons.model.likelihood import every_cell_loglik, observation
 
 #: Credible mass of the reported intervals (the spec's 94 %).
 INTERVAL = 0.94
@@ -134,20 +133,17 @@ def grasp_log_posterior(
     def one(params, y):
         # Frames are the minor axis throughout (see `cell_logpdf_columns`).
         log_w = jnp.log(params["weights"])
+        obs = observation(config.features, y, params.get("noise"), params.get("noise_w"), flat)
         if motor:
             # The map's error is partly shared by a sequence's frames: integrate
             # that offset out (fixed Gauss-Hermite-like nodes), frames independent
             # given it. Without it naive Bayes counts one error T times.
             shifts = z * params["offset"] if config.shared_offset else z  # (L, J)
-            noise = frame_noise(params["noise"], params.get("noise_w"), flat)  # (J,) | (N*T, J)
-            extra = noise**2 if noise.ndim == 1 else (noise**2).T
             cell_ll = jax.vmap(
-                lambda sh: cell_logpdf_columns(
-                    (y - sh).T, log_w, params["loc"], params["scale"], extra
-                )
+                lambda sh: every_cell_loglik(obs, log_w, params["loc"], params["scale"], sh)
             )(shifts)  # (L, C, N*T)
         else:
-            cell_ll = cell_logpdf_columns(flat.T, log_w, params["loc"], params["scale"])[None]
+            cell_ll = every_cell_loglik(obs, log_w, params["loc"], params["scale"])[None]
         pair_ll = cell_ll[:, pool_idx] + pool_w[..., None]  # (L, G, O, M, N*T)
         pair_ll = pair_ll[:, :, :, 0] if pool_w.shape[-1] == 1 else logsumexp(pair_ll, axis=3)
         pair_ll = pair_ll.reshape(-1, g_n, o_n, n, t)

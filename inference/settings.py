@@ -260,10 +260,11 @@ class FitConfig:
             groups[group] = dataclasses.replace(groups[group], **values)
         return FitConfig(**groups)
 
-    # The settings read most, by their flat names.
-    @property
-    def features(self) -> str:
-        return self.model.features
+    def __getattr__(self, name: str):
+        # A setting read by its flat name (`config.svi_steps`), as it is set.
+        if name.startswith("_") or name not in FitConfig.keys():
+            raise AttributeError(f"FitConfig has no setting {name!r}")
+        return self.get(name)
 
     @property
     def motor_channels(self) -> tuple[str, ...]:

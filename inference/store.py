@@ -171,7 +171,10 @@ def load_model(folder: str | os.PathLike) -> FittedModel:
         if not path.is_file():
             raise ModelFileError(f"{path}: missing from the model folder")
         if _sha256(path) != meta.get("sha256", {}).get(name):
-            raise ModelFileError(f"{path}: changed since the model was written (checksum differs)")
+            raise ModelFileError(
+                f"{path}: changed since the model was written "
+                f"(its SHA-256 is not the one {meta_path} records)"
+            )
     try:
         tree = xr.open_datatree(folder / "posterior.nc")
         draws = {k: np.asarray(v.values) for k, v in tree["posterior"].data_vars.items()}

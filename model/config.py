@@ -76,7 +76,10 @@ class ModelSettings:
                 "(leave it unset to learn it)"
             )
         if self.heteroscedastic and self.shared_offset:
-            raise ValueError("a frame-dependent map noise needs shared_offset=False")
+            raise ValueError(
+                "a frame-dependent map noise (heteroscedastic) needs no shared offset "
+                "(shared_offset)"
+            )
         if self.n_components < 1 or self.n_hidden < 1:
             raise ValueError(
                 f"n_components and n_hidden must be >= 1, not {self.n_components}, {self.n_hidden}"

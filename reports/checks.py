@@ -17,6 +17,7 @@ from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dataset import trial_of
 from mirror_neurons.inference.evaluate import project_sequences
 from mirror_neurons.inference.fitted import noise_draws, predict_motor
+from mirror_neurons.model.likelihood import replicate_frames
 
 PPC_DRAWS = 100
 
@@ -69,11 +70,15 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
             noise = noise_draws(d, np.concatenate([vis[i] for i in rows]), n_draws)
         rep = np.empty((n_draws, len(x)))
         for s_i in range(n_draws):
-            wts = d["weights"][s_i, c] / d["weights"][s_i, c].sum()
-            k = rng.choice(len(wts), size=len(x), p=wts)
-            sample = d["loc"][s_i, c, k] + d["scale"][s_i, c, k] * rng.standard_normal(x.shape)
-            if through_map:  # what the map reports of that motor state
-                sample = sample + noise[s_i] * rng.standard_normal(x.shape)
+            # A mixture draw, and on the mirror route what the map reports of it.
+            sample = replicate_frames(
+                rng,
+                d["weights"][s_i, c],
+                d["loc"][s_i, c],
+                d["scale"][s_i, c],
+                len(x),
+                noise[s_i] if through_map else None,
+            )
             rep[s_i] = stat(sample)
         out[f"obs_{name}"], out[f"rep_{name}"] = stat(x), rep
     return out

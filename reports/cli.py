@@ -45,8 +45,10 @@ def cmd_simulate(args) -> None:
 
     if args.babble is None:
         args.babble = SimulationConfig.n_babble
-    if args.trials < 1 or args.babble < 0 or args.frames < 2:
-        raise UsageError("--trials must be >= 1, --babble >= 0 and --frames >= 2")
+    for flag, value, least in (("--trials", args.trials, 1), ("--babble", args.babble, 0),
+                               ("--frames", args.frames, 2)):  # fmt: skip
+        if value < least:
+            raise UsageError(f"{flag} must be >= {least}, not {value}")
     if not 0.0 <= args.preshape_molding <= 1.0:
         raise UsageError(f"--preshape-molding must be in [0, 1], not {args.preshape_molding}")
     sphere = max(args.trials // 2, 1)
@@ -59,13 +61,9 @@ def cmd_simulate(args) -> None:
         self_both_grips=args.self_both_grips,
         preshape_molding=args.preshape_molding,
     )
+    _refuse_existing(args.out, args.force)
     t0 = time.perf_counter()
-    try:
-        out = simulate(
-            args.out, seed=args.seed, config=config, workers=args.workers, force=args.force
-        )
-    except FileExistsError as err:
-        raise UsageError(str(err)) from None
+    out = simulate(args.out, seed=args.seed, config=config, workers=args.workers, force=args.force)
     elapsed = time.perf_counter() - t0
     summary = summarize(load_recording(out, check_frames=True))
     summary.update(seconds=round(elapsed, 2), seed=args.seed, truth=str(out / "truth"))
@@ -123,7 +121,8 @@ def _bad_input(path: str):
     except ValueError as err:
         if isinstance(err, (RecordingError, UsageError)):
             raise
-        raise UsageError(f"{path}: {err}") from None
+        msg = str(err)
+        raise UsageError(msg if msg.startswith(f"{path}:") else f"{path}: {msg}") from None
 
 
 def _load_model(path):
@@ -180,18 +179,16 @@ def cmd_fit(args) -> None:
 
     from mirror_neurons.data.recording import load_recording
     from mirror_neurons.inference.fit import fit
+    from mirror_neurons.inference.prepare import check_inputs
     from mirror_neurons.inference.store import save_model
 
-    name, overrides, _ = fit_config(args)
-    if Path(args.out).exists() and not args.force:
-        raise UsageError(f"{args.out}: already exists (give --force to replace it)")
+    name, overrides, config = fit_config(args)
+    _refuse_existing(args.out, args.force)
     rec = load_recording(args.recording)
     with _bad_input(args.recording):
+        check_inputs(rec, config, progress=False)  # refused here, before any work
         fitted = fit(rec, key=jax.random.PRNGKey(args.seed), preset=name, overrides=overrides)
-    try:
-        save_model(fitted, args.out, force=args.force)
-    except FileExistsError as err:
-        raise UsageError(str(err)) from None
+    save_model(fitted, args.out, force=args.force)
     payload = {
         "model": args.out,
         "preset": name,
@@ -266,6 +263,12 @@ def _human_fit(p: dict) -> str:
     return "\n".join(lines)
 
 
+def _refuse_existing(out: str, force: bool) -> None:
+    """An output folder that exists is refused before any work, unless --force."""
+    if Path(out).exists() and not force:
+        raise UsageError(f"{out}: already exists (give --force to replace it)")
+
+
 def _model_and_recording(args):
     """The model folder and the recording a command reads, both checked
     (exit 2 naming the file) before any work."""
@@ -330,7 +333,7 @@ def cmd_evaluate(args) -> None:
     fitted, rec = _model_and_recording(args)
     with _bad_input(args.recording):
         result = evaluate(fitted, rec, viewpoints=_viewpoints(args.viewpoints), progress=True)
-    _emit(args, result, _human_evaluate)
+    _emit(args, dict(result), _human_evaluate)
 
 
 def _human_evaluate(r: dict) -> str:

@@ -50,13 +50,17 @@ def _number(x) -> bool:
 
 
 def _documents(root: Path) -> dict[str, object]:
-    """`results.json`, and for a folder every `runs/**/*.json`, by relative path."""
+    """`results.json`, and for a folder every `runs/**/*.json`, by relative
+    path; paths inside the folder are written relative to it (`OUT/...`), so
+    that two folders compare by what they hold, not where they are."""
     if root.is_file():
         return {"results.json": json.loads(root.read_text())}
-    docs = {"results.json": json.loads((root / "results.json").read_text())}
-    for p in sorted((root / "runs").glob("*/*.json")):
-        docs[str(p.relative_to(root))] = json.loads(p.read_text())
-    return docs
+    files = [root / "results.json", *sorted((root / "runs").glob("*/*.json"))]
+    prefix = json.dumps(str(root.resolve()))[1:-1]
+    return {
+        str(p.relative_to(root)): json.loads(p.read_text().replace(prefix, "OUT"))
+        for p in files
+    }
 
 
 def compare(a: str | Path, b: str | Path, rel: float = 0.0) -> list[str]:

@@ -97,7 +97,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
     lines += _evidence(
         exps | summary.get("beyond", {}),
         summary.get("affordance"),
-        summary["config"]["fit"]["window"] or 8,
+        summary["config"]["window"] or 8,
     )
     lines += _reading(exps, summary.get("beyond", {}))
     if any(r["experiment"] == "IV" and r.get("map_error") for r in results):
@@ -151,7 +151,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "## Temporal integration",
         "",
         "Accuracy against the number of final frames integrated (the fit used the last "
-        f"{summary['config']['fit']['window']}):",
+        f"{summary['config']['window']}):",
         "",
         "| | " + " | ".join(f"N={w}" for w in windows) + " |",
         "|---|" + "---|" * len(windows),

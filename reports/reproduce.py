@@ -228,7 +228,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         r = recognize_inputs(fitted, *sequence_inputs(fitted, test, window=w, proj=proj))
         temporal[str(w)] = float((r.decision == truth).mean())
     n_test = len(test)
-    k = round(test_scores["accuracy"] * n_test)
+    k = round(test_scores.accuracy * n_test)
     # The posterior of the test rate given these n_test decisions (uniform prior).
     draws = rng.beta(1 + k, 1 + n_test - k, 4000)
     result = {
@@ -240,8 +240,8 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         "test_viewpoints": sorted({s.viewpoint for s in test}),
         "n_train": len(train),
         "n_test": n_test,
-        "train_accuracy": train_scores["accuracy"],
-        "test_accuracy": test_scores["accuracy"],
+        "train_accuracy": train_scores.accuracy,
+        "test_accuracy": test_scores.accuracy,
         "test_rate_interval_94": [float(np.quantile(draws, 0.03)), float(np.quantile(draws, 0.97))],
         "modes": fitted.diagnostics["modes"],
         "pi_mean": fitted.diagnostics["pi_mean"],
@@ -259,10 +259,10 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         },
         "evidence": fitted.diagnostics["evidence"],
         "naive_evidence": {k2: naive_scores[k2] for k2 in EVIDENCE_SCORES},
-        "map_error": test_scores.get("map_error", {}),
+        "map_error": test_scores.map_error or {},
         "map_train": fitted.diagnostics.get("map_train", {}),
         "temporal": temporal,
-        "test_sequences": test_scores["sequences"],
+        "test_sequences": test_scores.sequences,
         "reconstruction": reconstruction(fitted, test) if motor else [],
         "seconds": time.perf_counter() - t0,
     }
@@ -338,9 +338,9 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
             k: with_prior[k] for k in ("accuracy", "per_object", "ece", "brier", "log_loss")
         },
         "flat_prior": {
-            "accuracy": without["accuracy"],
-            "per_object": without["per_object"],
-            "ece": without["ece"],
+            "accuracy": without.accuracy,
+            "per_object": without.per_object,
+            "ece": without.ece,
         },
         "evidence": fitted.diagnostics["evidence"],
         "with_prior_naive_evidence": {
@@ -578,5 +578,7 @@ def summarise(results: list[dict], config: ReproduceConfig) -> dict:
         "beyond": beyond,
         "seeds": list(config.seeds),
         "object": config.object,
-        "config": json.loads(json.dumps(asdict(config), default=str)),
+        # The run's own settings, and the frames each sequence's fit counts.
+        "config": json.loads(json.dumps(asdict(config), default=str))
+        | {"window": configure("study", dict(config.overrides)).data.window},
     }

@@ -136,10 +136,10 @@ def test_a_fit_on_learned_features_reads_one_feature_per_motor_channel(
 def test_learned_features_need_the_motor_route_and_the_crop_alone(tiny_recording, tmp_path, capsys):
     out = tmp_path / "m"
     args = ["fit", str(tiny_recording), "--out", str(out), "--features", "visual"]
-    assert main([*args, "--learned-features"]) == 2
+    assert main([*args, "--set", "learned_features=true"]) == 2
     assert capsys.readouterr().err.strip() == (
-        f"mirror fit: {tiny_recording}: learned features are learned from self-observation's "
-        "glove: they need the motor route, not appearance only"
+        "mirror fit: preset 'study-visual' with --set learned_features=true: learned features "
+        "are learned from self-observation's glove: they need the motor route, not appearance only"
     )
     assert not out.exists()
     with pytest.raises(ValueError, match=r"learned features read the crop alone"):

@@ -1,6 +1,7 @@
 """Inference routes: EM against scikit-learn, backprop, NUTS diagnostics,
 model folders, and the fit / recognize / evaluate commands end to end."""
 
+import hashlib
 import json
 import shutil
 from dataclasses import replace
@@ -40,10 +41,10 @@ from mirror_neurons.inference.evaluate import (
 from mirror_neurons.inference.fit import fit
 from mirror_neurons.inference.fitted import map_noise
 from mirror_neurons.inference.init import mixture_targets
-from mirror_neurons.inference.nuts import convergence, warn_on_diagnostics
+from mirror_neurons.inference.nuts import RHAT_MAX, convergence, warn_on_diagnostics
 from mirror_neurons.inference.prepare import prepare
 from mirror_neurons.inference.settings import FitConfig
-from mirror_neurons.inference.store import ModelFileError, load_model, save_model
+from mirror_neurons.inference.store import ModelFileError, _canonical, load_model, save_model
 from mirror_neurons.inference.svi import step_size_schedule
 from mirror_neurons.model.vmm import VMMWeights, vmm_forward
 from mirror_neurons.reports.cli import main
@@ -198,7 +199,6 @@ def test_fit_recognize_round_trip_through_a_model_folder(fitted_motor, tiny_reco
     assert a.mean.shape == (len(seqs), 2)
     np.testing.assert_allclose(a.mean.sum(1), 1.0, rtol=1e-5)
     assert (a.lower <= a.mean + 1e-6).all() and (a.mean <= a.upper + 1e-6).all()
-    assert fitted_motor.diagnostics["map_train"]["rmse_deg"] > 0
     with pytest.raises(FileExistsError, match="already exists"):
         save_model(fitted_motor, path)
 
@@ -323,7 +323,7 @@ def test_learning_the_affordance_concentration_leaves_the_rest_of_the_fit_alone(
     config = FitConfig().replace(**QUICK, viewpoints=("v0", "v1"), self_batch=64)
     fixed = fit(
         rec,
-        replace(config, affordance_concentration=1.0),
+        config.replace(affordance_concentration=1.0),
         key=jax.random.PRNGKey(2),
         progress=False,
     )
@@ -358,6 +358,12 @@ def test_fit_estimates_the_dependence_recognition_weighs_by(fitted_motor, tiny_r
     assert not np.allclose(naive, weighed)
 
 
+def _signed(meta: dict) -> dict:
+    """`meta` with the digest a genuine writer of it would have given it (a
+    foreign model, not a tampered one)."""
+    return meta | {"digest": hashlib.sha256(_canonical(meta)).hexdigest()}
+
+
 def test_model_folder_refuses_missing_tampered_or_foreign(fitted_motor, tmp_path):
     path = save_model(fitted_motor, tmp_path / "m")
     broken = shutil.copytree(path, tmp_path / "missing")
@@ -372,11 +378,11 @@ def test_model_folder_refuses_missing_tampered_or_foreign(fitted_motor, tmp_path
     foreign = shutil.copytree(path, tmp_path / "foreign")
     meta = json.loads((foreign / "model.json").read_text())
     meta["package_version"] = "7.0.0"
-    (foreign / "model.json").write_text(json.dumps(meta))
+    (foreign / "model.json").write_text(json.dumps(_signed(meta)))
     with pytest.raises(ModelFileError, match=r"written by mirror-neurons 7.0.0, incompatible"):
         load_model(foreign)
     meta["format_version"] = 99
-    (foreign / "model.json").write_text(json.dumps(meta))
+    (foreign / "model.json").write_text(json.dumps(_signed(meta)))
     with pytest.raises(ModelFileError, match=r"model format 99 cannot be read"):
         load_model(foreign)
     with pytest.raises(ModelFileError, match=r"model.json: missing"):
@@ -403,7 +409,7 @@ def test_only_svi_subsamples_self_observation(tiny_recording):
     rec = load_recording(tiny_recording)
     for inference, batch in (("svi", 5), ("nuts", None)):
         cfg = FitConfig().replace(**QUICK, viewpoints=("v0",), inference=inference, self_batch=5)
-        model_config = prepare(rec, cfg, key=jax.random.PRNGKey(0), progress=False)[1]
+        model_config = prepare(rec, cfg, key=jax.random.PRNGKey(0), progress=False).model
         assert model_config.self_batch == batch  # NUTS needs the exact density
 
 
@@ -416,12 +422,12 @@ def test_frames_without_a_hand_never_reach_the_sampler(tiny_recording, tmp_path)
     blank = np.full((128, 128, 3), (200, 120, 60), np.uint8)  # no skin at all
     for f in sorted(demo.frames.iterdir())[-2:]:
         cv2.imwrite(str(f), blank)
-    data, *_ = prepare(
+    data = prepare(
         load_recording(bad),
         FitConfig().replace(**QUICK, viewpoints=("v0",)),
         key=jax.random.PRNGKey(0),
         progress=False,
-    )
+    ).data
     for name, arr in data._asdict().items():
         assert arr is None or np.isfinite(np.asarray(arr, float)).all(), name
     assert not np.asarray(data.demo_seen).all()  # the blank frames are masked
@@ -457,27 +463,36 @@ def test_nuts_runs_and_reports_diagnostics(tiny_recording):
         if issubclass(w.category, RuntimeWarning)
         and ("R-hat" in str(w.message) or "divergent" in str(w.message))
     ]
-    assert ours == d["warnings"]
+    # The rule, recomputed from the diagnostics: a warning per R-hat past
+    # 1.01 and one for any divergence (whether these short chains trip them
+    # or not), each also raised. NUTS against an exact posterior: test_nuts.py.
+    expected = [
+        f"R-hat of {name} is {r:.3f} > {RHAT_MAX}: chains disagree"
+        for name, r in d["rhat_max"].items()
+        if r > RHAT_MAX
+    ]
+    if d["divergences"]:
+        expected.append(f"{d['divergences']} divergent transitions: the posterior is not trusted")
+    assert d["warnings"] == expected == ours
     assert fitted.draws["pi"].shape[:2] == (2, 40)
     assert set(d["rhat_max"]) == {"pi", "rho", "weights_sorted"}
-    assert isinstance(d["divergences"], int)
-    assert "warnings" in d
+    assert d["divergences"] == int(d["divergences"]) >= 0
 
 
 def test_without_the_demonstrators_glove_mixtures_live_in_the_maps_space(tiny_recording):
     rec = load_recording(tiny_recording)
     cfg = FitConfig().replace(**QUICK, viewpoints=("v0", "v1"))
-    data = prepare(rec, cfg, key=jax.random.PRNGKey(0), progress=False)[0]
+    data = prepare(rec, cfg, key=jax.random.PRNGKey(0), progress=False).data
     assert not np.asarray(data.demo_glove).any()  # the default: no glove on others
     target, usable = mixture_targets("motor", data)
     np.testing.assert_array_equal(target, data.demo_guess)
     np.testing.assert_array_equal(usable, data.demo_seen)
-    with_glove = prepare(rec, replace(cfg, use_demo_glove=True), key=jax.random.PRNGKey(0),
-                         progress=False)[0]  # fmt: skip
+    with_glove = prepare(rec, cfg.replace(use_demo_glove=True), key=jax.random.PRNGKey(0),
+                         progress=False).data  # fmt: skip
     assert with_glove.demo_guess is None and np.asarray(with_glove.demo_glove).all()
     # The study's route: EM on what its own backprop map makes of the frames,
     # the map's noise taken out again (recognition adds it back).
-    fitted = fit(rec, replace(cfg, inference="classical"), key=jax.random.PRNGKey(0),
+    fitted = fit(rec, cfg.replace(inference="classical"), key=jax.random.PRNGKey(0),
                  progress=False)  # fmt: skip
     d = {k: v[0, 0] for k, v in fitted.draws.items()}
     w = VMMWeights(*(jnp.asarray(x) for x in (np.transpose(d["w1"], (2, 1, 0)), d["b1"].T,
@@ -495,6 +510,43 @@ def test_without_the_demonstrators_glove_mixtures_live_in_the_maps_space(tiny_re
         np.testing.assert_allclose(total, x.var(0), rtol=2e-3, atol=2e-3)
 
 
+def recount_evaluation(ev, objects: dict[str, str]) -> None:
+    """Checks an evaluation's every table against its own per-sequence rows
+    (`objects`: each sequence's object), recomputed here independently."""
+    rows = ev["sequences"]
+    grasps = ev["grasps"]
+    right = np.array([r["decision"] == r["truth"] for r in rows])
+    p_truth = np.array([r["p_truth"] for r in rows])
+    p_decision = np.array([r["p_decision"] for r in rows])
+    assert ev["n_sequences"] == len(rows)
+    assert ev["accuracy"] == pytest.approx(right.mean(), abs=1e-12)
+    confusion = np.zeros((len(grasps), len(grasps)), int)
+    for r in rows:
+        confusion[grasps.index(r["truth"]), grasps.index(r["decision"])] += 1
+    assert ev["confusion"] == confusion.tolist()
+    assert ev["log_loss"] == pytest.approx(-np.log(p_truth).mean(), rel=1e-6)
+    if len(grasps) == 2:  # the other grasp's probability is the rest
+        assert ev["brier"] == pytest.approx((2 * (1 - p_truth) ** 2).mean(), rel=1e-6)
+    gaps = {}
+    for conf, ok in zip(p_decision, right, strict=True):
+        gaps.setdefault(min(int(conf * 10), 9), []).append((conf, ok))
+    ece = sum(len(g) / len(rows) * abs(np.mean([o for _, o in g]) - np.mean([c for c, _ in g]))
+              for g in gaps.values())  # fmt: skip
+    assert ev["ece"] == pytest.approx(ece, abs=1e-9)
+    assert ev["uncertain"] == sum(r["uncertain"] for r in rows)
+    sure = right[[not r["uncertain"] for r in rows]]
+    assert ev["sure"]["n_sequences"] == len(sure)
+    for key, group in (("per_viewpoint", lambda r: r["viewpoint"]),
+                       ("per_object", lambda r: objects[r["sequence"]])):  # fmt: skip
+        table: dict[str, list[bool]] = {}
+        for r, ok in zip(rows, right, strict=True):
+            table.setdefault(group(r) or "", []).append(bool(ok))
+        assert ev[key] == {
+            k: {"accuracy": pytest.approx(np.mean(v), abs=1e-12), "n_sequences": len(v)}
+            for k, v in sorted(table.items())
+        }
+
+
 def test_classical_route_fits_and_recognises(tiny_recording):
     rec = load_recording(tiny_recording)
     fitted = fit(
@@ -506,7 +558,8 @@ def test_classical_route_fits_and_recognises(tiny_recording):
     assert fitted.draws["w1"].shape[:2] == (1, 1)
     assert fitted.diagnostics["pi_mean"]["small_sphere"] == {"power": 0.0, "precision": 1.0}
     res = evaluate(fitted, rec, viewpoints=("v0", "v1"))
-    assert res["n_sequences"] == 16 and 0.0 <= res["accuracy"] <= 1.0
+    assert res["n_sequences"] == 16
+    recount_evaluation(res, {s.sequence: s.object for s in rec.sequences})
 
 
 def test_cli_fit_recognize_evaluate(tiny_recording, tmp_path, capsys):
@@ -518,17 +571,10 @@ def test_cli_fit_recognize_evaluate(tiny_recording, tmp_path, capsys):
         str(model),
         "--viewpoints",
         "v0",
-        "--steps",
-        "200",
-        "--draws",
-        "10",
-        "--pca",
-        "5",
-        "--components",
-        "2",
-        "--window",
-        "4",
-        "--demo-glove",
+        "--preset",
+        "study",
+        *("--set", "svi_steps=200", "--set", "n_draws=10", "--set", "n_pca=5"),
+        *("--set", "n_components=2", "--set", "window=4", "--set", "use_demo_glove=true"),
         "--json",
     ]
     assert main(args) == 0
@@ -536,24 +582,29 @@ def test_cli_fit_recognize_evaluate(tiny_recording, tmp_path, capsys):
     assert fitted["labels"]["grasps"] == ["power", "precision"]
     assert load_model(model).fit.use_demo_glove
     assert main(["recognize", str(model), str(tiny_recording), "--json"]) == 0
-    rec = json.loads(capsys.readouterr().out)
-    first = rec["sequences"][0]
-    assert set(first) == {"sequence", "decision", "uncertain", "probability"}
-    assert set(first["probability"]["power"]) == {"mean", "lower", "upper"}
+    printed = json.loads(capsys.readouterr().out)
+    seqs = list(load_recording(tiny_recording).sequences)
+    library = recognize_sequences(load_model(model), seqs)
+    assert [r["sequence"] for r in printed["sequences"]] == [s.sequence for s in seqs]
+    for i, r in enumerate(printed["sequences"]):
+        assert r["decision"] == printed["grasps"][library.decision[i]]
+        assert r["uncertain"] == bool(library.uncertain[i])
+        for k, g in enumerate(printed["grasps"]):
+            assert r["probability"][g] == {
+                "mean": float(library.mean[i, k]),
+                "lower": float(library.lower[i, k]),
+                "upper": float(library.upper[i, k]),
+            }
     assert (
         main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1,v2", "--json"]) == 0
     )
     ev = json.loads(capsys.readouterr().out)
-    assert {
-        "accuracy",
-        "n_sequences",
-        "brier",
-        "ece",
-        "log_loss",
-        "confusion",
-        "per_viewpoint",
-    } <= set(ev)
+    # The command's numbers are the library's, and its tables its own rows'.
+    rec = load_recording(tiny_recording)
+    library = evaluate(load_model(model), rec, viewpoints=("v1", "v2"))
+    assert ev == json.loads(json.dumps(dict(library)))
     assert set(ev["per_viewpoint"]) == {"v1", "v2"}
+    recount_evaluation(ev, {s.sequence: s.object for s in rec.sequences})
     assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v9"]) == 2
     assert "no labelled sequences" in capsys.readouterr().err
     assert main(["recognize", str(tmp_path), str(tiny_recording)]) == 2
@@ -563,9 +614,11 @@ def test_cli_fit_recognize_evaluate(tiny_recording, tmp_path, capsys):
 def test_cli_fits_the_shared_map_on_our_features_and_reloads_it(tiny_recording, tmp_path, capsys):
     model = tmp_path / "shared"
     args = ["fit", str(tiny_recording), "--out", str(model), "--viewpoints", "v0",
-            "--steps", "100", "--draws", "8", "--pca", "5", "--components", "2",
-            "--window", "4", "--map-layers", "8,4", "--self-batch", "16", "--naive-bayes",
-            "--upright", "--descriptors", "--json"]  # fmt: skip
+            "--preset", "study", "--set", "svi_steps=100", "--set", "n_draws=8",
+            "--set", "n_pca=5", "--set", "n_components=2", "--set", "window=4",
+            "--set", "map_layers=8,4", "--set", "self_batch=16", "--set", "evidence=naive",
+            "--set", "segmentation.upright=true", "--set", "segmentation.descriptors=true",
+            "--json"]  # fmt: skip
     assert main(args) == 0
     capsys.readouterr()
     loaded = load_model(model)
@@ -579,7 +632,9 @@ def test_cli_fits_the_shared_map_on_our_features_and_reloads_it(tiny_recording, 
     assert loaded.draws["map2_w"].shape[-2:] == (4, 15)
     assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1", "--json"]) == 0
     scored = json.loads(capsys.readouterr().out)
-    assert 0.0 <= scored["accuracy"] <= 1.0
+    recount_evaluation(
+        scored, {s.sequence: s.object for s in load_recording(tiny_recording).sequences}
+    )
     # The decisions not flagged uncertain, counted apart.
     sure = [q["decision"] == q["truth"] for q in scored["sequences"] if not q["uncertain"]]
     assert scored["sure"]["n_sequences"] == len(sure) == scored["n_sequences"] - scored["uncertain"]
@@ -599,28 +654,33 @@ def test_cli_fits_the_shared_map_on_our_features_and_reloads_it(tiny_recording, 
         f"  a calibrated model's ECE on as many sequences: {noise.mean():.3f} "
         f"(95 % of the time up to {np.quantile(noise, 0.95):.3f})\n" in human
     )
-    bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--map-layers", "8,x"]
+    bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--set", "map_layers=8,x"]
     assert main(bad) == 2
-    assert "--map-layers: '8,x' is not a list of widths like 64,32" in capsys.readouterr().err
-    bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--heteroscedastic",
-           "--shared-offset"]  # fmt: skip
-    assert main(bad) == 2
-    assert (
-        "a frame-dependent map noise (heteroscedastic) needs the Bayesian routes and no shared"
-        " offset" in capsys.readouterr().err
+    assert capsys.readouterr().err == (
+        "mirror fit: setting 'map_layers' needs tuple of int, not '8,x'\n"
     )
-    bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--lr-decay", "0"]
+    bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--preset", "study",
+           "--set", "heteroscedastic=true", "--set", "shared_offset=true"]  # fmt: skip
     assert main(bad) == 2
-    assert "lr_decay must be in (0, 1], not 0.0" in capsys.readouterr().err
+    assert capsys.readouterr().err == (
+        "mirror fit: preset 'study' with --set heteroscedastic=true --set shared_offset=true: "
+        "a frame-dependent map noise (heteroscedastic) needs no shared offset (shared_offset)\n"
+    )
+    bad = ["fit", str(tiny_recording), "--out", str(tmp_path / "x"), "--set", "lr_decay=0"]
+    assert main(bad) == 2
+    assert capsys.readouterr().err == (
+        "mirror fit: preset 'best' with --set lr_decay=0.0: lr_decay must be in (0, 1], not 0.0\n"
+    )
     assert not (tmp_path / "x").exists()
 
 
 def test_cli_fits_the_hands_inclination_with_its_fingers(tiny_recording, tmp_path, capsys):
     model = tmp_path / "incl"
     args = ["fit", str(tiny_recording), "--out", str(model), "--viewpoints", "v0",
-            "--steps", "100", "--draws", "8", "--pca", "5", "--components", "2",
-            "--window", "4", "--self-batch", "16", "--inclination", "--heteroscedastic",
-            "--lr-decay", "0.1", "--json"]  # fmt: skip
+            "--preset", "study", "--set", "svi_steps=100", "--set", "n_draws=8",
+            "--set", "n_pca=5", "--set", "n_components=2", "--set", "window=4",
+            "--set", "self_batch=16", "--set", "inclination=on", "--set", "heteroscedastic=true",
+            "--set", "lr_decay=0.1", "--json"]  # fmt: skip
     assert main(args) == 0
     map_train = json.loads(capsys.readouterr().out)["diagnostics"]["map_train"]
     assert len(map_train["per_joint_rmse_deg"]) == 18

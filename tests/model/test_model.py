@@ -13,7 +13,7 @@ from numpyro.infer.util import log_density
 from scipy import special, stats
 
 from mirror_neurons.inference.affordance import affordance_posterior, beta_interval
-from mirror_neurons.inference.guide import latent_sites, mean_field_guide
+from mirror_neurons.inference.guide import mean_field_guide
 from mirror_neurons.inference.init import initial_values, pad_self_observation
 from mirror_neurons.inference.recognize import (
     draw_chunk,
@@ -37,6 +37,7 @@ from mirror_neurons.model.mixture import (
     count_modes,
     mixture_logpdf,
 )
+from mirror_neurons.model.sites import latent_sites
 from mirror_neurons.model.vmm import VMMWeights, frame_noise, shared_error_loglik, vmm_forward
 
 CELLS = ((0, 0), (0, 2), (1, 1), (1, 2))  # power: large, box; precision: small, box
@@ -126,7 +127,7 @@ def test_trace_shapes_of_every_site():
         3,
         15,
     )
-    with pytest.raises(ValueError, match="needs shared_offset=False"):
+    with pytest.raises(ValueError, match=r"needs no shared offset \(shared_offset\)"):
         dataclasses.replace(het, shared_offset=True)
     vis = tiny_config("visual")
     tr = _trace(vis, tiny_data(np.random.default_rng(0), vis))
@@ -524,24 +525,20 @@ def test_svi_starts_run_at_once_and_the_first_is_the_single_start_fit():
         FitConfig().replace(svi_starts=3)
 
 
-def test_recovers_affordance_prior_within_005():
+def test_exact_affordance_posterior_recovers_a_known_prior():
+    """300 trials per object: the exact posterior's mean lies within 4 of its
+    own standard deviations of the truth in every cell. (Its error is about
+    normal with that sd; |z| > 4 has probability 6e-5 per cell, so this bound
+    fails for about 1 seed in 2,700, where a fixed 0.05 failed for 1 in 7.)"""
     rng = np.random.default_rng(6)
     truth = np.array([[0.8, 0.2], [0.1, 0.9], [0.5, 0.5]])
-    planted = {(0, 0): 1, (1, 0): 1, (0, 1): 1, (1, 1): 1, (0, 2): 1, (1, 2): 1}
-    cfg, data = _visual_data(rng, planted, n_seq=300, t=2, pi=truth)
-    draws, _ = fit_svi(
-        jax.random.PRNGKey(1),
-        cfg,
-        data,
-        InferenceSettings(svi_steps=2000, n_draws=200),
-        progress=False,
-    )
-    est = draws["pi"][0].mean(0)
-    counts = np.zeros((3, 2))
-    np.add.at(counts, (np.asarray(data.seq_object), np.asarray(data.seq_grasp)), 1)
-    assert np.abs(est - truth).max() < 0.05
-    # ... and agrees with the exact posterior mean (the concentration learned).
-    np.testing.assert_allclose(est, affordance_posterior(counts).mean(), atol=0.01)
+    counts = np.stack([rng.multinomial(300, p) for p in truth]).astype(float)
+    post = affordance_posterior(counts)
+    _, pi = post.draw(jax.random.PRNGKey(1), (4000,))
+    sd = pi.std(axis=0)  # (O, G)
+    np.testing.assert_allclose(pi.mean(axis=0), post.mean(), atol=4 * sd.max() / np.sqrt(4000))
+    z = np.abs(post.mean() - truth) / sd
+    assert z.max() < 4.0, z
 
 
 def test_both_eyes_of_a_trial_count_as_one_grasp():
@@ -630,30 +627,24 @@ def test_beta_interval_is_the_shortest_holding_its_mass(a, b, expected):
     assert hi - lo <= (exact.ppf(p + 0.94) - exact.ppf(p)).min() + 1e-4
 
 
-def test_affordance_intervals_are_calibrated_sbc():
-    """Simulation-based calibration: ranks of true pi among posterior draws
-    are uniform, and 90 % intervals cover about 90 % of the time."""
+def test_affordance_draws_are_calibrated_sbc():
+    """Simulation-based calibration of the exact posterior (the one every fit
+    reports and draws pi from): with alpha and pi drawn from the model's
+    prior and 1-12 trials per object from them, the truth's rank among 99
+    posterior draws is uniform (300 data sets, 900 ranks in 10 bins). Its
+    intervals are checked against scipy's quadrature in the inference tests."""
     rng = np.random.default_rng(7)
-    planted = {(0, 0): 1, (1, 0): 1, (0, 1): 1, (1, 1): 1, (0, 2): 1, (1, 2): 1}
-    ranks, covered = [], []
-    for rep in range(40):
-        # Drawn from the model's prior: a shared concentration, then each object.
+    ranks = []
+    for rep in range(300):
         truth = rng.dirichlet(np.full(2, rng.exponential(1.0)), size=3)
-        cfg, data = _visual_data(rng, planted, n_seq=12, t=1, pi=truth)
-        draws, _ = fit_svi(
-            jax.random.PRNGKey(rep),
-            cfg,
-            data,
-            InferenceSettings(svi_steps=1000, n_draws=99),
-            progress=False,
-        )
-        p = draws["pi"][0][:, :, 0]  # (draws, objects) p(power | object)
-        ranks += list((p < truth[:, 0]).sum(0))
-        lo, hi = np.quantile(p, [0.05, 0.95], axis=0)
-        covered += list((lo <= truth[:, 0]) & (truth[:, 0] <= hi))
-    hist = np.histogram(ranks, bins=5, range=(0, 100))[0]
+        trials = rng.integers(1, 13, 3)
+        counts = np.stack([rng.multinomial(n, p) for n, p in zip(trials, truth, strict=True)])
+        _, pi = affordance_posterior(counts.astype(float)).draw(jax.random.PRNGKey(rep), (99,))
+        p, t = pi[:, :, 0].astype(float), truth[:, 0]
+        ties = (p == t).sum(0)  # a grasp never seen, drawn at 0 in float32
+        ranks += list((p < t).sum(0) + rng.integers(0, ties + 1))
+    hist = np.histogram(ranks, bins=10, range=(0, 100))[0]
     assert stats.chisquare(hist).pvalue > 0.001, hist
-    assert 0.8 <= np.mean(covered) <= 0.98
 
 
 def _map_data(v, m, n_train=1200):

@@ -78,11 +78,11 @@ def test_simulate_refuses_existing_output(tiny_recording, capsys):
 
 def test_fit_refuses_a_concentration_that_is_not_positive(tiny_recording, tmp_path, capsys):
     out = tmp_path / "m"
-    args = ["fit", str(tiny_recording), "--out", str(out), "--affordance-concentration", "0"]
+    args = ["fit", str(tiny_recording), "--out", str(out), "--set", "affordance_concentration=0"]
     assert main(args) == 2
     assert capsys.readouterr().err.strip() == (
-        f"mirror fit: {tiny_recording}: affordance_concentration must be positive, not 0.0 "
-        "(leave it unset to learn it)"
+        "mirror fit: preset 'best' with --set affordance_concentration=0.0: "
+        "affordance_concentration must be positive, not 0.0 (leave it unset to learn it)"
     )
     assert not out.exists()
 

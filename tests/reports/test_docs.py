@@ -105,7 +105,7 @@ def test_readme_python_quickstart_runs_as_written(tmp_path, monkeypatch, capsys)
     namespace: dict = {}
     exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - our own README
     accuracy, ece = map(float, capsys.readouterr().out.split())
-    assert accuracy == namespace["scores"]["accuracy"] and ece == namespace["scores"]["ece"]
+    assert accuracy == namespace["scores"].accuracy and ece == namespace["scores"].ece
     assert (tmp_path / "m" / "model.json").is_file()
     assert namespace["model"].origin == {"preset": "study", "overrides": {}}
     assert len(namespace["result"].decision) == len(namespace["rec"].sequences)

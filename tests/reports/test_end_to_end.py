@@ -62,7 +62,9 @@ def test_motor_route_fits_its_training_viewpoint(fits, default_recording):
     assert motor.diagnostics["pi_mean"]["box"]["power"] == pytest.approx(0.5, abs=0.1)
 
 
-@pytest.mark.xfail(strict=True, reason="the map does not transfer across viewpoints here")
+@pytest.mark.xfail(
+    strict=True, raises=AssertionError, reason="the map does not transfer across viewpoints here"
+)
 def test_study_claim_motor_route_transfers_to_new_viewpoints(fits, motor_on_new, default_recording):
     _, visual = fits
     m = motor_on_new

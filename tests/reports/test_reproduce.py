@@ -166,7 +166,7 @@ def test_a_variant_of_a_row_splits_as_the_row_does(tiny_recording):
 
     recording = load_recording(tiny_recording)
     row = EXPERIMENTS[3]  # Exp IV
-    variant = replace(row, svi_starts=2, heteroscedastic=True)
+    variant = replace(row, overrides=(("svi_starts", 2), ("heteroscedastic", True)))
 
     def names(exp, seed):
         return [
@@ -185,7 +185,7 @@ def test_a_variant_of_a_row_splits_as_the_row_does(tiny_recording):
 
 
 def test_sure_decisions_are_counted_apart_from_the_uncertain_ones():
-    from mirror_neurons.reports.report import _sure
+    from mirror_neurons.reports.sections import _sure
 
     def run(name, *seqs):
         keys = ("uncertain", "truth", "decision")
@@ -205,7 +205,7 @@ def test_sure_decisions_are_counted_apart_from_the_uncertain_ones():
 
 
 def test_ppc_reading_names_the_misses_and_their_side():
-    from mirror_neurons.reports.report import _ppc_reading
+    from mirror_neurons.reports.sections import _ppc_reading
 
     motor = {"power__box": {"mean": 0.71, "sd": 0.0}, "precision__box": {"mean": 0.6, "sd": 0.04}}
     text = _ppc_reading(motor, "motor")

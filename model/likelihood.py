@@ -1,0 +1,116 @@
+"""The frame likelihood p(frame | cell): the one copy of its math.
+
+What a cell's (grasp, object) mixture explains of a frame depends on the
+route:
+
+- appearance only (`features="visual"`): the frame's visual features v;
+- the mirror route (`features="motor"`): the map's reading y = f(v), a
+  noisy measurement of the latent motor state m ~ mixture, so each mixture
+  component is convolved with the map's noise: its variance grows by the
+  map's noise variance, one per joint, or one per frame and joint when the
+  map says where it is unsure (`heteroscedastic`, `model.vmm.frame_noise`).
+
+`observation` gives (y, the added variance); `own_cell_loglik` scores each
+frame under its own cell's mixture (the fit), `every_cell_loglik` under
+every cell's (recognition), `nearest_component` finds each frame's most
+responsible component (the dependence of the evidence), and
+`replicate_frames` draws frames from the same density (the predictive
+checks). The model (`model.joint.grasp_model`), recognition
+(`inference.recognize`), the dependence measure (`inference.dependence`)
+and the checks (`reports.checks`) all read it from here.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from mirror_neurons.model.mixture import cell_logpdf_columns, component_logpdf, mixture_logpdf
+from mirror_neurons.model.vmm import frame_noise
+
+
+class Observation(NamedTuple):
+    """What the mixtures explain of N frames: `y (N, D)`, and `var`, the
+    variance the map's noise adds to every component (`(D,)`, or `(N, D)`
+    frame by frame; None on the visual route, which has no map)."""
+
+    y: Float[Array, "N D"]
+    var: Float[Array, " D"] | Float[Array, "N D"] | None
+
+
+def noise_var(noise, noise_w, v) -> Float[Array, " J"] | Float[Array, "N J"]:
+    """The map's measurement variance: one per joint, or per frame and joint
+    when it depends on the frame (`noise_w` not None)."""
+    return frame_noise(noise, noise_w, v) ** 2
+
+
+def observation(features: str, y_map, noise, noise_w, v) -> Observation:
+    """The frames' observation on `features`' route: `v` itself, or the map's
+    reading `y_map` (`(N, J)`, f(v)) with the map's noise variance."""
+    if features == "visual":
+        return Observation(v, None)
+    return Observation(y_map, noise_var(noise, noise_w, v))
+
+
+def own_cell_loglik(
+    obs: Observation,
+    log_w: Float[Array, "N K"],
+    loc: Float[Array, "N K D"],
+    scale: Float[Array, "N K D"],
+) -> Float[Array, " N"]:
+    """log p(frame | its own cell) of every frame, each with its cell's
+    mixture gathered (`log_w[cell]`, ...), components marginalised."""
+    extra = obs.var if obs.var is None or obs.var.ndim == 1 else obs.var[:, None, :]
+    return mixture_logpdf(obs.y, log_w, loc, scale, extra)
+
+
+def every_cell_loglik(
+    obs: Observation,
+    log_w: Float[Array, "C K"],
+    loc: Float[Array, "C K D"],
+    scale: Float[Array, "C K D"],
+    shift: Float[Array, " D"] | None = None,
+) -> Float[Array, "C N"]:
+    """log p(frame | cell) of every frame under every cell's mixture, frames
+    the minor axis (`model.mixture.cell_logpdf_columns`); `shift` is taken
+    off every reading first (a sequence's shared map offset)."""
+    y = obs.y if shift is None else obs.y - shift
+    extra = obs.var if obs.var is None or obs.var.ndim == 1 else obs.var.T
+    return cell_logpdf_columns(y.T, log_w, loc, scale, extra)
+
+
+def nearest_component(
+    obs: Observation,
+    log_w: Float[Array, "N K"],
+    loc: Float[Array, "N K D"],
+    scale: Float[Array, "N K D"],
+) -> tuple[Int[Array, " N"], Float[Array, "N K D"]]:
+    """Each frame's most responsible component of its own cell's mixture,
+    and every component's predictive variance for it (`scale**2` plus the
+    map's noise variance)."""
+    var = scale**2
+    if obs.var is not None:
+        var = var + (obs.var if obs.var.ndim == 1 else obs.var[:, None, :])
+    return jnp.argmax(log_w + component_logpdf(obs.y, loc, var), axis=-1), var
+
+
+def replicate_frames(
+    rng: np.random.Generator,
+    weights: np.ndarray,
+    loc: np.ndarray,
+    scale: np.ndarray,
+    n: int,
+    noise_sd: np.ndarray | None = None,
+) -> np.ndarray:
+    """`n` frames `(n, D)` drawn from one cell's mixture (`weights (K,)`,
+    `loc`, `scale (K, D)`) and, on the mirror route, measured by the map
+    (`noise_sd`, `(D,)` or `(n, D)`): the density the frame likelihood is of."""
+    w = weights / weights.sum()
+    k = rng.choice(len(w), size=n, p=w)
+    sample = loc[k] + scale[k] * rng.standard_normal((n, loc.shape[-1]))
+    if noise_sd is not None:
+        sample = sample + noise_sd * rng.standard_normal(sample.shape)
+    return sample
