@@ -12,8 +12,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import sys
 import time
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 
@@ -417,7 +419,13 @@ def cmd_bench(args) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="mirror", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="mirror", description="The mirror command line.")
+    p.add_argument(
+        "--traceback",
+        action="store_true",
+        help="on an internal error (exit 1), print its traceback too (default: one line; "
+        "also MIRROR_TRACEBACK=1)",
+    )
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("simulate", help="write a synthetic recording with known ground truth")
@@ -538,6 +546,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mirror {args.command}: interrupted", file=sys.stderr)
         return 1
     except Exception as err:  # noqa: BLE001 - the last line of defence prints, then exits 1
+        if args.traceback or os.environ.get("MIRROR_TRACEBACK") == "1":
+            traceback.print_exc(file=sys.stderr)
         print(f"mirror {args.command}: error: {type(err).__name__}: {err}", file=sys.stderr)
         return 1
     return 0

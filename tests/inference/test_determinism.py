@@ -1,0 +1,78 @@
+"""The same key gives the same fit to the bit on one machine: in another
+process, with one feature-extraction thread or one per core, and with XLA
+on one thread or on all cores."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+#: Fits the tiny recording (argv[1]) and writes its draws, diagnostics and
+#: evaluation to argv[2]; argv[3] is the number of feature threads (0: one
+#: per core). XLA's threads are set by the environment it starts in.
+SCRIPT = """
+import json, sys
+import numpy as np
+import jax
+from mirror_neurons.data.recording import load_recording
+from mirror_neurons.inference import dataset
+from mirror_neurons.inference.evaluate import evaluate
+from mirror_neurons.inference.fit import fit
+
+threads = int(sys.argv[3]) or None
+extract = dataset.raw_features
+dataset.raw_features = lambda *a, **k: extract(*a, **(k | {"workers": threads}))
+rec = load_recording(sys.argv[1])
+overrides = {"svi_steps": 250, "n_draws": 20, "window": 4, "n_components": 2,
+             "viewpoints": ("v0", "v1"), "self_batch": 16}
+model = fit(rec, key=jax.random.PRNGKey(7), preset="study", overrides=overrides, progress=False)
+scores = dict(evaluate(model, rec, viewpoints=("v2", "v3")))
+np.savez(sys.argv[2] + ".npz", **model.flat_draws())
+with open(sys.argv[2] + ".json", "w") as f:
+    json.dump({"diagnostics": model.diagnostics, "evaluation": scores}, f, sort_keys=True,
+              default=float)
+"""
+
+#: XLA confined to one thread (what a Dask worker of one thread runs).
+ONE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+
+
+def _fit_in_a_process(recording, out, feature_threads, xla_flags):
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    env.pop("XLA_FLAGS", None)
+    if xla_flags:
+        env["XLA_FLAGS"] = xla_flags
+    subprocess.run(
+        [sys.executable, "-c", SCRIPT, str(recording), str(out), str(feature_threads)],
+        check=True, env=env, timeout=600,
+    )  # fmt: skip
+    with np.load(f"{out}.npz") as z:
+        draws = {k: z[k] for k in z.files}
+    with open(f"{out}.json") as f:
+        rest = json.load(f)
+    rest["diagnostics"].pop("seconds")  # wall-clock time, the one thing that may differ
+    return draws, rest
+
+
+@pytest.fixture(scope="module")
+def baseline(tiny_recording, tmp_path_factory):
+    return _fit_in_a_process(tiny_recording, tmp_path_factory.mktemp("fit") / "a", 0, None)
+
+
+@pytest.mark.parametrize(
+    "feature_threads, xla_flags",
+    [(0, None), (1, None), (0, ONE_THREAD)],
+    ids=["another process", "one feature thread", "XLA on one thread"],
+)
+def test_a_fit_is_the_same_to_the_bit(
+    baseline, tiny_recording, tmp_path, feature_threads, xla_flags
+):
+    base = baseline
+    other = _fit_in_a_process(tiny_recording, tmp_path / "b", feature_threads, xla_flags)
+    assert base[0].keys() == other[0].keys()
+    for name in base[0]:
+        np.testing.assert_array_equal(base[0][name], other[0][name], err_msg=name)
+    assert base[1] == other[1]
