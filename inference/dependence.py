@@ -42,7 +42,7 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from mirror_neurons.model.joint import ModelConfig, ModelData, motor_estimate
-from mirror_neurons.model.likelihood import nearest_component, observation
+from mirror_neurons.model.likelihood import Mixture, nearest_component, observation
 
 #: Posterior draws over which the dependence is averaged.
 MAX_DRAWS = 20
@@ -106,7 +106,7 @@ def cell_residuals(
     obs = observation(config.features, y, params.get("noise"), params.get("noise_w"), v)
     loc = params["loc"][cell]
     log_w = jnp.log(params["weights"][cell])
-    k, var = nearest_component(obs, log_w, loc, params["scale"][cell])  # var (F, K, D)
+    k, var = nearest_component(obs, Mixture(log_w, loc, params["scale"][cell]))  # (F, K, D)
     y = obs.y
     pick = partial(jnp.take_along_axis, indices=k[:, None, None], axis=1)
     return (y - pick(loc)[:, 0]) / jnp.sqrt(pick(var)[:, 0])

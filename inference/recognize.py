@@ -29,7 +29,7 @@ from jax.scipy.special import logsumexp
 from jaxtyping import Array, Bool, Float, Int
 
 from mirror_neurons.model.joint import ModelConfig, motor_estimates
-from mirror_neurons.model.likelihood import every_cell_loglik, observation
+from mirror_neurons.model.likelihood import Mixture, every_cell_loglik, observation
 
 #: Credible mass of the reported intervals (the spec's 94 %).
 INTERVAL = 0.94
@@ -134,16 +134,15 @@ def grasp_log_posterior(
         # Frames are the minor axis throughout (see `cell_logpdf_columns`).
         log_w = jnp.log(params["weights"])
         obs = observation(config.features, y, params.get("noise"), params.get("noise_w"), flat)
+        mix = Mixture(log_w, params["loc"], params["scale"])
         if motor:
             # The map's error is partly shared by a sequence's frames: integrate
             # that offset out (fixed Gauss-Hermite-like nodes), frames independent
             # given it. Without it naive Bayes counts one error T times.
             shifts = z * params["offset"] if config.shared_offset else z  # (L, J)
-            cell_ll = jax.vmap(
-                lambda sh: every_cell_loglik(obs, log_w, params["loc"], params["scale"], sh)
-            )(shifts)  # (L, C, N*T)
+            cell_ll = jax.vmap(lambda sh: every_cell_loglik(obs, mix, sh))(shifts)  # (L, C, N*T)
         else:
-            cell_ll = every_cell_loglik(obs, log_w, params["loc"], params["scale"])[None]
+            cell_ll = every_cell_loglik(obs, mix)[None]
         pair_ll = cell_ll[:, pool_idx] + pool_w[..., None]  # (L, G, O, M, N*T)
         pair_ll = pair_ll[:, :, :, 0] if pool_w.shape[-1] == 1 else logsumexp(pair_ll, axis=3)
         pair_ll = pair_ll.reshape(-1, g_n, o_n, n, t)

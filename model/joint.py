@@ -44,7 +44,7 @@ from jax.scipy.special import gammaln, logsumexp
 from jaxtyping import Array, Bool, Float, Int
 
 from mirror_neurons.model.config import ModelConfig
-from mirror_neurons.model.likelihood import observation, own_cell_loglik
+from mirror_neurons.model.likelihood import Mixture, observation, own_cell_loglik
 from mirror_neurons.model.vmm import (
     DeepWeights,
     VMMWeights,
@@ -301,7 +301,7 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         # No glove: m is latent, integrated out against the mixture (frame by
         # frame: the offset a sequence shares is left out of the fit here).
         obs = observation(config.features, y, noise, noise_w, data.demo_v)
-        marginal = own_cell_loglik(obs, log_w[cell], loc[cell], scale[cell])
+        marginal = own_cell_loglik(obs, Mixture(log_w[cell], loc[cell], scale[cell]))
         numpyro.factor("demo_map", jnp.where(~data.demo_glove & data.demo_seen, marginal, 0.0))
     # Glove worn: the map's error is measured, shared within each sequence.
     seq = data.demo_seq if data.demo_seq is not None else jnp.arange(f)

@@ -41,6 +41,16 @@ class Observation(NamedTuple):
     var: Float[Array, " D"] | Float[Array, "N D"] | None
 
 
+class Mixture(NamedTuple):
+    """One or more diagonal Gaussian mixtures: `log_w (..., K)`, `loc` and
+    `scale (..., K, D)`; a cell's own (`(C, K, ...)`), or each frame's
+    gathered from its cell (`(N, K, ...)`)."""
+
+    log_w: Array
+    loc: Array
+    scale: Array
+
+
 def noise_var(noise, noise_w, v) -> Float[Array, " J"] | Float[Array, "N J"]:
     """The map's measurement variance: one per joint, or per frame and joint
     when it depends on the frame (`noise_w` not None)."""
@@ -55,46 +65,34 @@ def observation(features: str, y_map, noise, noise_w, v) -> Observation:
     return Observation(y_map, noise_var(noise, noise_w, v))
 
 
-def own_cell_loglik(
-    obs: Observation,
-    log_w: Float[Array, "N K"],
-    loc: Float[Array, "N K D"],
-    scale: Float[Array, "N K D"],
-) -> Float[Array, " N"]:
-    """log p(frame | its own cell) of every frame, each with its cell's
-    mixture gathered (`log_w[cell]`, ...), components marginalised."""
+def own_cell_loglik(obs: Observation, mix: Mixture) -> Float[Array, " N"]:
+    """log p(frame | its own cell) of every frame, `mix` each frame's cell's
+    mixture (`(N, K, ...)`), components marginalised."""
     extra = obs.var if obs.var is None or obs.var.ndim == 1 else obs.var[:, None, :]
-    return mixture_logpdf(obs.y, log_w, loc, scale, extra)
+    return mixture_logpdf(obs.y, mix.log_w, mix.loc, mix.scale, extra)
 
 
 def every_cell_loglik(
-    obs: Observation,
-    log_w: Float[Array, "C K"],
-    loc: Float[Array, "C K D"],
-    scale: Float[Array, "C K D"],
-    shift: Float[Array, " D"] | None = None,
+    obs: Observation, mix: Mixture, shift: Float[Array, " D"] | None = None
 ) -> Float[Array, "C N"]:
-    """log p(frame | cell) of every frame under every cell's mixture, frames
-    the minor axis (`model.mixture.cell_logpdf_columns`); `shift` is taken
-    off every reading first (a sequence's shared map offset)."""
+    """log p(frame | cell) of every frame under every cell's mixture (`mix`,
+    `(C, K, ...)`), frames the minor axis (`model.mixture.cell_logpdf_columns`);
+    `shift` is taken off every reading first (a sequence's shared map offset)."""
     y = obs.y if shift is None else obs.y - shift
     extra = obs.var if obs.var is None or obs.var.ndim == 1 else obs.var.T
-    return cell_logpdf_columns(y.T, log_w, loc, scale, extra)
+    return cell_logpdf_columns(y.T, mix.log_w, mix.loc, mix.scale, extra)
 
 
 def nearest_component(
-    obs: Observation,
-    log_w: Float[Array, "N K"],
-    loc: Float[Array, "N K D"],
-    scale: Float[Array, "N K D"],
+    obs: Observation, mix: Mixture
 ) -> tuple[Int[Array, " N"], Float[Array, "N K D"]]:
-    """Each frame's most responsible component of its own cell's mixture,
-    and every component's predictive variance for it (`scale**2` plus the
-    map's noise variance)."""
-    var = scale**2
+    """Each frame's most responsible component of its own cell's mixture
+    (`mix`, `(N, K, ...)`), and every component's predictive variance for it
+    (`scale**2` plus the map's noise variance)."""
+    var = mix.scale**2
     if obs.var is not None:
         var = var + (obs.var if obs.var.ndim == 1 else obs.var[:, None, :])
-    return jnp.argmax(log_w + component_logpdf(obs.y, loc, var), axis=-1), var
+    return jnp.argmax(mix.log_w + component_logpdf(obs.y, mix.loc, var), axis=-1), var
 
 
 def replicate_frames(
