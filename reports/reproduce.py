@@ -204,16 +204,32 @@ def split_rng(exp: Experiment, seed: int) -> np.random.Generator:
     return np.random.default_rng([seed, names.index(exp.name)])
 
 
-def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfig, seed: int):
-    """Fits one experiment and scores it -> a JSON-able result."""
+def training_rows(recording: Recording, exp: Experiment, config: ReproduceConfig, seed: int):
+    """-> (the rows `exp`'s fit reads: its training demonstrations, then all
+    self-observation on the motor route; its test sequences; its rng)."""
     rng = split_rng(exp, seed)
     train, test = split(recording, exp, config.object, rng)
     motor = experiment_config(exp, config).features == "motor"
     rows = train + (list(recording.select(role="self")) if motor else [])
+    return rows, train, test, rng
+
+
+def fit_experiment(recording: Recording, exp: Experiment, config: ReproduceConfig, seed: int):
+    """`exp`'s fit for `seed`: its preset (`experiment_config`) on its
+    training rows, key `PRNGKey(seed)`, what `mirror fit ROWS --preset P
+    --seed S` fits on a recording of those rows -> (fitted, train, test, rng)."""
+    rows, train, test, rng = training_rows(recording, exp, config, seed)
     sub = Recording(recording.root, tuple(rows))
-    fit_cfg = experiment_config(exp, config)
+    fitted = fit(sub, experiment_config(exp, config), key=jax.random.PRNGKey(seed), progress=False)
+    return fitted, train, test, rng
+
+
+def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfig, seed: int):
+    """Fits one experiment and scores it -> a JSON-able result."""
     t0 = time.perf_counter()
-    fitted = fit(sub, fit_cfg, key=jax.random.PRNGKey(seed), progress=False)
+    fitted, train, test, rng = fit_experiment(recording, exp, config, seed)
+    fit_cfg = experiment_config(exp, config)
+    motor = fit_cfg.features == "motor"
     train_scores = evaluate_sequences(fitted, train)
     kept: list = []
     proj = project_sequences(fitted, test)  # once, for every score and window

@@ -1,0 +1,42 @@
+"""Scores (`inference.evaluate`) against hand-computed values; the ECE of a calibrated model."""
+
+import numpy as np
+import pytest
+
+from mirror_neurons.inference.evaluate import (
+    calibrated_ece,
+    calibration_error,
+    scores,
+)
+
+
+def test_scores_against_hand_computed_values():
+    probs = np.array([[0.9, 0.1], [0.4, 0.6], [0.2, 0.8], [0.7, 0.3]])
+    truth = np.array([0, 0, 1, 1])
+    s = scores(probs, truth, 2)
+    assert s["accuracy"] == 0.5
+    assert s["confusion"] == [[1, 1], [1, 1]]
+    assert s["brier"] == pytest.approx(np.mean([0.02, 0.72, 0.08, 0.98]))
+    assert s["log_loss"] == pytest.approx(-np.mean(np.log([0.9, 0.4, 0.8, 0.3])))
+    # bins of confidence: 0.9 (right), 0.6 (wrong), 0.8 (right), 0.7 (wrong)
+    assert s["ece"] == pytest.approx(0.25 * (0.1 + 0.6 + 0.2 + 0.7))
+    # The same from the decisions' probabilities, and per replicate.
+    conf, right = np.array([0.9, 0.6, 0.8, 0.7]), np.array([True, False, True, False])
+    assert calibration_error(conf, right) == s["ece"]
+    np.testing.assert_array_equal(
+        calibration_error(conf, np.stack([right, ~right])),
+        [s["ece"], 0.25 * (0.9 + 0.4 + 0.8 + 0.3)],
+    )
+
+
+def test_a_calibrated_models_ece_is_its_sampling_noise():
+    from scipy.stats import binom
+
+    rng = np.random.default_rng(3)
+    assert np.all(calibrated_ece(np.ones(30), rng, 50) == 0.0)  # always right, as it says
+    # Twenty decisions at 0.5 share one bin: ECE = |K / 20 - 0.5|, K ~ Binomial(20, 0.5).
+    k = np.arange(21)
+    exact = np.sum(binom.pmf(k, 20, 0.5) * np.abs(k / 20 - 0.5))
+    replicates = calibrated_ece(np.full(20, 0.5), rng, 20_000)
+    assert replicates.mean() == pytest.approx(exact, abs=4 * replicates.std() / np.sqrt(20_000))
+    assert exact > 0.08  # far from 0 on so few decisions
