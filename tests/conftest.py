@@ -21,6 +21,21 @@ def tiny_recording(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="session")
+def fitted_motor(tiny_recording):
+    """One quick fit of the tiny recording's v0 and v1 (the study's motor
+    route, `fits.QUICK`), shared by every test that only reads it."""
+    import jax
+    from fits import QUICK
+
+    from mirror_neurons.data.recording import load_recording
+    from mirror_neurons.inference.fit import fit
+    from mirror_neurons.inference.settings import FitConfig
+
+    config = FitConfig().replace(**QUICK, viewpoints=("v0", "v1"))
+    return fit(load_recording(tiny_recording), config, key=jax.random.PRNGKey(0), progress=False)
+
+
 @pytest.fixture(autouse=True)
 def _strict_warnings():
     with warnings.catch_warnings():

@@ -1,26 +1,11 @@
-"""Quick fits of the tiny recording, and a recount of an evaluation from its own rows, shared
-by the inference and command-line tests (importable: `tests/` is on the path)."""
+"""The quick fit settings of the tiny recording (`QUICK`; the fit itself is the session fixture
+`fitted_motor` in conftest.py), and a recount of an evaluation from its own rows, shared by
+the inference and command-line tests (importable: `tests/` is on the path)."""
 
-import jax
 import numpy as np
 import pytest
 
-from mirror_neurons.data.recording import load_recording
-from mirror_neurons.inference.fit import fit
-from mirror_neurons.inference.settings import FitConfig
-
 QUICK = dict(svi_steps=300, n_draws=20, n_pca=5, n_components=2, window=4)
-
-
-@pytest.fixture(scope="module")
-def fitted_motor(tiny_recording):
-    rec = load_recording(tiny_recording)
-    return fit(
-        rec,
-        FitConfig().replace(**QUICK, viewpoints=("v0", "v1")),
-        key=jax.random.PRNGKey(0),
-        progress=False,
-    )
 
 
 def recount_evaluation(ev, objects: dict[str, str]) -> None:

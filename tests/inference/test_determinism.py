@@ -65,21 +65,12 @@ def _fit_in_a_process(recording, out, feature_threads, xla_flags):
 LOSS_TRACE = ("final_loss", "loss_per_frame", "tail_relative_change")
 
 
-@pytest.fixture(scope="module")
-def baseline(tiny_recording, tmp_path_factory):
-    return _fit_in_a_process(tiny_recording, tmp_path_factory.mktemp("fit") / "a", 0, None)
-
-
-@pytest.mark.parametrize(
-    "feature_threads, xla_flags",
-    [(0, None), (1, None), (0, ONE_THREAD)],
-    ids=["another process", "one feature thread", "XLA on one thread"],
-)
-def test_a_fit_is_the_same_to_the_bit(
-    baseline, tiny_recording, tmp_path, feature_threads, xla_flags
-):
-    base = baseline
-    other = _fit_in_a_process(tiny_recording, tmp_path / "b", feature_threads, xla_flags)
+@pytest.mark.slow
+def test_a_fit_is_the_same_to_the_bit_in_another_process_on_other_threads(tiny_recording, tmp_path):
+    """Two processes, the second with one feature thread (the first: one per
+    core) and XLA on one thread (the first: on all cores)."""
+    base = _fit_in_a_process(tiny_recording, tmp_path / "a", 0, None)
+    other = _fit_in_a_process(tiny_recording, tmp_path / "b", 1, ONE_THREAD)
     assert base[0].keys() == other[0].keys()
     for name in base[0]:
         np.testing.assert_array_equal(base[0][name], other[0][name], err_msg=name)
