@@ -12,7 +12,7 @@ with the crop shifted, its brightness scaled and its pixels jittered, so that
 it learns the hand and not the learner's one skin tone or framing. Its
 outputs, one per motor channel, are the features the visuo-motor map reads:
 the map stays the Bayesian measurement model of the motor state, now of
-features that carry it (README, "Features learned from self-observation").
+features that carry it (reports/findings.md, "Features learned from self-observation").
 
 Parameters are plain numpy arrays saved with `np.savez` (no pickle).
 """
@@ -28,6 +28,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
+
+from mirror_neurons.data.validate import at_least
 
 #: Parameter names: convolution kernels `conv{k}` `(3, 3, C_in, C_out)` and
 #: biases `bias{k}`, the hidden layer `dense` `(F, H)` / `dense_bias`, the
@@ -78,10 +80,7 @@ class EncoderConfig:
                 f"encoder: {CONV_LAYERS} positive channel counts and a positive hidden width "
                 f"needed, not channels={self.channels}, hidden={self.hidden}"
             )
-        if self.epochs < 1 or self.batch < 1:
-            raise ValueError(
-                f"encoder: epochs and batch must be >= 1, not {self.epochs}, {self.batch}"
-            )
+        at_least(1, "encoder: ", epochs=self.epochs, batch=self.batch)
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"encoder: dropout must be in [0, 1), not {self.dropout}")
 

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from mirror_neurons.data.hand import FLEXION_JOINTS
+from mirror_neurons.data.validate import folder_with
 
 REQUIRED_COLUMNS = ("sequence", "frames", "viewpoint")
 KNOWN_COLUMNS = REQUIRED_COLUMNS + ("motor", "grasp", "object", "camera", "subject")
@@ -257,11 +258,13 @@ def load_recording(root: str | Path, check_frames: bool = True) -> Recording:
     **Raises:** `RecordingError` on the first violation.
     """
     root = Path(root)
-    manifest = root / "manifest.csv"
-    if not root.is_dir():
-        raise RecordingError(f"{root}: not a folder (a recording is a folder with a manifest.csv)")
-    if not manifest.is_file():
-        raise RecordingError(f"{manifest}: missing (a recording needs a manifest.csv)")
+    manifest = folder_with(
+        root,
+        "manifest.csv",
+        RecordingError,
+        "not a folder (a recording is a folder with a manifest.csv)",
+        "missing (a recording needs a manifest.csv)",
+    )
     rows = _read_csv(manifest, str(manifest))
     header = [h.strip() for h in rows[0]]
     for col in REQUIRED_COLUMNS:

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from mirror_neurons.data.encoder import EncoderConfig
 from mirror_neurons.data.features import SegmentationConfig
 from mirror_neurons.data.hand import motor_channels
+from mirror_neurons.data.validate import at_least
 from mirror_neurons.model.config import ModelSettings
 
 #: How recognition counts a sequence's frames (`inference.dependence`).
@@ -64,8 +65,7 @@ class DataSelection:
     inclination: str = "off"
 
     def __post_init__(self):
-        if self.window is not None and self.window < 1:
-            raise ValueError(f"window must be >= 1 frame, not {self.window}")
+        at_least(1, unit=" frame", window=self.window)
         if self.inclination not in INCLINATION:
             raise ValueError(
                 f"inclination must be one of {', '.join(INCLINATION)}, not {self.inclination!r}"
@@ -102,8 +102,7 @@ class VisionSettings:
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
 
     def __post_init__(self):
-        if self.n_pca < 1:
-            raise ValueError(f"n_pca must be >= 1 component, not {self.n_pca}")
+        at_least(1, unit=" component", n_pca=self.n_pca)
         if self.learned_features and self.segmentation.descriptors:
             raise ValueError("learned features read the crop alone: they take no shape descriptors")
 
@@ -151,8 +150,7 @@ class InferenceSettings:
     def __post_init__(self):
         if self.inference not in ENGINES:
             raise ValueError(f"inference must be svi, nuts or classical, not {self.inference!r}")
-        if self.self_batch is not None and self.self_batch < 1:
-            raise ValueError(f"self_batch must be >= 1 frame, not {self.self_batch}")
+        at_least(1, unit=" frame", self_batch=self.self_batch)
         if not 0.0 < self.lr_decay <= 1.0:
             raise ValueError(f"lr_decay must be in (0, 1], not {self.lr_decay}")
         if self.svi_starts < 1 or self.n_draws % self.svi_starts:
@@ -160,10 +158,7 @@ class InferenceSettings:
                 f"svi_starts must be >= 1 and divide n_draws ({self.n_draws}), "
                 f"not {self.svi_starts}"
             )
-        if self.svi_steps < 1 or self.n_draws < 1:
-            raise ValueError(
-                f"svi_steps and n_draws must be >= 1, not {self.svi_steps}, {self.n_draws}"
-            )
+        at_least(1, svi_steps=self.svi_steps, n_draws=self.n_draws, nuts_chains=self.nuts_chains)
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ import xarray as xr
 
 from mirror_neurons.data import atomic
 from mirror_neurons.data.features import FeaturePipeline
+from mirror_neurons.data.validate import folder_with
 from mirror_neurons.inference.dataset import Labels, Standardiser
 from mirror_neurons.inference.fitted import FittedModel
 from mirror_neurons.inference.settings import FitConfig
@@ -138,11 +139,13 @@ def load_model(folder: str | os.PathLike) -> FittedModel:
     file there, `model.json` and every file it lists unchanged (SHA-256), and
     written by a compatible version. Refuses otherwise, naming the file."""
     folder = Path(folder)
-    meta_path = folder / "model.json"
-    if not folder.is_dir():
-        raise ModelFileError(f"{folder}: not a model folder")
-    if not meta_path.is_file():
-        raise ModelFileError(f"{meta_path}: missing (not a model folder written by mirror fit)")
+    meta_path = folder_with(
+        folder,
+        "model.json",
+        ModelFileError,
+        "not a model folder",
+        "missing (not a model folder written by mirror fit)",
+    )
     try:
         meta = json.loads(meta_path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:

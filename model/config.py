@@ -13,6 +13,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from mirror_neurons.data.validate import at_least
+
 #: The routes: classify in motor space through the map, or on appearance alone.
 ROUTES = ("motor", "visual")
 
@@ -80,10 +82,7 @@ class ModelSettings:
                 "a frame-dependent map noise (heteroscedastic) needs no shared offset "
                 "(shared_offset)"
             )
-        if self.n_components < 1 or self.n_hidden < 1:
-            raise ValueError(
-                f"n_components and n_hidden must be >= 1, not {self.n_components}, {self.n_hidden}"
-            )
+        at_least(1, n_components=self.n_components, n_hidden=self.n_hidden)
         if any(int(w) < 1 for w in self.map_layers):
             raise ValueError(f"map_layers must be positive widths, not {self.map_layers}")
 

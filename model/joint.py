@@ -28,7 +28,7 @@ mixture components k, joints j, frames n.
   the self-observation on a random subsample per SVI step.
 
 With every `obs` left as None the grasp, object and glove sites are
-generative (see `inference.fit.simulate_prior` and the tests).
+generative (see the tests, which trace it with no observations).
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ class ModelData(NamedTuple):
       `demo_cell`: `(F,)` cell index, `demo_glove`: `(F,)` bool,
       `demo_seen`: `(F,)` bool, whether a hand was found in the frame.
     Not conditioned on: `demo_guess` `(F, J)`, a provisional motor estimate of
-    demonstration frames without glove (`inference.fit.provisional_motor`),
+    demonstration frames without glove (`inference.init.provisional_motor`),
     which chooses the mixtures' size and starts them; None where unneeded.
     """
 

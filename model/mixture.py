@@ -71,18 +71,6 @@ def cell_logpdf_columns(
     return logsumexp(log_weights[..., None] + comp, axis=1)
 
 
-def cell_logpdf(
-    x: Float[Array, "N D"],
-    log_weights: Float[Array, "C K"],
-    loc: Float[Array, "C K D"],
-    scale: Float[Array, "C K D"],
-    extra_var: Float[Array, " D"] | Float[Array, "N D"] | None = None,
-) -> Float[Array, "N C"]:
-    """`cell_logpdf_columns` with frames as rows, `(N, D) -> (N, C)`."""
-    ev = extra_var.T if extra_var is not None and extra_var.ndim == 2 else extra_var
-    return cell_logpdf_columns(x.T, log_weights, loc, scale, ev).T
-
-
 def _root(parent: dict, k):
     while parent[k] != k:
         k = parent[k]

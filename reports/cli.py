@@ -234,19 +234,15 @@ def _human_fit(p: dict) -> str:
     lines.append("  modes per mixture (median over draws, weight >= 0.05):")
     for cell, n in d["modes"].items():
         lines.append(f"    {cell:<24} {n:g}")
-    if "map_train" in d:
-        m = d["map_train"]
-        lines.append(
-            f"  visuo-motor map, training frames: RMSE {m['rmse_deg']:.1f} deg "
-            f"(angle spread {m['angle_sd_deg']:.1f} deg)"
-        )
-        if "inclination_rmse_deg" in m:
-            lines.append(
-                f"    inclination: RMSE {m['inclination_rmse_deg']:.1f} deg "
-                f"(spread {m['inclination_sd_deg']:.1f} deg)"
-            )
-    if "evidence" in d:
-        e = d["evidence"]
+    m = d.get("map_train", {})
+    readings = (
+        ("visuo-motor map, training frames:", "rmse_deg", "angle_sd_deg"),
+        ("  inclination:", "inclination_rmse_deg", "inclination_sd_deg"),
+    )
+    for label, rmse, spread in readings:
+        if rmse in m:
+            lines.append(f"  {label} RMSE {m[rmse]:.1f} deg (spread {m[spread]:.1f} deg)")
+    if e := d.get("evidence"):
         lines.append(
             f"  frame evidence: within-sequence correlation {e['frame_correlation']:.2f}, "
             f"{e['effective_dims']:.1f} of {e['dims']} effective dimensions"

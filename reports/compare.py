@@ -58,8 +58,7 @@ def _documents(root: Path) -> dict[str, object]:
     files = [root / "results.json", *sorted((root / "runs").glob("*/*.json"))]
     prefix = json.dumps(str(root.resolve()))[1:-1]
     return {
-        str(p.relative_to(root)): json.loads(p.read_text().replace(prefix, "OUT"))
-        for p in files
+        str(p.relative_to(root)): json.loads(p.read_text().replace(prefix, "OUT")) for p in files
     }
 
 

@@ -6,7 +6,7 @@ import pytest
 from scipy import stats
 
 from mirror_neurons.model.mixture import (
-    cell_logpdf,
+    cell_logpdf_columns,
     mixture_logpdf,
 )
 
@@ -39,11 +39,12 @@ def test_mixture_logpdf_matches_scipy(per_frame):
         jnp.asarray(extra[:, None, :] if per_frame else extra),
     )
     np.testing.assert_allclose(ours, ref, rtol=1e-5)
-    cells = cell_logpdf(
-        jnp.asarray(x),
+    # Frames as columns (recognition's layout): (D, N) in, (C, N) out.
+    cells = cell_logpdf_columns(
+        jnp.asarray(x).T,
         jnp.log(w)[None].repeat(2, 0),
         jnp.asarray(loc)[None].repeat(2, 0),
         jnp.asarray(scale)[None].repeat(2, 0),
-        jnp.asarray(extra),
+        jnp.asarray(extra).T if per_frame else jnp.asarray(extra),
     )
-    np.testing.assert_allclose(cells[:, 1], ref, rtol=1e-5)
+    np.testing.assert_allclose(cells[1], ref, rtol=1e-5)

@@ -3,7 +3,7 @@
 The study's Table 2 says appearance-only classification works on the
 training viewpoint only, while classification in motor space through the
 visuo-motor map transfers to new viewpoints. The first half reproduces;
-the second, in this world, does not (see README): that claim is kept as a
+the second, in this world, does not (see reports/findings.md): that claim is kept as a
 strict expected failure, so the day the map becomes strong enough this
 test turns red and the documentation must change with it.
 """
@@ -108,7 +108,7 @@ def test_the_hands_inclination_decides_the_box_from_new_viewpoints(motor_on_new,
     both = evaluate(incl, default_recording, viewpoints=NEW)
     # measured: box 0.708 -> 0.906, all objects 0.823 -> 0.906, ECE 0.156 -> 0.029
     # with the per-site guide; with the flat guide's random stream all objects
-    # 0.859, ECE 0.070 (one fit's start moves these: README, "The spread over
+    # 0.859, ECE 0.070 (one fit's start moves these: reports/findings.md, "The spread over
     # seeds understates how much one fit can move").
     box = both["per_object"]["box"]["accuracy"]
     assert box >= 0.85 and box > fingers["per_object"]["box"]["accuracy"] + 0.1

@@ -36,7 +36,7 @@ def test_a_learner_reads_the_grips_it_makes_itself(tmp_path_factory):
     own = _exp_iv(tmp_path_factory, both=False)
     both = _exp_iv(tmp_path_factory, both=True)
     # Measured on two CPUs (the same code and package versions; one fit
-    # rounds differently on each, see README): 0.531 (ECE 0.178; v2 0.25,
+    # rounds differently on each, see reports/findings.md): 0.531 (ECE 0.178; v2 0.25,
     # v3 0.33) -> 0.896 (ECE 0.032) on one, 0.698 (ECE 0.082; v3 0.50) ->
     # 0.938 (ECE 0.029) on an AMD EPYC without AVX-512.
     assert own["test_accuracy"] <= 0.75
