@@ -18,6 +18,7 @@ two groups is checked once, in `FitConfig.__post_init__`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import types
 import typing
 from dataclasses import dataclass, field
@@ -216,6 +217,7 @@ class FitConfig:
             )
 
     @staticmethod
+    @functools.cache
     def keys() -> dict[str, tuple[str, ...]]:
         """Every setting's flat name -> its path of attributes from a FitConfig,
         e.g. `svi_steps` -> `("inference", "svi_steps")`, `encoder.epochs` ->
