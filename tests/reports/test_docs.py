@@ -64,6 +64,11 @@ def test_relative_links_resolve(doc):
     assert not broken, f"{doc}: links that do not resolve inside the repository: {broken}"
 
 
+#: The shared workspace beside a checkout, which a clone does not have (spelt
+#: in two parts, so that this file does not mention it itself).
+OUTSIDE = "../" + "shared"
+
+
 def test_no_tracked_file_points_outside_the_repository():
     files = subprocess.run(
         ["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True
@@ -77,9 +82,9 @@ def test_no_tracked_file_points_outside_the_repository():
         data = path.read_bytes()
         if b"\0" in data:  # binary
             continue
-        if b"../shared" in data:
+        if OUTSIDE.encode() in data:
             offenders.append(name.decode())
-    assert not offenders, f"files that mention ../shared: {offenders}"
+    assert not offenders, f"files that mention {OUTSIDE}: {offenders}"
 
 
 def test_cli_reference_is_current():
