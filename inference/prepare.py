@@ -51,8 +51,8 @@ def resolve_inclination(
     and `"off"` otherwise (with a one-line notice); `"on"` is refused, naming
     the columns and the first file, where one lacks them."""
     wanted = config.data.inclination
-    if wanted == "off" or config.features != "motor":
-        return config.replace(inclination="off") if wanted != "off" else config
+    if config.features != "motor" or wanted == "off":
+        return config.replace(inclination="off")  # (no map, or none asked for)
     for s in selfs:
         with open(s.motor, newline="", encoding="utf-8") as f:
             header = [h.strip() for h in next(csv.reader(f), [])]
@@ -72,18 +72,21 @@ def resolve_inclination(
     return config.replace(inclination="on")
 
 
-def check_inputs(recording: Recording, config: FitConfig, progress: bool = True) -> FitConfig:
+def check_inputs(
+    recording: Recording, config: FitConfig, progress: bool = True
+) -> tuple[FitConfig, list[SequenceInfo], list[SequenceInfo]]:
     """Refuses what a fit of `config` cannot use in `recording`, before any
     work: viewpoints it lacks, no demonstrations to fit on, no
     self-observation for the map, glove columns the configuration reads and
     the recording lacks. Returns `config` with `inclination` resolved
-    (`resolve_inclination`)."""
-    selfs, _ = ds.select_training(recording, config.data.viewpoints)
+    (`resolve_inclination`), the self-observation rows the map learns from
+    (none on the visual route) and the demonstration rows."""
+    selfs, demos = ds.select_training(recording, config.data.viewpoints)
     if config.features != "motor":
-        return resolve_inclination(config, [], progress)
-    if not selfs:
+        selfs = []  # the appearance-only baseline has no map to learn
+    elif not selfs:
         raise ValueError(f"{recording.root}: no self-observation rows to learn the map from")
-    return resolve_inclination(config, selfs, progress)
+    return resolve_inclination(config, selfs, progress), selfs, demos
 
 
 def prepare(
@@ -94,16 +97,11 @@ def prepare(
     `key` drives the choices made before the fit: the provisional map (when
     demonstration frames lack the glove) and the held-out choice of K."""
     key_guess, key_k = jax.random.split(key)
-    config = check_inputs(recording, config, progress)
-    selfs, demos = ds.select_training(recording, config.data.viewpoints)
+    config, selfs, demos = check_inputs(recording, config, progress)
     motor_route = config.features == "motor"
-    if motor_route:
-        missing = [s.sequence for s in demos if s.motor is None]
-        if not config.data.use_demo_glove:
-            missing = []
-    else:
-        selfs = []  # the appearance-only baseline has no map to learn
-    vision, use_glove = config.vision, config.data.use_demo_glove
+    use_glove = config.data.use_demo_glove
+    missing = [s.sequence for s in demos if s.motor is None] if motor_route and use_glove else []
+    vision = config.vision
     labels = ds.labels_of(demos)
     raws = ds.raw_features(selfs + demos, vision.segmentation, progress)
     channels = config.motor_channels

@@ -80,12 +80,6 @@ def frame_noise(
     return noise * jnp.exp(NOISE_RANGE * jnp.tanh(v @ noise_w / NOISE_RANGE))
 
 
-def component_noise_var(noise: Float[Array, " J"] | Float[Array, "N J"]):
-    """`frame_noise`'s variance laid out to widen every component of a
-    mixture scored frame by frame: `(J,)` as it is, `(N, J)` as `(N, 1, J)`."""
-    return noise**2 if noise.ndim == 1 else noise[:, None, :] ** 2
-
-
 def frame_loglik(
     residual: Float[Array, "N J"], noise: Float[Array, " J"] | Float[Array, "N J"]
 ) -> Float[Array, " N"]:
