@@ -30,6 +30,7 @@ import numpy as np
 from jaxtyping import Bool, Float, UInt8
 
 from mirror_neurons.data.encoder import ConvEncoder
+from mirror_neurons.data.machine import cores
 
 FORMAT_VERSION = 1
 
@@ -279,7 +280,7 @@ def extract_raw(
 ) -> RawFeatures:
     """Raw features for a batch of frames; OpenCV releases the GIL, so threads
     share the work across cores."""
-    workers = workers or os.cpu_count() or 1
+    workers = workers or cores()
     if workers == 1 or len(frames) < 64:
         results = [frame_features(f, config) for f in frames]
     else:

@@ -30,6 +30,7 @@ from mirror_neurons.data.hand import (
     clip_to_range,
     inclination,
 )
+from mirror_neurons.data.machine import cores
 from mirror_neurons.data.render import HAND, render, table_background
 
 MANIFEST_COLUMNS = (
@@ -303,7 +304,7 @@ def simulate(
 
     with atomic.directory(out, force=force) as tmp:
         results = [None] * len(jobs)
-        workers = workers or os.cpu_count() or 1
+        workers = workers or cores()
         args = [(j, s, subjects, config, str(tmp)) for j, s in zip(jobs, seeds, strict=True)]
         if workers == 1:
             done = map(lambda a: _run_job(*a), args)

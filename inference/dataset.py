@@ -9,7 +9,6 @@ out before anything reaches a sampler.
 
 from __future__ import annotations
 
-import os
 import sys
 from collections import Counter, OrderedDict
 from concurrent.futures import ThreadPoolExecutor
@@ -28,6 +27,7 @@ from mirror_neurons.data.features import (
     fit_pca,
 )
 from mirror_neurons.data.hand import FLEXION_JOINTS
+from mirror_neurons.data.machine import cores
 from mirror_neurons.data.recording import (
     Recording,
     SequenceInfo,
@@ -136,7 +136,7 @@ def raw_features(
     done = len(sequences) - len(todo)
     if progress and not todo:
         _progress("features", done, len(sequences))
-    workers = min(workers or os.cpu_count() or 1, max(len(todo), 1))
+    workers = min(workers or cores(), max(len(todo), 1))
     with ThreadPoolExecutor(workers) as pool:
         computed = pool.map(lambda seq: _extract(seq, config), todo.values())
         for key, raw in zip(todo, computed, strict=True):
