@@ -371,16 +371,30 @@ def _human_evaluate(r: dict) -> str:
     return "\n".join(lines)
 
 
+def engine_settings(args):
+    """Where a sweep runs, from --workers, --scheduler and --cache."""
+    from mirror_neurons.reports.engine import EngineSettings
+
+    if args.workers is not None and args.workers < 0:
+        raise UsageError(f"--workers must be >= 0 (0: in this process), not {args.workers}")
+    return EngineSettings(workers=args.workers, scheduler=args.scheduler, cache=args.cache)
+
+
 def cmd_reproduce(args) -> None:
     from dataclasses import replace
 
-    from mirror_neurons.reports.reproduce import TINY, ReproduceConfig, reproduce
+    from mirror_neurons.reports.engine import EngineError
+    from mirror_neurons.reports.experiments import TINY, ReproduceConfig
+    from mirror_neurons.reports.reproduce import reproduce
 
     if args.repeats < 1:
         raise UsageError("--repeats must be >= 1")
     base = TINY if args.tiny else ReproduceConfig()
     config = replace(base, seeds=tuple(args.seed + k for k in range(args.repeats)))
-    summary = reproduce(args.out, config)
+    try:
+        summary = reproduce(args.out, config, engine_settings(args))
+    except EngineError as err:
+        raise UsageError(str(err)) from None
     _emit(args, summary, lambda s: _human_reproduce(s, args.out))
 
 
@@ -412,6 +426,22 @@ def cmd_bench(args) -> None:
     except MissingPeer as err:
         raise UsageError(str(err)) from None
     _emit(args, results, lambda _: text)
+
+
+def add_engine_arguments(s) -> None:
+    """A sweep's engine (reports.engine): where its tasks run."""
+    s.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the embedded Dask cluster (default: one per core; "
+                        "0: in this process)")  # fmt: skip
+    s.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler, tcp://HOST:PORT (default: $MIRROR_SCHEDULER; "
+                        "without it the cluster is embedded)")  # fmt: skip
+    s.add_argument(
+        "--cache",
+        default=None,
+        metavar="DIR",
+        help="JAX's compilation cache (default: ~/.cache/mirror-neurons/jax)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -512,6 +542,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="first seed")
     s.add_argument("--repeats", type=int, default=5, help="seeds to repeat over (K)")
     s.add_argument("--tiny", action="store_true", help="a tiny configuration (for tests)")
+    add_engine_arguments(s)
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_reproduce)
 
@@ -525,6 +556,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--frames", type=int, default=3000, help="frames for the feature benchmark")
     s.add_argument("--skip-simulate", action="store_true", help="a small recording instead")
     s.add_argument("--skip-model", action="store_true", help="only the data benchmarks")
+    s.add_argument(
+        "--sweep",
+        action="store_true",
+        help="only the sweep: reproduce from nothing in-process against the cluster",
+    )
+    s.add_argument("--tiny", action="store_true", help="with --sweep: the tiny reproduce")
+    s.add_argument(
+        "--unpinned",
+        action="store_true",
+        help="with --sweep: also the cluster with its workers not pinned to cores",
+    )
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_bench)
     return p

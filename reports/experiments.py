@@ -1,12 +1,8 @@
-"""`mirror reproduce`: the source study's four experiments (its Table 2)
-end to end on simulated recordings, repeated over seeds, with a report.
-(Longer than 400 lines: the run's orchestration, the splits, one experiment,
-the affordance study and resuming, which share their state; the checks of
-each fit live in `reports.checks`, the report in `reports.report`.)
-
-Each (seed, experiment) result is written atomically to
-`OUT/runs/seed<S>/<E>.json` as soon as it exists, so an interrupted run
-picks up where it stopped. The recordings are kept in `OUT/recordings/`.
+"""The source study's four experiments (its Table 2) and ours beyond them:
+their splits, one experiment's fit and scores, the affordance study, and
+the summary over seeds. `reports.tasks` wraps them as a sweep's units of
+work, `reports.reproduce` runs the sweep; the checks of each fit live in
+`reports.checks`, the report in `reports.report`.
 
 The experiments use the ambiguous object, the box, where both grasps occur
 (as the study did). Trials, not sequences, are split between training and
@@ -16,21 +12,15 @@ test, so the two eyes of one trial never fall on both sides.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
-import multiprocessing
-import sys
 import time
-from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 
 import jax
 import numpy as np
 
-from mirror_neurons.data import atomic
-from mirror_neurons.data.recording import Recording, SequenceInfo, load_recording
-from mirror_neurons.data.simulate import SIMULATOR_VERSION, SimulationConfig, simulate
+from mirror_neurons.data.recording import Recording, SequenceInfo
+from mirror_neurons.data.simulate import SimulationConfig
 from mirror_neurons.data.world import AFFORDANCES, GRASPS
 from mirror_neurons.inference.affordance import affordance_from_labels
 from mirror_neurons.inference.dataset import trial_key, trial_of
@@ -46,7 +36,6 @@ from mirror_neurons.inference.presets import configure
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.reports.checks import (
     _ppc_pvalues,
-    compare_models,
     predictive_check,
     reconstruction,
 )
@@ -161,10 +150,6 @@ TINY = ReproduceConfig(
 def experiment_config(exp: Experiment, config: ReproduceConfig) -> FitConfig:
     """`exp`'s fit: its preset with the run's overrides, then its own."""
     return configure(exp.preset, dict(config.overrides) | dict(exp.overrides))
-
-
-def _log(msg: str) -> None:
-    print(f"reproduce: {msg}", file=sys.stderr, flush=True)
 
 
 def split(recording: Recording, exp: Experiment, obj: str, rng: np.random.Generator):
@@ -374,165 +359,6 @@ def fingerprint(*parts) -> str:
         default=str,
     )
     return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def _experiment_fingerprint(exp: Experiment, config: ReproduceConfig, seed: int) -> str:
-    return fingerprint(
-        exp,
-        experiment_config(exp, config),
-        config.simulation,
-        SIMULATOR_VERSION,
-        config.object,
-        seed,
-    )
-
-
-def _recording_path(out: Path, seed: int) -> Path:
-    return out / "recordings" / f"seed{seed}"
-
-
-def _recording_state(out: Path, seed: int, config: ReproduceConfig) -> str:
-    """State of seed's recording in OUT: "ready" (kept, of this design),
-    "other" (kept, of another design) or "missing"."""
-    path = _recording_path(out, seed)
-    truth = path / "truth" / "truth.json"
-    if not ((path / "manifest.csv").exists() and truth.exists()):
-        return "missing"
-    made = json.loads(truth.read_text())
-    wanted = json.loads(json.dumps(asdict(config.simulation)))
-    same = made.get("simulator") == SIMULATOR_VERSION and made.get("config") == wanted
-    return "ready" if same and made.get("seed") == seed else "other"
-
-
-def _simulate(path: str, seed: int, simulation: SimulationConfig, workers: int | None) -> None:
-    simulate(path, seed=seed, config=simulation, force=Path(path).exists(), workers=workers,
-             progress=False)  # fmt: skip
-
-
-def _recording(out: Path, seed: int, config: ReproduceConfig, ahead: Future | None = None):
-    """Seed's recording: kept, awaited from the background, or simulated now."""
-    path = _recording_path(out, seed)
-    if ahead is not None:
-        if not ahead.done():
-            _log(f"seed {seed}: waiting for the recording from the background")
-        ahead.result()  # simulated while the previous seed's experiments ran
-    elif (state := _recording_state(out, seed, config)) != "ready":
-        _log(
-            f"seed {seed}: "
-            + ("the kept recording has another design; simulating it again" if state == "other"
-               else "simulating the recording")
-        )  # fmt: skip
-        _simulate(str(path), seed, config.simulation, None)
-    return load_recording(path, check_frames=False)
-
-
-def _run_path(out: Path, seed: int, exp: Experiment) -> Path:
-    return out / "runs" / f"seed{seed}" / f"{exp.name}.json"
-
-
-def _kept(out: Path, exp: Experiment, config: ReproduceConfig, seed: int) -> dict | None:
-    """The result kept in OUT for (seed, experiment), if made under this configuration."""
-    path = _run_path(out, seed, exp)
-    if not path.exists():
-        return None
-    kept = json.loads(path.read_text())
-    return kept if kept.get("fingerprint") == _experiment_fingerprint(exp, config, seed) else None
-
-
-def reproduce(out: str | Path, config: ReproduceConfig = ReproduceConfig()) -> dict:
-    """Runs every experiment for every seed (resuming), then writes the report.
-
-    The first seed's affordance study runs right after its experiments,
-    whose decoded frames it reuses. While one seed's experiments run, the
-    next seed's recording is simulated in a background process (the fits
-    leave about a quarter of two cores idle); a recording does not depend on
-    how many processes made it."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    results = []
-    total = len(config.seeds) * len(ALL_EXPERIMENTS)
-    done = 0
-    t0 = time.perf_counter()
-    ahead: dict[int, Future] = {}
-    background = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
-    try:
-        for i, seed in enumerate(config.seeds):
-            recording = None
-            for exp in ALL_EXPERIMENTS:
-                path = _run_path(out, seed, exp)
-                done += 1
-                if (kept := _kept(out, exp, config, seed)) is not None:
-                    results.append(kept)
-                    _log(f"[{done}/{total}] seed {seed} experiment {exp.name}: done before, kept")
-                    continue
-                if path.exists():
-                    _log(f"[{done}/{total}] seed {seed} experiment {exp.name}: kept result is "
-                         "stale (another configuration); running it again")  # fmt: skip
-                recording = recording or _recording(out, seed, config, ahead.pop(seed, None))
-                nxt = config.seeds[i + 1] if i + 1 < len(config.seeds) else None
-                if (
-                    nxt is not None
-                    and nxt not in ahead
-                    and _recording_state(out, nxt, config) != "ready"
-                    and any(_kept(out, e, config, nxt) is None for e in ALL_EXPERIMENTS)
-                ):
-                    _log(f"seed {nxt}: simulating the recording in the background")
-                    ahead[nxt] = background.submit(
-                        _simulate, str(_recording_path(out, nxt)), nxt, config.simulation, 1
-                    )
-                res, log_score, ppc = run_experiment(recording, exp, config, seed)
-                res["fingerprint"] = _experiment_fingerprint(exp, config, seed)
-                buf = io.BytesIO()
-                np.savez(
-                    buf,
-                    log_score=log_score,
-                    sequences=np.array([r["sequence"] for r in res["test_sequences"]]),
-                    **ppc,
-                )
-                atomic.write_bytes(path.with_suffix(".npz"), buf.getvalue())
-                text = json.dumps(res, indent=1, sort_keys=True) + "\n"
-                atomic.write_text(path, text)
-                results.append(json.loads(text))  # as a resumed run will read it back
-                _log(
-                    f"[{done}/{total}] seed {seed} experiment {exp.name}: train "
-                    f"{res['train_accuracy']:.3f}, test {res['test_accuracy']:.3f} "
-                    f"({res['seconds']:.0f} s; {time.perf_counter() - t0:.0f} s so far)"
-                )
-            if i == 0:
-                # Now, while this recording's features are still in memory.
-                _affordance(out, config, recording)
-    finally:
-        background.shutdown(wait=True, cancel_futures=True)
-    from mirror_neurons.reports.report import write_report
-
-    summary = summarise(results, config)
-    summary["comparison"] = compare_models(out, config.seeds)
-    summary["affordance"] = _affordance(out, config)
-    write_report(out, summary, results)
-    return summary
-
-
-def _affordance(out: Path, config: ReproduceConfig, recording: Recording | None = None) -> dict:
-    """The first seed's affordance study: kept, or run now (on `recording`,
-    that seed's, if given)."""
-    first = config.seeds[0]
-    path = out / "runs" / f"seed{first}" / "affordance.json"
-    stamp = fingerprint(
-        "affordance",
-        AFFORDANCE_VERSION,
-        configure("study", dict(config.overrides)),
-        config.simulation,
-        SIMULATOR_VERSION,
-        first,
-    )
-    if path.exists() and (kept := json.loads(path.read_text())).get("fingerprint") == stamp:
-        return kept
-    _log(f"seed {first}: the affordance prior on all objects")
-    res = affordance_study(recording or _recording(out, first, config), config, first)
-    res["fingerprint"] = stamp
-    text = json.dumps(res, indent=1, sort_keys=True) + "\n"
-    atomic.write_text(path, text)
-    return json.loads(text)
 
 
 def _evidence_summary(rs: list[dict]) -> dict:

@@ -1,9 +1,16 @@
 """Shared fixtures: a tiny simulated recording, made once per session."""
 
 import os
+import tempfile
 import warnings
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# JAX's persistent compilation cache for the tests (and the processes they
+# start), not the user's (`reports.engine.default_cache`).
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR",
+    os.path.join(tempfile.gettempdir(), f"mirror-neurons-tests-{os.getuid()}", "jax"),
+)
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

@@ -105,7 +105,7 @@ def test_readme_python_quickstart_runs_as_written(tmp_path, monkeypatch, capsys)
     """The README's Python block, exactly as written, in an empty folder: it
     simulates its tiny recording, fits, recognises, evaluates, saves and
     loads; what it prints is the model's own accuracy and ECE."""
-    (block,) = _code_blocks("README.md", "python")
+    block = _code_blocks("README.md", "python")[0]
     monkeypatch.chdir(tmp_path)
     namespace: dict = {}
     exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - our own README
@@ -114,3 +114,34 @@ def test_readme_python_quickstart_runs_as_written(tmp_path, monkeypatch, capsys)
     assert (tmp_path / "m" / "model.json").is_file()
     assert namespace["model"].origin == {"preset": "study", "overrides": {}}
     assert len(namespace["result"].decision) == len(namespace["rec"].sequences)
+
+
+def test_readme_slurm_snippet_hands_the_clusters_scheduler_to_reproduce(monkeypatch):
+    """The README's SLURM block, as written, against a stand-in for
+    dask-jobqueue (no SLURM here): it asks for single-core jobs and runs
+    `reproduce` on that cluster's scheduler."""
+    import sys
+    import types
+
+    from mirror_neurons.reports import reproduce as rp
+    from mirror_neurons.reports.engine import EngineSettings
+
+    block = _code_blocks("README.md", "python")[1]
+    made, ran = [], []
+
+    class SLURMCluster:
+        scheduler_address = "tcp://10.1.2.3:8786"
+
+        def __init__(self, **kwargs):
+            made.append(kwargs)
+
+        def scale(self, jobs):
+            made.append({"jobs": jobs})
+
+    monkeypatch.setitem(
+        sys.modules, "dask_jobqueue", types.SimpleNamespace(SLURMCluster=SLURMCluster)
+    )
+    monkeypatch.setattr(rp, "reproduce", lambda out, **kw: ran.append((out, kw)))
+    exec(compile(block, "README.md", "exec"), {})  # noqa: S102 - our own README
+    assert made[0]["cores"] == 1 and made[0]["processes"] == 1 and made[1] == {"jobs": 16}
+    assert ran == [("out/reproduce", {"engine": EngineSettings(scheduler="tcp://10.1.2.3:8786")})]

@@ -14,7 +14,7 @@ from mirror_neurons.inference.presets import DEFAULT, PRESETS, PresetError, conf
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.inference.store import load_model
 from mirror_neurons.reports.cli import main
-from mirror_neurons.reports.reproduce import (
+from mirror_neurons.reports.experiments import (
     BEYOND,
     EXPERIMENTS,
     TINY,

@@ -130,16 +130,17 @@ def test_resume_keeps_finished_experiments(tiny_run, capsys):
 
 
 def test_a_recording_of_another_simulator_version_is_stale(tiny_run):
-    from mirror_neurons.reports.reproduce import TINY, _recording_state
+    from mirror_neurons.reports.experiments import TINY
+    from mirror_neurons.reports.tasks import recording_state
 
-    assert _recording_state(tiny_run, 0, TINY) == "ready"
+    assert recording_state(tiny_run, 0, TINY.simulation) == "ready"
     truth = tiny_run / "recordings" / "seed0" / "truth" / "truth.json"
     kept = truth.read_text()
     try:
         made = json.loads(kept)
         made["simulator"] = 1  # before the motor files held the inclination
         truth.write_text(json.dumps(made))
-        assert _recording_state(tiny_run, 0, TINY) == "other"
+        assert recording_state(tiny_run, 0, TINY.simulation) == "other"
     finally:
         truth.write_text(kept)
 
@@ -162,7 +163,7 @@ def test_results_schema_is_checked(tiny_run, mutate, message):
 
 def test_a_variant_of_a_row_splits_as_the_row_does(tiny_recording):
     from mirror_neurons.data.recording import load_recording
-    from mirror_neurons.reports.reproduce import BEYOND, EXPERIMENTS, split, split_rng
+    from mirror_neurons.reports.experiments import BEYOND, EXPERIMENTS, split, split_rng
 
     recording = load_recording(tiny_recording)
     row = EXPERIMENTS[3]  # Exp IV
@@ -218,40 +219,3 @@ def test_ppc_reading_names_the_misses_and_their_side():
         "the mean misses in power/box, precision/box (replicates higher/lower than the data); "
         "the spread misses in precision/box (replicates wider than the data)."
     )
-
-
-def test_next_seed_is_simulated_in_the_background_and_alike(tmp_path, monkeypatch, capsys):
-    # The mechanism alone (the fits are stubbed): seed 1's recording is made
-    # by a background process while seed 0's experiments run, and it is the
-    # recording a foreground simulation of seed 1 writes.
-    import hashlib
-    from dataclasses import replace
-
-    from mirror_neurons.data.simulate import simulate
-    from mirror_neurons.reports import reproduce as rp
-
-    def fake_run(recording, exp, config, seed):
-        assert recording.root == tmp_path / "out" / "recordings" / f"seed{seed}"
-        return {"test_sequences": [], "train_accuracy": 1.0, "test_accuracy": 1.0,
-                "seconds": 0.0}, np.zeros((1, 0)), {}  # fmt: skip
-
-    monkeypatch.setattr(rp, "run_experiment", fake_run)
-    monkeypatch.setattr(rp, "summarise", lambda results, config: {})
-    monkeypatch.setattr(rp, "compare_models", lambda out, seeds: {})
-    monkeypatch.setattr(rp, "affordance_study", lambda *a: {})
-    monkeypatch.setattr("mirror_neurons.reports.report.write_report", lambda *a: None)
-    config = replace(rp.TINY, seeds=(0, 1))
-    rp.reproduce(tmp_path / "out", config)
-    err = capsys.readouterr().err
-    assert err.count("seed 1: simulating the recording in the background") == 1
-    # The stubbed experiments take no time, so seed 1 waits for its recording, and says so.
-    assert err.count("seed 1: waiting for the recording from the background") == 1
-    assert "seed 0: simulating the recording\n" in err
-    assert "seed 1: simulating the recording\n" not in err  # not again in the foreground
-
-    def digest(root):
-        files = sorted(p for p in root.rglob("*") if p.is_file())
-        return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
-
-    fore = simulate(tmp_path / "fore", seed=1, config=config.simulation, progress=False)
-    assert digest(tmp_path / "out" / "recordings" / "seed1") == digest(fore)

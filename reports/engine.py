@@ -1,0 +1,381 @@
+"""Where a sweep's tasks run: on an embedded Dask `LocalCluster` (the
+default), on an existing Dask cluster, or in this process.
+
+A sweep is a list of `Task`s: a plain top-level function and its arguments
+(primitives and frozen dataclasses of them, which pickle; never jitted
+functions or closures), where a `Ref` stands for another task's result.
+`Engine.run` runs them and hands each result back as it finishes, with one
+progress bar on stderr. What a task makes it writes to disk itself,
+atomically, so a sweep that is stopped (Ctrl-C, a lost worker, a lost
+cluster) keeps every finished task, and the caller (`reports.reproduce`)
+submits only the tasks whose results are missing.
+
+JAX in a worker: the embedded cluster's workers are spawned (JAX must not
+be forked), one thread each, and each is pinned to its share of the cores,
+because XLA sizes its thread pool from the CPU affinity and not from Dask's
+thread count (2 workers on 2 cores otherwise run 2 x 2 XLA threads). Every
+task turns on JAX's persistent compilation cache (`EngineSettings.cache`)
+before its first compile, so that same-shaped fits, in one run or the next,
+compile once; and counts what it compiled (`Compiled`). One program for
+every worker needs one string hash seed in all of them: numpyro's ELBO sums
+its sites in the order of a set of their names, so the compiled SVI program
+(the order of its operations, not its gradients or draws) follows the
+process's hash seed. Dask's nanny gives every worker the same one
+(`PYTHONHASHSEED=6640`); a run in this process has its own, and its SVI
+programs are then compiled anew by the next such run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import sys
+import time
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+from distributed import Client, LocalCluster, WorkerPlugin, as_completed
+
+from mirror_neurons.data.machine import cores
+
+#: The environment variable that names an existing cluster's scheduler.
+SCHEDULER_ENV = "MIRROR_SCHEDULER"
+
+
+class EngineError(ValueError):
+    """The engine cannot run the sweep (an unreachable scheduler, a bad
+    setting); the message names the address or the setting."""
+
+
+def default_cache() -> Path:
+    """JAX's compilation cache for every run of this user:
+    `$XDG_CACHE_HOME/mirror-neurons/jax` (`~/.cache/...` by default)."""
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "mirror-neurons" / "jax"
+
+
+@dataclass(frozen=True)
+class EngineSettings:
+    """Where and how a sweep runs.
+
+    - `workers`: worker processes of the embedded cluster, one thread each
+      (`None`: one per core); `0` runs every task in this process, in order
+      (for debugging).
+    - `scheduler`: the address (`tcp://HOST:PORT`) of an existing cluster's
+      scheduler; `None` reads `$MIRROR_SCHEDULER`, and without it the
+      cluster is embedded. The workers of an existing cluster are set up
+      where they start (their threads, their environment).
+    - `cache`: JAX's persistent compilation cache (`None`: `default_cache()`).
+    - `connect_timeout`: seconds to reach the scheduler before giving up.
+    - `memory_limit`: per worker of the embedded cluster (Dask's spelling:
+      "auto" shares the machine's memory between the workers, or "4GiB").
+    - `progress`: the progress bar on stderr.
+    - `pin`: each worker of the embedded cluster on its share of the cores
+      (`PinCores`); off only to measure what it saves.
+    """
+
+    workers: int | None = None
+    scheduler: str | None = None
+    cache: str | None = None
+    connect_timeout: float = 10.0
+    memory_limit: str = "auto"
+    progress: bool = True
+    pin: bool = True
+
+    def __post_init__(self):
+        if self.workers is not None and self.workers < 0:
+            raise EngineError(f"workers must be >= 0 (0: in this process), not {self.workers}")
+        if self.connect_timeout <= 0:
+            raise EngineError(f"connect_timeout must be > 0 seconds, not {self.connect_timeout}")
+
+    @property
+    def address(self) -> str | None:
+        """The scheduler to use, if any: the setting, else `$MIRROR_SCHEDULER`."""
+        return self.scheduler or os.environ.get(SCHEDULER_ENV) or None
+
+    @property
+    def mode(self) -> str:
+        """ "external", "in-process" or "embedded"."""
+        if self.address:
+            return "external"
+        return "in-process" if self.workers == 0 else "embedded"
+
+
+@dataclass(frozen=True)
+class Ref:
+    """An argument of a task: the result of the task named `key`."""
+
+    key: str
+
+
+@dataclass(frozen=True)
+class Task:
+    """One unit of work: `fn(*args)`, named `key` (unique in its sweep)."""
+
+    key: str
+    fn: Callable[..., Any]
+    args: tuple = ()
+
+
+class Compiled(NamedTuple):
+    """What a task made XLA compile: programs compiled (not read from the
+    persistent cache) and the seconds it took; programs read from the cache,
+    the seconds that took and the seconds their compiles had taken; seconds
+    spent tracing and lowering."""
+
+    programs: int = 0
+    compile_seconds: float = 0.0
+    cache_hits: int = 0
+    read_seconds: float = 0.0
+    saved_seconds: float = 0.0
+    trace_seconds: float = 0.0
+
+    def __add__(self, other):  # type: ignore[override]
+        return Compiled(*(a + b for a, b in zip(self, other, strict=True)))
+
+
+class Ran(NamedTuple):
+    """A finished task: its result, its wall time, what it compiled, and
+    the process that ran it."""
+
+    result: Any
+    seconds: float
+    compiled: Compiled
+    pid: int
+
+
+# ---------------------------------------------------------------- in a worker
+
+_counts: dict[str, float] = {}
+_BACKEND = "/jax/core/compile/backend_compile_duration"
+_TRACE = (
+    "/jax/core/compile/jaxpr_trace_duration",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration",
+)
+_HIT = "/jax/compilation_cache/cache_hits"
+_READ = "/jax/compilation_cache/cache_retrieval_time_sec"
+_SAVED = "/jax/compilation_cache/compile_time_saved_sec"
+
+
+def _on_duration(event: str, duration: float, **_) -> None:
+    if event == _BACKEND:
+        _counts["compiles"] = _counts.get("compiles", 0) + 1
+        _counts["backend_seconds"] = _counts.get("backend_seconds", 0.0) + duration
+    elif event == _READ:
+        _counts["read_seconds"] = _counts.get("read_seconds", 0.0) + duration
+    elif event == _SAVED:
+        _counts["saved_seconds"] = _counts.get("saved_seconds", 0.0) + duration
+    elif event in _TRACE:
+        _counts["trace_seconds"] = _counts.get("trace_seconds", 0.0) + duration
+
+
+def _on_event(event: str, **_) -> None:
+    if event == _HIT:
+        _counts["hits"] = _counts.get("hits", 0) + 1
+
+
+def _snapshot() -> Compiled:
+    hits, read = int(_counts.get("hits", 0)), _counts.get("read_seconds", 0.0)
+    return Compiled(
+        int(_counts.get("compiles", 0)) - hits,
+        _counts.get("backend_seconds", 0.0) - read,
+        hits,
+        read,
+        _counts.get("saved_seconds", 0.0),
+        _counts.get("trace_seconds", 0.0),
+    )
+
+
+def setup_jax(cache: str) -> None:
+    """In this process, once and before its first compile: JAX's persistent
+    compilation cache in `cache`, for every program however quick to
+    compile, and the listeners that count compiles. A process that has
+    already chosen its cache keeps it."""
+    if "ready" in _counts:
+        return
+    if not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", str(cache))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.monitoring.register_event_duration_secs_listener(_on_duration)
+    jax.monitoring.register_event_listener(_on_event)
+    _counts["ready"] = 1
+
+
+def call(fn: Callable[..., Any], cache: str, *args) -> Ran:
+    """Runs one task where it is sent: `fn(*args)`, the results of the
+    tasks it depends on (`Ran`) unwrapped first."""
+    setup_jax(cache)
+    before, t0 = _snapshot(), time.perf_counter()
+    result = fn(*(a.result if isinstance(a, Ran) else a for a in args))
+    after = _snapshot()
+    spent = Compiled(*(b - a for a, b in zip(before, after, strict=True)))
+    return Ran(result, time.perf_counter() - t0, spent, os.getpid())
+
+
+class PinCores(WorkerPlugin):
+    """A Dask worker plugin: worker `name` (0, 1, ... in a `LocalCluster`)
+    of `n` runs on its share of this process's cores, so that XLA, which
+    sizes its thread pool from the affinity, uses that share only."""
+
+    def __init__(self, n: int):
+        self.n = n
+
+    def setup(self, worker) -> None:
+        available = sorted(os.sched_getaffinity(0))
+        index = int(worker.name) % self.n
+        share = [c for k, c in enumerate(available) if k % self.n == index]
+        os.sched_setaffinity(0, share or [available[index % len(available)]])
+
+
+# ---------------------------------------------------------------- the client
+
+
+@dataclass
+class Engine:
+    """Runs sweeps under `settings`; a context manager that holds the
+    cluster. An external scheduler is reached at once (so that an
+    unreachable one stops the command before any work), the embedded
+    cluster is started at the first sweep that has tasks."""
+
+    settings: EngineSettings = field(default_factory=EngineSettings)
+    _client: Any = None
+    _cluster: Any = None
+
+    def __enter__(self) -> Engine:
+        if self.settings.mode == "external":
+            self._connect(self.settings.address)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+    @property
+    def cache(self) -> str:
+        return str(self.settings.cache or default_cache())
+
+    @property
+    def workers(self) -> int:
+        """Processes the tasks run in (0: this one)."""
+        if self.settings.mode == "in-process":
+            return 0
+        if self._client is not None:
+            return len(self._client.scheduler_info(n_workers=-1)["workers"])
+        return self.settings.workers or cores()
+
+    def _connect(self, address: str) -> None:
+        try:
+            self._client = Client(address, timeout=self.settings.connect_timeout)
+        except (OSError, TimeoutError) as err:
+            raise EngineError(
+                f"cannot reach the Dask scheduler at {address} within "
+                f"{self.settings.connect_timeout:g} s ({type(err).__name__})"
+            ) from None
+
+    def _start_embedded(self) -> None:
+        n = self.settings.workers or cores()
+        self._cluster = LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            memory_limit=self.settings.memory_limit,
+            host="127.0.0.1",
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
+        self._client = Client(self._cluster)
+        if self.settings.pin:
+            self._client.register_plugin(PinCores(n), name="mirror-pin-cores")
+
+    def run(
+        self, tasks: Sequence[Task], on_done: Callable[[Task, Ran], str] | None = None
+    ) -> dict[str, Ran]:
+        """Runs `tasks` (each after the tasks its `Ref`s name) -> {key: Ran}.
+        `on_done(task, ran)` is called in this process as each finishes,
+        and the line it returns is logged. The first task to fail stops the
+        sweep (its pending tasks cancelled) with its own exception."""
+        keys = [t.key for t in tasks]
+        if len(set(keys)) != len(keys):
+            raise EngineError(f"task keys repeat: {sorted({k for k in keys if keys.count(k) > 1})}")
+        if not tasks:
+            return {}
+        with _progress(len(tasks), self.settings.progress) as bar:
+            if self.settings.mode == "in-process":
+                done = self._run_here(tasks)
+            else:
+                if self._client is None:
+                    self._start_embedded()
+                done = self._run_on_cluster(tasks)
+            ran: dict[str, Ran] = {}
+            try:
+                for task, result in done:
+                    ran[task.key] = result
+                    line = on_done(task, result) if on_done else task.key
+                    bar.write(f"[{len(ran)}/{len(tasks)}] {line}")
+                    bar.update()
+            finally:
+                done.close()  # pending tasks cancelled now, while the client is open
+        return ran
+
+    def _run_here(self, tasks: Sequence[Task]) -> Iterator[tuple[Task, Ran]]:
+        results: dict[str, Ran] = {}
+        for task in tasks:
+            args = [results[a.key] if isinstance(a, Ref) else a for a in task.args]
+            results[task.key] = call(task.fn, self.cache, *args)
+            yield task, results[task.key]
+
+    def _run_on_cluster(self, tasks: Sequence[Task]) -> Iterator[tuple[Task, Ran]]:
+        client = self._client
+        run = uuid.uuid4().hex[:8]  # one sweep's keys never meet another's on the scheduler
+        futures, by_future = {}, {}
+        for task in tasks:
+            args = [futures[a.key] if isinstance(a, Ref) else a for a in task.args]
+            fut = client.submit(
+                call, task.fn, self.cache, *args, key=f"{task.key} [{run}]", pure=False
+            )
+            futures[task.key], by_future[fut.key] = fut, task
+        try:
+            for fut in as_completed(list(futures.values())):
+                yield by_future[fut.key], fut.result()
+        finally:
+            client.cancel(list(futures.values()))
+
+
+class _Bar:
+    """tqdm's bar, or a stand-in that only writes the log lines."""
+
+    def __init__(self, bar):
+        self.bar = bar
+
+    def write(self, line: str) -> None:
+        if self.bar is None:
+            print(line, file=sys.stderr, flush=True)
+        else:
+            self.bar.write(line, file=sys.stderr)
+
+    def update(self) -> None:
+        if self.bar is not None:
+            self.bar.update()
+
+
+@contextlib.contextmanager
+def _progress(total: int, show: bool) -> Iterator[_Bar]:
+    if not show:
+        yield _Bar(None)
+        return
+    from tqdm import tqdm
+
+    with tqdm(total=total, file=sys.stderr, unit="task", dynamic_ncols=True) as bar:
+        yield _Bar(bar)

@@ -1,0 +1,135 @@
+"""`mirror reproduce`: the study's experiments (`reports.experiments`) for
+every seed, as a sweep of tasks (`reports.tasks`) on Dask
+(`reports.engine`), then the report.
+
+The sweep is planned from what OUT already holds: a task whose result is
+kept under its key is not run again, so an interrupted run (Ctrl-C, a lost
+worker or cluster) picks up where it stopped. The results are read back
+from disk in the order of seeds and experiments, so `results.json` does
+not depend on where, or in which order, the tasks ran. What the sweep
+cost (tasks run and kept, wall time, compiles) goes to `OUT/sweep.json`,
+apart from the results.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from mirror_neurons.data import atomic
+from mirror_neurons.data.console import log
+from mirror_neurons.reports.checks import compare_models
+from mirror_neurons.reports.engine import Compiled, Engine, EngineSettings, Ran, Ref, Task
+from mirror_neurons.reports.experiments import ALL_EXPERIMENTS, ReproduceConfig, summarise
+from mirror_neurons.reports.report import write_report
+from mirror_neurons.reports.tasks import (
+    affordance_key,
+    affordance_task,
+    experiment_key,
+    experiment_task,
+    kept,
+    recording_path,
+    recording_state,
+    run_path,
+    simulate_task,
+)
+
+
+def _log(msg: str) -> None:
+    log(f"reproduce: {msg}")
+
+
+def plan(out: Path, config: ReproduceConfig) -> list[Task]:
+    """The tasks whose results OUT does not hold (each kept one logged)."""
+    tasks: list[Task] = []
+    for i, seed in enumerate(config.seeds):
+        todo: list[Task] = []
+        recording: str | Ref = str(recording_path(out, seed))
+        for exp in ALL_EXPERIMENTS:
+            path = run_path(out, seed, exp.name)
+            if kept(path, experiment_key(exp, config, seed)) is not None:
+                _log(f"seed {seed} experiment {exp.name}: done before, kept")
+                continue
+            if path.exists():
+                _log(f"seed {seed} experiment {exp.name}: kept result is stale "
+                     "(another configuration); running it again")  # fmt: skip
+            args = (str(out), recording, exp, config, seed)
+            todo.append(Task(f"seed {seed} experiment {exp.name}", experiment_task, args))
+        if i == 0 and kept(run_path(out, seed, "affordance"), affordance_key(config, seed)) is None:
+            args = (str(out), recording, config, seed)
+            todo.append(Task(f"seed {seed} affordance", affordance_task, args))
+        if todo and (state := recording_state(out, seed, config.simulation)) != "ready":
+            _log(f"seed {seed}: " + (
+                "the kept recording has another design; simulating it again"
+                if state == "other" else "simulating the recording"
+            ))  # fmt: skip
+            ref = Ref(f"seed {seed} recording")
+            todo = [Task(ref.key, simulate_task, (str(out), seed, config.simulation))] + [
+                Task(t.key, t.fn, (t.args[0], ref, *t.args[2:])) for t in todo
+            ]
+        tasks += todo
+    return tasks
+
+
+def _describe(task: Task, ran: Ran) -> str:
+    r, c = ran.result, ran.compiled
+    cost = f"{ran.seconds:.0f} s, {c.programs} programs compiled in {c.compile_seconds:.0f} s"
+    if task.fn is experiment_task:
+        return (
+            f"{task.key}: train {r['train_accuracy']:.3f}, test {r['test_accuracy']:.3f} ({cost})"
+        )
+    if task.fn is affordance_task:
+        return (f"{task.key.split(' affordance')[0]}: the affordance prior on all objects, "
+                f"{r['with_prior']:.3f} ({r['flat_prior']:.3f} flat) ({cost})")  # fmt: skip
+    return f"{task.key}: simulated ({cost})"
+
+
+def run_sweep(out: Path, config: ReproduceConfig, engine: Engine) -> dict:
+    """Runs the tasks OUT lacks on `engine` -> what it cost (sweep.json)."""
+    tasks = plan(out, config)
+    t0 = time.perf_counter()
+    ran = engine.run(tasks, _describe)
+    compiled = sum((r.compiled for r in ran.values()), Compiled())
+    cost = {
+        "mode": engine.settings.mode,
+        "workers": engine.workers,
+        "tasks_run": len(ran),
+        "tasks_run_by_key": sorted(ran),
+        "wall_seconds": time.perf_counter() - t0,
+        "task_seconds": sum(r.seconds for r in ran.values()),
+        "processes": len({r.pid for r in ran.values()}),
+        "compiled": compiled._asdict(),
+    }
+    if ran:
+        where = f"{cost['workers']} worker(s)" if cost["workers"] else "this process"
+        _log(f"{len(ran)} tasks in {cost['wall_seconds']:.0f} s on {where}; XLA compiled "
+             f"{compiled.programs} programs in {compiled.compile_seconds:.0f} s "
+             f"({compiled.cache_hits} read from the cache)")  # fmt: skip
+    return cost
+
+
+def reproduce(
+    out: str | Path,
+    config: ReproduceConfig = ReproduceConfig(),
+    engine: EngineSettings = EngineSettings(),
+) -> dict:
+    """Runs every experiment for every seed (resuming) on the engine
+    `engine` describes, then writes the report -> results.json's content.
+    An external scheduler that cannot be reached stops it before any work
+    (`engine.EngineError`)."""
+    out = Path(out)
+    with Engine(engine) as running:
+        out.mkdir(parents=True, exist_ok=True)
+        cost = run_sweep(out, config, running)
+    atomic.write_text(out / "sweep.json", json.dumps(cost, indent=1) + "\n")
+    results = [
+        json.loads(run_path(out, seed, exp.name).read_text())
+        for seed in config.seeds
+        for exp in ALL_EXPERIMENTS
+    ]
+    summary = summarise(results, config)
+    summary["comparison"] = compare_models(out, config.seeds)
+    summary["affordance"] = json.loads(run_path(out, config.seeds[0], "affordance").read_text())
+    write_report(out, summary, results)
+    return summary

@@ -1,0 +1,159 @@
+"""The units of work of a sweep, as `reports.engine` runs them: plain
+top-level functions of primitives and frozen dataclasses, which pickle.
+
+Each task writes what it makes atomically, under its content key, and
+returns a small summary:
+
+- `simulate_task`: one seed's recording, `OUT/recordings/seed<S>/`. Its
+  key is its design (the simulation's settings, the simulator's version,
+  the seed), kept in the recording's `truth/truth.json`.
+- `experiment_task`: one (seed, experiment) fit, scored,
+  `OUT/runs/seed<S>/<E>.json` (and its `.npz` of draws, written first, so
+  that the JSON marks a finished task). Its key (`experiment_key`): the
+  experiment, its fit's settings, the recording's design, the object, the
+  seed and the package's version.
+- `affordance_task`: the first seed's affordance study,
+  `OUT/runs/seed<S>/affordance.json`, keyed alike.
+
+A result whose stored key is not the key of the task asked for is stale,
+and the task runs again.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import multiprocessing
+from dataclasses import asdict
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+
+import numpy as np
+
+from mirror_neurons.data import atomic
+from mirror_neurons.data.machine import cores
+from mirror_neurons.data.recording import load_recording
+from mirror_neurons.data.simulate import SIMULATOR_VERSION, SimulationConfig, simulate
+from mirror_neurons.inference.presets import configure
+from mirror_neurons.reports.experiments import (
+    AFFORDANCE_VERSION,
+    Experiment,
+    ReproduceConfig,
+    affordance_study,
+    experiment_config,
+    fingerprint,
+    run_experiment,
+)
+
+
+def package_version() -> str:
+    try:
+        return version("mirror-neurons")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown"
+
+
+# ------------------------------------------------------------- recordings
+
+
+def recording_path(out: str | Path, seed: int) -> Path:
+    return Path(out) / "recordings" / f"seed{seed}"
+
+
+def recording_state(out: str | Path, seed: int, simulation: SimulationConfig) -> str:
+    """State of seed's recording in OUT: "ready" (kept, of this design),
+    "other" (kept, of another design) or "missing"."""
+    path = recording_path(out, seed)
+    truth = path / "truth" / "truth.json"
+    if not ((path / "manifest.csv").exists() and truth.exists()):
+        return "missing"
+    made = json.loads(truth.read_text())
+    wanted = json.loads(json.dumps(asdict(simulation)))
+    same = made.get("simulator") == SIMULATOR_VERSION and made.get("config") == wanted
+    return "ready" if same and made.get("seed") == seed else "other"
+
+
+def simulate_task(out: str, seed: int, simulation: SimulationConfig) -> str:
+    """Seed's recording in OUT, simulated unless kept -> its path. It does
+    not depend on how many processes made it (`data.simulate`): one per core
+    of this process's share where it may start processes, and itself alone
+    in a Dask worker, whose processes are daemons and may not."""
+    path = recording_path(out, seed)
+    if recording_state(out, seed, simulation) != "ready":
+        workers = 1 if multiprocessing.current_process().daemon else cores()
+        simulate(path, seed=seed, config=simulation, force=path.exists(), workers=workers,
+                 progress=False)  # fmt: skip
+    return str(path)
+
+
+# ------------------------------------------------------------ experiments
+
+
+def experiment_key(exp: Experiment, config: ReproduceConfig, seed: int) -> str:
+    return fingerprint(
+        exp,
+        experiment_config(exp, config),
+        config.simulation,
+        SIMULATOR_VERSION,
+        config.object,
+        seed,
+        package_version(),
+    )
+
+
+def run_path(out: str | Path, seed: int, name: str) -> Path:
+    return Path(out) / "runs" / f"seed{seed}" / f"{name}.json"
+
+
+def kept(path: Path, key: str) -> dict | None:
+    """The result at `path`, if it was made under `key`."""
+    if not path.exists():
+        return None
+    result = json.loads(path.read_text())
+    return result if result.get("fingerprint") == key else None
+
+
+def experiment_task(
+    out: str, recording: str, exp: Experiment, config: ReproduceConfig, seed: int
+) -> dict:
+    """Fits and scores `exp` for `seed` on the recording at `recording`,
+    writes its result -> the few numbers the log shows."""
+    rec = load_recording(recording, check_frames=False)
+    res, log_score, ppc = run_experiment(rec, exp, config, seed)
+    res["fingerprint"] = experiment_key(exp, config, seed)
+    path = run_path(out, seed, exp.name)
+    buf = io.BytesIO()
+    sequences = np.array([r["sequence"] for r in res["test_sequences"]])
+    np.savez(buf, log_score=log_score, sequences=sequences, **ppc)
+    atomic.write_bytes(path.with_suffix(".npz"), buf.getvalue())
+    atomic.write_text(path, json.dumps(res, indent=1, sort_keys=True) + "\n")
+    return {k: res[k] for k in ("train_accuracy", "test_accuracy", "seconds")}
+
+
+# -------------------------------------------------------------- affordance
+
+
+def affordance_key(config: ReproduceConfig, seed: int) -> str:
+    return fingerprint(
+        "affordance",
+        AFFORDANCE_VERSION,
+        configure("study", dict(config.overrides)),
+        config.simulation,
+        SIMULATOR_VERSION,
+        seed,
+        package_version(),
+    )
+
+
+def affordance_task(out: str, recording: str, config: ReproduceConfig, seed: int) -> dict:
+    """The affordance study (`experiments.affordance_study`) on seed's
+    recording, written -> its accuracy with and without the prior."""
+    res = affordance_study(load_recording(recording, check_frames=False), config, seed)
+    res["fingerprint"] = affordance_key(config, seed)
+    atomic.write_text(
+        run_path(out, seed, "affordance"), json.dumps(res, indent=1, sort_keys=True) + "\n"
+    )
+    return {
+        "with_prior": res["with_prior"]["accuracy"],
+        "flat_prior": res["flat_prior"]["accuracy"],
+    }

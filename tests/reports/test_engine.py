@@ -1,0 +1,163 @@
+"""The sweep engine's own rules, on tasks that take milliseconds (the
+study's sweep on every kind of cluster is in test_sweep.py, slow)."""
+
+import os
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+from mirror_neurons.data.recording import RecordingError
+from mirror_neurons.reports import engine as eng
+from mirror_neurons.reports.cli import main
+from mirror_neurons.reports.engine import Engine, EngineError, EngineSettings, PinCores, Ref, Task
+
+HERE = EngineSettings(workers=0, progress=False)
+
+
+def _square(x):
+    return x * x
+
+
+def _add(a, b):
+    return a + b
+
+
+def _bad(path):
+    raise RecordingError(f"{path}: row 3: grasp 'pinch' is not one of power, precision")
+
+
+@jax.jit
+def _scaled(x, k):
+    return (x * k).sum()
+
+
+def _scaled_sum(k):
+    """One program, compiled (or read from the persistent cache) at its first call."""
+    return float(_scaled(jnp.arange(3.0), k))
+
+
+def test_tasks_run_after_the_tasks_they_refer_to_and_report_each():
+    tasks = [
+        Task("a", _square, (3,)),
+        Task("b", _square, (4,)),
+        Task("sum", _add, (Ref("a"), Ref("b"))),
+    ]
+    lines = []
+    with Engine(HERE) as running:
+        ran = running.run(tasks, lambda task, r: lines.append(task.key) or f"{task.key} done")
+    assert {k: r.result for k, r in ran.items()} == {"a": 9, "b": 16, "sum": 25}
+    assert lines == ["a", "b", "sum"]
+    assert {r.pid for r in ran.values()} == {os.getpid()}
+
+
+def test_a_task_that_meets_bad_input_stops_the_sweep_with_its_error():
+    tasks = [Task("bad", _bad, ("rec/manifest.csv",)), Task("after", _square, (2,))]
+    with Engine(HERE) as running, pytest.raises(RecordingError) as err:
+        running.run(tasks)
+    assert str(err.value) == "rec/manifest.csv: row 3: grasp 'pinch' is not one of power, precision"
+
+
+def test_task_keys_must_be_unique():
+    with Engine(HERE) as running, pytest.raises(EngineError, match=r"task keys repeat: \['a'\]"):
+        running.run([Task("a", _square, (1,)), Task("a", _square, (2,))])
+
+
+def test_settings_are_checked():
+    with pytest.raises(EngineError, match=r"workers must be >= 0 \(0: in this process\), not -1"):
+        EngineSettings(workers=-1)
+    with pytest.raises(EngineError, match="connect_timeout must be > 0 seconds, not 0"):
+        EngineSettings(connect_timeout=0)
+
+
+def test_the_mode_follows_the_settings_and_the_environment(monkeypatch):
+    monkeypatch.delenv(eng.SCHEDULER_ENV, raising=False)
+    assert EngineSettings().mode == "embedded" and EngineSettings(workers=0).mode == "in-process"
+    monkeypatch.setenv(eng.SCHEDULER_ENV, "tcp://127.0.0.1:1")
+    assert EngineSettings(workers=0).mode == "external"
+    assert EngineSettings().address == "tcp://127.0.0.1:1"
+    assert EngineSettings(scheduler="tcp://10.0.0.1:8786").address == "tcp://10.0.0.1:8786"
+
+
+def test_each_task_counts_what_it_compiled():
+    with Engine(HERE) as running:
+        ran = running.run([Task("one", _scaled_sum, (7.0,)), Task("two", _scaled_sum, (7.0,))])
+    assert ran["one"].result == 21.0
+    first, again = ran["one"].compiled, ran["two"].compiled
+    assert first.programs + first.cache_hits >= 1 and first.compile_seconds + first.read_seconds > 0
+    # the same program again: jit's own cache, neither compiled nor read
+    assert again.programs == 0 and again.cache_hits == 0
+
+
+def test_a_worker_is_pinned_to_its_share_of_the_cores():
+    before = os.sched_getaffinity(0)
+    cores = sorted(before)
+    try:
+        for index in range(2):
+
+            class Worker:
+                name = index
+
+            os.sched_setaffinity(0, before)
+            PinCores(2).setup(Worker())
+            share = [c for k, c in enumerate(cores) if k % 2 == index] or [cores[0]]
+            assert os.sched_getaffinity(0) == set(share)
+    finally:
+        os.sched_setaffinity(0, before)
+
+
+def test_an_unreachable_scheduler_stops_reproduce_before_any_work(tmp_path, capsys, monkeypatch):
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the sweep was started before the refusal")
+
+    monkeypatch.setattr("mirror_neurons.reports.reproduce.run_sweep", forbidden)
+    monkeypatch.setenv(eng.SCHEDULER_ENV, "tcp://127.0.0.1:9")  # nothing listens on port 9
+    out = tmp_path / "run"
+    assert main(["reproduce", "--out", str(out), "--tiny"]) == 2
+    err = capsys.readouterr().err
+    assert err == (
+        "mirror reproduce: cannot reach the Dask scheduler at tcp://127.0.0.1:9 within 10 s "
+        "(OSError)\n"
+    )
+    assert not out.exists()
+
+
+def test_reproduce_refuses_negative_workers(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["reproduce", "--out", str(out), "--workers", "-2"]) == 2
+    assert capsys.readouterr().err == (
+        "mirror reproduce: --workers must be >= 0 (0: in this process), not -2\n"
+    )
+    assert not out.exists()
+
+
+def test_the_sweep_benchmark_reads_each_runs_own_account(monkeypatch, capsys):
+    """`mirror bench --sweep`, its two reproduce runs stubbed by runs that
+    write a known sweep.json: the speedup and the compile share are those
+    accounts' own arithmetic, each run had an empty cache of its own."""
+    import json
+
+    from mirror_neurons.reports import bench
+
+    seen = []
+
+    def fake_reproduce(out, config, settings):
+        seen.append(settings)
+        n = settings.workers
+        compiled = dict(programs=10 if n == 0 else 14, compile_seconds=30.0, cache_hits=4 * n,
+                        read_seconds=1.0, saved_seconds=5.0, trace_seconds=9.0)  # fmt: skip
+        sweep = {"tasks_run": 7, "task_seconds": 200.0, "compiled": compiled}
+        out.mkdir(parents=True)
+        (out / "sweep.json").write_text(json.dumps(sweep))
+
+    clock = iter([0.0, 300.0, 1000.0, 1150.0])
+    monkeypatch.setattr(bench, "reproduce", fake_reproduce)
+    monkeypatch.setattr(bench.time, "perf_counter", lambda: next(clock))
+    results, lines = bench.bench_sweep(bench.TINY, 2)
+    assert [s.workers for s in seen] == [0, 2] and len({s.cache for s in seen}) == 2
+    sweep = results["sweep"]
+    assert sweep["speedup"] == 2.0  # 300 s against 150 s
+    two = sweep["runs"]["2 workers"]
+    assert two["compile_share"] == pytest.approx(40.0 / 200.0)
+    assert two["without_cache"] == {"programs": 22, "compile_seconds": 36.0}
+    assert lines[-1] == "  speedup 2.00x (goal >= 1.6x); 2.5 min on 2 workers (goal <= 6 min)"

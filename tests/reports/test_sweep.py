@@ -1,0 +1,156 @@
+"""The study's sweep, tiny, on every engine (slow: `make test-slow`): in this
+process, on an embedded cluster of two workers, on an external scheduler
+with two workers started here, with a worker killed mid-sweep, and stopped
+by Ctrl-C then resumed. Every run's results.json is the in-process one, to
+the byte. Every process a test starts it stops, by its pid; everything
+listens on 127.0.0.1 only."""
+
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from mirror_neurons.reports import reproduce as rp
+from mirror_neurons.reports.cli import main
+from mirror_neurons.reports.experiments import TINY
+
+pytestmark = pytest.mark.slow
+TASKS = 7  # the recording, five experiments, the affordance study
+BIN = Path(sys.executable).parent
+
+
+def _reproduce(out: Path, *flags: str) -> tuple[str, dict]:
+    assert main(["reproduce", "--out", str(out), "--tiny", "--repeats", "1", *flags]) == 0
+    return (out / "results.json").read_text(), json.loads((out / "sweep.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def in_process(tmp_path_factory):
+    results, sweep = _reproduce(tmp_path_factory.mktemp("here") / "out", "--workers", "0")
+    assert sweep["mode"] == "in-process" and sweep["processes"] == 1
+    assert sweep["tasks_run"] == TASKS
+    return results
+
+
+def test_an_embedded_cluster_of_two_workers_gives_the_same_results(in_process, tmp_path):
+    results, sweep = _reproduce(tmp_path / "out", "--workers", "2")
+    assert sweep["mode"] == "embedded" and sweep["workers"] == 2
+    assert sweep["processes"] == 2  # both workers ran tasks, neither is this process
+    assert results == in_process
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def _started(argv: list[str]):
+    """A process (and its children: a worker's nanny spawns the worker) in
+    a session of its own, stopped at the end by its pid."""
+    proc = subprocess.Popen(argv, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        yield proc
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def test_an_external_scheduler_with_two_workers_gives_the_same_results(in_process, tmp_path):
+    from distributed import Client
+
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    dask = str(BIN / "dask")
+    scheduler = [dask, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1],
+                 "--no-dashboard"]  # fmt: skip
+    worker = [dask, "worker", address, "--nthreads", "1", "--nworkers", "1", "--host", "127.0.0.1",
+              "--no-dashboard", "--memory-limit", "4GiB"]  # fmt: skip
+    with _started(scheduler), _started(worker), _started(worker):
+        deadline = time.monotonic() + 60
+        while True:  # the scheduler takes a moment to listen
+            try:
+                with Client(address, timeout=5) as client:
+                    client.wait_for_workers(2, timeout=60)
+                break
+            except OSError:
+                assert time.monotonic() < deadline, f"no scheduler at {address}"
+        results, sweep = _reproduce(tmp_path / "out", "--scheduler", address)
+    assert sweep["mode"] == "external" and sweep["workers"] == 2
+    assert results == in_process
+
+
+def test_a_worker_killed_mid_sweep_loses_nothing(in_process, tmp_path, monkeypatch):
+    killed = []
+    describe = rp._describe
+
+    def kill_after_the_first(task, ran):
+        # The worker that finished first has taken its next task by now.
+        if not killed:
+            os.kill(ran.pid, signal.SIGKILL)
+            killed.append(ran.pid)
+        return describe(task, ran)
+
+    monkeypatch.setattr(rp, "_describe", kill_after_the_first)
+    results, sweep = _reproduce(tmp_path / "out", "--workers", "2")
+    assert sweep["tasks_run"] == TASKS
+    with pytest.raises(ProcessLookupError):
+        os.kill(killed[0], 0)
+    assert results == in_process
+
+
+def test_a_sweep_stopped_by_ctrl_c_resumes_where_it_stopped(in_process, tmp_path):
+    out = tmp_path / "out"
+    argv = [str(BIN / "mirror"), "reproduce", "--out", str(out), "--tiny", "--repeats", "1",
+            "--workers", "2"]  # fmt: skip
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        for line in proc.stderr:
+            if "[2/7]" in line:  # two tasks finished: the recording and one more
+                proc.send_signal(signal.SIGINT)
+                break
+        rest = proc.stderr.read()
+        assert proc.wait(timeout=120) == 1
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert rest.rstrip().endswith("mirror reproduce: interrupted")
+    finished = sorted(p.stem for p in (out / "runs" / "seed0").glob("*.json"))
+    assert 1 <= len(finished) < TASKS - 1
+    assert not (out / "results.json").exists()
+    results, sweep = _reproduce(out, "--workers", "0")
+    assert sweep["tasks_run"] == TASKS - 1 - len(finished)  # neither the recording nor those
+    kept = {"seed 0 recording"} | {
+        "seed 0 affordance" if n == "affordance" else f"seed 0 experiment {n}" for n in finished
+    }
+    assert not kept & set(sweep["tasks_run_by_key"])
+    assert results == in_process
+
+
+def test_bad_input_in_a_task_stops_the_sweep_naming_the_file(tmp_path, capsys):
+    from mirror_neurons.reports.tasks import recording_path, simulate_task
+
+    out = tmp_path / "out"
+    simulate_task(str(out), 0, TINY.simulation)
+    manifest = recording_path(out, 0) / "manifest.csv"
+    lines = manifest.read_text().splitlines()
+    head, row = lines[0].split(","), lines[1].split(",")
+    row[head.index("frames")] = "frames/gone"
+    manifest.write_text("\n".join([lines[0], ",".join(row), *lines[2:]]) + "\n")
+    assert main(["reproduce", "--out", str(out), "--tiny", "--repeats", "1", "--workers", "2"]) == 2
+    err = capsys.readouterr().err.splitlines()[-1]
+    assert err == f"mirror reproduce: {manifest}: row 1: frames path 'frames/gone' does not exist"
+    assert not (out / "runs").exists() or not list((out / "runs").rglob("*.json"))
