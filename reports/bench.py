@@ -9,13 +9,16 @@ same run (never as timed unit tests).
   MLPRegressors, and our own EM + backprop (goal: SVI <= 2x classical);
 - recognition throughput, frames/s of grasp posteriors over all posterior
   draws, against scikit-learn scoring the same frames with per-cell
-  GaussianMixtures (goal: >= 5x faster, and >= 10,000 frames/s).
+  GaussianMixtures (goal: >= 5x faster, and >= 10,000 frames/s);
+- `--sweep` alone: `mirror reproduce` from nothing in this process against
+  the embedded Dask cluster of one worker per core (goals: >= 1.6x faster
+  on 2 cores, and <= 6 minutes).
 """
 
 from __future__ import annotations
 
 import importlib.util
-import os
+import json
 import shutil
 import tempfile
 import time
@@ -34,9 +37,13 @@ from mirror_neurons.data.features import (
     fit_pca,
     frame_features,
 )
+from mirror_neurons.data.machine import cores
 from mirror_neurons.data.recording import frame_files, load_recording
 from mirror_neurons.data.simulate import SimulationConfig, simulate
 from mirror_neurons.inference.init import mixture_targets
+from mirror_neurons.reports.engine import Compiled, EngineSettings
+from mirror_neurons.reports.experiments import TINY, ReproduceConfig
+from mirror_neurons.reports.reproduce import reproduce
 
 
 def _best_of(fn, repeats: int = 3) -> float:
@@ -130,12 +137,16 @@ def run_benchmarks(args) -> tuple[dict, str]:
     """Runs every benchmark -> (results, human-readable text). The model
     benchmarks' peer is scikit-learn, the `bench` extra: without it they are
     refused before any work (`MissingPeer`)."""
+    if args.sweep:
+        config = TINY if args.tiny else ReproduceConfig()
+        results, lines = bench_sweep(config, cores(), unpinned=args.unpinned)
+        return results, "\n".join(lines)
     if not args.skip_model and importlib.util.find_spec("sklearn") is None:
         raise MissingPeer(
             "the model benchmarks measure against scikit-learn, which is not installed: "
             "pip install 'mirror-neurons[bench]' (or give --skip-model)"
         )
-    workers = os.cpu_count() or 1
+    workers = cores()
     results: dict = {"cores": workers}
     lines = [f"benchmarks on {workers} cores"]
     tmp = Path(tempfile.mkdtemp(prefix="mirror-bench-"))
@@ -364,3 +375,64 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
         f"  ours with one draw: {t_sk_big / big_timings[1]:.2f}x scikit-learn's speed",
     ]
     return res, lines
+
+
+def bench_sweep(
+    config: ReproduceConfig, workers: int, unpinned: bool = False
+) -> tuple[dict, list[str]]:
+    """`mirror reproduce` from nothing (an empty output folder and an empty
+    compilation cache each time) in this process, then on the embedded
+    cluster of `workers` worker processes: wall times, the speedup, and the
+    share of the tasks' time spent compiling (XLA's compiles and cache
+    reads, and tracing and lowering). The in-process run goes first, while
+    this process has compiled nothing (its cache is chosen at its first
+    compile). With `unpinned`, a third run on the cluster with its workers
+    not pinned to their cores, each XLA then sizing its threads to all."""
+    runs: dict = {}
+    cases = [("in-process", 0, True), (f"{workers} workers", workers, True)]
+    cases += [(f"{workers} workers, not pinned", workers, False)] if unpinned else []
+    for name, n, pin in cases:
+        tmp = Path(tempfile.mkdtemp(prefix="mirror-bench-sweep-"))
+        try:
+            settings = EngineSettings(workers=n, cache=str(tmp / "jax-cache"), pin=pin)
+            t0 = time.perf_counter()
+            reproduce(tmp / "out", config, settings)
+            wall = time.perf_counter() - t0
+            sweep = json.loads((tmp / "out" / "sweep.json").read_text())
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        c = Compiled(**sweep["compiled"])
+        compiling = c.compile_seconds + c.read_seconds + c.trace_seconds
+        runs[name] = {
+            "workers": n,
+            "wall_seconds": wall,
+            "task_seconds": sweep["task_seconds"],
+            "tasks": sweep["tasks_run"],
+            "compiled": sweep["compiled"],
+            "compile_share": compiling / sweep["task_seconds"],
+            # Without the persistent cache every read would have been a compile.
+            "without_cache": {
+                "programs": c.programs + c.cache_hits,
+                "compile_seconds": c.compile_seconds + c.read_seconds + c.saved_seconds,
+            },
+        }
+    here, there = runs["in-process"], runs[f"{workers} workers"]
+    speedup = here["wall_seconds"] / there["wall_seconds"]
+    result = {"sweep": {"seeds": len(config.seeds), "runs": runs, "speedup": speedup,
+                        "goal_speedup": 1.6, "goal_seconds": 360.0}}  # fmt: skip
+    lines = [f"reproduce from nothing ({len(config.seeds)} seeds, {here['tasks']} tasks):"]
+    for name, r in runs.items():
+        c, before = r["compiled"], r["without_cache"]
+        lines.append(
+            f"  {name:<11} {r['wall_seconds']:7.0f} s ({r['task_seconds']:.0f} s in tasks); "
+            f"compiled {c['programs']} programs in "
+            f"{c['compile_seconds']:.0f} s, read {c['cache_hits']} from the cache in "
+            f"{c['read_seconds']:.1f} s ({before['programs']} compiles, "
+            f"{before['compile_seconds']:.0f} s, without it); compiling is "
+            f"{100 * r['compile_share']:.0f} % of the tasks' time"
+        )
+    lines.append(
+        f"  speedup {speedup:.2f}x (goal >= 1.6x); {there['wall_seconds'] / 60:.1f} min on "
+        f"{workers} workers (goal <= 6 min)"
+    )
+    return result, lines
