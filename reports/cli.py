@@ -377,6 +377,10 @@ def engine_settings(args):
 
     if args.workers is not None and args.workers < 0:
         raise UsageError(f"--workers must be >= 0 (0: in this process), not {args.workers}")
+    if args.workers is not None and args.scheduler:
+        raise UsageError(
+            "--workers and --scheduler exclude each other: a cluster has its own workers"
+        )
     return EngineSettings(workers=args.workers, scheduler=args.scheduler, cache=args.cache)
 
 

@@ -19,10 +19,12 @@ before its first compile, so that same-shaped fits, in one run or the next,
 compile once; and counts what it compiled (`Compiled`). One program for
 every worker needs one string hash seed in all of them: numpyro's ELBO sums
 its sites in the order of a set of their names, so the compiled SVI program
-(the order of its operations, not its gradients or draws) follows the
-process's hash seed. Dask's nanny gives every worker the same one
-(`PYTHONHASHSEED=6640`); a run in this process has its own, and its SVI
-programs are then compiled anew by the next such run.
+(the order of its operations) follows the process's hash seed; the draws,
+and so every decision, were measured the same to the bit across processes
+(tests/inference/test_determinism.py), the loss's own value not. Dask's
+nanny gives every worker the same one (`PYTHONHASHSEED=6640`); a run in
+this process has its own, and its SVI programs are then compiled anew by
+the next such run.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import contextlib
 import logging
 import os
 import sys
+import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
@@ -38,6 +41,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import dask
 import jax
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
@@ -90,13 +94,20 @@ class EngineSettings:
     def __post_init__(self):
         if self.workers is not None and self.workers < 0:
             raise EngineError(f"workers must be >= 0 (0: in this process), not {self.workers}")
+        if self.workers is not None and self.scheduler:
+            raise EngineError(
+                "workers and scheduler exclude each other: an existing cluster has its own workers"
+            )
         if self.connect_timeout <= 0:
             raise EngineError(f"connect_timeout must be > 0 seconds, not {self.connect_timeout}")
 
     @property
     def address(self) -> str | None:
-        """The scheduler to use, if any: the setting, else `$MIRROR_SCHEDULER`."""
-        return self.scheduler or os.environ.get(SCHEDULER_ENV) or None
+        """The scheduler to use, if any: the setting, else `$MIRROR_SCHEDULER`
+        unless a number of workers was asked for."""
+        if self.scheduler or self.workers is not None:
+            return self.scheduler
+        return os.environ.get(SCHEDULER_ENV) or None
 
     @property
     def mode(self) -> str:
@@ -191,22 +202,29 @@ def _snapshot() -> Compiled:
     )
 
 
-def setup_jax(cache: str) -> None:
-    """In this process, once and before its first compile: JAX's persistent
-    compilation cache in `cache`, for every program however quick to
-    compile, and the listeners that count compiles. A process that has
-    already chosen its cache keeps it."""
-    if "ready" in _counts:
-        return
-    if not jax.config.jax_compilation_cache_dir:
-        jax.config.update("jax_compilation_cache_dir", str(cache))
+_setup = threading.Lock()
+
+
+def setup_jax(cache: str | None) -> None:
+    """In this process, once, before its first compile: JAX's persistent
+    compilation cache in `cache` (None: the one `JAX_COMPILATION_CACHE_DIR`
+    names, else `default_cache()`), for every program however quick to
+    compile, and the listeners that count compiles (per process: tasks
+    that run side by side in one process share the counts). JAX reads
+    the folder at its first compile: a process that has compiled before
+    keeps the cache it had."""
+    with _setup:
+        if "ready" in _counts:
+            return
+        if cache is not None or not jax.config.jax_compilation_cache_dir:
+            jax.config.update("jax_compilation_cache_dir", str(cache or default_cache()))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.monitoring.register_event_duration_secs_listener(_on_duration)
-    jax.monitoring.register_event_listener(_on_event)
-    _counts["ready"] = 1
+        jax.monitoring.register_event_duration_secs_listener(_on_duration)
+        jax.monitoring.register_event_listener(_on_event)
+        _counts["ready"] = 1
 
 
-def call(fn: Callable[..., Any], cache: str, *args) -> Ran:
+def call(fn: Callable[..., Any], cache: str | None, *args) -> Ran:
     """Runs one task where it is sent: `fn(*args)`, the results of the
     tasks it depends on (`Ran`) unwrapped first."""
     setup_jax(cache)
@@ -226,6 +244,8 @@ class PinCores(WorkerPlugin):
         self.n = n
 
     def setup(self, worker) -> None:
+        if not hasattr(os, "sched_setaffinity"):  # not on this system (macOS)
+            return
         available = sorted(os.sched_getaffinity(0))
         index = int(worker.name) % self.n
         share = [c for k, c in enumerate(available) if k % self.n == index]
@@ -255,16 +275,20 @@ class Engine:
         self.close()
 
     def close(self) -> None:
-        if self._client is not None:
-            self._client.close()
-            self._client = None
-        if self._cluster is not None:
-            self._cluster.close()
-            self._cluster = None
+        client, cluster, self._client, self._cluster = self._client, self._cluster, None, None
+        try:
+            if client is not None:
+                client.close()
+        finally:
+            if cluster is not None:
+                cluster.close()
 
     @property
-    def cache(self) -> str:
-        return str(self.settings.cache or default_cache())
+    def cache(self) -> str | None:
+        """The compilation cache the tasks are given: the setting, made
+        absolute; None lets each process take `default_cache()` (its own
+        user's, on a remote worker)."""
+        return str(Path(self.settings.cache).resolve()) if self.settings.cache else None
 
     @property
     def workers(self) -> int:
@@ -278,7 +302,7 @@ class Engine:
     def _connect(self, address: str) -> None:
         try:
             self._client = Client(address, timeout=self.settings.connect_timeout)
-        except (OSError, TimeoutError) as err:
+        except (OSError, TimeoutError, ValueError) as err:
             raise EngineError(
                 f"cannot reach the Dask scheduler at {address} within "
                 f"{self.settings.connect_timeout:g} s ({type(err).__name__})"
@@ -286,15 +310,16 @@ class Engine:
 
     def _start_embedded(self) -> None:
         n = self.settings.workers or cores()
-        self._cluster = LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            memory_limit=self.settings.memory_limit,
-            host="127.0.0.1",
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
+        with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
+            self._cluster = LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                memory_limit=self.settings.memory_limit,
+                host="127.0.0.1",
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
         self._client = Client(self._cluster)
         if self.settings.pin:
             self._client.register_plugin(PinCores(n), name="mirror-pin-cores")
@@ -305,7 +330,9 @@ class Engine:
         """Runs `tasks` (each after the tasks its `Ref`s name) -> {key: Ran}.
         `on_done(task, ran)` is called in this process as each finishes,
         and the line it returns is logged. The first task to fail stops the
-        sweep (its pending tasks cancelled) with its own exception."""
+        sweep with its own exception: the tasks not yet started are
+        cancelled; one running on an existing cluster runs to its end (and
+        writes its result, which a later run keeps if its key is that run's)."""
         keys = [t.key for t in tasks]
         if len(set(keys)) != len(keys):
             raise EngineError(f"task keys repeat: {sorted({k for k in keys if keys.count(k) > 1})}")
@@ -340,13 +367,13 @@ class Engine:
         client = self._client
         run = uuid.uuid4().hex[:8]  # one sweep's keys never meet another's on the scheduler
         futures, by_future = {}, {}
-        for task in tasks:
-            args = [futures[a.key] if isinstance(a, Ref) else a for a in task.args]
-            fut = client.submit(
-                call, task.fn, self.cache, *args, key=f"{task.key} [{run}]", pure=False
-            )
-            futures[task.key], by_future[fut.key] = fut, task
         try:
+            for task in tasks:
+                args = [futures[a.key] if isinstance(a, Ref) else a for a in task.args]
+                fut = client.submit(
+                    call, task.fn, self.cache, *args, key=f"{task.key} [{run}]", pure=False
+                )
+                futures[task.key], by_future[fut.key] = fut, task
             for fut in as_completed(list(futures.values())):
                 yield by_future[fut.key], fut.result()
         finally:

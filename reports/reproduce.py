@@ -47,17 +47,18 @@ def plan(out: Path, config: ReproduceConfig) -> list[Task]:
         todo: list[Task] = []
         recording: str | Ref = str(recording_path(out, seed))
         for exp in ALL_EXPERIMENTS:
-            path = run_path(out, seed, exp.name)
-            if kept(path, experiment_key(exp, config, seed)) is not None:
+            path, key = run_path(out, seed, exp.name), experiment_key(exp, config, seed)
+            if kept(path, key, with_draws=True) is not None:
                 _log(f"seed {seed} experiment {exp.name}: done before, kept")
                 continue
             if path.exists():
                 _log(f"seed {seed} experiment {exp.name}: kept result is stale "
                      "(another configuration); running it again")  # fmt: skip
-            args = (str(out), recording, exp, config, seed)
+            args = (str(out), recording, exp, config, seed, key)
             todo.append(Task(f"seed {seed} experiment {exp.name}", experiment_task, args))
-        if i == 0 and kept(run_path(out, seed, "affordance"), affordance_key(config, seed)) is None:
-            args = (str(out), recording, config, seed)
+        key = affordance_key(config, seed)
+        if i == 0 and kept(run_path(out, seed, "affordance"), key) is None:
+            args = (str(out), recording, config, seed, key)
             todo.append(Task(f"seed {seed} affordance", affordance_task, args))
         if todo and (state := recording_state(out, seed, config.simulation)) != "ready":
             _log(f"seed {seed}: " + (
@@ -109,6 +110,16 @@ def run_sweep(out: Path, config: ReproduceConfig, engine: Engine) -> dict:
     return cost
 
 
+def _read_back(path: Path, key: str, with_draws: bool) -> dict:
+    """A result the sweep made, checked against its key: a task of another
+    run (one cancelled but still running on an external cluster, say) may
+    have written over it."""
+    result = kept(path, key, with_draws)
+    if result is None:
+        raise RuntimeError(f"{path}: not the result of this run (its key differs); run again")
+    return result
+
+
 def reproduce(
     out: str | Path,
     config: ReproduceConfig = ReproduceConfig(),
@@ -117,19 +128,24 @@ def reproduce(
     """Runs every experiment for every seed (resuming) on the engine
     `engine` describes, then writes the report -> results.json's content.
     An external scheduler that cannot be reached stops it before any work
-    (`engine.EngineError`)."""
-    out = Path(out)
+    (`engine.EngineError`). OUT is made absolute, so that the workers of an
+    external cluster (sharing its file system) write where this process
+    reads."""
+    out = Path(out).resolve()
     with Engine(engine) as running:
         out.mkdir(parents=True, exist_ok=True)
         cost = run_sweep(out, config, running)
     atomic.write_text(out / "sweep.json", json.dumps(cost, indent=1) + "\n")
     results = [
-        json.loads(run_path(out, seed, exp.name).read_text())
+        _read_back(run_path(out, seed, exp.name), experiment_key(exp, config, seed), True)
         for seed in config.seeds
         for exp in ALL_EXPERIMENTS
     ]
     summary = summarise(results, config)
     summary["comparison"] = compare_models(out, config.seeds)
-    summary["affordance"] = json.loads(run_path(out, config.seeds[0], "affordance").read_text())
+    first = config.seeds[0]
+    summary["affordance"] = _read_back(
+        run_path(out, first, "affordance"), affordance_key(config, first), False
+    )
     write_report(out, summary, results)
     return summary

@@ -8,15 +8,18 @@ returns a small summary:
   key is its design (the simulation's settings, the simulator's version,
   the seed), kept in the recording's `truth/truth.json`.
 - `experiment_task`: one (seed, experiment) fit, scored,
-  `OUT/runs/seed<S>/<E>.json` (and its `.npz` of draws, written first, so
-  that the JSON marks a finished task). Its key (`experiment_key`): the
-  experiment, its fit's settings, the recording's design, the object, the
-  seed and the package's version.
+  `OUT/runs/seed<S>/<E>.json` and its `.npz` of log scores and predictive
+  draws, both holding the key; the `.npz` is written first, so that the
+  JSON marks a finished task. Its key (`experiment_key`): the experiment,
+  its fit's settings, the recording's design, the object, the seed, the
+  result's version (`RESULT_VERSION`) and the versions of this package and
+  of the libraries that compute it.
 - `affordance_task`: the first seed's affordance study,
   `OUT/runs/seed<S>/affordance.json`, keyed alike.
 
-A result whose stored key is not the key of the task asked for is stale,
-and the task runs again.
+The keys are computed once, by the process that plans the sweep, and
+handed to the tasks. A result whose stored key is not the key of the task
+asked for (or that cannot be read) is stale, and the task runs again.
 """
 
 from __future__ import annotations
@@ -45,12 +48,30 @@ from mirror_neurons.reports.experiments import (
     run_experiment,
 )
 
+#: The version of what an experiment's result holds and how it is computed
+#: (the splits, the scores, the checks): raise it when they change, so that
+#: results kept from before are made again.
+RESULT_VERSION = 1
 
-def package_version() -> str:
+
+def versions() -> dict[str, str]:
+    """This package's version and those of the libraries a result depends on."""
+    out = {}
+    for name in ("mirror-neurons", "jax", "jaxlib", "numpyro", "numpy", "opencv-python-headless"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:  # run from a source tree that is not installed
+            out[name] = "unknown"
+    return out
+
+
+def _read_json(path: Path) -> dict | None:
+    """The JSON object at `path`, or None if it is missing or unreadable."""
     try:
-        return version("mirror-neurons")
-    except PackageNotFoundError:  # run from a source tree that is not installed
-        return "unknown"
+        value = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
 
 
 # ------------------------------------------------------------- recordings
@@ -64,10 +85,9 @@ def recording_state(out: str | Path, seed: int, simulation: SimulationConfig) ->
     """State of seed's recording in OUT: "ready" (kept, of this design),
     "other" (kept, of another design) or "missing"."""
     path = recording_path(out, seed)
-    truth = path / "truth" / "truth.json"
-    if not ((path / "manifest.csv").exists() and truth.exists()):
+    made = _read_json(path / "truth" / "truth.json")
+    if not (path / "manifest.csv").exists() or made is None:
         return "missing"
-    made = json.loads(truth.read_text())
     wanted = json.loads(json.dumps(asdict(simulation)))
     same = made.get("simulator") == SIMULATOR_VERSION and made.get("config") == wanted
     return "ready" if same and made.get("seed") == seed else "other"
@@ -97,7 +117,8 @@ def experiment_key(exp: Experiment, config: ReproduceConfig, seed: int) -> str:
         SIMULATOR_VERSION,
         config.object,
         seed,
-        package_version(),
+        RESULT_VERSION,
+        versions(),
     )
 
 
@@ -105,26 +126,36 @@ def run_path(out: str | Path, seed: int, name: str) -> Path:
     return Path(out) / "runs" / f"seed{seed}" / f"{name}.json"
 
 
-def kept(path: Path, key: str) -> dict | None:
-    """The result at `path`, if it was made under `key`."""
-    if not path.exists():
+def kept(path: Path, key: str, with_draws: bool = False) -> dict | None:
+    """The result at `path`, if it was made under `key` (and, `with_draws`,
+    its `.npz` too: a run killed between the two files leaves another
+    run's `.npz` beside this JSON)."""
+    result = _read_json(path)
+    if result is None or result.get("fingerprint") != key:
         return None
-    result = json.loads(path.read_text())
-    return result if result.get("fingerprint") == key else None
+    if with_draws:
+        try:
+            with np.load(path.with_suffix(".npz"), allow_pickle=False) as z:
+                if str(z["fingerprint"]) != key:
+                    return None
+        except (OSError, ValueError, KeyError):
+            return None
+    return result
 
 
 def experiment_task(
-    out: str, recording: str, exp: Experiment, config: ReproduceConfig, seed: int
+    out: str, recording: str, exp: Experiment, config: ReproduceConfig, seed: int, key: str
 ) -> dict:
     """Fits and scores `exp` for `seed` on the recording at `recording`,
-    writes its result -> the few numbers the log shows."""
+    writes its result under `key` (`experiment_key`) -> the few numbers
+    the log shows."""
     rec = load_recording(recording, check_frames=False)
     res, log_score, ppc = run_experiment(rec, exp, config, seed)
-    res["fingerprint"] = experiment_key(exp, config, seed)
+    res["fingerprint"] = key
     path = run_path(out, seed, exp.name)
     buf = io.BytesIO()
     sequences = np.array([r["sequence"] for r in res["test_sequences"]])
-    np.savez(buf, log_score=log_score, sequences=sequences, **ppc)
+    np.savez(buf, log_score=log_score, sequences=sequences, fingerprint=np.array(key), **ppc)
     atomic.write_bytes(path.with_suffix(".npz"), buf.getvalue())
     atomic.write_text(path, json.dumps(res, indent=1, sort_keys=True) + "\n")
     return {k: res[k] for k in ("train_accuracy", "test_accuracy", "seconds")}
@@ -141,15 +172,15 @@ def affordance_key(config: ReproduceConfig, seed: int) -> str:
         config.simulation,
         SIMULATOR_VERSION,
         seed,
-        package_version(),
+        versions(),
     )
 
 
-def affordance_task(out: str, recording: str, config: ReproduceConfig, seed: int) -> dict:
+def affordance_task(out: str, recording: str, config: ReproduceConfig, seed: int, key: str) -> dict:
     """The affordance study (`experiments.affordance_study`) on seed's
-    recording, written -> its accuracy with and without the prior."""
+    recording, written under `key` -> its accuracy with and without the prior."""
     res = affordance_study(load_recording(recording, check_frames=False), config, seed)
-    res["fingerprint"] = affordance_key(config, seed)
+    res["fingerprint"] = key
     atomic.write_text(
         run_path(out, seed, "affordance"), json.dumps(res, indent=1, sort_keys=True) + "\n"
     )

@@ -74,9 +74,13 @@ def test_the_mode_follows_the_settings_and_the_environment(monkeypatch):
     monkeypatch.delenv(eng.SCHEDULER_ENV, raising=False)
     assert EngineSettings().mode == "embedded" and EngineSettings(workers=0).mode == "in-process"
     monkeypatch.setenv(eng.SCHEDULER_ENV, "tcp://127.0.0.1:1")
-    assert EngineSettings(workers=0).mode == "external"
-    assert EngineSettings().address == "tcp://127.0.0.1:1"
+    assert EngineSettings().mode == "external" and EngineSettings().address == "tcp://127.0.0.1:1"
+    # A number of workers asked for is a cluster of one's own, whatever the environment says.
+    assert EngineSettings(workers=0).mode == "in-process"
+    assert EngineSettings(workers=2).mode == "embedded"
     assert EngineSettings(scheduler="tcp://10.0.0.1:8786").address == "tcp://10.0.0.1:8786"
+    with pytest.raises(EngineError, match="workers and scheduler exclude each other"):
+        EngineSettings(workers=2, scheduler="tcp://10.0.0.1:8786")
 
 
 def test_each_task_counts_what_it_compiled():
@@ -122,13 +126,48 @@ def test_an_unreachable_scheduler_stops_reproduce_before_any_work(tmp_path, caps
     assert not out.exists()
 
 
-def test_reproduce_refuses_negative_workers(tmp_path, capsys):
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--workers", "-2"], "--workers must be >= 0 (0: in this process), not -2"),
+        (["--workers", "2", "--scheduler", "tcp://127.0.0.1:9"],
+         "--workers and --scheduler exclude each other: a cluster has its own workers"),
+        (["--scheduler", "tcp://127.0.0.1:notaport"],
+         "cannot reach the Dask scheduler at tcp://127.0.0.1:notaport within 10 s (ValueError)"),
+    ],
+)  # fmt: skip
+def test_reproduce_refuses_bad_engine_options_before_any_work(tmp_path, capsys, flags, message):
     out = tmp_path / "run"
-    assert main(["reproduce", "--out", str(out), "--workers", "-2"]) == 2
-    assert capsys.readouterr().err == (
-        "mirror reproduce: --workers must be >= 0 (0: in this process), not -2\n"
-    )
+    assert main(["reproduce", "--out", str(out), *flags]) == 2
+    assert capsys.readouterr().err == f"mirror reproduce: {message}\n"
     assert not out.exists()
+
+
+def test_the_persistent_cache_gives_a_second_process_what_the_first_compiled(tmp_path):
+    """Two processes (neither with JAX_COMPILATION_CACHE_DIR) run the same
+    task with the cache folder given: the first compiles, the second reads."""
+    import json
+    import subprocess
+    import sys
+
+    script = (
+        "import json, sys\n"
+        "from mirror_neurons.reports.engine import call\n"
+        "import test_engine\n"
+        "ran = call(test_engine._scaled_sum, sys.argv[1], 5.0)\n"
+        "print(json.dumps(ran.compiled._asdict()))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env["PYTHONPATH"] = os.pathsep.join([os.path.dirname(__file__), env.get("PYTHONPATH", "")])
+
+    def run():
+        out = subprocess.run([sys.executable, "-c", script, str(tmp_path / "cache")], env=env,
+                             capture_output=True, text=True, check=True, timeout=300)  # fmt: skip
+        return json.loads(out.stdout.splitlines()[-1])
+
+    first, second = run(), run()
+    assert first["programs"] >= 1 and first["cache_hits"] == 0
+    assert second["programs"] == 0 and second["cache_hits"] == first["programs"]
 
 
 def test_the_sweep_benchmark_reads_each_runs_own_account(monkeypatch, capsys):
