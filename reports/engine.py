@@ -317,7 +317,9 @@ class Engine:
                 processes=True,
                 memory_limit=self.settings.memory_limit,
                 host="127.0.0.1",
-                dashboard_address=None,
+                # no dashboard; the scheduler's own HTTP server (health,
+                # metrics) on a free port, not on 8787 beside another cluster
+                dashboard_address=":0",
                 silence_logs=logging.ERROR,
             )
         self._client = Client(self._cluster)

@@ -40,15 +40,16 @@ with open(sys.argv[2] + ".json", "w") as f:
 ONE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
 
-def _fit_in_a_process(recording, out, feature_threads, xla_flags):
-    env = dict(os.environ, JAX_PLATFORMS="cpu")
+def _start_fit(recording, out, feature_threads, xla_flags, hash_seed):
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONHASHSEED=str(hash_seed))
     env.pop("XLA_FLAGS", None)
     if xla_flags:
         env["XLA_FLAGS"] = xla_flags
-    subprocess.run(
-        [sys.executable, "-c", SCRIPT, str(recording), str(out), str(feature_threads)],
-        check=True, env=env, timeout=600,
-    )  # fmt: skip
+    argv = [sys.executable, "-c", SCRIPT, str(recording), str(out), str(feature_threads)]
+    return subprocess.Popen(argv, env=env)
+
+
+def _read_fit(out):
     with np.load(f"{out}.npz") as z:
         draws = {k: z[k] for k in z.files}
     with open(f"{out}.json") as f:
@@ -61,16 +62,26 @@ def _fit_in_a_process(recording, out, feature_threads, xla_flags):
 #: an AMD EPYC (17 December 2026), its float32 value differs between processes
 #: in the 7th digit (3008.8640 against 3008.8643; the tail's relative change
 #: 0.0385233 against 0.0385232, 2.8e-6 apart) while every draw, and so every
-#: decision, is the same to the bit. It is compared to 1e-5.
+#: decision, is the same to the bit. The cause: numpyro's Trace_ELBO sums its
+#: sites' terms in the order of a set of their names, which follows the
+#: process's string hash seed (the two processes here have different ones);
+#: the gradient does not depend on that order. It is compared to 1e-5.
 LOSS_TRACE = ("final_loss", "loss_per_frame", "tail_relative_change")
 
 
 @pytest.mark.slow
 def test_a_fit_is_the_same_to_the_bit_in_another_process_on_other_threads(tiny_recording, tmp_path):
-    """Two processes, the second with one feature thread (the first: one per
-    core) and XLA on one thread (the first: on all cores)."""
-    base = _fit_in_a_process(tiny_recording, tmp_path / "a", 0, None)
-    other = _fit_in_a_process(tiny_recording, tmp_path / "b", 1, ONE_THREAD)
+    """Two processes side by side, the second with one feature thread (the
+    first: one per core), XLA on one thread (the first: on all cores) and
+    another string hash seed."""
+    procs = [_start_fit(tiny_recording, tmp_path / "a", 0, None, 1),
+             _start_fit(tiny_recording, tmp_path / "b", 1, ONE_THREAD, 2)]  # fmt: skip
+    try:
+        assert [p.wait(timeout=600) for p in procs] == [0, 0]
+    finally:
+        for p in procs:
+            p.kill()
+    base, other = _read_fit(tmp_path / "a"), _read_fit(tmp_path / "b")
     assert base[0].keys() == other[0].keys()
     for name in base[0]:
         np.testing.assert_array_equal(base[0][name], other[0][name], err_msg=name)

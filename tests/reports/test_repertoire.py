@@ -6,39 +6,34 @@ frames, the study's map and motor state then decide the box from new
 viewpoints near chance (Exp IV's design of Table 2). The same world, with
 a learner whose own precision grips go both ways
 (`SimulationConfig.self_both_grips`; the people, their frames and the
-learner's power grasps are the same bytes), decides them. See README,
-"What the learner has not done itself, it does not read".
+learner's power grasps are the same bytes), decides them. See
+reports/findings.md, "What the learner has not done itself, it does not read".
+The two worlds are simulated and fitted side by side, on the sweep engine.
 """
 
-import dataclasses
-import json
-
 import pytest
+from e2e import repertoire_task, run_tasks
 
-from mirror_neurons.data.recording import load_recording
-from mirror_neurons.data.simulate import SimulationConfig, simulate
-from mirror_neurons.reports.reproduce import EXPERIMENTS, ReproduceConfig, run_experiment
+from mirror_neurons.reports.engine import Task
 
 pytestmark = pytest.mark.slow
-EXP_IV_LEARNED = dataclasses.replace(EXPERIMENTS[3], overrides=(("learned_features", True),))
 
 
-def _exp_iv(tmp_path_factory, both: bool) -> dict:
-    config = SimulationConfig(write_masks=False, self_both_grips=both)
-    rec = simulate(tmp_path_factory.mktemp("rep") / "rec", seed=1, config=config, progress=False)
-    subjects = json.loads((rec / "truth" / "truth.json").read_text())["subjects"]
-    assert [subjects[f"s{i}"]["tuck"] for i in range(1, 5)] == [True] * 4
-    assert subjects["self"]["tuck"] is False
-    return run_experiment(load_recording(rec), EXP_IV_LEARNED, ReproduceConfig(), 1)[0]
-
-
-def test_a_learner_reads_the_grips_it_makes_itself(tmp_path_factory):
-    own = _exp_iv(tmp_path_factory, both=False)
-    both = _exp_iv(tmp_path_factory, both=True)
-    # Measured on two CPUs (the same code and package versions; one fit
-    # rounds differently on each, see reports/findings.md): 0.531 (ECE 0.178; v2 0.25,
-    # v3 0.33) -> 0.896 (ECE 0.032) on one, 0.698 (ECE 0.082; v3 0.50) ->
-    # 0.938 (ECE 0.029) on an AMD EPYC without AVX-512.
+def test_a_learner_reads_the_grips_it_makes_itself(tmp_path):
+    runs = run_tasks([Task(name, repertoire_task, (str(tmp_path / name), name == "both"))
+                      for name in ("own", "both")])  # fmt: skip
+    for run in runs.values():
+        assert [run["tuck"][f"s{i}"] for i in range(1, 5)] == [True] * 4
+        assert run["tuck"]["self"] is False
+    own, both = runs["own"]["result"], runs["both"]["result"]
+    # One fit per world (each some 8 minutes of a core, mostly the encoder:
+    # five seeds of both would add over an hour, more than CI has): measured
+    # on two CPUs (the same code and package versions; one fit rounds
+    # differently on each, see
+    # reports/findings.md): 0.531 (ECE 0.178; v2 0.25, v3 0.33) -> 0.896
+    # (ECE 0.032) on one, 0.698 (ECE 0.082; v3 0.50) -> 0.938 (ECE 0.029) on
+    # an AMD EPYC without AVX-512. The bounds sit between the two CPUs'
+    # readings of each side, not at either.
     assert own["test_accuracy"] <= 0.75
     assert both["test_accuracy"] >= max(0.85, own["test_accuracy"] + 0.2)
     assert both["test"]["ece"] <= 0.06 < own["test"]["ece"]
