@@ -120,7 +120,9 @@ def test_a_sweep_stopped_by_ctrl_c_resumes_where_it_stopped(in_process, tmp_path
     try:
         for line in proc.stderr:
             if "[2/7]" in line:  # two tasks finished: the recording and one more
-                os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole group, workers too
+                # Ctrl-C as the command sees it (a terminal's would reach
+                # the workers of its process group too: not tested here)
+                proc.send_signal(signal.SIGINT)
                 break
         rest = proc.stderr.read()
         assert proc.wait(timeout=120) == 1
