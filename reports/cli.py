@@ -371,23 +371,10 @@ def _human_evaluate(r: dict) -> str:
     return "\n".join(lines)
 
 
-def engine_settings(args):
-    """Where a sweep runs, from --workers, --scheduler and --cache."""
-    from mirror_neurons.reports.engine import EngineSettings
-
-    if args.workers is not None and args.workers < 0:
-        raise UsageError(f"--workers must be >= 0 (0: in this process), not {args.workers}")
-    if args.workers is not None and args.scheduler:
-        raise UsageError(
-            "--workers and --scheduler exclude each other: a cluster has its own workers"
-        )
-    return EngineSettings(workers=args.workers, scheduler=args.scheduler, cache=args.cache)
-
-
 def cmd_reproduce(args) -> None:
     from dataclasses import replace
 
-    from mirror_neurons.reports.engine import EngineError
+    from mirror_neurons.reports.engine import EngineError, EngineSettings
     from mirror_neurons.reports.experiments import TINY, ReproduceConfig
     from mirror_neurons.reports.reproduce import reproduce
 
@@ -395,10 +382,11 @@ def cmd_reproduce(args) -> None:
         raise UsageError("--repeats must be >= 1")
     base = TINY if args.tiny else ReproduceConfig()
     config = replace(base, seeds=tuple(args.seed + k for k in range(args.repeats)))
-    try:
-        summary = reproduce(args.out, config, engine_settings(args))
+    try:  # the engine's rules, its settings spelled as this command's flags
+        engine = EngineSettings(workers=args.workers, scheduler=args.scheduler, cache=args.cache)
+        summary = reproduce(args.out, config, engine)
     except EngineError as err:
-        raise UsageError(str(err)) from None
+        raise UsageError(err.spelled(lambda name: f"--{name}")) from None
     _emit(args, summary, lambda s: _human_reproduce(s, args.out))
 
 

@@ -53,7 +53,16 @@ SCHEDULER_ENV = "MIRROR_SCHEDULER"
 
 class EngineError(ValueError):
     """The engine cannot run the sweep (an unreachable scheduler, a bad
-    setting); the message names the address or the setting."""
+    setting); the message names the address or the setting. `rule` holds
+    the settings' names as `{0}`, `{1}`, ..., so that a caller can spell
+    them in its own words (`spelled`: the command line's flags)."""
+
+    def __init__(self, rule: str, *settings: str):
+        self.rule, self.settings = rule, settings
+        super().__init__(self.spelled(str))
+
+    def spelled(self, spell: Callable[[str], str]) -> str:
+        return self.rule.format(*map(spell, self.settings)) if self.settings else self.rule
 
 
 def default_cache() -> Path:
@@ -93,13 +102,19 @@ class EngineSettings:
 
     def __post_init__(self):
         if self.workers is not None and self.workers < 0:
-            raise EngineError(f"workers must be >= 0 (0: in this process), not {self.workers}")
+            raise EngineError(
+                f"{{0}} must be >= 0 (0: in this process), not {self.workers}", "workers"
+            )
         if self.workers is not None and self.scheduler:
             raise EngineError(
-                "workers and scheduler exclude each other: an existing cluster has its own workers"
+                "{0} and {1} exclude each other: a cluster has its own workers",
+                "workers",
+                "scheduler",
             )
         if self.connect_timeout <= 0:
-            raise EngineError(f"connect_timeout must be > 0 seconds, not {self.connect_timeout}")
+            raise EngineError(
+                f"{{0}} must be > 0 seconds, not {self.connect_timeout}", "connect_timeout"
+            )
 
     @property
     def address(self) -> str | None:
