@@ -316,7 +316,11 @@ class Lighting:
 
 
 def render(
-    scene: Scene, camera: Camera, background: np.ndarray, lighting: Lighting = Lighting()
+    scene: Scene,
+    camera: Camera,
+    background: np.ndarray,
+    lighting: Lighting = Lighting(),
+    object_occludes: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Renders `scene` over `background`.
 
@@ -331,6 +335,8 @@ def render(
     - `scene`: primitives in world coordinates.
     - `camera`: the camera.
     - `background`: `(H, W, 3)` float RGB in [0, 255].
+    - `object_occludes`: False draws `OBJECT` primitives behind the hand
+      (never over a `HAND` pixel), a diagnostic of what occlusion costs.
 
     **Returns:** `(image, labels)`: `(H, W, 3)` float RGB and `(H, W)` uint8 labels
     of the visible surface (0 background, `HAND`, `SLEEVE`, `OBJECT`).
@@ -359,6 +365,8 @@ def render(
         v0, v1, u0, u1 = square
         t, n = hit_fn(rays[v0:v1, u0:u1], *args)
         win = t < depth[v0:v1, u0:u1]
+        if label == OBJECT and not object_occludes:
+            win &= labels[v0:v1, u0:u1] != HAND
         if win.any():
             pix = np.arange(v0, v1)[:, None] * w + np.arange(u0, u1)
             paint(pix[win], t[win], n(win), rgb, label)

@@ -23,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from mirror_neurons.data import atomic, world
+from mirror_neurons.data import atomic, reach, world
 from mirror_neurons.data.hand import (
     GLOVE_CHANNELS,
     INCLINATION_CHANNELS,
@@ -48,9 +48,11 @@ MANIFEST_COLUMNS = (
 
 #: What the simulator writes, beyond its design: 2 added the hand's
 #: inclination to the motor files, 3 each trial's grip habit (`tuck`) to
-#: `truth.json` (the frames and motor files of 2 unchanged). A recording of
-#: another version is stale.
-SIMULATOR_VERSION = 3
+#: `truth.json` (the frames and motor files of 2 unchanged), 4 the
+#: human-calibrated reach (`data/reach.py`) as the default and the design's
+#: `reach`, `anticipation` and `object_occludes`. A recording of another
+#: version is stale as a kept result (it is still read, like any recording).
+SIMULATOR_VERSION = 4
 
 
 @dataclass(frozen=True)
@@ -69,10 +71,19 @@ class SimulationConfig:
       Half of its self-observation sequences (alternately) fold ring and
       little fingers away in a precision grip and half do not, in babbling
       closures and in handling alike; otherwise it keeps its own habit.
-    - `preshape_molding`: how far every reach's preshape has moved toward
-      its grasp's final posture (`world.grasp_trajectory`'s `molding`): 0,
-      the default, gives both grasps one preshape; the learner's own
-      handling molds as the people's reaches do.
+    - `reach`: how hands reach and close (`reach.REACHES`): `human`, the
+      default, calibrated on measurements of people (`data/reach.py`), or
+      `late-closure`, the reach of simulator versions before 4. The
+      learner's own handling reaches as the people do.
+    - `anticipation`: how early the grasp shows in a `human` reach, in
+      `reach.ANTICIPATION_RANGE`: 1 the measured curve, 0 none before
+      contact, above 1 earlier than people.
+    - `preshape_molding`: for `late-closure` only, how far its preshape has
+      moved toward the grasp's final posture (`world.grasp_trajectory`'s
+      `molding`): 0 gives both grasps one preshape.
+    - `object_occludes`: the object is drawn where it is in front of the
+      hand (True, as rendered), or always behind it, so that it never hides
+      the fingers (False: a diagnostic, not a world).
     """
 
     trials: tuple = (("small_sphere", 6), ("large_sphere", 6), ("box", 12))
@@ -85,7 +96,10 @@ class SimulationConfig:
     noise_sd: float = 3.0
     write_masks: bool = True
     self_both_grips: bool = False
+    reach: str = "human"
+    anticipation: float = 1.0
     preshape_molding: float = 0.0
+    object_occludes: bool = True
 
     @classmethod
     def tiny(cls, **changes) -> SimulationConfig:
@@ -101,8 +115,17 @@ class SimulationConfig:
         return cls(**(design | changes))
 
     def __post_init__(self):
+        if self.reach not in reach.REACHES:
+            raise ValueError(f"reach must be one of {', '.join(reach.REACHES)}, not {self.reach!r}")
+        lo, hi = reach.ANTICIPATION_RANGE
+        if not lo <= self.anticipation <= hi:
+            raise ValueError(f"anticipation must be in [{lo:g}, {hi:g}], not {self.anticipation!r}")
         if not 0.0 <= self.preshape_molding <= 1.0:
             raise ValueError(f"preshape_molding must be in [0, 1], not {self.preshape_molding!r}")
+        if self.preshape_molding and self.reach != "late-closure":
+            raise ValueError("preshape_molding applies to reach 'late-closure' only")
+        if self.anticipation != 1.0 and self.reach != "human":
+            raise ValueError("anticipation applies to reach 'human' only")
 
 
 def _background(camera, rng):
@@ -111,7 +134,7 @@ def _background(camera, rng):
     return table_background(camera, table, wall)
 
 
-def _render_sequence(traj, subject, obj, cameras, rng, noise_sd):
+def _render_sequence(traj, subject, obj, cameras, rng, noise_sd, object_occludes=True):
     """Renders every frame for every eye -> {eye: (images (T,H,W,3) BGR uint8, masks)}."""
     lighting = world.LightingPool().draw(rng)
     yaw = float(rng.uniform(0.0, 90.0))
@@ -121,7 +144,7 @@ def _render_sequence(traj, subject, obj, cameras, rng, noise_sd):
         images, masks = [], []
         for t in range(len(traj.angles)):
             scene = world.hand_scene(traj, t, subject, obj, yaw)
-            img, labels = render(scene, cam, bg, lighting)
+            img, labels = render(scene, cam, bg, lighting, object_occludes)
             noisy = rng.normal(0.0, noise_sd, img.shape)
             noisy += img  # in place: the same sums as img + noise
             np.clip(np.rint(noisy, out=noisy), 0, 255, out=noisy)
@@ -191,8 +214,8 @@ def _plan(config: SimulationConfig, rng: np.random.Generator) -> list[_Job]:
     return jobs
 
 
-def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str):
-    rng = np.random.default_rng(seed)
+def _trajectory(job: _Job, rng: np.random.Generator, subjects, config):
+    """Job's subject, object and movement, drawn first from its `rng`."""
     subject = subjects[job.subject]
     if job.subject == -1 and config.self_both_grips:
         subject = replace(subject, tuck=job.index % 2 == 0)
@@ -201,17 +224,51 @@ def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: st
         traj = world.babble_trajectory(subject, rng, config.babble_frames)
     else:
         n = config.demo_frames if job.kind == "demo" else config.babble_frames
-        traj = world.grasp_trajectory(
-            job.grasp, obj, subject, rng, n, molding=config.preshape_molding
-        )
+        traj = reach.reach_trajectory(
+            config.reach, job.grasp, obj, subject, rng, n,
+            anticipation=config.anticipation, molding=config.preshape_molding,
+        )  # fmt: skip
         if job.kind == "handle":
             # The learner explores: closure and orientation vary beyond a clean grasp.
             explore = rng.normal(0.0, 6.0, traj.angles.shape[1])
             traj = traj._replace(angles=clip_to_range(traj.angles + explore))
+    return subject, obj, traj
+
+
+def _design(seed: int, config: SimulationConfig):
+    """-> (subjects, jobs, each job's seed): everything but the rendering."""
+    root_seq = np.random.SeedSequence(seed)
+    plan_seq, subj_seq, job_seq = root_seq.spawn(3)
+    plan_rng = np.random.default_rng(plan_seq)
+    subj_rngs = [np.random.default_rng(s) for s in subj_seq.spawn(config.n_demonstrators + 1)]
+    subjects = [world.make_subject(r, f"s{i + 1}") for i, r in enumerate(subj_rngs[:-1])]
+    subjects.append(world.make_subject(subj_rngs[-1], "self"))
+    jobs = _plan(config, plan_rng)
+    return subjects, jobs, job_seq.spawn(len(jobs))
+
+
+def movements(
+    seed: int = 0, config: SimulationConfig = SimulationConfig(), kinds=("demo",), objects=None
+):
+    """The movements a recording of `seed` and `config` holds, without
+    rendering it: yields `(kind, grasp, object, subject, trajectory)` for
+    each trial of `kinds` ("demo", "handle", "babble") and `objects` (all
+    by default), in the recording's order; the same angles its motor files
+    hold (to their rounding)."""
+    subjects, jobs, seeds = _design(seed, config)
+    for job, s in zip(jobs, seeds, strict=True):
+        if job.kind in kinds and (objects is None or job.object in objects):
+            subject, _, traj = _trajectory(job, np.random.default_rng(s), subjects, config)
+            yield job.kind, job.grasp, job.object, subject, traj
+
+
+def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str):
+    rng = np.random.default_rng(seed)
+    subject, obj, traj = _trajectory(job, rng, subjects, config)
     eyes = config.rig.cameras if job.kind == "demo" else config.rig.cameras[:1]
     rig = world.RigConfig(**{**asdict(config.rig), "cameras": eyes})
     cams = world.rig_cameras(rig, job.azimuth, job.elevation, rng)
-    views = _render_sequence(traj, subject, obj, cams, rng, config.noise_sd)
+    views = _render_sequence(traj, subject, obj, cams, rng, config.noise_sd, config.object_occludes)
 
     root_p = Path(root)
     motor_rel = f"motor/{job.trial}.csv"
@@ -293,14 +350,7 @@ def simulate(
     out = Path(out)
     if out.exists() and not force:  # refuse before any work
         raise FileExistsError(f"{out}: already exists (pass force=True to replace it)")
-    root_seq = np.random.SeedSequence(seed)
-    plan_seq, subj_seq, job_seq = root_seq.spawn(3)
-    plan_rng = np.random.default_rng(plan_seq)
-    subj_rngs = [np.random.default_rng(s) for s in subj_seq.spawn(config.n_demonstrators + 1)]
-    subjects = [world.make_subject(r, f"s{i + 1}") for i, r in enumerate(subj_rngs[:-1])]
-    subjects.append(world.make_subject(subj_rngs[-1], "self"))
-    jobs = _plan(config, plan_rng)
-    seeds = job_seq.spawn(len(jobs))
+    subjects, jobs, seeds = _design(seed, config)
 
     with atomic.directory(out, force=force) as tmp:
         results = [None] * len(jobs)

@@ -19,6 +19,7 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
+from mirror_neurons.data.reach import ANTICIPATION_RANGE, REACHES
 from mirror_neurons.data.recording import RecordingError
 
 
@@ -53,6 +54,13 @@ def cmd_simulate(args) -> None:
             raise UsageError(f"{flag} must be >= {least}, not {value}")
     if not 0.0 <= args.preshape_molding <= 1.0:
         raise UsageError(f"--preshape-molding must be in [0, 1], not {args.preshape_molding}")
+    lo, hi = ANTICIPATION_RANGE
+    if not lo <= args.anticipation <= hi:
+        raise UsageError(f"--anticipation must be in [{lo:g}, {hi:g}], not {args.anticipation:g}")
+    if args.preshape_molding and args.reach != "late-closure":
+        raise UsageError("--preshape-molding applies to --reach late-closure only")
+    if args.anticipation != 1.0 and args.reach != "human":
+        raise UsageError("--anticipation applies to --reach human only")
     sphere = max(args.trials // 2, 1)
     config = SimulationConfig(
         trials=(("small_sphere", sphere), ("large_sphere", sphere), ("box", args.trials)),
@@ -61,7 +69,10 @@ def cmd_simulate(args) -> None:
         babble_frames=max(args.frames + 5, 2),
         write_masks=not args.no_masks,
         self_both_grips=args.self_both_grips,
+        reach=args.reach,
+        anticipation=args.anticipation,
         preshape_molding=args.preshape_molding,
+        object_occludes=not args.object_behind,
     )
     _refuse_existing(args.out, args.force)
     t0 = time.perf_counter()
@@ -381,7 +392,11 @@ def cmd_reproduce(args) -> None:
     if args.repeats < 1:
         raise UsageError("--repeats must be >= 1")
     base = TINY if args.tiny else ReproduceConfig()
-    config = replace(base, seeds=tuple(args.seed + k for k in range(args.repeats)))
+    config = replace(
+        base,
+        seeds=tuple(args.seed + k for k in range(args.repeats)),
+        simulation=replace(base.simulation, reach=args.reach),
+    )
     try:  # the engine's rules, its settings spelled as this command's flags
         engine = EngineSettings(workers=args.workers, scheduler=args.scheduler, cache=args.cache)
         summary = reproduce(args.out, config, engine)
@@ -468,12 +483,33 @@ def build_parser() -> argparse.ArgumentParser:
         "fingers away in a precision grip, half do not",
     )
     s.add_argument(
+        "--reach",
+        choices=REACHES,
+        default="human",
+        help="how hands reach and close: human (default), calibrated on measurements of "
+        "people's reaches, or late-closure (simulator versions before 4: one preshape, the "
+        "grasp formed in the closing frames)",
+    )
+    s.add_argument(
+        "--anticipation",
+        type=float,
+        default=1.0,
+        metavar="A",
+        help="how early a human reach shows its grasp: 1 (default) the measured curve, 0 none "
+        "before contact, up to 3 (earlier than people)",
+    )
+    s.add_argument(
         "--preshape-molding",
         type=float,
         default=0.0,
         metavar="W",
-        help="how far each reach's preshape moves toward its grasp's final posture, in [0, 1] "
-        "(default 0: one preshape for both grasps)",
+        help="late-closure only: how far each reach's preshape moves toward its grasp's final "
+        "posture, in [0, 1] (default 0: one preshape for both grasps)",
+    )
+    s.add_argument(
+        "--object-behind",
+        action="store_true",
+        help="diagnostic: draw the object behind the hand, so it never hides the fingers",
     )
     s.add_argument("--force", action="store_true", help="replace OUT if it exists")
     s.add_argument("--json", action="store_true")
@@ -534,6 +570,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="first seed")
     s.add_argument("--repeats", type=int, default=5, help="seeds to repeat over (K)")
     s.add_argument("--tiny", action="store_true", help="a tiny configuration (for tests)")
+    s.add_argument(
+        "--reach",
+        choices=REACHES,
+        default="human",
+        help="the world's reach (see mirror simulate --reach); default human",
+    )
     add_engine_arguments(s)
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_reproduce)

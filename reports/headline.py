@@ -1,10 +1,11 @@
 """The headline table: Table 2 of a reference run beside the study's numbers.
 
 `table2_markdown` renders it from a `results.json` of `mirror reproduce`;
-`update_readme` writes it between the markers `<!-- table2:begin -->` and
-`<!-- table2:end -->` of a Markdown file, so the table is generated, never
-typed in. `python -m mirror_neurons.reports.headline` rewrites the block in
-README.md and reports/findings.md from reports/reference/results.json.
+`update_readme` writes it between the markers `<!-- NAME:begin -->` and
+`<!-- NAME:end -->` of a Markdown file, so the table is generated, never
+typed in: `table2` from the reference run (`RESULTS`, the default world),
+and each of `BLOCKS` from its own. `python -m mirror_neurons.reports.headline`
+rewrites every block of README.md and reports/findings.md.
 """
 
 from __future__ import annotations
@@ -18,6 +19,16 @@ STUDY_ROWS = ("I", "II", "III", "IV")
 ROOT = Path(__file__).resolve().parents[1]
 DOCUMENTS = ("README.md", "reports/findings.md")
 RESULTS = "reports/reference/results.json"
+#: Each generated block: its marker's name -> the results.json it shows.
+BLOCKS = {
+    "table2": RESULTS,
+    "table2-late-closure": "reports/reference/late-closure/results.json",
+}
+
+
+def markers(name: str) -> tuple[str, str]:
+    return f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+
 
 _OPTIONS = {
     "upright": "the crop turned upright",
@@ -86,31 +97,35 @@ def table2_markdown(results: dict) -> str:
     return "\n".join(lines)
 
 
-def replace_block(text: str, table: str, where: str = "the document") -> str:
-    """`text` with everything between the markers replaced by `table`."""
-    start, end = text.find(BEGIN), text.find(END)
+def replace_block(text: str, table: str, where: str = "the document", name: str = "table2") -> str:
+    """`text` with everything between the markers of `name` replaced by `table`."""
+    begin, end_marker = markers(name)
+    start, end = text.find(begin), text.find(end_marker)
     if start < 0 or end < start:
-        raise ValueError(f"{where}: lacks the markers {BEGIN} ... {END}")
-    return text[: start + len(BEGIN)] + "\n" + table + "\n" + text[end:]
+        raise ValueError(f"{where}: lacks the markers {begin} ... {end_marker}")
+    return text[: start + len(begin)] + "\n" + table + "\n" + text[end:]
 
 
-def update_readme(readme_path: str | Path, results_path: str | Path) -> bool:
-    """Rewrites the table between the markers of `readme_path` from
+def update_readme(readme_path: str | Path, results_path: str | Path, name: str = "table2") -> bool:
+    """Rewrites the table between the markers `name` of `readme_path` from
     `results_path`; returns whether the file changed (it is written only then)."""
     readme_path = Path(readme_path)
     results = json.loads(Path(results_path).read_text(encoding="utf-8"))
     old = readme_path.read_text(encoding="utf-8")
-    new = replace_block(old, table2_markdown(results), str(readme_path))
+    new = replace_block(old, table2_markdown(results), str(readme_path), name)
     if new != old:
         readme_path.write_text(new, encoding="utf-8")
     return new != old
 
 
 def main() -> None:
-    """Rewrites the headline table of every document in `DOCUMENTS`."""
+    """Rewrites every block (`BLOCKS`) each document in `DOCUMENTS` holds."""
     for doc in DOCUMENTS:
-        changed = update_readme(ROOT / doc, ROOT / RESULTS)
-        print(f"{doc}: {'rewritten' if changed else 'already up to date'}")
+        text = (ROOT / doc).read_text(encoding="utf-8")
+        for name, results in BLOCKS.items():
+            if markers(name)[0] in text:
+                changed = update_readme(ROOT / doc, ROOT / results, name)
+                print(f"{doc} {name}: {'rewritten' if changed else 'already up to date'}")
 
 
 if __name__ == "__main__":

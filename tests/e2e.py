@@ -9,9 +9,15 @@ their starts), measured by
 
     python tests/e2e.py OUT.json --seeds 0,1,2,3,4
 
-on the default recording of seed 0; reports/reference/e2e_spread.json holds
-the run the tests cite (importable by the engine's workers: `tests/` is on
-the path of the process that starts them, and so of theirs).
+on the recording of seed 0 of `WORLD`; reports/reference/e2e_spread.json
+holds the run the tests cite (importable by the engine's workers: `tests/`
+is on the path of the process that starts them, and so of theirs).
+
+`WORLD` is the late-closure reach, the default of simulator versions
+before 4 (their recordings, to the byte, but for truth.json): every bound
+was measured there, and the human-calibrated default of version 4 is
+measured by `mirror reproduce` (reports/findings.md) until the spread is
+taken again on it.
 """
 
 from __future__ import annotations
@@ -34,6 +40,8 @@ from mirror_neurons.inference.presets import configure
 from mirror_neurons.reports.engine import Engine, EngineSettings, Task
 
 NEW = ("v1", "v2", "v3", "v4")
+#: The world the bounds were measured in (see above).
+WORLD = {"reach": "late-closure"}
 
 #: The fits: name -> (preset, overrides). The presets, and the levers between
 #: the study's motor route and ours (reports/findings.md).
@@ -107,7 +115,7 @@ def repertoire_task(folder: str, both: bool) -> dict:
     the experiment's result and the subjects' tucks."""
     from mirror_neurons.reports.experiments import EXPERIMENTS, ReproduceConfig, run_experiment
 
-    config = SimulationConfig(write_masks=False, self_both_grips=both)
+    config = SimulationConfig(write_masks=False, self_both_grips=both, **WORLD)
     rec = simulate(Path(folder) / "rec", seed=1, config=config, progress=False)
     subjects = json.loads((rec / "truth" / "truth.json").read_text())["subjects"]
     exp = replace(EXPERIMENTS[3], overrides=(("learned_features", True),))
@@ -124,7 +132,7 @@ def run_tasks(tasks: list[Task], workers: int = 2, progress: bool = False) -> di
 def default_recording(path: Path) -> Path:
     """The default recording of seed 0 at `path` (made unless it is there)."""
     if not (path / "manifest.csv").exists():
-        simulate(path, seed=0, config=SimulationConfig(write_masks=False), progress=False)
+        simulate(path, seed=0, config=SimulationConfig(write_masks=False, **WORLD), progress=False)
     return path
 
 

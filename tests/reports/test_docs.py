@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from mirror_neurons.reports.headline import BEGIN, END, table2_markdown
+from mirror_neurons.reports.headline import BEGIN, BLOCKS, END, markers, table2_markdown
 from mirror_neurons.reports.headline import DOCUMENTS as HEADLINE_DOCUMENTS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -33,14 +33,19 @@ def test_readme_is_short():
 
 @pytest.mark.parametrize("doc", HEADLINE_DOCUMENTS)
 def test_table2_is_the_reference_run(doc):
-    """README.md (and the findings) show Table 2 as generated, never typed in."""
+    """README.md (and the findings) show Table 2 as generated, never typed
+    in, and every other block (`BLOCKS`, the findings' ablations) too."""
     text = (ROOT / doc).read_text(encoding="utf-8")
     assert text.count(BEGIN) == 1 and text.count(END) == 1
-    block = text[text.index(BEGIN) + len(BEGIN) : text.index(END)].strip("\n")
-    results = json.loads((ROOT / "reports/reference/results.json").read_text(encoding="utf-8"))
-    assert block == table2_markdown(results), (
-        f"{doc}'s Table 2 is stale: run python -m mirror_neurons.reports.headline"
-    )
+    for name, path in BLOCKS.items():
+        begin, end = markers(name)
+        if name != "table2" and begin not in text:
+            continue
+        block = text[text.index(begin) + len(begin) : text.index(end)].strip("\n")
+        results = json.loads((ROOT / path).read_text(encoding="utf-8"))
+        assert block == table2_markdown(results), (
+            f"{doc}'s {name} is stale: run python -m mirror_neurons.reports.headline"
+        )
 
 
 def _links(doc: str) -> list[str]:

@@ -1,4 +1,5 @@
-"""End to end on the default simulated recording (slow: run with `make test-slow`).
+"""End to end on a simulated recording (slow: run with `make test-slow`): the
+late-closure world of tests/e2e.py's `WORLD`, where every bound was measured.
 
 The study's Table 2 says appearance-only classification works on the
 training viewpoint only, while classification in motor space through the
