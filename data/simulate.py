@@ -53,6 +53,8 @@ MANIFEST_COLUMNS = (
 #: `reach`, `anticipation` and `object_occludes`. A recording of another
 #: version is stale as a kept result (it is still read, like any recording).
 SIMULATOR_VERSION = 4
+#: Trials a simulation process must have, by default, to be worth starting.
+JOBS_PER_PROCESS = 100
 
 
 @dataclass(frozen=True)
@@ -343,7 +345,8 @@ def simulate(
     - `out`: folder to create; refused if it exists, unless `force`.
     - `seed`: the only source of randomness.
     - `config`: the design.
-    - `workers`: processes (default: all cores); results do not depend on it.
+    - `workers`: processes (default: one per core, fewer for a design of
+      fewer than `JOBS_PER_PROCESS` trials a core); results do not depend on it.
 
     **Returns:** the path of the recording.
     """
@@ -354,7 +357,9 @@ def simulate(
 
     with atomic.directory(out, force=force) as tmp:
         results = [None] * len(jobs)
-        workers = workers or cores()
+        # By default a process per core, but none for a small design: starting
+        # one (spawn, imports) costs more than a hundred trials do.
+        workers = workers or min(cores(), max(1, len(jobs) // JOBS_PER_PROCESS))
         args = [(j, s, subjects, config, str(tmp)) for j, s in zip(jobs, seeds, strict=True)]
         if workers == 1:
             done = map(lambda a: _run_job(*a), args)

@@ -405,6 +405,33 @@ def cmd_reproduce(args) -> None:
     _emit(args, summary, lambda s: _human_reproduce(s, args.out))
 
 
+def cmd_study_conditions(args) -> None:
+    from dataclasses import replace
+
+    from mirror_neurons.reports.conditions import ConditionsConfig, study_conditions, tiny
+    from mirror_neurons.reports.engine import EngineError, EngineSettings
+
+    if args.seeds < 1:
+        raise UsageError(f"--seeds must be >= 1, not {args.seeds}")
+    seeds = tuple(range(args.seed, args.seed + args.seeds))
+    config = tiny(seeds) if args.tiny else ConditionsConfig()
+    config = replace(config, base=replace(config.base, seeds=seeds))
+    if args.experiments is not None:
+        known = {e.name: e for e in config.experiments}
+        names = [n.strip() for n in args.experiments.split(",")]
+        if not names or any(n not in known for n in names):
+            raise UsageError(f"--experiments must name some of {', '.join(known)}, "
+                             f"not {args.experiments!r}")  # fmt: skip
+        config = replace(config, experiments=tuple(known[n] for n in names))
+    try:
+        engine = EngineSettings(workers=args.workers, scheduler=args.scheduler, cache=args.cache)
+        results = study_conditions(args.out, config, engine)
+    except EngineError as err:
+        raise UsageError(err.spelled(lambda name: f"--{name}")) from None
+    _emit(args, results, lambda r: f"wrote {args.out}/report.md, results.json and figures/ "
+                                   f"({len(r['grid'])} fits)")  # fmt: skip
+
+
 def _human_reproduce(s: dict, out: str) -> str:
     lines = [
         f"wrote {out}/report.md, {out}/results.json and {out}/figures/",
@@ -580,6 +607,27 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_reproduce)
 
+    s = sub.add_parser("study", help="the studies beyond Table 2")
+    studies = s.add_subparsers(dest="study", required=True, metavar="STUDY")
+    s = studies.add_parser(
+        "conditions",
+        help="Exp II, Exp IV and best across the reach's anticipation and occlusion "
+        "(reports/conditions.py)",
+    )
+    s.add_argument("--out", required=True, help="folder to write (a run there is resumed)")
+    s.add_argument("--seeds", type=int, default=5, metavar="K", help="seeds per condition")
+    s.add_argument(
+        "--experiments",
+        default=None,
+        metavar="E,...",
+        help="only these of the map's experiments (default all: II,IV,best; --tiny: II,IV)",
+    )
+    s.add_argument("--seed", type=int, default=0, help="first seed")
+    s.add_argument("--tiny", action="store_true", help="a tiny configuration (for tests)")
+    add_engine_arguments(s)
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_study_conditions)
+
     s = sub.add_parser("contact-sheet", help="PNG of final grasp frames across viewpoints")
     s.add_argument("out")
     s.add_argument("--seed", type=int, default=0)
@@ -609,18 +657,19 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    command = " ".join(filter(None, (args.command, getattr(args, "study", None))))
     try:
         args.func(args)
     except (RecordingError, UsageError) as err:
-        print(f"mirror {args.command}: {err}", file=sys.stderr)
+        print(f"mirror {command}: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"mirror {args.command}: interrupted", file=sys.stderr)
+        print(f"mirror {command}: interrupted", file=sys.stderr)
         return 1
     except Exception as err:  # noqa: BLE001 - the last line of defence prints, then exits 1
         if args.traceback or os.environ.get("MIRROR_TRACEBACK") == "1":
             traceback.print_exc(file=sys.stderr)
-        print(f"mirror {args.command}: error: {type(err).__name__}: {err}", file=sys.stderr)
+        print(f"mirror {command}: error: {type(err).__name__}: {err}", file=sys.stderr)
         return 1
     return 0
 

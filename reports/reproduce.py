@@ -40,32 +40,42 @@ def _log(msg: str) -> None:
     log(f"reproduce: {msg}")
 
 
-def plan(out: Path, config: ReproduceConfig) -> list[Task]:
-    """The tasks whose results OUT does not hold (each kept one logged)."""
+def plan(
+    out: Path,
+    config: ReproduceConfig,
+    experiments=ALL_EXPERIMENTS,
+    affordance: bool = True,
+    label: str = "",
+) -> list[Task]:
+    """The tasks whose results OUT does not hold (each kept one logged):
+    per seed its recording, `experiments` and (the first seed's, if
+    `affordance`) the affordance study; `label` goes before every task's
+    key (a sweep of several such plans keeps them apart)."""
     tasks: list[Task] = []
     for i, seed in enumerate(config.seeds):
         todo: list[Task] = []
         recording: str | Ref = str(recording_path(out, seed))
-        for exp in ALL_EXPERIMENTS:
+        name = f"{label}seed {seed}"
+        for exp in experiments:
             path, key = run_path(out, seed, exp.name), experiment_key(exp, config, seed)
             if kept(path, key, with_draws=True) is not None:
-                _log(f"seed {seed} experiment {exp.name}: done before, kept")
+                _log(f"{name} experiment {exp.name}: done before, kept")
                 continue
             if path.exists():
-                _log(f"seed {seed} experiment {exp.name}: kept result is stale "
+                _log(f"{name} experiment {exp.name}: kept result is stale "
                      "(another configuration); running it again")  # fmt: skip
             args = (str(out), recording, exp, config, seed, key)
-            todo.append(Task(f"seed {seed} experiment {exp.name}", experiment_task, args))
+            todo.append(Task(f"{name} experiment {exp.name}", experiment_task, args))
         key = affordance_key(config, seed)
-        if i == 0 and kept(run_path(out, seed, "affordance"), key) is None:
+        if affordance and i == 0 and kept(run_path(out, seed, "affordance"), key) is None:
             args = (str(out), recording, config, seed, key)
-            todo.append(Task(f"seed {seed} affordance", affordance_task, args))
+            todo.append(Task(f"{name} affordance", affordance_task, args))
         if todo and (state := recording_state(out, seed, config.simulation)) != "ready":
-            _log(f"seed {seed}: " + (
+            _log(f"{name}: " + (
                 "the kept recording has another design; simulating it again"
                 if state == "other" else "simulating the recording"
             ))  # fmt: skip
-            ref = Ref(f"seed {seed} recording")
+            ref = Ref(f"{name} recording")
             todo = [Task(ref.key, simulate_task, (str(out), seed, config.simulation))] + [
                 Task(t.key, t.fn, (t.args[0], ref, *t.args[2:])) for t in todo
             ]
@@ -86,9 +96,10 @@ def _describe(task: Task, ran: Ran) -> str:
     return f"{task.key}: simulated ({cost})"
 
 
-def run_sweep(out: Path, config: ReproduceConfig, engine: Engine) -> dict:
-    """Runs the tasks OUT lacks on `engine` -> what it cost (sweep.json)."""
-    tasks = plan(out, config)
+def run_sweep(out: Path, config: ReproduceConfig, engine: Engine, tasks=None) -> dict:
+    """Runs `tasks` (by default the tasks OUT lacks, `plan`) on `engine` ->
+    what it cost (sweep.json)."""
+    tasks = plan(out, config) if tasks is None else tasks
     t0 = time.perf_counter()
     ran = engine.run(tasks, _describe)
     compiled = sum((r.compiled for r in ran.values()), Compiled())

@@ -34,7 +34,6 @@ from pathlib import Path
 import numpy as np
 
 from mirror_neurons.data import atomic
-from mirror_neurons.data.machine import cores
 from mirror_neurons.data.recording import load_recording
 from mirror_neurons.data.simulate import SIMULATOR_VERSION, SimulationConfig, simulate
 from mirror_neurons.inference.presets import configure
@@ -95,12 +94,12 @@ def recording_state(out: str | Path, seed: int, simulation: SimulationConfig) ->
 
 def simulate_task(out: str, seed: int, simulation: SimulationConfig) -> str:
     """Seed's recording in OUT, simulated unless kept -> its path. It does
-    not depend on how many processes made it (`data.simulate`): one per core
-    of this process's share where it may start processes, and itself alone
-    in a Dask worker, whose processes are daemons and may not."""
+    not depend on how many processes made it (`data.simulate`): as many as
+    `simulate` starts by default where this process may start processes,
+    and itself alone in a Dask worker, whose processes are daemons and may not."""
     path = recording_path(out, seed)
     if recording_state(out, seed, simulation) != "ready":
-        workers = 1 if multiprocessing.current_process().daemon else cores()
+        workers = 1 if multiprocessing.current_process().daemon else None
         simulate(path, seed=seed, config=simulation, force=path.exists(), workers=workers,
                  progress=False)  # fmt: skip
     return str(path)

@@ -26,10 +26,12 @@ from e2e import default_recording, run_fits
 pytestmark = pytest.mark.slow
 #: Fit seeds per configuration (tests/e2e.py, CONFIGS): the study's routes
 #: over several, the pooled presets over their own four starts.
+#: (Cut from 5, 3 and 3 seeds: CI took 49 min on 2 cores on 17 December 2026,
+#: over its 45.)
 PLAN = {
-    "visual": (0, 1, 2, 3, 4),
-    "study": (0, 1, 2),
-    "inclination": (0, 1, 2),
+    "visual": (0, 1, 2),
+    "study": (0, 1),
+    "inclination": (0, 1),
     "best-pca": (0,),
     "best": (0,),
 }

@@ -1,7 +1,7 @@
 """The study's sweep, tiny, on every engine (slow: `make test-slow`): in this
-process, on an embedded cluster of two workers, on an external scheduler
-with two workers started here, with a worker killed mid-sweep, and stopped
-by Ctrl-C then resumed. Every run's results.json is the in-process one, to
+process, on an embedded cluster of two workers one of which is killed
+mid-sweep, on an external scheduler with two workers started here, and
+stopped by Ctrl-C then resumed. Every run's results.json is the in-process one, to
 the byte. Every process a test starts it stops, by its pid; everything
 listens on 127.0.0.1 only."""
 
@@ -39,10 +39,28 @@ def in_process(tmp_path_factory):
     return results
 
 
-def test_an_embedded_cluster_of_two_workers_gives_the_same_results(in_process, tmp_path):
+def test_an_embedded_cluster_of_two_workers_loses_nothing_to_a_killed_worker(
+    in_process, tmp_path, monkeypatch
+):
+    """One worker killed (by its pid) once the first task has finished:
+    Dask reruns its task elsewhere, and the results are the in-process ones."""
+    killed = []
+    describe = rp._describe
+
+    def kill_after_the_first(task, ran):
+        # The worker that finished first has taken its next task by now.
+        if not killed:
+            os.kill(ran.pid, signal.SIGKILL)
+            killed.append(ran.pid)
+        return describe(task, ran)
+
+    monkeypatch.setattr(rp, "_describe", kill_after_the_first)
     results, sweep = _reproduce(tmp_path / "out", "--workers", "2")
     assert sweep["mode"] == "embedded" and sweep["workers"] == 2
-    assert sweep["processes"] == 2  # both workers ran tasks, neither is this process
+    assert sweep["tasks_run"] == TASKS
+    assert sweep["processes"] >= 2  # both workers ran tasks, neither is this process
+    with pytest.raises(ProcessLookupError):
+        os.kill(killed[0], 0)
     assert results == in_process
 
 
@@ -90,25 +108,6 @@ def test_an_external_scheduler_with_two_workers_gives_the_same_results(in_proces
                 assert time.monotonic() < deadline, f"no scheduler at {address}"
         results, sweep = _reproduce(tmp_path / "out", "--scheduler", address)
     assert sweep["mode"] == "external" and sweep["workers"] == 2
-    assert results == in_process
-
-
-def test_a_worker_killed_mid_sweep_loses_nothing(in_process, tmp_path, monkeypatch):
-    killed = []
-    describe = rp._describe
-
-    def kill_after_the_first(task, ran):
-        # The worker that finished first has taken its next task by now.
-        if not killed:
-            os.kill(ran.pid, signal.SIGKILL)
-            killed.append(ran.pid)
-        return describe(task, ran)
-
-    monkeypatch.setattr(rp, "_describe", kill_after_the_first)
-    results, sweep = _reproduce(tmp_path / "out", "--workers", "2")
-    assert sweep["tasks_run"] == TASKS
-    with pytest.raises(ProcessLookupError):
-        os.kill(killed[0], 0)
     assert results == in_process
 
 

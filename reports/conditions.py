@@ -1,0 +1,241 @@
+"""`mirror study conditions`: where the study's claim holds, as a map over
+the world's conditions (issue 23).
+
+Exp II (appearance only), Exp IV (the study's motor route) and our `best`
+preset, each on the box design of Table 2 (trained on v0's
+demonstrations, tested on v1-v4's), in worlds whose reach anticipates
+its grasp by `ANTICIPATIONS` of the human curve (1 is the default world,
+`data/reach.py`), with the object drawn as rendered or always behind the
+hand (`OCCLUSIONS`: a diagnostic, so that it never hides the fingers),
+over several seeds. Each (condition, seed) is a recording and each
+(condition, seed, experiment) a fit: tasks of `reports.engine`, kept in
+OUT under their keys like `mirror reproduce`'s, so a run resumes.
+
+OUT/results.json holds `grid` (one entry per condition, experiment and
+seed: `anticipation`, `occlusion`, `experiment`, `seed`, `test_accuracy`,
+`ece`, `map_error_last4_deg`, `n_test`); OUT/figures/ the accuracy and
+the map's error against anticipation, one line per experiment with its
+band over seeds, one panel per occlusion setting; OUT/report.md the
+reading of both.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from mirror_neurons.data import atomic
+from mirror_neurons.data.simulate import SimulationConfig
+from mirror_neurons.reports.engine import Engine, EngineSettings
+from mirror_neurons.reports.experiments import EXPERIMENTS, Experiment, ReproduceConfig
+from mirror_neurons.reports.reproduce import _read_back, plan, run_sweep
+from mirror_neurons.reports.tasks import experiment_key, run_path
+
+ANTICIPATIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
+#: Occlusion settings: the world as rendered, and the object drawn behind the hand.
+OCCLUSIONS = ("rendered", "behind")
+#: The experiments of the map: the study's Exp II and Exp IV, and our best
+#: preset on Exp IV's design.
+STUDY_EXPERIMENTS = (
+    EXPERIMENTS[1],
+    EXPERIMENTS[3],
+    Experiment("best", "best", ("v0",), 1.0, ("v1", "v2", "v3", "v4")),
+)
+#: The study's numbers the report reads the map against.
+STUDY_TARGETS = {"IV": 0.97, "II": 0.30}
+
+
+@dataclass(frozen=True)
+class ConditionsConfig:
+    """The map's design: `base`'s seeds and fit overrides, its simulation
+    with only the box's demonstrations (the experiments use no other), in
+    every (anticipation, occlusion)."""
+
+    base: ReproduceConfig = ReproduceConfig(
+        simulation=SimulationConfig(trials=(("box", 12),), write_masks=False)
+    )
+    anticipations: tuple[float, ...] = ANTICIPATIONS
+    occlusions: tuple[str, ...] = OCCLUSIONS
+    experiments: tuple[Experiment, ...] = STUDY_EXPERIMENTS
+
+    def conditions(self):
+        """-> [(anticipation, occlusion, folder name, its ReproduceConfig)]."""
+        out = []
+        for occlusion in self.occlusions:
+            for a in self.anticipations:
+                sim = replace(
+                    self.base.simulation, anticipation=a, object_occludes=occlusion == "rendered"
+                )
+                config = replace(self.base, simulation=sim)
+                out.append((a, occlusion, f"anticipation{a:.2f}-{occlusion}", config))
+        return out
+
+
+def tiny(seeds: tuple[int, ...] = (0,)) -> ConditionsConfig:
+    """The map at the tiny reproduce's scale (`experiments.TINY`), on two
+    anticipations, without the learned features' preset: for tests."""
+    from mirror_neurons.reports.experiments import TINY
+
+    sim = replace(TINY.simulation, trials=(("box", 6),))
+    return ConditionsConfig(
+        base=replace(TINY, seeds=seeds, simulation=sim),
+        anticipations=(0.0, 1.0),
+        experiments=STUDY_EXPERIMENTS[:2],
+    )
+
+
+def _entry(a, occlusion, exp, seed, result) -> dict:
+    late = result.get("map_error", {}).get("per_frame_from_end", {})
+    return {
+        "anticipation": a,
+        "occlusion": occlusion,
+        "experiment": exp.name,
+        "seed": seed,
+        "test_accuracy": result["test_accuracy"],
+        "ece": result["test"]["ece"],
+        "map_error_last4_deg": float(np.mean([late[str(t)] for t in range(4)])) if late else None,
+        "n_test": result["n_test"],
+    }
+
+
+def study_conditions(
+    out: str | Path, config: ConditionsConfig = ConditionsConfig(), engine=EngineSettings()
+) -> dict:
+    """Runs the map (resuming) -> results.json's content; writes it, the
+    figures and the report into OUT."""
+    out = Path(out).resolve()
+    conditions = config.conditions()
+    with Engine(engine) as running:
+        out.mkdir(parents=True, exist_ok=True)
+        tasks = []
+        for _, _, name, cond in conditions:
+            tasks += plan(out / name, cond, config.experiments, affordance=False,
+                          label=f"{name} ")  # fmt: skip
+        cost = run_sweep(out, config.base, running, tasks)
+    grid = [
+        _entry(a, occlusion, exp, seed, _read_back(
+            run_path(out / name, seed, exp.name), experiment_key(exp, cond, seed), True))
+        for a, occlusion, name, cond in conditions
+        for seed in cond.seeds
+        for exp in config.experiments
+    ]  # fmt: skip
+    results = {
+        "grid": grid,
+        "anticipations": list(config.anticipations),
+        "occlusions": list(config.occlusions),
+        "experiments": [e.name for e in config.experiments],
+        "seeds": list(config.base.seeds),
+        "summary": summarise(grid),
+    }
+    atomic.write_text(out / "sweep.json", json.dumps(cost, indent=1) + "\n")
+    atomic.write_text(out / "results.json", json.dumps(results, indent=1) + "\n")
+    figures(results, out / "figures")
+    atomic.write_text(out / "report.md", report(results))
+    return results
+
+
+def summarise(grid: list[dict]) -> list[dict]:
+    """Mean, min and max over seeds per (occlusion, anticipation, experiment)."""
+    cells: dict[tuple, list[dict]] = {}
+    for e in grid:
+        cells.setdefault((e["occlusion"], e["anticipation"], e["experiment"]), []).append(e)
+    out = []
+    for (occlusion, a, name), es in cells.items():
+        row = {"occlusion": occlusion, "anticipation": a, "experiment": name, "seeds": len(es)}
+        for key in ("test_accuracy", "ece", "map_error_last4_deg"):
+            values = [e[key] for e in es if e[key] is not None]
+            if values:
+                row[key] = float(np.mean(values))
+                row[f"{key}_range"] = [float(min(values)), float(max(values))]
+        out.append(row)
+    return out
+
+
+def figures(results: dict, folder: Path) -> None:
+    """Accuracy and the map's error against anticipation (PNG, atomically)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = results["summary"]
+    for key, label, name in (
+        ("test_accuracy", "test accuracy, new viewpoints (box)", "accuracy"),
+        ("map_error_last4_deg", "map RMSE, last four frames (degrees)", "map_error"),
+    ):
+        occlusions = results["occlusions"]
+        fig, axes = plt.subplots(1, len(occlusions), figsize=(5 * len(occlusions), 3.6),
+                                 sharey=True, squeeze=False)  # fmt: skip
+        for ax, occlusion in zip(axes[0], occlusions, strict=True):
+            for exp in results["experiments"]:
+                rs = sorted((r for r in rows if r["occlusion"] == occlusion
+                             and r["experiment"] == exp and key in r),
+                            key=lambda r: r["anticipation"])  # fmt: skip
+                if not rs:
+                    continue
+                x = [r["anticipation"] for r in rs]
+                (line,) = ax.plot(x, [r[key] for r in rs], marker="o", label=f"Exp {exp}")
+                lo, hi = zip(*(r[f"{key}_range"] for r in rs), strict=True)
+                ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2)
+            if key == "test_accuracy":
+                for exp, target in STUDY_TARGETS.items():
+                    ax.axhline(target, color="grey", lw=0.8, ls=":")
+                    ax.annotate(f"study, Exp {exp}", (0.0, target), fontsize=7, va="bottom")
+            ax.axvline(1.0, color="black", lw=0.8, ls="--")
+            ax.set_title(
+                f"object {'as rendered' if occlusion == 'rendered' else 'behind the hand'}"
+            )
+            ax.set_xlabel("anticipation (1 = people, the default world)")
+        axes[0][0].set_ylabel(label)
+        if axes[0][-1].get_legend_handles_labels()[0]:  # no line: no motor route was run
+            axes[0][-1].legend(fontsize=8)
+        fig.tight_layout()
+        tmp = folder / f".{name}.png.tmp"
+        fig.savefig(tmp, format="png", dpi=110)
+        plt.close(fig)
+        tmp.replace(folder / f"{name}.png")
+
+
+def report(results: dict) -> str:
+    """The map's reading, from `results` alone."""
+    rows = results["summary"]
+
+    def cell(occlusion, a, exp):
+        return next((r for r in rows if (r["occlusion"], r["anticipation"], r["experiment"])
+                     == (occlusion, a, exp)), None)  # fmt: skip
+
+    lines = [
+        "# Where the study's claim holds: the conditions map",
+        "",
+        f"Seeds {results['seeds']}; test accuracy on the box from v1-v4, trained on v0 (mean "
+        "over seeds [min, max]); the map's RMSE over the last four frames in degrees.",
+        "",
+        "![accuracy](figures/accuracy.png)",
+        "",
+        "![map error](figures/map_error.png)",
+        "",
+        "| object | anticipation | "
+        + " | ".join(f"Exp {e}" for e in results["experiments"])
+        + " | Exp IV's map, last 4 frames |",
+        "|---|---|" + "---|" * len(results["experiments"]) + "---|",
+    ]
+    for occlusion in results["occlusions"]:
+        for a in results["anticipations"]:
+            cells = [cell(occlusion, a, e) for e in results["experiments"]]
+            acc = [f"{c['test_accuracy']:.3f} [{c['test_accuracy_range'][0]:.3f}, "
+                   f"{c['test_accuracy_range'][1]:.3f}]" if c else "–" for c in cells]  # fmt: skip
+            iv = cell(occlusion, a, "IV")
+            err = f"{iv['map_error_last4_deg']:.1f}" if iv and "map_error_last4_deg" in iv else "–"
+            lines.append(f"| {occlusion} | {a:g} | " + " | ".join(acc) + f" | {err} |")
+    lines += ["", "Where the study's numbers are met (means over seeds):", ""]
+    for exp, target, test in (("IV", 0.97, lambda v: v >= 0.97), ("II", 0.30, lambda v: v <= 0.30)):
+        met = [f"{r['occlusion']} at {r['anticipation']:g}" for r in rows
+               if r["experiment"] == exp and test(r["test_accuracy"])]  # fmt: skip
+        word = "reaches" if exp == "IV" else "falls to"
+        lines.append(f"- Exp {exp} {word} the study's {target:.2f}: "
+                     + (", ".join(met) if met else "nowhere on this map"))  # fmt: skip
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,92 @@
+"""`mirror study conditions`, tiny, in this process, on Exp II alone (the
+motor route's fits are the reproduce's, tested there): the grid's entries,
+its worlds, its figures and report, and a rerun that resumes."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mirror_neurons.data.recording import load_recording, read_frames, read_motor
+from mirror_neurons.reports.cli import main
+
+ARGV = ["study", "conditions", "--tiny", "--seeds", "1", "--workers", "0", "--experiments", "II"]
+KEYS = {"anticipation", "occlusion", "experiment", "seed", "test_accuracy", "ece",
+        "map_error_last4_deg", "n_test"}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("conditions") / "out"
+    assert main([*ARGV, "--out", str(out)]) == 0
+    return out, json.loads((out / "results.json").read_text())
+
+
+def test_the_grid_has_one_entry_per_condition_experiment_and_seed(run):
+    out, results = run
+    grid = results["grid"]
+    cells = {(e["occlusion"], e["anticipation"], e["experiment"], e["seed"]) for e in grid}
+    assert len(cells) == len(grid) == 2 * 2  # occlusions x anticipations
+    assert {e["anticipation"] for e in grid} == {0.0, 1.0}
+    assert {e["occlusion"] for e in grid} == {"rendered", "behind"}
+    for e in grid:
+        assert set(e) == KEYS
+        assert 0.0 <= e["test_accuracy"] <= 1.0 and e["n_test"] > 0
+        assert e["experiment"] == "II" and e["map_error_last4_deg"] is None  # no map
+    assert (out / "figures" / "accuracy.png").stat().st_size > 0
+    assert (out / "figures" / "map_error.png").stat().st_size > 0
+    report = (out / "report.md").read_text()
+    assert "Exp IV reaches the study's 0.97" in report and "Exp II falls to" in report
+
+
+def test_each_condition_is_its_own_world(run):
+    out, _ = run
+    recs = {
+        name: load_recording(out / name / "recordings" / "seed0")
+        for name in ("anticipation0.00-rendered", "anticipation1.00-rendered",
+                     "anticipation1.00-behind")
+    }  # fmt: skip
+
+    def demo(rec):
+        return next(s for s in rec.sequences if s.grasp and s.viewpoint == "v0")
+
+    late, human, behind = (demo(r) for r in recs.values())
+    # Anticipation moves the hand; the object drawn behind it changes only the frames.
+    assert not np.allclose(read_motor(late), read_motor(human))
+    np.testing.assert_array_equal(read_motor(human), read_motor(behind))
+    assert not np.array_equal(read_frames(human), read_frames(behind))
+
+
+def test_a_second_run_resumes_and_runs_nothing(run, capsys):
+    out, results = run
+    assert main([*ARGV, "--out", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["grid"] == results["grid"]
+    assert json.loads((out / "sweep.json").read_text())["tasks_run"] == 0
+
+
+def test_the_maps_error_is_its_last_four_frames():
+    from mirror_neurons.reports.conditions import STUDY_EXPERIMENTS, _entry
+
+    per_frame = {str(t): float(t) for t in range(15)}  # 0, 1, 2, 3 degrees at the end
+    result = {"test_accuracy": 0.5, "test": {"ece": 0.1}, "n_test": 96,
+              "map_error": {"per_frame_from_end": per_frame}}  # fmt: skip
+    entry = _entry(0.5, "rendered", STUDY_EXPERIMENTS[1], 3, result)
+    assert set(entry) == KEYS and entry["map_error_last4_deg"] == 1.5
+    assert (entry["experiment"], entry["seed"], entry["n_test"]) == ("IV", 3, 96)
+
+
+def test_no_seeds_is_refused(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["study", "conditions", "--out", str(out), "--seeds", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "mirror study conditions: --seeds must be >= 1, not 0"
+    assert not out.exists()
+
+
+def test_an_unknown_experiment_is_refused_naming_the_known_ones(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["study", "conditions", "--out", str(out), "--experiments", "II,V"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert (
+        err == "mirror study conditions: --experiments must name some of II, IV, best, not 'II,V'"
+    )
+    assert not out.exists()
