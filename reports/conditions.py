@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from mirror_neurons.data import atomic
+from mirror_neurons.data.console import log
 from mirror_neurons.data.simulate import SimulationConfig
 from mirror_neurons.reports.engine import Engine, EngineSettings
 from mirror_neurons.reports.experiments import EXPERIMENTS, Experiment, ReproduceConfig
@@ -74,6 +75,10 @@ class ConditionsConfig:
         return out
 
 
+def _log(msg: str) -> None:
+    log(f"study conditions: {msg}")
+
+
 def tiny(seeds: tuple[int, ...] = (0,)) -> ConditionsConfig:
     """The map at the tiny reproduce's scale (`experiments.TINY`), on two
     anticipations, without the learned features' preset: for tests."""
@@ -113,7 +118,7 @@ def study_conditions(
         tasks = []
         for _, _, name, cond in conditions:
             tasks += plan(out / name, cond, config.experiments, affordance=False,
-                          label=f"{name} ")  # fmt: skip
+                          label=f"{name} ", say=_log)  # fmt: skip
         cost = run_sweep(out, config.base, running, tasks)
     grid = [
         _entry(a, occlusion, exp, seed, _read_back(

@@ -46,11 +46,14 @@ def plan(
     experiments=ALL_EXPERIMENTS,
     affordance: bool = True,
     label: str = "",
+    say=None,
 ) -> list[Task]:
     """The tasks whose results OUT does not hold (each kept one logged):
     per seed its recording, `experiments` and (the first seed's, if
     `affordance`) the affordance study; `label` goes before every task's
-    key (a sweep of several such plans keeps them apart)."""
+    key (a sweep of several such plans keeps them apart); `say` logs (by
+    default as `mirror reproduce`)."""
+    say = say or _log
     tasks: list[Task] = []
     for i, seed in enumerate(config.seeds):
         todo: list[Task] = []
@@ -59,10 +62,10 @@ def plan(
         for exp in experiments:
             path, key = run_path(out, seed, exp.name), experiment_key(exp, config, seed)
             if kept(path, key, with_draws=True) is not None:
-                _log(f"{name} experiment {exp.name}: done before, kept")
+                say(f"{name} experiment {exp.name}: done before, kept")
                 continue
             if path.exists():
-                _log(f"{name} experiment {exp.name}: kept result is stale "
+                say(f"{name} experiment {exp.name}: kept result is stale "
                      "(another configuration); running it again")  # fmt: skip
             args = (str(out), recording, exp, config, seed, key)
             todo.append(Task(f"{name} experiment {exp.name}", experiment_task, args))
@@ -71,7 +74,7 @@ def plan(
             args = (str(out), recording, config, seed, key)
             todo.append(Task(f"{name} affordance", affordance_task, args))
         if todo and (state := recording_state(out, seed, config.simulation)) != "ready":
-            _log(f"{name}: " + (
+            say(f"{name}: " + (
                 "the kept recording has another design; simulating it again"
                 if state == "other" else "simulating the recording"
             ))  # fmt: skip

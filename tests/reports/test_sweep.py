@@ -128,7 +128,9 @@ def test_a_sweep_stopped_by_ctrl_c_resumes_where_it_stopped(in_process, tmp_path
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)
-    assert rest.rstrip().endswith("mirror reproduce: interrupted")
+    # Its own last word (a worker shutting down under load may log after it:
+    # seen once on 2 busy cores, 18 December 2026)
+    assert "mirror reproduce: interrupted" in [x.strip() for x in rest.splitlines()], rest[-3000:]
     finished = sorted(p.stem for p in (out / "runs" / "seed0").glob("*.json"))
     assert 1 <= len(finished) < TASKS - 1
     assert not (out / "results.json").exists()
