@@ -6,12 +6,12 @@ Two reaches, by name (`REACHES`):
   (`ReachTiming` holds every number beside its source). The hand's
   posture is a grasp-independent path plus a grasp-specific part whose
   share grows over the reach as a logistic of normalised time (Ansuini et
-  al. 2015; Santello, Flanders & Soechting 2002), finger spread and thumb
-  opposition earlier than the flexion pattern (Schettino, Adamovich &
-  Poizner 2003); on the way the hand opens past the object, to a maximum
-  grip aperture (MGA) whose size and timing depend on the grasp and the
-  object (Jeannerod 1984; Gentilucci et al. 1991; Marteniuk et al. 1990;
-  Sivak 1989; Hu et al. 2005), then closes on it at contact.
+  al. 2015; Santello, Flanders & Soechting 2002), finger spread earlier
+  than the flexion pattern (Schettino, Adamovich & Poizner 2003); on the
+  way the hand opens past the object, to a maximum grip aperture (MGA)
+  whose size and timing depend on the grasp and the object (Jeannerod
+  1984; Gentilucci et al. 1991; Marteniuk et al. 1990; Sivak 1989; Hu et
+  al. 2005), then closes on it at contact.
 - **`late-closure`**, the simulator's reach before version 4 (kept as
   `world.grasp_trajectory`): one preshape for both grasps over the first
   55 % of the movement, the grasp formed only in the closing frames, where
@@ -83,7 +83,8 @@ class ReachTiming:
       about 0.8 mm per mm (Marteniuk et al. 1990, Can J Psychol 44:303;
       Sivak 1989, in MacKenzie & Iberall 1994); in palm opposition it is
       larger and less size-dependent (Sivak 1989; the numbers, 0.55 and
-      5 cm, are an assumption in that direction).
+      6 cm, are an assumption in that direction; the pad's intercept,
+      3.5 cm, is one too).
     """
 
     flexion_midpoint: float = 0.57
@@ -182,23 +183,12 @@ def human_reach(
     n_ch = len(GLOVE_CHANNELS)
     noise = rng.normal(0.0, subject.noise_deg, n_ch)
     final = world.fit_closure(grasp, subject, obj.grip_radius, noise)
-    rot_final = world.grasp_orientation(grasp, approach_deg, rng)
-    center_h, _, _ = world._grip_point(grasp, final, subject.shape, obj.grip_radius)
-    target = obj.center.copy()
-    if obj.kind == "box" and grasp == "precision":
-        target[2] += 0.4 * obj.size[2]  # pinch the upper part of the box
-    wrist_final = target - rot_final @ center_h
-
     t = np.linspace(0.0, 1.0, n_frames)
     tau = np.clip(t / timing.contact, 0.0, 1.0)
     # Transport: a minimum-jerk approach that ends at contact.
-    transport = world._min_jerk(tau)
-    a = np.deg2rad(approach_deg)
-    back = np.array([np.cos(a), np.sin(a), 0.0])
-    start_offset = 0.16 * back + np.array([0.0, 0.0, 0.06 + 0.03 * rng.random()])
-    wrist = wrist_final + (1.0 - transport)[:, None] * start_offset
-    spin = rng.normal(0.0, 0.35, 3)
-    rotation = world._axis_angle((1.0 - transport)[:, None] * spin) @ rot_final
+    rotation, wrist = world.transport(
+        grasp, obj, subject, final, approach_deg, world._min_jerk(tau), rng
+    )
 
     start = REST + subject.offsets * 0.5 + rng.normal(0.0, 3.0, n_ch)
     open_ = world.PRESHAPE + subject.offsets * 0.5 + rng.normal(0.0, 3.0, n_ch)
@@ -244,7 +234,7 @@ def human_reach(
     at_mga = (
         common(when)[0] + specific(when)[0] * (final - generic) + _bump(when, when_o) * k * widen
     )
-    swing = _solve(lambda d: at_mga + d * thumb, size, (-40.0, 40.0), subject.shape)
+    swing = _solve(lambda d: [at_mga + d * thumb], size, (-40.0, 40.0), subject.shape)
     angles = (
         common(tau)
         + specific(tau) * (final - generic)
@@ -263,15 +253,14 @@ def _bump(tau, peak):
     return np.where(tau <= peak, rise, fall)
 
 
-def _solve(posture, size: float, bounds: tuple, shape) -> float:
-    """The amount x within `bounds` whose `posture(x)`'s aperture is `size`
-    (bisection; the aperture grows with x), or the nearer bound."""
+def _solve(postures, size: float, bounds: tuple, shape) -> float:
+    """The amount x within `bounds` at which the mean aperture of the
+    postures `postures(x)` is `size` (bisection; the aperture grows with x),
+    or the nearer bound."""
     lo, hi = bounds
     for _ in range(10):
         x = 0.5 * (lo + hi)
-        postures = posture(x)
-        postures = postures if isinstance(postures, list) else [postures]
-        opened = np.mean([aperture(clip_to_range(p), shape) for p in postures])
+        opened = np.mean([aperture(clip_to_range(p), shape) for p in postures(x)])
         lo, hi = (x, hi) if opened < size else (lo, x)
     return 0.5 * (lo + hi)
 

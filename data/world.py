@@ -272,6 +272,34 @@ class Trajectory(NamedTuple):
     wrist: np.ndarray
 
 
+def transport(
+    grasp: str,
+    obj: ObjectSpec,
+    subject: Subject,
+    final: np.ndarray,
+    approach_deg: float,
+    progress: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The hand's carriage to its grasp of `obj`, ending with the posture
+    `final`: per frame its rotation and wrist position, from a start behind
+    and above, with a spin that unwinds, as `progress` (0 -> 1 a frame)
+    goes. -> `(rotation (T, 3, 3), wrist (T, 3))`."""
+    rot_final = grasp_orientation(grasp, approach_deg, rng)
+    center_h, _, _ = _grip_point(grasp, final, subject.shape, obj.grip_radius)
+    target = obj.center.copy()
+    if obj.kind == "box" and grasp == "precision":
+        target[2] += 0.4 * obj.size[2]  # pinch the upper part of the box
+    wrist_final = target - rot_final @ center_h
+    a = np.deg2rad(approach_deg)
+    back = np.array([np.cos(a), np.sin(a), 0.0])
+    start_offset = 0.16 * back + np.array([0.0, 0.0, 0.06 + 0.03 * rng.random()])
+    wrist = wrist_final + (1.0 - progress)[:, None] * start_offset
+    spin = rng.normal(0.0, 0.35, 3)
+    rotation = _axis_angle((1.0 - progress)[:, None] * spin) @ rot_final
+    return rotation, wrist
+
+
 def grasp_trajectory(
     grasp: str,
     obj: ObjectSpec,
@@ -297,23 +325,10 @@ def grasp_trajectory(
         approach_deg = subject.side_deg + rng.normal(0.0, 12.0)
     noise = rng.normal(0.0, subject.noise_deg, len(GLOVE_CHANNELS))
     final = fit_closure(grasp, subject, obj.grip_radius, noise)
-    rot_final = grasp_orientation(grasp, approach_deg, rng)
-    center_h, _, _ = _grip_point(grasp, final, subject.shape, obj.grip_radius)
-    target = obj.center.copy()
-    if obj.kind == "box" and grasp == "precision":
-        target[2] += 0.4 * obj.size[2]  # pinch the upper part of the box
-    wrist_final = target - rot_final @ center_h
-
     t = np.linspace(0.0, 1.0, n_frames)
     # The hand arrives slightly before the fingers finish closing; the last
     # frames hold the completed grasp.
-    transport = _min_jerk(t / 0.85)
-    a = np.deg2rad(approach_deg)
-    back = np.array([np.cos(a), np.sin(a), 0.0])
-    start_offset = 0.16 * back + np.array([0.0, 0.0, 0.06 + 0.03 * rng.random()])
-    wrist = wrist_final + (1.0 - transport)[:, None] * start_offset
-    spin = rng.normal(0.0, 0.35, 3)
-    rotation = _axis_angle((1.0 - transport)[:, None] * spin) @ rot_final
+    rotation, wrist = transport(grasp, obj, subject, final, approach_deg, _min_jerk(t / 0.85), rng)
 
     open_ = OPEN + subject.offsets * 0.5 + rng.normal(0.0, 3.0, len(GLOVE_CHANNELS))
     pre = PRESHAPE + subject.offsets * 0.5 + rng.normal(0.0, 3.0, len(GLOVE_CHANNELS))

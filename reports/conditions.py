@@ -31,7 +31,7 @@ from mirror_neurons.data import atomic
 from mirror_neurons.data.console import log
 from mirror_neurons.data.simulate import SimulationConfig
 from mirror_neurons.reports.engine import Engine, EngineSettings
-from mirror_neurons.reports.experiments import EXPERIMENTS, Experiment, ReproduceConfig
+from mirror_neurons.reports.experiments import EXPERIMENTS, TINY, Experiment, ReproduceConfig
 from mirror_neurons.reports.reproduce import _read_back, plan, run_sweep
 from mirror_neurons.reports.tasks import experiment_key, run_path
 
@@ -82,8 +82,6 @@ def _log(msg: str) -> None:
 def tiny(seeds: tuple[int, ...] = (0,)) -> ConditionsConfig:
     """The map at the tiny reproduce's scale (`experiments.TINY`), on two
     anticipations, without the learned features' preset: for tests."""
-    from mirror_neurons.reports.experiments import TINY
-
     sim = replace(TINY.simulation, trials=(("box", 6),))
     return ConditionsConfig(
         base=replace(TINY, seeds=seeds, simulation=sim),

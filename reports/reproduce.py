@@ -46,14 +46,13 @@ def plan(
     experiments=ALL_EXPERIMENTS,
     affordance: bool = True,
     label: str = "",
-    say=None,
+    say=_log,
 ) -> list[Task]:
     """The tasks whose results OUT does not hold (each kept one logged):
     per seed its recording, `experiments` and (the first seed's, if
     `affordance`) the affordance study; `label` goes before every task's
     key (a sweep of several such plans keeps them apart); `say` logs (by
     default as `mirror reproduce`)."""
-    say = say or _log
     tasks: list[Task] = []
     for i, seed in enumerate(config.seeds):
         todo: list[Task] = []

@@ -22,7 +22,7 @@ def measured(tau: float) -> float:
     return float(np.interp(tau, x, [ANSUINI[k] for k in x]))
 
 
-def reach_time(config: SimulationConfig, n_frames: int) -> np.ndarray:
+def reach_time(n_frames: int) -> np.ndarray:
     """Each frame's normalised time of the reach (1 at contact and after)."""
     return np.clip(np.linspace(0.0, 1.0, n_frames) / reach.ReachTiming().contact, 0.0, 1.0)
 
@@ -36,7 +36,7 @@ def between_grasps(config: SimulationConfig, seed: int = 0) -> np.ndarray:
         angles[grasp].append(traj.angles[:, FLEX])
     mean = {g: np.mean(a, axis=0) for g, a in angles.items()}
     d = np.linalg.norm(mean["power"] - mean["precision"], axis=1)
-    tau = reach_time(config, config.demo_frames)
+    tau = reach_time(config.demo_frames)
     return tau, d / np.interp(1.0, tau, d)
 
 
@@ -75,7 +75,7 @@ def test_anticipation_moves_the_divergence_earlier_or_later(default_design):
 def maximum_grip_aperture(config: SimulationConfig):
     """(object, grasp) -> mean (time of the MGA in the reach, MGA, aperture at contact), metres."""
     out = {}
-    tau = reach_time(config, config.demo_frames)
+    tau = reach_time(config.demo_frames)
     for _, grasp, obj, subject, traj in movements(0, config):
         ap = np.array([reach.aperture(a, subject.shape) for a in traj.angles])
         k = int(np.argmax(ap))
