@@ -20,7 +20,12 @@ from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.data.validate import folder_with
 
 REQUIRED_COLUMNS = ("sequence", "frames", "viewpoint")
-KNOWN_COLUMNS = REQUIRED_COLUMNS + ("motor", "grasp", "object", "camera", "subject")
+KNOWN_COLUMNS = REQUIRED_COLUMNS + ("motor", "grasp", "object", "camera", "subject", "actor")
+#: Values of the `actor` column (format 1.1); empty means "other".
+ACTORS = ("self", "other")
+#: The roles whose rows teach the visuo-motor map, from every viewpoint: the
+#: learner's self-observation and its own labelled grasps.
+SELF_OBSERVATION = ("self", "own")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 VIDEO_SUFFIXES = (".mp4", ".avi")
 MIN_SIZE = 64
@@ -39,6 +44,8 @@ class SequenceInfo:
     - `grasp`, `object`: labels, or `None` where empty (`object` "none" is `None`).
     - `n_frames`, `size`: frame count and `(height, width)`, from validation.
     - `metadata`: the unknown columns, kept verbatim.
+    - `actor`: `"self"` (the learner's own movement) or `"other"` (someone
+      it watches; also an empty or missing `actor` column).
     """
 
     sequence: str
@@ -53,12 +60,15 @@ class SequenceInfo:
     n_frames: int
     size: tuple[int, int]
     metadata: dict = field(default_factory=dict)
+    actor: str = "other"
 
     @property
     def role(self) -> str:
-        """`"demonstration"` (grasp known), `"self"` (glove, no grasp) or `"observation"`."""
+        """`"demonstration"` (someone else's grasp, its type known), `"own"`
+        (the learner's own grasp: `actor=self`, a glove and a grasp),
+        `"self"` (a glove, no grasp: babbling or handling) or `"observation"`."""
         if self.grasp is not None:
-            return "demonstration"
+            return "own" if self.actor == "self" else "demonstration"
         return "self" if self.motor is not None else "observation"
 
 
@@ -78,11 +88,15 @@ class Recording:
                 return s
         raise KeyError(name)
 
-    def select(self, role: str | None = None, viewpoints=None, **labels) -> list[SequenceInfo]:
-        """Sequences with the given role, viewpoint set and label values."""
+    def select(
+        self, role: str | tuple[str, ...] | None = None, viewpoints=None, **labels
+    ) -> list[SequenceInfo]:
+        """Sequences with the given role (or any of a tuple of roles, such as
+        `SELF_OBSERVATION`), viewpoint set and label values, in manifest order."""
+        roles = (role,) if isinstance(role, str) else role
         out = []
         for s in self.sequences:
-            if role is not None and s.role != role:
+            if roles is not None and s.role not in roles:
                 continue
             if viewpoints is not None and s.viewpoint not in viewpoints:
                 continue
@@ -298,6 +312,15 @@ def load_recording(root: str | Path, check_frames: bool = True) -> Recording:
         n_frames, size = (-1, (-1, -1))
         if check_frames:
             n_frames, size = _scan_frames(frames, rec["frames"], where)
+        actor = rec.get("actor", "") or "other"
+        if actor not in ACTORS:
+            raise RecordingError(
+                f"{where}: 'actor' is '{actor}'; it must be 'self', 'other' or empty"
+            )
+        if actor == "self" and not rec.get("motor", ""):
+            raise RecordingError(
+                f"{where}: actor=self without a motor file (the learner always feels its own hand)"
+            )
         motor = None
         if rec.get("motor", ""):
             motor = _resolve(root, rec["motor"], "motor", where)
@@ -321,13 +344,16 @@ def load_recording(root: str | Path, check_frames: bool = True) -> Recording:
                 n_frames=n_frames,
                 size=size,
                 metadata={k: v for k, v in rec.items() if k not in KNOWN_COLUMNS},
+                actor=actor,
             )
         )
     return Recording(root, tuple(sequences))
 
 
 def summarize(recording: Recording) -> dict:
-    """What a recording holds: counts by role, grasp, object, viewpoint, camera."""
+    """What a recording holds: counts by role, grasp, object, viewpoint,
+    camera; `by_grasp_object` counts the demonstrations of others,
+    `own_by_grasp_object` the learner's own grasps."""
 
     def count(key):
         out: dict[str, int] = {}
@@ -346,7 +372,12 @@ def summarize(recording: Recording) -> dict:
         "by_object": count(lambda s: s.object or ""),
         "by_viewpoint": count(lambda s: s.viewpoint),
         "by_camera": count(lambda s: s.camera or ""),
-        "by_grasp_object": count(lambda s: f"{s.grasp}/{s.object}" if s.grasp else None),
+        "by_grasp_object": count(
+            lambda s: f"{s.grasp}/{s.object}" if s.role == "demonstration" else None
+        ),
+        "own_by_grasp_object": count(
+            lambda s: f"{s.grasp}/{s.object}" if s.role == "own" else None
+        ),
         "with_motor": sum(s.motor is not None for s in recording.sequences),
         "without_motor": sum(s.motor is None for s in recording.sequences),
     }

@@ -42,6 +42,7 @@ MANIFEST_COLUMNS = (
     "viewpoint",
     "camera",
     "subject",
+    "actor",
     "azimuth",
     "elevation",
 )
@@ -50,9 +51,12 @@ MANIFEST_COLUMNS = (
 #: inclination to the motor files, 3 each trial's grip habit (`tuck`) to
 #: `truth.json` (the frames and motor files of 2 unchanged), 4 the
 #: human-calibrated reach (`data/reach.py`) as the default and the design's
-#: `reach`, `anticipation` and `object_occludes`. A recording of another
+#: `reach`, `anticipation` and `object_occludes`, 5 the manifest's `actor`
+#: column (format 1.1: `self` on the learner's rows, whose handling of an
+#: object now names the grasp it made; frames and motor files of 4
+#: unchanged). A recording of another
 #: version is stale as a kept result (it is still read, like any recording).
-SIMULATOR_VERSION = 4
+SIMULATOR_VERSION = 5
 #: Trials a simulation process must have, by default, to be worth starting.
 JOBS_PER_PROCESS = 100
 
@@ -294,11 +298,12 @@ def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: st
                 "sequence": seq,
                 "frames": frames_rel,
                 "motor": motor_rel,
-                "grasp": job.grasp if job.kind == "demo" else "",
+                "grasp": job.grasp if job.kind in ("demo", "handle") else "",
                 "object": job.object,
                 "viewpoint": job.viewpoint,
                 "camera": eye,
                 "subject": subject.name,
+                "actor": "other" if job.kind == "demo" else "self",
                 "azimuth": f"{job.azimuth:.1f}",
                 "elevation": f"{job.elevation:.1f}",
             }

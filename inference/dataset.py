@@ -29,6 +29,7 @@ from mirror_neurons.data.features import (
 from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.data.machine import cores
 from mirror_neurons.data.recording import (
+    SELF_OBSERVATION,
     Recording,
     SequenceInfo,
     frame_files,
@@ -326,9 +327,10 @@ def sequence_features(
 
 
 def select_training(recording: Recording, viewpoints=None) -> tuple[list, list]:
-    """Self-observation rows (all viewpoints) and demonstration rows
+    """Self-observation rows (all viewpoints; the learner's own grasps,
+    format 1.1's `actor=self`, among them) and demonstrations of others
     (restricted to `viewpoints` when given)."""
-    selfs = recording.select(role="self")
+    selfs = recording.select(role=SELF_OBSERVATION)
     known = sorted({s.viewpoint for s in recording.sequences})
     unknown = [v for v in viewpoints or () if v not in known]
     if unknown:

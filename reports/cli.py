@@ -93,11 +93,14 @@ def _human_summary(title: str) -> Callable[[dict], str]:
         sections = (
             ("by_role", "by role"),
             ("by_grasp_object", "demonstrations"),
+            ("own_by_grasp_object", "the learner's own grasps"),
             ("by_viewpoint", "by viewpoint"),
             ("by_camera", "by camera"),
         )
         for key, name in sections:
             counts = s[key]
+            if not counts and key == "own_by_grasp_object":
+                continue  # a recording of format 1, or without them
             if key == "by_viewpoint" and len(counts) > 12:
                 # Self-observation comes from many one-off viewpoints: fold them.
                 common = {k: v for k, v in counts.items() if v > 2}

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field, replace
 import jax
 import numpy as np
 
-from mirror_neurons.data.recording import Recording, SequenceInfo
+from mirror_neurons.data.recording import SELF_OBSERVATION, Recording, SequenceInfo
 from mirror_neurons.data.simulate import SimulationConfig
 from mirror_neurons.data.world import AFFORDANCES, GRASPS
 from mirror_neurons.inference.affordance import affordance_from_labels
@@ -195,7 +195,7 @@ def training_rows(recording: Recording, exp: Experiment, config: ReproduceConfig
     rng = split_rng(exp, seed)
     train, test = split(recording, exp, config.object, rng)
     motor = experiment_config(exp, config).features == "motor"
-    rows = train + (list(recording.select(role="self")) if motor else [])
+    rows = train + (list(recording.select(role=SELF_OBSERVATION)) if motor else [])
     return rows, train, test, rng
 
 
@@ -287,7 +287,7 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
     on the new viewpoints with the learned affordance prior and with a flat
     one, and the learned prior against the simulator's truth."""
     train = recording.select(role="demonstration", viewpoints={"v0"})
-    rows = train + recording.select(role="self")
+    rows = train + recording.select(role=SELF_OBSERVATION)
     fitted = fit(
         Recording(recording.root, tuple(rows)),
         configure("study", dict(config.overrides)),

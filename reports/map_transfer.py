@@ -39,7 +39,7 @@ import numpy as np
 
 from mirror_neurons.data.features import SegmentationConfig, descriptor_scale, fit_pca
 from mirror_neurons.data.hand import FLEXION_JOINTS, motor_channels
-from mirror_neurons.data.recording import load_recording, read_motor
+from mirror_neurons.data.recording import SELF_OBSERVATION, load_recording, read_motor
 from mirror_neurons.inference import dataset as ds
 
 NEW_VIEWS = ("v1", "v2", "v3", "v4")
@@ -128,7 +128,7 @@ def transfer_table(
     from sklearn.linear_model import Ridge
     from sklearn.neural_network import MLPRegressor
 
-    selfs = recording.select(role="self")
+    selfs = recording.select(role=SELF_OBSERVATION)
     demos = [s for s in recording.select(role="demonstration") if s.motor is not None]
     joints = motor_channels(inclination)
     own = _stack(selfs, ds.raw_features(selfs, cfg, progress=False), None, len(demos), joints)

@@ -106,8 +106,9 @@ def test_the_movements_are_the_recordings_own(tmp_path):
         simulate(tmp_path / "rec", seed=3, config=config, workers=1, progress=False)
     )
     expected = [traj for _, _, _, _, traj in movements(3, config, kinds=("demo", "handle"))]
-    motor = [read_motor(s) for s in rec.sequences
-             if (s.grasp and s.camera == "left") or (s.role == "self" and s.object)]  # fmt: skip
+    motor = [
+        read_motor(s) for s in rec.sequences if s.grasp and s.camera == "left"
+    ]  # demonstrations' left eye, the learner's grasps
     assert len(motor) == len(expected)
     for got, traj in zip(motor, expected, strict=True):
         np.testing.assert_allclose(got, traj.angles[:, FLEX], atol=5e-4)

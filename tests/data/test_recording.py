@@ -10,7 +10,15 @@ import numpy as np
 import pytest
 
 from mirror_neurons.data.hand import FLEXION_JOINTS
-from mirror_neurons.data.recording import RecordingError, load_recording, read_frames, read_motor
+from mirror_neurons.data.recording import (
+    SELF_OBSERVATION,
+    RecordingError,
+    load_recording,
+    read_frames,
+    read_motor,
+    summarize,
+)
+from mirror_neurons.inference.dataset import select_training
 
 
 def test_reads_what_simulate_writes(tiny_recording):
@@ -263,3 +271,78 @@ def test_object_none_is_empty_and_columns_are_free_order(small):
     assert rec.sequences[0].object is None
     assert rec.sequences[0].metadata == {"lab_note": "kept"}
     assert FLEXION_JOINTS[0] == "thumb_cmc"
+
+
+def test_the_actor_column_marks_the_learners_own_grasps(small):
+    # Format 1.1: actor=self with a glove and a grasp is the learner's own
+    # grasp; it teaches the map from every viewpoint, as self-observation
+    # does, and is no demonstration of others (which --viewpoints selects).
+    root, rows = small
+    demo = dict(rows[0], sequence="own-0", actor="self")
+    rows = [dict(r, actor="") for r in rows] + [demo]
+    rows[1]["actor"] = "self"  # the babbling row, declared as the learner's
+    write_manifest(root, rows)
+    rec = load_recording(root)
+    assert [s.actor for s in rec.sequences] == ["other", "self", "self"]
+    assert [s.role for s in rec.sequences] == ["demonstration", "self", "own"]
+    assert [s.sequence for s in rec.select(role=SELF_OBSERVATION)] == [rows[1]["sequence"], "own-0"]
+    selfs, demos = select_training(rec, viewpoints=(rows[0]["viewpoint"],))
+    assert [s.sequence for s in demos] == [rows[0]["sequence"]]
+    assert [s.sequence for s in selfs] == [rows[1]["sequence"], "own-0"]
+    assert "actor" not in rec.sequences[0].metadata
+    assert summarize(rec)["by_role"] == {"demonstration": 1, "own": 1, "self": 1}
+
+
+def test_a_version_1_recording_reads_as_before(small):
+    # No actor column: everyone is "other", and the roles are version 1's.
+    root, rows = small
+    assert "actor" not in rows[0]
+    rec = load_recording(root, check_frames=False)
+    assert {s.actor for s in rec.sequences} == {"other"}
+    assert {s.role for s in rec.sequences} == {"demonstration", "self"}
+
+
+@pytest.mark.parametrize(
+    "actor, motor, message",
+    [
+        ("me", True, r"row 1: 'actor' is 'me'; it must be 'self', 'other' or empty"),
+        ("self", False, r"row 1: actor=self without a motor file \(the learner always feels "
+                        r"its own hand\)"),
+    ],
+)  # fmt: skip
+def test_an_actor_column_that_contradicts_itself_is_refused(small, actor, motor, message):
+    root, rows = small
+    rows[0]["actor"], rows[1]["actor"] = actor, ""
+    if not motor:
+        rows[0]["motor"] = ""
+    write_manifest(root, rows)
+    refused(root, rf"manifest.csv: {message}")
+
+
+def test_a_fit_reads_a_recording_with_and_without_its_actor_column_alike(tiny_recording, tmp_path):
+    # Simulator 5 marks the learner's rows actor=self and names the grasp of
+    # its handling; erased back to version 1 (no column, no grasp on the
+    # learner's rows), the fit's model data are the same arrays.
+    import jax
+    from fits import QUICK
+
+    from mirror_neurons.inference.prepare import prepare
+    from mirror_neurons.inference.settings import FitConfig
+
+    bare = shutil.copytree(tiny_recording, tmp_path / "v1")
+    with open(tiny_recording / "manifest.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["actor"] for r in rows} == {"self", "other"}
+    assert any(r["actor"] == "self" and r["grasp"] for r in rows)
+    header = [c for c in rows[0] if c != "actor"]
+    write_manifest(bare, [dict(r, grasp="" if r["actor"] == "self" else r["grasp"]) for r in rows],
+                   header=header)  # fmt: skip
+    config = FitConfig().replace(**QUICK, viewpoints=("v0",))
+    key = jax.random.PRNGKey(0)
+    new = prepare(load_recording(tiny_recording), config, key=key, progress=False).data
+    old = prepare(load_recording(bare), config, key=key, progress=False).data
+    for name, a in new._asdict().items():
+        b = getattr(old, name)
+        assert (a is None) == (b is None), name
+        if a is not None:
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)

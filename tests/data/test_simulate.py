@@ -16,7 +16,13 @@ from mirror_neurons.data.hand import (
     inclination,
     pose_hand,
 )
-from mirror_neurons.data.recording import load_recording, read_motor, read_motor_table, summarize
+from mirror_neurons.data.recording import (
+    SELF_OBSERVATION,
+    load_recording,
+    read_motor,
+    read_motor_table,
+    summarize,
+)
 from mirror_neurons.data.simulate import SimulationConfig, simulate
 
 SMALL = SimulationConfig(trials=(("box", 2),), n_babble=2, demo_frames=4, babble_frames=4)
@@ -111,8 +117,20 @@ def test_default_design_matches_the_study(tiny_recording):
         "precision/small_sphere": 12,
     }
     assert set(s["by_camera"]) == {"left", "right"}
-    assert s["by_role"]["self"] == 6
-    assert all(s.grasp is None for s in rec.select(role="self"))
+    # The learner's six sequences: babbling, and handling an object, whose
+    # grasp it knows (format 1.1's own grasps, `actor=self`).
+    truth = json.loads((tiny_recording / "truth" / "truth.json").read_text())
+    kinds = {seq: t for t in truth["trials"] for seq in t["sequences"]}
+    learner = rec.select(role=SELF_OBSERVATION)
+    assert len(learner) == 6 and s["by_role"].get("self", 0) + s["by_role"]["own"] == 6
+    assert sum(s["own_by_grasp_object"].values()) == s["by_role"]["own"]
+    for seq in rec.sequences:
+        trial = kinds[seq.sequence]
+        assert seq.actor == ("other" if trial["kind"] == "demo" else "self")
+        assert (
+            seq.role == {"demo": "demonstration", "handle": "own", "babble": "self"}[trial["kind"]]
+        )
+        assert seq.grasp == (None if trial["kind"] == "babble" else trial["grasp"])
 
 
 def test_truth_holds_affordances_and_glove_angles_within_range(tiny_recording):

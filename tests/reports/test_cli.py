@@ -40,7 +40,7 @@ def test_simulate_then_inspect_json(tmp_path, capsys):
     assert main(["inspect", str(out), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["valid"] is True
-    assert info["by_role"] == {"demonstration": 36, "self": 2}
+    assert info["by_role"] == {"demonstration": 36, "own": 2}  # the learner handles both objects
     assert info["n_frames"] == sim["n_frames"]
 
 

@@ -8,7 +8,7 @@ import jax
 import pytest
 
 from mirror_neurons.data.hand import INCLINATION_CHANNELS
-from mirror_neurons.data.recording import load_recording
+from mirror_neurons.data.recording import SELF_OBSERVATION, load_recording
 from mirror_neurons.inference import dataset
 from mirror_neurons.inference.fit import fit
 from mirror_neurons.inference.store import save_model
@@ -104,7 +104,7 @@ def test_fit_refuses_a_glove_without_the_columns_its_preset_reads(
     for motor in (bare / "motor").glob("*.csv"):
         rows = [line.split(",")[:-3] for line in motor.read_text().splitlines()]
         motor.write_text("\n".join(",".join(r) for r in rows) + "\n")
-    first = load_recording(bare).select(role="self")[0].motor
+    first = load_recording(bare).select(role=SELF_OBSERVATION)[0].motor
     out = tmp_path / "m"
     _refused(capsys, ["fit", bare, "--out", out, *QUICK, "--set", "inclination=on"],
              f"{first}: motor file lacks column(s) {', '.join(INCLINATION_CHANNELS)}, which a "
