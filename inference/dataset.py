@@ -268,9 +268,18 @@ def build_model_data(
     motor: Standardiser | None,
     window_size: int | None,
     use_demo_glove: bool = True,
+    own: np.ndarray | None = None,
+    others_read: bool = True,
 ) -> ModelData:
     """Stacks standardised arrays for the model; frames without a hand are
-    masked, never passed on as NaN."""
+    masked, never passed on as NaN.
+
+    `own[i]` marks demonstration row i as the learner's own grasp
+    (`demo_own`): its glove is observed under its cell's mixture, the map's
+    error on its frames is measured among self-observation only, and its
+    label does not inform the affordance prior (weight 0).
+    `others_read=False` reads no frame of the others' demonstrations
+    (`demo_seen` False): their labels alone remain, for the prior."""
     d_in = (self_feats or demo_feats)[0].v.shape[1]
     d_m = len(FLEXION_JOINTS) if motor is None else len(motor.mean)
     if self_feats:
@@ -281,18 +290,21 @@ def build_model_data(
         sv, sm, s_seq = np.zeros((0, d_in)), np.zeros((0, d_m)), np.zeros(0, int)
     cell_of = {c: i for i, c in enumerate(labels.cells)}
     sg, so, sw = sequence_labels(labels, demos)
-    dv, dm, dc, dg, ds, dq = [], [], [], [], [], []
+    own = np.zeros(len(demos), bool) if own is None else np.asarray(own, bool)
+    sw = np.where(own, 0.0, sw)
+    dv, dm, dc, dg, ds, dq, do = [], [], [], [], [], [], []
     for i, (f, g, o) in enumerate(zip(demo_feats, sg, so, strict=True)):
         w = window(len(f.v), window_size)
         v = f.v[w]
-        seen = f.found[w]
-        glove = use_demo_glove and f.m is not None
+        seen = f.found[w] & (others_read or own[i])
+        glove = ((use_demo_glove and others_read) or own[i]) and f.m is not None
         dv.append(np.where(seen[:, None], v, 0.0))
         dm.append(motor(f.m[w]) if glove and motor is not None else np.zeros((len(v), d_m)))
         dc.append(np.full(len(v), cell_of[(g, o)]))
         dg.append(np.full(len(v), glove))
         ds.append(seen)
         dq.append(np.full(len(v), i))
+        do.append(np.full(len(v), own[i]))
     data = ModelData(
         self_v=sv,
         self_m=sm,
@@ -306,6 +318,7 @@ def build_model_data(
         self_seq=s_seq,
         demo_seq=np.concatenate(dq),
         seq_weight=sw,
+        demo_own=np.concatenate(do).astype(bool) if own.any() else None,
     )
     for name, arr in data._asdict().items():
         if arr is not None and not np.isfinite(np.asarray(arr, float)).all():
@@ -318,10 +331,14 @@ def sequence_features(
     projected: list[tuple[np.ndarray, np.ndarray]],
     with_motor: bool,
     joints: tuple[str, ...] = FLEXION_JOINTS,
+    always: np.ndarray | None = None,
 ) -> list[SequenceFeatures]:
+    """Each sequence's features, and its glove where `with_motor` (or, for
+    sequence i, `always[i]`) and one was worn."""
     out = []
-    for seq, (v, found) in zip(sequences, projected, strict=True):
-        m = read_motor(seq, joints) if with_motor and seq.motor is not None else None
+    for i, (seq, (v, found)) in enumerate(zip(sequences, projected, strict=True)):
+        wanted = with_motor or (always is not None and always[i])
+        m = read_motor(seq, joints) if wanted and seq.motor is not None else None
         out.append(SequenceFeatures(v, found, m))
     return out
 

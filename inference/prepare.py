@@ -86,6 +86,15 @@ def check_inputs(
         selfs = []  # the appearance-only baseline has no map to learn
     elif not selfs:
         raise ValueError(f"{recording.root}: no self-observation rows to learn the map from")
+    own = [s for s in selfs if s.role == "own"]
+    if config.data.own_grasps != "map":
+        if not own:
+            raise ValueError(
+                f"{recording.root}: own_grasps={config.data.own_grasps} needs the learner's own "
+                "grasps (rows with actor=self, a motor file and a grasp; format 1.1), and the "
+                "recording has none"
+            )
+        demos = demos + own  # after the others': their grasps' labels stay first
     return resolve_inclination(config, selfs, progress), selfs, demos
 
 
@@ -103,7 +112,12 @@ def prepare(
     missing = [s.sequence for s in demos if s.motor is None] if motor_route and use_glove else []
     vision = config.vision
     labels = ds.labels_of(demos)
-    raws = ds.raw_features(selfs + demos, vision.segmentation, progress)
+    # An own grasp is read once, among self-observation (`check_inputs`
+    # appends it to the demonstrations too).
+    unique = [s for s in demos if s.role != "own"]
+    raws = ds.raw_features(selfs + unique, vision.segmentation, progress)
+    at = {s.sequence: i for i, s in enumerate(selfs + unique)}
+    raws = raws + [raws[at[s.sequence]] for s in demos[len(unique) :]]
     channels = config.motor_channels
     if vision.learned_features:
         # A key of its own (folded in, not split off), so that the other
@@ -117,21 +131,28 @@ def prepare(
             progress=progress,
         )
     else:
-        pipe, whiten = ds.fit_features(raws, vision.n_pca, vision.segmentation)
+        pipe, whiten = ds.fit_features(
+            raws[: len(selfs) + len(unique)], vision.n_pca, vision.segmentation
+        )
     proj = ds.project(raws, pipe, whiten)
     self_feats = ds.sequence_features(selfs, proj[: len(selfs)], with_motor=True, joints=channels)
+    own = np.array([s.role == "own" for s in demos])
     demo_feats = ds.sequence_features(
-        demos, proj[len(selfs) :], with_motor=motor_route and use_glove, joints=channels
-    )
+        demos, proj[len(selfs) :], with_motor=motor_route and use_glove, joints=channels,
+        always=own,
+    )  # fmt: skip
     motor = None
     if motor_route:
-        glove = [f.m for f in self_feats + demo_feats if f.m is not None]
+        # (an own grasp's glove once: it is among self-observation too)
+        others = [f for f, o in zip(demo_feats, own, strict=True) if not o]
+        glove = [f.m for f in self_feats + others if f.m is not None]
         motor = ds.Standardiser.fit(np.concatenate(glove))
         if missing and progress:
             log(f"fit: {len(missing)} demonstrations without glove: their motor states are latent")
     data = ds.build_model_data(
-        self_feats, demo_feats, demos, labels, motor, config.data.window, use_demo_glove=use_glove
-    )
+        self_feats, demo_feats, demos, labels, motor, config.data.window, use_demo_glove=use_glove,
+        own=own, others_read=config.data.own_grasps != "only",
+    )  # fmt: skip
     engine = config.inference.inference
     settings = config.model
     if engine != "classical" and lacks_glove(config.features, data):

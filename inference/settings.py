@@ -38,6 +38,8 @@ ENGINES = ("svi", "nuts", "classical")
 #: recording's glove has them (otherwise the 15 flexion angles, with a
 #: one-line notice).
 INCLINATION = ("off", "on", "if-present")
+#: What the learner's own labelled grasps (format 1.1, `actor=self`) teach.
+OWN_GRASPS = ("map", "likelihood", "only")
 
 
 @dataclass(frozen=True)
@@ -58,18 +60,33 @@ class DataSelection:
       sensor on the glove reads), so the map reads it from the frames and the
       mixtures decide on it with the 15 flexion angles. `"off"` by default:
       the study's motor space is the flexion angles alone.
+    - `own_grasps`: one of `OWN_GRASPS`, what the learner's own grasps teach
+      (rows with `actor=self`, a glove and a grasp). They always teach the
+      map, from every viewpoint, as all self-observation does. `"map"` (the
+      default): nothing more. `"likelihood"`: the grasp likelihoods also
+      learn p(m | grasp, object) from the motor states the learner felt in
+      its own grasps' last `window` frames, beside the demonstrations of
+      others read through the map. `"only"`: from those alone (the purest
+      mirror model), the demonstrations of others giving only the
+      affordance prior. The learner's choice of grasp is its own, not the
+      object's affordance, so own grasps never inform the prior.
     """
 
     viewpoints: tuple[str, ...] | None = None
     window: int | None = 8
     use_demo_glove: bool = False
     inclination: str = "off"
+    own_grasps: str = "map"
 
     def __post_init__(self):
         at_least(1, unit=" frame", window=self.window)
         if self.inclination not in INCLINATION:
             raise ValueError(
                 f"inclination must be one of {', '.join(INCLINATION)}, not {self.inclination!r}"
+            )
+        if self.own_grasps not in OWN_GRASPS:
+            raise ValueError(
+                f"own_grasps must be one of {', '.join(OWN_GRASPS)}, not {self.own_grasps!r}"
             )
         if self.viewpoints is not None and not (self.viewpoints and all(self.viewpoints)):
             raise ValueError(f"viewpoints must be non-empty names, not {self.viewpoints!r}")
@@ -208,6 +225,12 @@ class FitConfig:
             raise ValueError(
                 "learned features are learned from self-observation's glove: they need the "
                 "motor route, not appearance only"
+            )
+        if self.data.own_grasps != "map" and not (motor and engine != "classical"):
+            raise ValueError(
+                f"own_grasps={self.data.own_grasps} learns the likelihoods in motor space from "
+                "the learner's glove: it needs the motor route's Bayesian fit, not "
+                f"{'appearance only' if not motor else 'the classical route'}"
             )
         if self.model.map_layers and engine == "classical":
             raise ValueError("the classical route trains the study's per-joint networks only")

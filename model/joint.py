@@ -74,6 +74,10 @@ class ModelData(NamedTuple):
     Not conditioned on: `demo_guess` `(F, J)`, a provisional motor estimate of
     demonstration frames without glove (`inference.init.provisional_motor`),
     which chooses the mixtures' size and starts them; None where unneeded.
+    `demo_own`: `(F,)` bool, frames of the learner's own grasps
+    (`inference.settings.DataSelection.own_grasps`): their glove is observed
+    under their cell's mixture, but the map's error on them is measured among
+    self-observation, not again here; None: none.
     """
 
     self_v: Float[Array, "Nb Din"]
@@ -90,6 +94,7 @@ class ModelData(NamedTuple):
     demo_guess: Float[Array, "F J"] | None = None
     seq_weight: Float[Array, " S"] | None = None
     self_valid: Bool[Array, " Nb"] | None = None
+    demo_own: Bool[Array, " F"] | None = None
 
 
 #: The grid on which the affordance concentration is integrated out, uniform
@@ -306,6 +311,8 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
     # Glove worn: the map's error is measured, shared within each sequence.
     seq = data.demo_seq if data.demo_seq is not None else jnp.arange(f)
     glove = data.demo_glove & data.demo_seen
+    if data.demo_own is not None:  # measured among self-observation already
+        glove = glove & ~data.demo_own
     numpyro.factor(
         "demo_map_glove",
         _map_error_loglik(data.demo_m - y, seq, noise, offset, noise_w, data.demo_v, glove),

@@ -1,0 +1,143 @@
+"""The learner's own grasps (format 1.1, `actor=self`) in the likelihoods:
+`own_grasps` = map (default), likelihood (beside the others' demonstrations
+read through the map) or only (the purest mirror model)."""
+
+import csv
+import shutil
+
+import jax
+import numpy as np
+import pytest
+from fits import QUICK
+
+from mirror_neurons.data.recording import load_recording, read_motor
+from mirror_neurons.inference.dataset import window
+from mirror_neurons.inference.fit import fit
+from mirror_neurons.inference.prepare import prepare
+from mirror_neurons.inference.settings import FitConfig
+
+CONFIG = FitConfig().replace(**QUICK, viewpoints=("v0",))
+
+
+@pytest.fixture(scope="module")
+def prepared(tiny_recording):
+    rec = load_recording(tiny_recording)
+    key = jax.random.PRNGKey(0)
+    return rec, {
+        mode: prepare(rec, CONFIG.replace(own_grasps=mode), key=key, progress=False)
+        for mode in ("map", "likelihood", "only")
+    }
+
+
+def _rows(data):
+    """Each demonstration frame's row (sequence index) -> a boolean mask per row."""
+    seq = np.asarray(data.demo_seq)
+    return [seq == i for i in range(int(seq.max()) + 1)]
+
+
+def test_own_grasps_enter_the_likelihood_by_their_glove_only(prepared):
+    rec, runs = prepared
+    own = [s for s in rec.sequences if s.role == "own"]
+    others = rec.select(role="demonstration", viewpoints=("v0",))
+    assert own and others
+    base, with_own = runs["map"].data, runs["likelihood"].data
+    n = len(others)
+    assert len(base.seq_grasp) == n and len(with_own.seq_grasp) == n + len(own)
+    # The others' rows are today's, to the bit, but for the motor scale,
+    # which counts each own grasp's glove once either way.
+    rows = _rows(with_own)
+    before = np.concatenate([np.flatnonzero(r) for r in rows[:n]])
+    np.testing.assert_array_equal(np.asarray(with_own.demo_v)[before], np.asarray(base.demo_v))
+    np.testing.assert_array_equal(np.asarray(with_own.demo_seen)[before], base.demo_seen)
+    # (the learner grasps every object both ways: more cells, the same labels)
+    named = [runs[m].labels.cells for m in ("likelihood", "map")]
+    assert [named[0][c] for c in np.asarray(with_own.demo_cell)[before]] == [
+        named[1][c] for c in np.asarray(base.demo_cell)
+    ]
+    np.testing.assert_array_equal(runs["likelihood"].motor.mean, runs["map"].motor.mean)
+    # An own grasp: its last frames' glove under its cell's mixture, the
+    # map's error on them measured among self-observation (`demo_own`), its
+    # label out of the affordance prior.
+    assert base.demo_own is None  # the default's data, as before
+    motor = runs["likelihood"].motor
+    labels = runs["likelihood"].labels
+    for i, seq in enumerate(own):
+        r = rows[n + i]
+        glove = read_motor(seq)
+        np.testing.assert_allclose(
+            np.asarray(with_own.demo_m)[r], motor(glove[window(len(glove), CONFIG.data.window)])
+        )
+        assert np.asarray(with_own.demo_glove)[r].all() and np.asarray(with_own.demo_own)[r].all()
+        assert with_own.seq_weight[n + i] == 0.0
+        cell = labels.cells[int(np.asarray(with_own.demo_cell)[r][0])]
+        assert (labels.grasps[cell[0]], labels.objects[cell[1]]) == (seq.grasp, seq.object)
+    np.testing.assert_array_equal(with_own.seq_weight[:n], base.seq_weight)
+    # Only: the others' frames are read nowhere; their labels remain.
+    only = runs["only"].data
+    np.testing.assert_array_equal(only.seq_grasp, with_own.seq_grasp)
+    assert not np.asarray(only.demo_seen)[before].any()
+    others = np.zeros(len(only.demo_seen), bool)
+    others[before] = True
+    np.testing.assert_array_equal(only.demo_seen[~others], with_own.demo_seen[~others])
+    np.testing.assert_array_equal(only.demo_glove, with_own.demo_glove)
+    assert not np.asarray(with_own.demo_own)[before].any()
+    assert only.demo_guess is None  # nothing lacks a glove, nothing to guess
+
+
+def test_the_purest_mirror_model_learns_its_likelihoods_from_what_it_felt(prepared, tiny_recording):
+    # own_grasps=only: each cell's mixture mean is the mean of the glove the
+    # learner felt in its own grasps of that cell (standardised), as a
+    # Gaussian fit of those frames gives it.
+    rec, runs = prepared
+    fitted = fit(rec, CONFIG.replace(own_grasps="only", n_components=1),
+                 key=jax.random.PRNGKey(0), progress=False)  # fmt: skip
+    data = runs["only"].data
+    glove = np.asarray(data.demo_glove)
+    loc = fitted.draws["loc"].reshape(-1, *fitted.draws["loc"].shape[-3:]).mean(0)[:, 0]
+    checked = 0
+    for c in range(fitted.model.n_cells):
+        frames = np.asarray(data.demo_m)[glove & (np.asarray(data.demo_cell) == c)]
+        if len(frames):
+            # One own grasp's last 4 frames a cell, 300 SVI steps (tests/fits.py):
+            # measured 0.08-0.21 standard units at most over cells and fit keys
+            # 0-2, 2 cores of an AMD EPYC; the frames' mean is 0.9-1.4 units
+            # from the prior's mean 0 (key 0), so a fit that ignored them fails.
+            np.testing.assert_allclose(loc[c], frames.mean(0), atol=0.3)
+            checked += 1
+    assert checked >= 3
+
+
+def test_own_grasps_refused_where_there_are_none(tiny_recording, tmp_path):
+    bare = shutil.copytree(tiny_recording, tmp_path / "v1")
+    with open(tiny_recording / "manifest.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    with open(bare / "manifest.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=[c for c in rows[0] if c != "actor"],
+                           extrasaction="ignore")  # fmt: skip
+        w.writeheader()
+        w.writerows(dict(r, grasp="" if r["actor"] == "self" else r["grasp"]) for r in rows)
+    with pytest.raises(ValueError) as err:
+        prepare(load_recording(bare), CONFIG.replace(own_grasps="only"), key=jax.random.PRNGKey(0),
+                progress=False)  # fmt: skip
+    assert str(err.value) == (
+        f"{bare}: own_grasps=only needs the learner's own grasps (rows with actor=self, a motor "
+        "file and a grasp; format 1.1), and the recording has none"
+    )
+
+
+@pytest.mark.parametrize(
+    "settings, message",
+    [
+        (dict(own_grasps="both"), "own_grasps must be one of map, likelihood, only, not 'both'"),
+        (dict(own_grasps="only", features="visual"),
+         "own_grasps=only learns the likelihoods in motor space from the learner's glove: it "
+         "needs the motor route's Bayesian fit, not appearance only"),
+        (dict(own_grasps="likelihood", inference="classical"),
+         "own_grasps=likelihood learns the likelihoods in motor space from the learner's glove: "
+         "it needs the motor route's Bayesian fit, not the classical route"),
+    ],
+)  # fmt: skip
+def test_own_grasps_settings_refused(settings, message):
+    with pytest.raises(ValueError) as err:
+        FitConfig().replace(**settings)
+    assert str(err.value) == message
