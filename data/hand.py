@@ -109,10 +109,13 @@ class HandShape:
 
     - `scale`: overall size relative to an average adult hand.
     - `finger_radius`: radius of the proximal segment of index..little.
+    - `finger_scale`: the digits' length relative to the palm's (1: the
+      model hand's proportions).
     """
 
     scale: float = 1.0
     finger_radius: float = 0.0085
+    finger_scale: float = 1.0
 
     # (metacarpal or proximal, middle, distal) per finger; the thumb's first
     # segment is its metacarpal, which flexes at the CMC joint.
@@ -222,7 +225,7 @@ def pose_hand(angles: np.ndarray, shape: HandShape = HandShape()) -> HandGeometr
     frame = base_t
     for seg, (length, theta) in enumerate(zip(shape.lengths["thumb"], joints_t, strict=True)):
         frame = frame @ _flex(theta)
-        q = p + s * length * frame[..., :, 0]
+        q = p + s * (length * shape.finger_scale) * frame[..., :, 0]
         a_pts.append(p)
         b_pts.append(q)
         radii.append(shape.finger_radius * shape.radius_ratio["thumb"] * (1.0 - 0.1 * seg))
@@ -246,7 +249,7 @@ def pose_hand(angles: np.ndarray, shape: HandShape = HandShape()) -> HandGeometr
         joints = (ch[f"{finger}_mcp"], ch[f"{finger}_pip"], ch[f"{finger}_dip"])
         for seg, (length, theta) in enumerate(zip(shape.lengths[finger], joints, strict=True)):
             frame = frame @ _flex(theta)
-            q = p + s * length * frame[..., :, 0]
+            q = p + s * (length * shape.finger_scale) * frame[..., :, 0]
             a_pts.append(p)
             b_pts.append(q)
             radii.append(shape.finger_radius * shape.radius_ratio[finger] * (1.0 - 0.09 * seg))

@@ -90,6 +90,10 @@ class SimulationConfig:
     - `object_occludes`: the object is drawn where it is in front of the
       hand (True, as rendered), or always behind it, so that it never hides
       the fingers (False: a diagnostic, not a world).
+    - `rig`, `people`, `lighting`: the cameras (`world.RigConfig`), the
+      population people and the learner are drawn from (`world.People`) and
+      the room's light (`world.LightingPool`). `SimulationConfig.world(name)`
+      gives a named world's (`world.WORLDS`).
     """
 
     trials: tuple = (("small_sphere", 6), ("large_sphere", 6), ("box", 12))
@@ -99,6 +103,8 @@ class SimulationConfig:
     demo_frames: int = 15
     babble_frames: int = 20
     rig: world.RigConfig = world.RigConfig()
+    people: world.People = world.People()
+    lighting: world.LightingPool = world.LightingPool()
     noise_sd: float = 3.0
     write_masks: bool = True
     self_both_grips: bool = False
@@ -106,6 +112,13 @@ class SimulationConfig:
     anticipation: float = 1.0
     preshape_molding: float = 0.0
     object_occludes: bool = True
+
+    @classmethod
+    def world(cls, name: str = "default", **changes) -> SimulationConfig:
+        """The design of the named world (`world.WORLDS`), with `changes`."""
+        if name not in world.WORLDS:
+            raise ValueError(f"world must be one of {', '.join(world.WORLDS)}, not {name!r}")
+        return cls(**(world.WORLDS[name] | changes))
 
     @classmethod
     def tiny(cls, **changes) -> SimulationConfig:
@@ -140,9 +153,11 @@ def _background(camera, rng):
     return table_background(camera, table, wall)
 
 
-def _render_sequence(traj, subject, obj, cameras, rng, noise_sd, object_occludes=True):
+def _render_sequence(
+    traj, subject, obj, cameras, rng, noise_sd, object_occludes=True, lights=world.LightingPool()
+):
     """Renders every frame for every eye -> {eye: (images (T,H,W,3) BGR uint8, masks)}."""
-    lighting = world.LightingPool().draw(rng)
+    lighting = lights.draw(rng)
     yaw = float(rng.uniform(0.0, 90.0))
     out = {}
     for eye, cam in cameras.items():
@@ -195,7 +210,7 @@ def _plan(config: SimulationConfig, rng: np.random.Generator) -> list[_Job]:
                         int(rng.integers(config.n_demonstrators)),
                         f"v{v}",
                         az,
-                        rig.elevation,
+                        rig.elevation_of(v),
                     )
                 )
     for i in range(config.n_babble):
@@ -203,7 +218,7 @@ def _plan(config: SimulationConfig, rng: np.random.Generator) -> list[_Job]:
         obj = world.OBJECTS[rng.integers(len(world.OBJECTS))] if handle else ""
         grasp = world.GRASPS[rng.integers(2)] if handle else ""
         az = float(rng.uniform(0.0, 360.0))
-        el = float(rng.uniform(12.0, 65.0))
+        el = float(rng.uniform(*rig.babble_elevation))
         jobs.append(
             _Job(
                 len(jobs),
@@ -247,8 +262,9 @@ def _design(seed: int, config: SimulationConfig):
     plan_seq, subj_seq, job_seq = root_seq.spawn(3)
     plan_rng = np.random.default_rng(plan_seq)
     subj_rngs = [np.random.default_rng(s) for s in subj_seq.spawn(config.n_demonstrators + 1)]
-    subjects = [world.make_subject(r, f"s{i + 1}") for i, r in enumerate(subj_rngs[:-1])]
-    subjects.append(world.make_subject(subj_rngs[-1], "self"))
+    people = config.people
+    subjects = [world.make_subject(r, f"s{i + 1}", people) for i, r in enumerate(subj_rngs[:-1])]
+    subjects.append(world.make_subject(subj_rngs[-1], "self", people))
     jobs = _plan(config, plan_rng)
     return subjects, jobs, job_seq.spawn(len(jobs))
 
@@ -274,7 +290,9 @@ def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: st
     eyes = config.rig.cameras if job.kind == "demo" else config.rig.cameras[:1]
     rig = world.RigConfig(**{**asdict(config.rig), "cameras": eyes})
     cams = world.rig_cameras(rig, job.azimuth, job.elevation, rng)
-    views = _render_sequence(traj, subject, obj, cams, rng, config.noise_sd, config.object_occludes)
+    views = _render_sequence(
+        traj, subject, obj, cams, rng, config.noise_sd, config.object_occludes, config.lighting
+    )
 
     root_p = Path(root)
     motor_rel = f"motor/{job.trial}.csv"
@@ -404,6 +422,7 @@ def _write_truth(path: Path, seed, config, subjects, trials) -> None:
         "subjects": {
             s.name: {
                 "scale": s.shape.scale,
+                "finger_scale": s.shape.finger_scale,
                 "skin_rgb": list(s.skin_rgb),
                 "tuck": s.tuck,
                 "noise_deg": s.noise_deg,

@@ -14,7 +14,7 @@ posture habits.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -88,21 +88,61 @@ class Subject:
     side_deg: float  # where around the table the person stands (azimuth)
 
 
-def make_subject(rng: np.random.Generator, name: str) -> Subject:
-    scale = float(rng.uniform(0.88, 1.12))
-    shape = HandShape(scale=scale, finger_radius=float(rng.uniform(0.0078, 0.0092)))
+@dataclass(frozen=True)
+class People:
+    """The population people (and the learner) are drawn from, each person
+    once (`make_subject`); every range is uniform.
+
+    - `scale`: hand size relative to the model hand (`data.hand`). The
+      default's +-12 % spans roughly the 5th-95th percentiles of adult hand
+      length, men and women pooled (about 16-20.5 cm around 18.5 cm:
+      Pheasant & Haslegrave, Bodyspace, 3rd ed., 2006, table 10.1); an
+      approximation, not a fit.
+    - `finger_radius`: metres (finger breadth about 16-18 mm at the
+      proximal joint, ibid.).
+    - `tuck`: the chance that a person folds ring and little fingers away in
+      a precision grip (assumption: no measurement of the habit's share).
+    - `offset_sd`: degrees, a person's habitual offset on every glove channel
+      (assumption).
+    - `noise_deg`: trial-to-trial scatter of a person's final posture
+      (assumption).
+    - `side_deg`: where around the table a person stands, as an azimuth:
+      the direction people approach the object from (assumption).
+    - `finger_scale`: the digits' length relative to the palm
+      (`HandShape.finger_scale`); the default, None, gives everyone the
+      model hand's proportions. Drawn last, so that a population without it
+      draws everything else as before.
+    """
+
+    scale: tuple = (0.88, 1.12)
+    finger_radius: tuple = (0.0078, 0.0092)
+    tuck: float = 0.5
+    offset_sd: float = 4.0
+    noise_deg: tuple = (2.0, 4.0)
+    side_deg: tuple = (255.0, 285.0)
+    finger_scale: tuple | None = None
+
+
+def make_subject(rng: np.random.Generator, name: str, people: People = People()) -> Subject:
+    scale = float(rng.uniform(*people.scale))
+    shape = HandShape(scale=scale, finger_radius=float(rng.uniform(*people.finger_radius)))
     tones = np.array([[226.0, 178.0, 146.0], [205.0, 150.0, 115.0], [168.0, 112.0, 82.0]])
     w = rng.dirichlet(np.ones(3))
     skin = tuple(float(x) for x in w @ tones)
-    offsets = rng.normal(0.0, 4.0, len(GLOVE_CHANNELS))
+    offsets = rng.normal(0.0, people.offset_sd, len(GLOVE_CHANNELS))
+    tuck = bool(rng.random() < people.tuck)
+    noise_deg = float(rng.uniform(*people.noise_deg))
+    side_deg = float(rng.uniform(*people.side_deg))
+    if people.finger_scale is not None:
+        shape = replace(shape, finger_scale=float(rng.uniform(*people.finger_scale)))
     return Subject(
         name=name,
         shape=shape,
         skin_rgb=skin,
         offsets=offsets,
-        tuck=bool(rng.random() < 0.5),
-        noise_deg=float(rng.uniform(2.0, 4.0)),
-        side_deg=float(rng.uniform(255.0, 285.0)),
+        tuck=tuck,
+        noise_deg=noise_deg,
+        side_deg=side_deg,
     )
 
 
@@ -427,11 +467,20 @@ class RigConfig:
     **Arguments:**
 
     - `viewpoints`: azimuths (degrees) of the demonstration viewpoints.
-    - `baseline`: distance between the two eyes of the binocular rig, metres.
+    - `elevation`: their elevation (degrees above the table), or
+      `elevations`, one per viewpoint (None: `elevation` for all).
+    - `distance` (metres), `focal` (pixels), `size` (pixels a side): the
+      camera; the default's field of view is 2 atan(64 / 175) = 40 degrees,
+      a webcam's (assumption: the study's rig is not described).
+    - `baseline`: distance between the two eyes of the binocular rig, metres
+      (65 mm, the human interpupillary mean: Dodgson 2004, Proc SPIE 5291).
+    - `babble_elevation`: the range of elevations of the learner's own
+      views of its hand, one random camera pose a sequence (assumption).
     """
 
     viewpoints: tuple = (0.0, 60.0, 120.0, 180.0, 240.0, 300.0)
     elevation: float = 30.0
+    elevations: tuple | None = None
     distance: float = 0.55
     focal: float = 175.0
     size: int = 128
@@ -439,6 +488,18 @@ class RigConfig:
     target: tuple = (0.0, 0.0, 0.06)
     cameras: tuple = ("left", "right")
     jitter_deg: float = 4.0
+    babble_elevation: tuple = (12.0, 65.0)
+
+    def __post_init__(self):
+        if self.elevations is not None and len(self.elevations) != len(self.viewpoints):
+            raise ValueError(
+                f"elevations must give one elevation per viewpoint ({len(self.viewpoints)}), "
+                f"not {len(self.elevations)}"
+            )
+
+    def elevation_of(self, viewpoint: int) -> float:
+        """Demonstration viewpoint `viewpoint`'s elevation, degrees."""
+        return self.elevation if self.elevations is None else float(self.elevations[viewpoint])
 
 
 def rig_cameras(
@@ -459,7 +520,9 @@ def rig_cameras(
 
 @dataclass(frozen=True)
 class LightingPool:
-    """Per-sequence lighting variation."""
+    """Per-sequence lighting variation: the ambient share of the light and
+    the key light's elevation in the camera frame, uniform in their ranges
+    (assumption: an indoor room lit from above)."""
 
     ambient: tuple = (0.42, 0.55)
     elevation: tuple = field(default=(-0.9, -0.4))
@@ -468,3 +531,44 @@ class LightingPool:
         amb = float(rng.uniform(*self.ambient))
         d = np.array([rng.uniform(-0.6, 0.6), rng.uniform(*self.elevation), -0.7])
         return Lighting(direction=d, ambient=amb, diffuse=1.0 - amb)
+
+
+#: The named worlds: a design's changes from the default. `shifted` is a
+#: test bed we did not tune on (issue 24): another lab's cameras, people and
+#: room, each change one a real recording could make, fixed (commit of 18
+#: December 2026) before any model was fitted to it. Its values are
+#: assumptions, chosen to differ from the default's where labs differ, not
+#: measurements; the default's own sources are beside its parameters above.
+#: Each entry is a set of `data.simulate.SimulationConfig` fields.
+WORLDS: dict[str, dict] = {
+    "default": {},
+    "shifted": dict(
+        rig=RigConfig(
+            # The training viewpoint v0 behind the people's shoulder and
+            # above (they stand at azimuths 235-305), so it shows mostly the
+            # back of the hand; the new ones around the table at other
+            # heights; a farther camera with a longer lens and a larger
+            # image (field of view 2 atan(80 / 250) = 35 degrees).
+            viewpoints=(265.0, 325.0, 25.0, 95.0, 150.0, 205.0),
+            elevations=(55.0, 20.0, 40.0, 15.0, 35.0, 60.0),
+            distance=0.75,
+            focal=250.0,
+            size=160,
+            jitter_deg=6.0,
+            babble_elevation=(5.0, 80.0),
+        ),
+        # Another population: a wider spread of hand sizes and proportions,
+        # stronger personal habits (most fold ring and little fingers away in
+        # a precision grip), more scatter, and more directions of approach.
+        people=People(
+            scale=(0.84, 1.16),
+            tuck=0.75,
+            offset_sd=6.0,
+            noise_deg=(2.5, 5.0),
+            side_deg=(235.0, 305.0),
+            finger_scale=(0.92, 1.08),
+        ),
+        # A dimmer room, its light from anywhere between grazing and overhead.
+        lighting=LightingPool(ambient=(0.30, 0.50), elevation=(-1.0, -0.15)),
+    ),
+}

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from mirror_neurons.data.reach import ANTICIPATION_RANGE, REACHES
 from mirror_neurons.data.recording import RecordingError
+from mirror_neurons.data.world import WORLDS
 
 
 class UsageError(ValueError):
@@ -62,7 +63,8 @@ def cmd_simulate(args) -> None:
     if args.anticipation != 1.0 and args.reach != "human":
         raise UsageError("--anticipation applies to --reach human only")
     sphere = max(args.trials // 2, 1)
-    config = SimulationConfig(
+    config = SimulationConfig.world(
+        args.world,
         trials=(("small_sphere", sphere), ("large_sphere", sphere), ("box", args.trials)),
         n_babble=args.babble,
         demo_frames=args.frames,
@@ -398,7 +400,7 @@ def cmd_reproduce(args) -> None:
     config = replace(
         base,
         seeds=tuple(args.seed + k for k in range(args.repeats)),
-        simulation=replace(base.simulation, reach=args.reach),
+        simulation=replace(base.simulation, reach=args.reach, **WORLDS[args.world]),
     )
     try:  # the engine's rules, its settings spelled as this command's flags
         engine = EngineSettings(workers=args.workers, scheduler=args.scheduler, cache=args.cache)
@@ -513,6 +515,14 @@ def build_parser() -> argparse.ArgumentParser:
         "fingers away in a precision grip, half do not",
     )
     s.add_argument(
+        "--world",
+        choices=tuple(WORLDS),
+        default="default",
+        help="the world's cameras, people and room: default, or shifted (another lab's: a "
+        "training viewpoint behind the shoulder, cameras at several heights, farther, another "
+        "lens and image size, another population and light; data/simulate.py WORLDS)",
+    )
+    s.add_argument(
         "--reach",
         choices=REACHES,
         default="human",
@@ -605,6 +615,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=REACHES,
         default="human",
         help="the world's reach (see mirror simulate --reach); default human",
+    )
+    s.add_argument(
+        "--world",
+        choices=tuple(WORLDS),
+        default="default",
+        help="the world's cameras, people and room (see mirror simulate --world); default default",
     )
     add_engine_arguments(s)
     s.add_argument("--json", action="store_true")

@@ -378,3 +378,55 @@ def test_renderer_matches_a_painter_of_whole_bounding_squares():
     assert checked > 12 * 500  # the scenes were in view
     empty = render(Scene(), camera, background, lighting)
     np.testing.assert_array_equal(empty[0], background)
+
+
+def test_the_shifted_world_is_another_labs_and_the_default_is_unchanged(tmp_path):
+    # The default world is the design's defaults; `shifted` (data/world.py,
+    # WORLDS) changes cameras, people and light as declared, and only those.
+    assert SimulationConfig.world("default") == SimulationConfig()
+    config = SimulationConfig.tiny(**world.WORLDS["shifted"])
+    changed = {f.name for f in dataclasses.fields(SimulationConfig)
+               if getattr(config, f.name) != getattr(SimulationConfig.tiny(), f.name)}  # fmt: skip
+    assert changed == {"rig", "people", "lighting"}
+    rec_path = simulate(tmp_path / "rec", seed=2, config=config, workers=1, progress=False)
+    rec = load_recording(rec_path)
+    truth = json.loads((rec_path / "truth" / "truth.json").read_text())
+    rig, people = config.rig, config.people
+    assert {s.size for s in rec.sequences} == {(rig.size, rig.size)} == {(160, 160)}
+    demos = rec.select(role="demonstration")
+    for v, (azimuth, elevation) in enumerate(zip(rig.viewpoints, rig.elevations, strict=True)):
+        seqs = [s for s in demos if s.viewpoint == f"v{v}"]
+        assert seqs and {float(s.metadata["azimuth"]) for s in seqs} == {azimuth}
+        assert {float(s.metadata["elevation"]) for s in seqs} == {elevation}
+    learner = rec.select(role=SELF_OBSERVATION)
+    lo, hi = rig.babble_elevation
+    assert all(lo <= float(s.metadata["elevation"]) <= hi for s in learner)
+    for s in truth["subjects"].values():
+        assert people.scale[0] <= s["scale"] <= people.scale[1]
+        assert people.finger_scale[0] <= s["finger_scale"] <= people.finger_scale[1]
+        assert people.side_deg[0] <= s["side_deg"] <= people.side_deg[1]
+    assert {s["finger_scale"] for s in truth["subjects"].values()} != {1.0}
+    assert truth["config"]["rig"]["elevations"] == list(rig.elevations)
+
+
+def test_an_unknown_world_is_refused_naming_the_worlds():
+    with pytest.raises(ValueError, match=r"^world must be one of default, shifted, not 'moon'$"):
+        SimulationConfig.world("moon")
+    with pytest.raises(ValueError, match=r"^elevations must give one elevation per viewpoint "
+                                         r"\(6\), not 2$"):  # fmt: skip
+        world.RigConfig(elevations=(10.0, 20.0))
+
+
+@pytest.mark.parametrize("command", ["simulate", "reproduce"])
+def test_the_commands_name_the_worlds_they_know(tmp_path, capsys, command):
+    from mirror_neurons.reports.cli import main
+
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as code:
+        where = [str(out)] if command == "simulate" else ["--out", str(out)]
+        main([command, *where, "--world", "moon"])
+    assert code.value.code == 2
+    assert "argument --world: invalid choice: 'moon' (choose from 'default', 'shifted')" in (
+        capsys.readouterr().err
+    )
+    assert not out.exists()
