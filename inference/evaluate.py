@@ -344,3 +344,53 @@ def map_error_by_view(
     if sq_incl:
         out["inclination_rmse_deg"] = float(np.sqrt(np.concatenate(sq_incl).mean()))
     return out
+
+
+def sequence_readings(
+    fitted: FittedModel, sequences: list[SequenceInfo], proj: list | None = None,
+    max_draws: int = 50,
+) -> np.ndarray:  # fmt: skip
+    """What the map reads of each sequence: its posterior-mean motor
+    estimate (over at most `max_draws` draws, in degrees) averaged over the
+    window's frames with a hand -> `(N, J)`;
+    NaN for a sequence with no such frame."""
+    v, mask, _ = sequence_inputs(fitted, sequences, proj=proj)
+    n, t, d = v.shape
+    pred = predict_motor(fitted, v.reshape(n * t, d), max_draws).mean(axis=0).reshape(n, t, -1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (pred * mask[..., None]).sum(axis=1) / mask.sum(axis=1)[:, None]
+
+
+def plain_rule(
+    fitted: FittedModel, train: list[SequenceInfo], test: list[SequenceInfo],
+    proj_train: list | None = None, proj_test: list | None = None,
+) -> dict:  # fmt: skip
+    """The baseline recognition must beat on its own inputs: the same map
+    readings (`sequence_readings`) decided by a nearest class mean with a
+    pooled spread. For each object, one mean reading per grasp from the
+    `train` sequences, one standard deviation per channel pooled over those
+    grasps (within-class), and each `test` sequence of the object goes to
+    the grasp whose mean is nearest in those units; no prior, no mixture.
+    -> {"accuracy", "n_test", "decisions"} (a sequence without a hand, or of
+    an object with fewer than two grasps in `train`, decides the first
+    grasp it knows and counts)."""
+    x_train = sequence_readings(fitted, train, proj_train)
+    x_test = sequence_readings(fitted, test, proj_test)
+    decisions = []
+    for s, x in zip(test, x_test, strict=True):
+        rows = [
+            i for i, t in enumerate(train) if t.object == s.object and np.isfinite(x_train[i]).all()
+        ]
+        grasps = sorted({train[i].grasp for i in rows})
+        if len(grasps) < 2 or not np.isfinite(x).all():
+            decisions.append(grasps[0] if grasps else fitted.labels.grasps[0])
+            continue
+        by = {g: x_train[[i for i in rows if train[i].grasp == g]] for g in grasps}
+        means = {g: r.mean(axis=0) for g, r in by.items()}
+        dof = sum(len(r) for r in by.values()) - len(by)
+        var = sum(((r - means[g]) ** 2).sum(axis=0) for g, r in by.items()) / max(dof, 1)
+        sd = np.sqrt(np.maximum(var, 1e-12))
+        dist = [float((((x - means[g]) / sd) ** 2).sum()) for g in grasps]
+        decisions.append(grasps[int(np.argmin(dist))])
+    right = [d == s.grasp for d, s in zip(decisions, test, strict=True)]
+    return {"accuracy": float(np.mean(right)), "n_test": len(test), "decisions": decisions}

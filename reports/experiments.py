@@ -26,6 +26,7 @@ from mirror_neurons.inference.affordance import affordance_from_labels
 from mirror_neurons.inference.dataset import trial_key, trial_of
 from mirror_neurons.inference.evaluate import (
     evaluate_sequences,
+    plain_rule,
     project_sequences,
     recognize_inputs,
     scores,
@@ -265,6 +266,9 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         "temporal": temporal,
         "test_sequences": test_scores.sequences,
         "reconstruction": reconstruction(fitted, test) if motor else [],
+        # The baseline recognition must beat: the same map readings decided
+        # by a nearest class mean (inference.evaluate.plain_rule).
+        "plain_rule": plain_rule(fitted, train, test, proj_test=proj) if motor else None,
         "seconds": time.perf_counter() - t0,
     }
     ppc = predictive_check(fitted, train, seed)
@@ -377,6 +381,18 @@ def _evidence_summary(rs: list[dict]) -> dict:
     }
 
 
+def _plain_rule_summary(rs: list[dict]) -> dict:
+    """The plain rule's accuracy on the motor route's readings, by seed and
+    on average (nothing on appearance only, which has no map)."""
+    if not rs[0].get("plain_rule"):
+        return {}
+    plain = np.array([r["plain_rule"]["accuracy"] for r in rs])
+    return {
+        "plain_rule_accuracy": float(plain.mean()),
+        "plain_rule_accuracy_by_seed": plain.tolist(),
+    }
+
+
 def summarise(results: list[dict], config: ReproduceConfig) -> dict:
     """Mean and spread over seeds of every experiment (results.json)."""
     experiments, beyond = {}, {}
@@ -413,6 +429,7 @@ def summarise(results: list[dict], config: ReproduceConfig) -> dict:
             "temporal": {
                 w: float(np.mean([r["temporal"][w] for r in rs])) for w in rs[0]["temporal"]
             },
+            **_plain_rule_summary(rs),
             "study": STUDY[exp.name.rstrip("+")],
         }
     return {

@@ -30,6 +30,7 @@ from mirror_neurons.reports.sections import (
     _evidence,
     _grasps,
     _ours,
+    _plain,
     _ppc,
     _reading,
     _sure,
@@ -99,6 +100,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
         summary.get("affordance"),
         summary["config"]["window"] or 8,
     )
+    lines += _plain(exps | summary.get("beyond", {}))
     lines += _reading(exps, summary.get("beyond", {}))
     if any(r["experiment"] == "IV" and r.get("map_error") for r in results):
 

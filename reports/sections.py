@@ -302,6 +302,34 @@ def _evidence(exps: dict, a: dict | None, n: int) -> list[str]:
     return out + [""]
 
 
+def _plain(exps: dict) -> list[str]:
+    """The joint model's decisions against a plain rule on its own readings."""
+    rows = [(n, e) for n, e in exps.items() if "plain_rule_accuracy" in e]
+    if not rows:
+        return []
+    out = [
+        "## Recognition against a plain rule on the same readings",
+        "",
+        "Each motor-route fit's map readings of the test sequences (the posterior-mean "
+        "estimate, averaged over the window's frames with a hand), decided by a nearest class "
+        "mean with a pooled spread, the class means from the same training demonstrations' "
+        "readings (`inference.evaluate.plain_rule`): no prior, no mixture, no evidence "
+        "weighting. Recognition that loses to it throws away what its own readings carry.",
+        "",
+        "| | joint model, by seed | mean | plain rule, by seed | mean | seeds the rule wins |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, e in rows:
+        ours, plain = e["test_accuracy_by_seed"], e["plain_rule_accuracy_by_seed"]
+        wins = sum(p > o for p, o in zip(plain, ours, strict=True))
+        out.append(
+            f"| Exp {name} | {', '.join(f'{x:.3f}' for x in ours)} | {e['test_accuracy']:.3f} | "
+            f"{', '.join(f'{x:.3f}' for x in plain)} | {e['plain_rule_accuracy']:.3f} | "
+            f"{wins} of {len(ours)} |"
+        )
+    return out + [""]
+
+
 def _sure(results: list[dict]) -> list[str]:
     """How often each experiment's decisions are flagged uncertain, and how
     right the others are: test sequences pooled over seeds."""

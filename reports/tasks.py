@@ -50,7 +50,7 @@ from mirror_neurons.reports.experiments import (
 #: The version of what an experiment's result holds and how it is computed
 #: (the splits, the scores, the checks): raise it when they change, so that
 #: results kept from before are made again.
-RESULT_VERSION = 1
+RESULT_VERSION = 2  # 2: the plain rule beside each motor-route decision
 
 
 def versions() -> dict[str, str]:

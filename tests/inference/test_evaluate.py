@@ -40,3 +40,39 @@ def test_a_calibrated_models_ece_is_its_sampling_noise():
     replicates = calibrated_ece(np.full(20, 0.5), rng, 20_000)
     assert replicates.mean() == pytest.approx(exact, abs=4 * replicates.std() / np.sqrt(20_000))
     assert exact > 0.08  # far from 0 on so few decisions
+
+
+def test_the_plain_rule_is_scikit_learns_nearest_centroid_in_pooled_units(
+    fitted_motor, tiny_recording
+):
+    # The baseline the joint model must beat on its own map readings: per
+    # object, the nearest class mean in units of the pooled within-class
+    # spread, checked against scikit-learn's NearestCentroid on the readings
+    # scaled by that spread.
+    from sklearn.neighbors import NearestCentroid
+
+    from mirror_neurons.data.recording import load_recording
+    from mirror_neurons.inference.evaluate import plain_rule, sequence_readings
+
+    rec = load_recording(tiny_recording)
+    demos = rec.select(role="demonstration")
+    train = [s for s in demos if s.viewpoint in ("v0", "v1")]
+    test = [s for s in demos if s.viewpoint in ("v2", "v3", "v4")]
+    got = plain_rule(fitted_motor, train, test)
+    x_train = sequence_readings(fitted_motor, train)
+    x_test = sequence_readings(fitted_motor, test)
+    assert np.isfinite(x_train).all() and x_train.shape == (len(train), 15)
+    expected = []
+    for s, x in zip(test, x_test, strict=True):
+        rows = [i for i, t in enumerate(train) if t.object == s.object]
+        labels = np.array([train[i].grasp for i in rows])
+        if len(set(labels)) < 2:
+            expected.append(sorted(set(labels))[0])
+            continue
+        nc = NearestCentroid().fit(x_train[rows], labels)
+        centre = nc.centroids_[np.searchsorted(nc.classes_, labels)]
+        sd = np.sqrt(((x_train[rows] - centre) ** 2).sum(0) / (len(rows) - len(nc.classes_)))
+        expected.append(str(NearestCentroid().fit(x_train[rows] / sd, labels).predict([x / sd])[0]))
+    assert got["decisions"] == expected
+    assert got["accuracy"] == np.mean([d == s.grasp for d, s in zip(expected, test, strict=True)])
+    assert got["n_test"] == len(test)

@@ -35,6 +35,13 @@ def test_report_is_complete_and_valid(tiny_run):
         report
     )
     assert f"| Exp IV | {exps['IV']['ece']:.3f} | " in report
+    # The plain rule on the motor route's own readings, beside its decisions.
+    assert "plain_rule_accuracy" not in exps["II"]  # appearance only: no map
+    plain = exps["IV"]["plain_rule_accuracy_by_seed"]
+    assert len(plain) == len(exps["IV"]["test_accuracy_by_seed"])
+    assert exps["IV"]["plain_rule_accuracy"] == pytest.approx(np.mean(plain))
+    assert "## Recognition against a plain rule on the same readings" in report
+    assert f"| {exps['IV']['plain_rule_accuracy']:.3f} | " in report
     aff = results["affordance"]
     assert set(aff["pi_learned"]) == {"box", "large_sphere", "small_sphere"}
     # One trial per sphere, seen by both eyes, is one grasp (three of each
