@@ -6,7 +6,7 @@ PY    := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT   ?= out
 
-.PHONY: setup reproduce simulate test test-slow lint bench contact-sheet wheel clean
+.PHONY: setup reproduce simulate test test-slow test-study lint bench contact-sheet wheel clean
 
 setup: $(STAMP)
 
@@ -26,10 +26,16 @@ simulate: $(STAMP)
 # One worker per core, each test file on one worker (a file's fixtures, such as
 # the tiny reproduction, are then built once); compilation is single-threaded.
 test: $(STAMP)
-	$(PY) -m pytest -q -m "not slow" -n auto --dist loadfile
+	$(PY) -m pytest -q -m "not slow and not study" -n auto --dist loadfile
 
+# The findings' end-to-end claims, the sweep engine's faults, determinism (CI).
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
+
+# The costliest claim, the learner's repertoire (about 20 min on 2 cores):
+# run it when the world or the model changes; CI's 45 minutes cannot hold it.
+test-study: $(STAMP)
+	$(PY) -m pytest -q -m study
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

@@ -37,6 +37,9 @@ def _bars(rng, n):
     return crops.reshape(n, -1), targets
 
 
+# In the slow suite (CI runs it): the fast one must stay under 10 minutes
+# (10 min 36 s on 18 December 2026 with it; this test about 34 s of a core).
+@pytest.mark.slow
 def test_encoder_learns_a_planted_reading_and_nothing_from_noise():
     rng = np.random.default_rng(0)
     x, y = _bars(rng, 1600)

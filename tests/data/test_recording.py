@@ -337,7 +337,7 @@ def test_a_fit_reads_a_recording_with_and_without_its_actor_column_alike(tiny_re
     header = [c for c in rows[0] if c != "actor"]
     write_manifest(bare, [dict(r, grasp="" if r["actor"] == "self" else r["grasp"]) for r in rows],
                    header=header)  # fmt: skip
-    config = FitConfig().replace(**QUICK, viewpoints=("v0",))
+    config = FitConfig().replace(**QUICK | {"n_components": 1}, viewpoints=("v0",))
     key = jax.random.PRNGKey(0)
     new = prepare(load_recording(tiny_recording), config, key=key, progress=False).data
     old = prepare(load_recording(bare), config, key=key, progress=False).data

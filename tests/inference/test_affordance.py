@@ -65,6 +65,9 @@ def test_both_eyes_of_a_trial_count_as_one_grasp():
     assert np.abs(once - doubled).max() > 0.02  # (the check above tells them apart)
 
 
+# In the slow suite (CI runs it): the fast one must stay under 10 minutes
+# (10 min 36 s on 18 December 2026 with it; this test about 28 s of a core).
+@pytest.mark.slow
 def test_affordance_and_object_draws_are_their_exact_posteriors():
     """With the labels observed, pi and rho have exact posteriors (pi a
     mixture of Dirichlets over its concentration, rho a Dirichlet); SVI's

@@ -74,12 +74,14 @@ def test_a_fit_is_the_same_to_the_bit_in_another_process_on_other_threads(tiny_r
     """Two processes, the second with one feature thread (the first: one
     per core), XLA on one thread (the first: on all cores) and another
     string hash seed."""
-    for out, threads, flags, hash_seed in (("a", 0, None, 1), ("b", 1, ONE_THREAD, 2)):
-        proc = _start_fit(tiny_recording, tmp_path / out, threads, flags, hash_seed)
-        try:
-            assert proc.wait(timeout=600) == 0
-        finally:
-            proc.kill()
+    # (side by side: what they share is the cores, which decide no bit)
+    runs = (("a", 0, None, 1), ("b", 1, ONE_THREAD, 2))
+    procs = [_start_fit(tiny_recording, tmp_path / out, *rest) for out, *rest in runs]
+    try:
+        assert [p.wait(timeout=600) for p in procs] == [0, 0]
+    finally:
+        for p in procs:
+            p.kill()
     base, other = _read_fit(tmp_path / "a"), _read_fit(tmp_path / "b")
     assert base[0].keys() == other[0].keys()
     for name in base[0]:

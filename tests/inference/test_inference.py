@@ -168,6 +168,9 @@ def test_frames_without_a_hand_never_reach_the_sampler(tiny_recording, tmp_path)
     assert not np.asarray(data.demo_seen).all()  # the blank frames are masked
 
 
+# In the slow suite (CI runs it): the fast one must stay under 10 minutes
+# (11 min 15 s on 18 December 2026 with it; this test about 40 s of a core).
+@pytest.mark.slow
 def test_nuts_runs_and_reports_diagnostics(tiny_recording):
     import warnings
 

@@ -16,7 +16,7 @@ from mirror_neurons.inference.fit import fit
 from mirror_neurons.inference.prepare import prepare
 from mirror_neurons.inference.settings import FitConfig
 
-CONFIG = FitConfig().replace(**QUICK, viewpoints=("v0",))
+CONFIG = FitConfig().replace(**QUICK | {"n_components": 1}, viewpoints=("v0",))  # no held-out K
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +89,7 @@ def test_the_purest_mirror_model_learns_its_likelihoods_from_what_it_felt(prepar
     # learner felt in its own grasps of that cell (standardised), as a
     # Gaussian fit of those frames gives it.
     rec, runs = prepared
-    fitted = fit(rec, CONFIG.replace(own_grasps="only", n_components=1),
+    fitted = fit(rec, CONFIG.replace(own_grasps="only"),
                  key=jax.random.PRNGKey(0), progress=False)  # fmt: skip
     data = runs["only"].data
     glove = np.asarray(data.demo_glove)

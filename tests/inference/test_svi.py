@@ -35,6 +35,9 @@ def test_recovers_planted_numbers_of_modes():
     assert dict(zip(cfg.cells, n_modes.tolist(), strict=True)) == planted
 
 
+# In the slow suite (CI runs it): the fast one must stay under 10 minutes
+# (10 min 36 s on 18 December 2026 with it; this test about 23 s of a core).
+@pytest.mark.slow
 def test_svi_starts_run_at_once_and_the_first_is_the_single_start_fit():
     rng = np.random.default_rng(15)
     cfg, data = visual_data(rng, {(0, 0): 1, (1, 1): 2, (0, 2): 2, (1, 2): 1}, n_seq=12, t=4)
@@ -80,6 +83,9 @@ def test_svi_starts_run_at_once_and_the_first_is_the_single_start_fit():
         FitConfig().replace(svi_starts=3)
 
 
+# In the slow suite (CI runs it): the fast one must stay under 10 minutes
+# (11 min 15 s on 18 December 2026 with it; this test 40-50 s of a core).
+@pytest.mark.slow
 def test_recovers_a_known_map():
     """Ground truth from a known 15-5-1 network: the fitted map predicts
     held-out frames at about the noise level, and learns that noise."""
@@ -112,6 +118,9 @@ def test_recovers_a_known_map():
     assert noise.max() < 0.2  # ... though a joint's network can settle in a worse optimum
 
 
+# In the slow suite (CI runs it): the fast one must stay under 10 minutes
+# (11 min 15 s on 18 December 2026 with it; this test 40-50 s of a core).
+@pytest.mark.slow
 def test_recovers_a_frame_dependent_noise():
     """Ground truth: a known map whose noise grows with the first visual
     feature, on every joint (sd 0.1 exp(0.6 v_0)). The heteroscedastic map
@@ -152,6 +161,9 @@ def test_recovers_a_frame_dependent_noise():
     assert plain[0] < 0.6 and plain[3] > 1.4, plain
 
 
+# In the slow suite (CI runs it): the fast one must stay under 10 minutes
+# (11 min 15 s on 18 December 2026 with it; this test about 20 s of a core).
+@pytest.mark.slow
 def test_recovers_a_known_shared_map_from_subsamples():
     """A planted 15-16-15 tanh network, fitted with 256 of 1,200 frames per step."""
     rng = np.random.default_rng(9)

@@ -6,6 +6,7 @@ import sys
 
 import cv2
 import numpy as np
+import pytest
 
 from mirror_neurons.reports.cli import main
 
@@ -93,6 +94,9 @@ def test_contact_sheet(tmp_path, capsys):
     assert img.shape == (2 * 128 * 5, 2 * 128 * 6, 3)  # 4 grasp rows + babbling, 6 views
 
 
+# In the slow suite (CI runs it): the fast one must stay under 10 minutes
+# (10 min 36 s on 18 December 2026 with it; this test about 32 s of a core).
+@pytest.mark.slow
 def test_bench_small_runs(capsys):
     assert main(["bench", "--skip-simulate", "--skip-model", "--frames", "64", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)

@@ -1,4 +1,4 @@
-"""What the learner has not done itself, it reads badly (slow: `make test-slow`).
+"""What the learner has not done itself, it reads badly (`make test-study`).
 
 Seed 1's four demonstrators all fold ring and little fingers away in a
 precision grip; its learner does not. On features learned from its own
@@ -17,7 +17,9 @@ from e2e import repertoire_task, run_tasks
 
 from mirror_neurons.reports.engine import Task
 
-pytestmark = pytest.mark.slow
+#: Not in CI: about 20 minutes on 2 cores (1,201 s in the slow suite of 18
+#: December 2026, which then took 50 min, over CI's 45 with the rest).
+pytestmark = pytest.mark.study
 
 
 def test_a_learner_reads_the_grips_it_makes_itself(tmp_path):

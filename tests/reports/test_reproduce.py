@@ -14,7 +14,8 @@ from mirror_neurons.reports.report import validate_results
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce") / "out"
-    assert main(["reproduce", "--out", str(out), "--tiny", "--repeats", "1"]) == 0
+    # In this process: the embedded cluster's runs, equal to it, are the slow suite's.
+    assert main(["reproduce", "--out", str(out), "--tiny", "--repeats", "1", "--workers", "0"]) == 0
     return out
 
 
@@ -104,10 +105,15 @@ def test_report_is_complete_and_valid(tiny_run):
         assert (tiny_run / "figures" / fig).stat().st_size > 1000
 
 
+#: Resuming in this process (the embedded cluster's own runs are the
+#: fixture's and the slow suite's): the same cache, no cluster to start.
+HERE = ["--workers", "0"]
+
+
 def test_resume_keeps_finished_experiments(tiny_run, capsys):
     before = json.loads((tiny_run / "results.json").read_text())
     (tiny_run / "runs" / "seed0" / "III.json").unlink()
-    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1"]) == 0
+    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1", *HERE]) == 0
     err = capsys.readouterr().err
     assert err.count("done before, kept") == 4  # I, II, IV and IV+
     assert "experiment III: train" in err
@@ -119,7 +125,7 @@ def test_resume_keeps_finished_experiments(tiny_run, capsys):
     # A result made under another configuration is not reused.
     path = tiny_run / "runs" / "seed0" / "II.json"
     path.write_text(path.read_text().replace(json.loads(path.read_text())["fingerprint"], "old"))
-    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1"]) == 0
+    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1", *HERE]) == 0
     err = capsys.readouterr().err
     assert "experiment II: kept result is stale (another configuration); running it again" in err
     assert err.count("done before, kept") == 4  # I, III, IV and IV+
@@ -127,7 +133,7 @@ def test_resume_keeps_finished_experiments(tiny_run, capsys):
     # The affordance study, lost, is made again after the first seed's
     # experiments (all kept here), the same as before.
     (tiny_run / "runs" / "seed0" / "affordance.json").unlink()
-    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1"]) == 0
+    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1", *HERE]) == 0
     err = capsys.readouterr().err
     assert err.index("experiment IV+: done before, kept") < err.index(
         "seed 0: the affordance prior on all objects"
