@@ -31,7 +31,7 @@ from mirror_neurons.data import atomic
 from mirror_neurons.data.console import log
 from mirror_neurons.data.simulate import SimulationConfig
 from mirror_neurons.reports.engine import Engine, EngineSettings
-from mirror_neurons.reports.experiments import EXPERIMENTS, TINY, Experiment, ReproduceConfig
+from mirror_neurons.reports.experiments import BEST, EXPERIMENTS, TINY, Experiment, ReproduceConfig
 from mirror_neurons.reports.reproduce import _read_back, plan, run_sweep
 from mirror_neurons.reports.tasks import experiment_key, run_path
 
@@ -40,11 +40,7 @@ ANTICIPATIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
 OCCLUSIONS = ("rendered", "behind")
 #: The experiments of the map: the study's Exp II and Exp IV, and our best
 #: preset on Exp IV's design.
-STUDY_EXPERIMENTS = (
-    EXPERIMENTS[1],
-    EXPERIMENTS[3],
-    Experiment("best", "best", ("v0",), 1.0, ("v1", "v2", "v3", "v4")),
-)
+STUDY_EXPERIMENTS = (EXPERIMENTS[1], EXPERIMENTS[3], BEST)
 #: The study's numbers the report reads the map against.
 STUDY_TARGETS = {"IV": 0.97, "II": 0.30}
 

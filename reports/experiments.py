@@ -117,6 +117,12 @@ EXPERIMENTS = (
 #: docstring and reports/findings.md).
 BEYOND = (Experiment("IV+", "best-pca", ("v0",), 1.0, ("v1", "v2", "v3", "v4")),)
 ALL_EXPERIMENTS = EXPERIMENTS + BEYOND
+#: The default preset, `best`, on Exp IV's design: a row of the conditions
+#: map (`reports.conditions`), not of `mirror reproduce`.
+BEST = Experiment("best", "best", ("v0",), 1.0, ("v1", "v2", "v3", "v4"))
+#: Every row an experiment can be run as, in the order that names its
+#: random stream (`split_rng`): append, never reorder.
+ROWS = ALL_EXPERIMENTS + (BEST,)
 
 
 @dataclass(frozen=True)
@@ -184,7 +190,7 @@ def split_rng(exp: Experiment, seed: int) -> np.random.Generator:
     """The random stream that splits `exp`'s sequences for `seed`, named by
     the experiment's row: a variant of a row (`dataclasses.replace` of it,
     with more starts, say) trains and tests on the row's sequences."""
-    names = [e.name for e in ALL_EXPERIMENTS]
+    names = [e.name for e in ROWS]
     if exp.name not in names:
         raise ValueError(f"experiment {exp.name!r} is none of {', '.join(names)}")
     return np.random.default_rng([seed, names.index(exp.name)])

@@ -90,3 +90,19 @@ def test_an_unknown_experiment_is_refused_naming_the_known_ones(tmp_path, capsys
         err == "mirror study conditions: --experiments must name some of II, IV, best, not 'II,V'"
     )
     assert not out.exists()
+
+
+def test_every_experiment_of_the_map_splits_as_its_row(tiny_recording):
+    # Every row of the map must be one the experiments know how to split
+    # (the `best` row once was not, and failed only in the full map): best
+    # trains and tests on Exp IV's sequences, from a random stream of its own.
+    from mirror_neurons.reports.conditions import STUDY_EXPERIMENTS
+    from mirror_neurons.reports.experiments import TINY, split_rng, training_rows
+
+    rec = load_recording(tiny_recording, check_frames=False)
+    rows = {e.name: training_rows(rec, e, TINY, 0) for e in STUDY_EXPERIMENTS}
+    assert set(rows) == {"II", "IV", "best"}
+    names = {k: ([s.sequence for s in r[1]], [s.sequence for s in r[2]]) for k, r in rows.items()}
+    assert names["best"] == names["IV"] == names["II"]
+    draws = {e.name: split_rng(e, 0).random() for e in STUDY_EXPERIMENTS}
+    assert len(set(draws.values())) == 3
