@@ -32,6 +32,7 @@ from mirror_neurons.data.hand import (
 )
 from mirror_neurons.data.machine import cores
 from mirror_neurons.data.render import HAND, render, table_background
+from mirror_neurons.data.validate import SettingError
 
 MANIFEST_COLUMNS = (
     "sequence",
@@ -134,17 +135,24 @@ class SimulationConfig:
         return cls(**(design | changes))
 
     def __post_init__(self):
+        # (SettingError: the command line names the settings as its flags)
         if self.reach not in reach.REACHES:
-            raise ValueError(f"reach must be one of {', '.join(reach.REACHES)}, not {self.reach!r}")
+            raise SettingError(
+                f"{{0}} must be one of {', '.join(reach.REACHES)}, not {self.reach!r}", "reach"
+            )
         lo, hi = reach.ANTICIPATION_RANGE
         if not lo <= self.anticipation <= hi:
-            raise ValueError(f"anticipation must be in [{lo:g}, {hi:g}], not {self.anticipation!r}")
+            raise SettingError(
+                f"{{0}} must be in [{lo:g}, {hi:g}], not {self.anticipation:g}", "anticipation"
+            )
         if not 0.0 <= self.preshape_molding <= 1.0:
-            raise ValueError(f"preshape_molding must be in [0, 1], not {self.preshape_molding!r}")
+            raise SettingError(
+                f"{{0}} must be in [0, 1], not {self.preshape_molding:g}", "preshape_molding"
+            )
         if self.preshape_molding and self.reach != "late-closure":
-            raise ValueError("preshape_molding applies to reach 'late-closure' only")
+            raise SettingError("{0} applies to {1} late-closure only", "preshape_molding", "reach")
         if self.anticipation != 1.0 and self.reach != "human":
-            raise ValueError("anticipation applies to reach 'human' only")
+            raise SettingError("{0} applies to {1} human only", "anticipation", "reach")
 
 
 def _background(camera, rng):

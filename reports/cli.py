@@ -19,8 +19,9 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-from mirror_neurons.data.reach import ANTICIPATION_RANGE, REACHES
+from mirror_neurons.data.reach import REACHES
 from mirror_neurons.data.recording import RecordingError
+from mirror_neurons.data.validate import SettingError
 from mirror_neurons.data.world import WORLDS
 
 
@@ -43,6 +44,15 @@ def _table(counts: dict, title: str) -> str:
     return "\n".join(lines)
 
 
+def _spelled_as_flags(make, *args, **settings):
+    """`make(*args, **settings)`, a refused setting (`SettingError`) named as
+    its flag (`anticipation` -> `--anticipation`)."""
+    try:
+        return make(*args, **settings)
+    except SettingError as err:
+        raise UsageError(err.spelled(lambda name: "--" + name.replace("_", "-"))) from None
+
+
 def cmd_simulate(args) -> None:
     from mirror_neurons.data.recording import load_recording, summarize
     from mirror_neurons.data.simulate import SimulationConfig, simulate
@@ -53,17 +63,9 @@ def cmd_simulate(args) -> None:
                                ("--frames", args.frames, 2)):  # fmt: skip
         if value < least:
             raise UsageError(f"{flag} must be >= {least}, not {value}")
-    if not 0.0 <= args.preshape_molding <= 1.0:
-        raise UsageError(f"--preshape-molding must be in [0, 1], not {args.preshape_molding}")
-    lo, hi = ANTICIPATION_RANGE
-    if not lo <= args.anticipation <= hi:
-        raise UsageError(f"--anticipation must be in [{lo:g}, {hi:g}], not {args.anticipation:g}")
-    if args.preshape_molding and args.reach != "late-closure":
-        raise UsageError("--preshape-molding applies to --reach late-closure only")
-    if args.anticipation != 1.0 and args.reach != "human":
-        raise UsageError("--anticipation applies to --reach human only")
     sphere = max(args.trials // 2, 1)
-    config = SimulationConfig.world(
+    config = _spelled_as_flags(
+        SimulationConfig.world,
         args.world,
         trials=(("small_sphere", sphere), ("large_sphere", sphere), ("box", args.trials)),
         n_babble=args.babble,

@@ -46,23 +46,16 @@ import jax
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
 from mirror_neurons.data.machine import cores
+from mirror_neurons.data.validate import SettingError
 
 #: The environment variable that names an existing cluster's scheduler.
 SCHEDULER_ENV = "MIRROR_SCHEDULER"
 
 
-class EngineError(ValueError):
+class EngineError(SettingError):
     """The engine cannot run the sweep (an unreachable scheduler, a bad
-    setting); the message names the address or the setting. `rule` holds
-    the settings' names as `{0}`, `{1}`, ..., so that a caller can spell
-    them in its own words (`spelled`: the command line's flags)."""
-
-    def __init__(self, rule: str, *settings: str):
-        self.rule, self.settings = rule, settings
-        super().__init__(self.spelled(str))
-
-    def spelled(self, spell: Callable[[str], str]) -> str:
-        return self.rule.format(*map(spell, self.settings)) if self.settings else self.rule
+    setting); the message names the address or the setting, spelled as the
+    caller spells it (`SettingError.spelled`)."""
 
 
 def default_cache() -> Path:

@@ -120,10 +120,10 @@ def test_the_movements_are_the_recordings_own(tmp_path):
         (dict(reach="early"), "reach must be one of human, late-closure, not 'early'"),
         (dict(anticipation=3.5), "anticipation must be in [0, 3], not 3.5"),
         (dict(anticipation=-0.1), "anticipation must be in [0, 3], not -0.1"),
-        (dict(preshape_molding=0.5), "preshape_molding applies to reach 'late-closure' only"),
+        (dict(preshape_molding=0.5), "preshape_molding applies to reach late-closure only"),
         (
             dict(reach="late-closure", anticipation=0.5),
-            "anticipation applies to reach 'human' only",
+            "anticipation applies to reach human only",
         ),
     ],
 )
