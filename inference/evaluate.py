@@ -313,6 +313,7 @@ def map_error_by_view(
     channels = fitted.fit.motor_channels
     flex = len(FLEXION_JOINTS)
     sq_err, sq_incl, views, back, sq_noise = [], [], [], [], []
+    signed, true_flex, grasps = [], [], []
     for seq, (v, found) in pairs:
         if not found.any():
             continue
@@ -323,6 +324,9 @@ def map_error_by_view(
         pred = predict_motor(fitted, v[found]).mean(axis=0)[:, : truth.shape[1]]
         sq = (pred - truth[found]) ** 2
         err = sq[:, :flex].mean(axis=1)
+        signed.append(pred[:, :flex] - truth[found][:, :flex])
+        true_flex.append(truth[found][:, :flex])
+        grasps += [seq.grasp or ""] * len(err)
         sq_err.append(err)
         sq_noise.append((map_noise(fitted, v[found])[:, :flex] ** 2).mean(axis=1))
         if sq.shape[1] > flex:
@@ -343,6 +347,43 @@ def map_error_by_view(
     }
     if sq_incl:
         out["inclination_rmse_deg"] = float(np.sqrt(np.concatenate(sq_incl).mean()))
+    out["bias"] = _bias(np.concatenate(signed), np.concatenate(true_flex), views, np.array(grasps),
+                        back)  # fmt: skip
+    return out
+
+
+#: The closing frames the map's bias is summarised over (`_bias`).
+BIAS_LAST = 4
+
+
+def _bias(err, truth, views, grasps, back) -> dict:
+    """The map's bias, not only its spread: the mean signed error per flexion
+    joint (degrees) of each (viewpoint, grasp) over the last `BIAS_LAST`
+    frames, its length, and that length by frame counted from the end; and
+    beside it the between-grasp distance of the true angles on the same
+    frames (the length of the difference of the grasps' mean angles, over
+    the sequences given: one object's, to mean a grasp's), which a bias must
+    stay well inside for the grasps to stay apart; `mean_length_deg` is the
+    mean of the cells' lengths."""
+    out: dict = {"last_frames": BIAS_LAST, "per_viewpoint_grasp": {}}
+    last = back < BIAS_LAST
+    for view in sorted(set(views)):
+        for grasp in sorted(set(grasps[views == view])):
+            here = (views == view) & (grasps == grasp)
+            mean = err[here & last].mean(axis=0) if (here & last).any() else None
+            by_end = {int(k): float(np.linalg.norm(err[here & (back == k)].mean(axis=0)))
+                      for k in sorted(set(back[here].tolist()))}  # fmt: skip
+            out["per_viewpoint_grasp"][f"{view}/{grasp}"] = {
+                "mean_error_deg": None if mean is None else mean.tolist(),
+                "length_deg": None if mean is None else float(np.linalg.norm(mean)),
+                "length_by_frame_from_end_deg": by_end,
+            }
+    kinds = sorted(set(grasps) - {""})
+    if len(kinds) == 2:
+        means = [truth[last & (grasps == g)].mean(axis=0) for g in kinds]
+        out["between_grasps_true_deg"] = float(np.linalg.norm(means[0] - means[1]))
+    lengths = [c["length_deg"] for c in out["per_viewpoint_grasp"].values() if c["length_deg"]]
+    out["mean_length_deg"] = float(np.mean(lengths)) if lengths else None
     return out
 
 

@@ -379,6 +379,14 @@ def _human_evaluate(r: dict) -> str:
         )
         if "inclination_rmse_deg" in me:
             lines.append(f"  inclination RMSE {me['inclination_rmse_deg']:.1f} deg")
+        bias = me.get("bias", {})
+        if bias.get("mean_length_deg") is not None:
+            apart = bias.get("between_grasps_true_deg")
+            lines.append(
+                f"  map bias over the last {bias['last_frames']} frames: "
+                f"{bias['mean_length_deg']:.1f} deg long on average by viewpoint and grasp"
+                + (f" (the grasps' true angles {apart:.1f} deg apart)" if apart else "")
+            )
     for key in ("per_viewpoint", "per_object"):
         lines.append(
             f"  {key.replace('_', ' ')}: "

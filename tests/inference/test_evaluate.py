@@ -76,3 +76,45 @@ def test_the_plain_rule_is_scikit_learns_nearest_centroid_in_pooled_units(
     assert got["decisions"] == expected
     assert got["accuracy"] == np.mean([d == s.grasp for d, s in zip(expected, test, strict=True)])
     assert got["n_test"] == len(test)
+
+
+def test_the_maps_bias_is_its_mean_signed_error_by_viewpoint_and_grasp(
+    fitted_motor, tiny_recording
+):
+    # Against a direct computation: the posterior-mean map (the first 50
+    # draws) on each box sequence's frames with a hand, minus the glove.
+    from mirror_neurons.data.recording import load_recording, read_motor
+    from mirror_neurons.inference.evaluate import BIAS_LAST, map_error_by_view, project_sequences
+    from mirror_neurons.inference.fitted import predict_motor
+
+    rec = load_recording(tiny_recording)
+    seqs = [
+        s for s in rec.select(role="demonstration", object="box") if s.viewpoint in ("v2", "v3")
+    ]
+    bias = map_error_by_view(fitted_motor, seqs)["bias"]
+    rows = {}
+    for s, (v, found) in zip(seqs, project_sequences(fitted_motor, seqs), strict=True):
+        err = predict_motor(fitted_motor, v[found], 50).mean(0) - read_motor(s)[found]
+        back = len(v) - 1 - np.flatnonzero(found)
+        rows.setdefault(f"{s.viewpoint}/{s.grasp}", []).append((err, read_motor(s)[found], back))
+    assert (
+        set(bias["per_viewpoint_grasp"])
+        == set(rows)
+        == {f"{v}/{g}" for v in ("v2", "v3") for g in ("power", "precision")}
+    )
+    for cell, parts in rows.items():
+        err = np.concatenate([e for e, _, _ in parts])
+        back = np.concatenate([b for _, _, b in parts])
+        got = bias["per_viewpoint_grasp"][cell]
+        np.testing.assert_allclose(got["mean_error_deg"], err[back < BIAS_LAST].mean(0), rtol=1e-6)
+        assert got["length_deg"] == pytest.approx(np.linalg.norm(err[back < BIAS_LAST].mean(0)))
+        assert got["length_by_frame_from_end_deg"][0] == pytest.approx(
+            np.linalg.norm(err[back == 0].mean(0))
+        )
+    truth = {}
+    for g in ("power", "precision"):
+        frames = [t[b < BIAS_LAST] for c, p in rows.items() if c.endswith(g) for _, t, b in p]
+        truth[g] = np.concatenate(frames).mean(0)
+    assert bias["between_grasps_true_deg"] == pytest.approx(
+        np.linalg.norm(truth["power"] - truth["precision"])
+    )
