@@ -322,9 +322,10 @@ def map_error_by_view(
         except RecordingError:  # a glove without the inclination: score the fingers
             truth = read_motor(seq, FLEXION_JOINTS)
         pred = predict_motor(fitted, v[found]).mean(axis=0)[:, : truth.shape[1]]
-        sq = (pred - truth[found]) ** 2
+        diff = pred - truth[found]
+        sq = diff**2
         err = sq[:, :flex].mean(axis=1)
-        signed.append(pred[:, :flex] - truth[found][:, :flex])
+        signed.append(diff[:, :flex])
         true_flex.append(truth[found][:, :flex])
         grasps += [seq.grasp or ""] * len(err)
         sq_err.append(err)
@@ -417,20 +418,24 @@ def plain_rule(
     grasp it knows and counts)."""
     x_train = sequence_readings(fitted, train, proj_train)
     x_test = sequence_readings(fitted, test, proj_test)
-    decisions = []
-    for s, x in zip(test, x_test, strict=True):
-        rows = [
-            i for i, t in enumerate(train) if t.object == s.object and np.isfinite(x_train[i]).all()
-        ]
+    classes = {}  # object -> (its grasps, their mean readings, the pooled sd)
+    for obj in {s.object for s in test}:
+        rows = [i for i, t in enumerate(train) if t.object == obj and np.isfinite(x_train[i]).all()]
         grasps = sorted({train[i].grasp for i in rows})
-        if len(grasps) < 2 or not np.isfinite(x).all():
-            decisions.append(grasps[0] if grasps else fitted.labels.grasps[0])
+        if len(grasps) < 2:
+            classes[obj] = (grasps, None, None)
             continue
         by = {g: x_train[[i for i in rows if train[i].grasp == g]] for g in grasps}
         means = {g: r.mean(axis=0) for g, r in by.items()}
         dof = sum(len(r) for r in by.values()) - len(by)
         var = sum(((r - means[g]) ** 2).sum(axis=0) for g, r in by.items()) / max(dof, 1)
-        sd = np.sqrt(np.maximum(var, 1e-12))
+        classes[obj] = (grasps, means, np.sqrt(np.maximum(var, 1e-12)))
+    decisions = []
+    for s, x in zip(test, x_test, strict=True):
+        grasps, means, sd = classes[s.object]
+        if means is None or not np.isfinite(x).all():
+            decisions.append(grasps[0] if grasps else fitted.labels.grasps[0])
+            continue
         dist = [float((((x - means[g]) / sd) ** 2).sum()) for g in grasps]
         decisions.append(grasps[int(np.argmin(dist))])
     right = [d == s.grasp for d, s in zip(decisions, test, strict=True)]

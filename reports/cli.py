@@ -530,7 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="default",
         help="the world's cameras, people and room: default, or shifted (another lab's: a "
         "training viewpoint behind the shoulder, cameras at several heights, farther, another "
-        "lens and image size, another population and light; data/simulate.py WORLDS)",
+        "lens and image size, another population and light; data/world.py WORLDS)",
     )
     s.add_argument(
         "--reach",

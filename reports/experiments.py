@@ -222,9 +222,11 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     fitted, train, test, rng = fit_experiment(recording, exp, config, seed)
     fit_cfg = experiment_config(exp, config)
     motor = fit_cfg.features == "motor"
-    train_scores = evaluate_sequences(fitted, train)
+    # Each sequence's features once, for every score, window and the plain rule.
+    proj_train = project_sequences(fitted, train)
+    train_scores = evaluate_sequences(fitted, train, proj=proj_train)
     kept: list = []
-    proj = project_sequences(fitted, test)  # once, for every score and window
+    proj = project_sequences(fitted, test)
     test_scores = evaluate_sequences(fitted, test, keep=kept, proj=proj)
     truth = np.array([fitted.labels.grasps.index(s.grasp) for s in test])
     # The grasp label's predictive log score per draw and held-out sequence.
@@ -274,7 +276,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         "reconstruction": reconstruction(fitted, test) if motor else [],
         # The baseline recognition must beat: the same map readings decided
         # by a nearest class mean (inference.evaluate.plain_rule).
-        "plain_rule": plain_rule(fitted, train, test, proj_test=proj) if motor else None,
+        "plain_rule": plain_rule(fitted, train, test, proj_train, proj) if motor else None,
         "seconds": time.perf_counter() - t0,
     }
     ppc = predictive_check(fitted, train, seed)
