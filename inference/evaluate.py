@@ -403,6 +403,26 @@ def sequence_readings(
         return (pred * mask[..., None]).sum(axis=1) / mask.sum(axis=1)[:, None]
 
 
+def nearest_class_mean(x_train: np.ndarray, y_train, x_test: np.ndarray) -> list:
+    """Nearest class mean with a pooled spread: one mean per label of
+    `y_train` over the rows of `x_train (N, D)`, one standard deviation per
+    column pooled within the labels, and each row of `x_test (M, D)` goes
+    to the label whose mean is nearest in those units -> M labels (the
+    first label, sorted, for a row with a NaN; None for every row when
+    `y_train` holds fewer than two labels)."""
+    labels = sorted(set(y_train))
+    if len(labels) < 2:
+        return [labels[0] if labels else None] * len(x_test)
+    y = np.asarray(y_train)
+    by = [np.asarray(x_train)[y == g] for g in labels]
+    means = np.stack([r.mean(axis=0) for r in by])
+    dof = sum(len(r) for r in by) - len(by)
+    var = sum(((r - mu) ** 2).sum(axis=0) for r, mu in zip(by, means, strict=True)) / max(dof, 1)
+    z = (np.asarray(x_test)[:, None, :] - means) / np.sqrt(np.maximum(var, 1e-12))
+    dist = np.where(np.isfinite(z).all(axis=2).all(axis=1, keepdims=True), (z**2).sum(axis=2), 0.0)
+    return [labels[int(k)] for k in np.argmin(dist, axis=1)]
+
+
 def plain_rule(
     fitted: FittedModel, train: list[SequenceInfo], test: list[SequenceInfo],
     proj_train: list | None = None, proj_test: list | None = None,
@@ -418,25 +438,13 @@ def plain_rule(
     grasp it knows and counts)."""
     x_train = sequence_readings(fitted, train, proj_train)
     x_test = sequence_readings(fitted, test, proj_test)
-    classes = {}  # object -> (its grasps, their mean readings, the pooled sd)
+    decisions: list = [None] * len(test)
     for obj in {s.object for s in test}:
         rows = [i for i, t in enumerate(train) if t.object == obj and np.isfinite(x_train[i]).all()]
-        grasps = sorted({train[i].grasp for i in rows})
-        if len(grasps) < 2:
-            classes[obj] = (grasps, None, None)
-            continue
-        by = {g: x_train[[i for i in rows if train[i].grasp == g]] for g in grasps}
-        means = {g: r.mean(axis=0) for g, r in by.items()}
-        dof = sum(len(r) for r in by.values()) - len(by)
-        var = sum(((r - means[g]) ** 2).sum(axis=0) for g, r in by.items()) / max(dof, 1)
-        classes[obj] = (grasps, means, np.sqrt(np.maximum(var, 1e-12)))
-    decisions = []
-    for s, x in zip(test, x_test, strict=True):
-        grasps, means, sd = classes[s.object]
-        if means is None or not np.isfinite(x).all():
-            decisions.append(grasps[0] if grasps else fitted.labels.grasps[0])
-            continue
-        dist = [float((((x - means[g]) / sd) ** 2).sum()) for g in grasps]
-        decisions.append(grasps[int(np.argmin(dist))])
+        here = [i for i, s in enumerate(test) if s.object == obj]
+        got = nearest_class_mean(x_train[rows], [train[i].grasp for i in rows], x_test[here])
+        for i, d in zip(here, got, strict=True):
+            decisions[i] = d
+    decisions = [fitted.labels.grasps[0] if d is None else d for d in decisions]
     right = [d == s.grasp for d, s in zip(decisions, test, strict=True)]
     return {"accuracy": float(np.mean(right)), "n_test": len(test), "decisions": decisions}

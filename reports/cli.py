@@ -447,6 +447,62 @@ def cmd_study_conditions(args) -> None:
                                    f"({len(r['grid'])} fits)")  # fmt: skip
 
 
+def cmd_study_levers(args) -> None:
+    from dataclasses import replace
+
+    from mirror_neurons.reports.engine import EngineError, EngineSettings
+    from mirror_neurons.reports.levers import LEVERS, LeversConfig, study_levers, tiny
+
+    if args.seeds < 1:
+        raise UsageError(f"--seeds must be >= 1, not {args.seeds}")
+    seeds = tuple(range(args.seed, args.seed + args.seeds))
+    config = tiny(seeds) if args.tiny else LeversConfig()
+    config = replace(config, base=replace(config.base, seeds=seeds))
+    for flag, known, value in (
+        ("--levers", LEVERS, args.levers),
+        ("--worlds", WORLDS, args.worlds),
+    ):
+        if value is None:
+            continue
+        names = tuple(n.strip() for n in value.split(","))
+        if not names or any(n not in known for n in names):
+            raise UsageError(f"{flag} must name some of {', '.join(known)}, not {value!r}")
+        config = replace(config, **{flag[2:]: names})
+    recordings = {}
+    for item in args.recordings or []:
+        world, _, folder = item.partition("=")
+        if world not in config.worlds or not folder:
+            raise UsageError(f"--recordings takes WORLD=DIR with WORLD one of "
+                             f"{', '.join(config.worlds)}, not {item!r}")  # fmt: skip
+        if not (Path(folder) / "recordings").is_dir():
+            raise UsageError(f"--recordings {item}: {folder} holds no recordings/ folder "
+                             "(a mirror reproduce output)")  # fmt: skip
+        recordings[world] = Path(folder)
+    try:
+        engine = EngineSettings(workers=args.workers, scheduler=args.scheduler, cache=args.cache)
+        results = study_levers(args.out, config, engine, recordings)
+    except EngineError as err:
+        raise UsageError(err.spelled(lambda name: f"--{name}")) from None
+    _emit(args, results, lambda r: f"wrote {args.out}/report.md and results.json "
+                                   f"({len(r['grid'])} fits)")  # fmt: skip
+
+
+def cmd_study_map(args) -> None:
+    from mirror_neurons.reports.map_study import MapStudyConfig, study_map, tiny
+
+    config = tiny() if args.tiny else MapStudyConfig()
+    results = study_map(args.out, args.recordings, config, seed=args.seed)
+    s = results["summary"]["pca"]
+
+    def line(r: dict) -> str:
+        return (f"wrote {args.out}/report.md, results.json and figures/ ({len(args.recordings)} "
+                f"recordings); cross-view classifier on the map's readings "
+                f"{s['cross_view_readings']['mean']:.3f}, on the true angles "
+                f"{s['cross_view_glove']['mean']:.3f}")  # fmt: skip
+
+    _emit(args, results, line)
+
+
 def _human_reproduce(s: dict, out: str) -> str:
     lines = [
         f"wrote {out}/report.md, {out}/results.json and {out}/figures/",
@@ -656,6 +712,51 @@ def build_parser() -> argparse.ArgumentParser:
     add_engine_arguments(s)
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_study_conditions)
+
+    s = studies.add_parser(
+        "levers",
+        help="levers of the mirror route on Exp IV's design, on each world, paired with "
+        "the study's route (reports/levers.py)",
+    )
+    s.add_argument("--out", required=True, help="folder to write (a run there is resumed)")
+    s.add_argument("--seeds", type=int, default=5, metavar="K", help="seeds per world")
+    s.add_argument("--seed", type=int, default=0, help="first seed")
+    s.add_argument(
+        "--levers",
+        default=None,
+        metavar="L,...",
+        help="only these levers (default: all but best; see reports/levers.py)",
+    )
+    s.add_argument(
+        "--worlds",
+        default=None,
+        metavar="W,...",
+        help="only these worlds (default: default,shifted; data/world.py)",
+    )
+    s.add_argument(
+        "--recordings",
+        action="append",
+        metavar="WORLD=DIR",
+        help="use the recordings of a mirror reproduce output of that world",
+    )
+    s.add_argument("--tiny", action="store_true", help="a tiny configuration (for tests)")
+    add_engine_arguments(s)
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_study_levers)
+
+    s = studies.add_parser(
+        "map",
+        help="what the visuo-motor map carries to new viewpoints: bias, separation, "
+        "the cross-view classifier, an oracle, learning curves (reports/map_study.py)",
+    )
+    s.add_argument("recordings", nargs="+", metavar="RECORDING", help="one per seed or world")
+    s.add_argument(
+        "--out", required=True, help="folder to write (a recording studied there is read back)"
+    )
+    s.add_argument("--seed", type=int, default=0, help="seed of the maps' and encoders' keys")
+    s.add_argument("--tiny", action="store_true", help="a tiny configuration (for tests)")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_study_map)
 
     s = sub.add_parser("contact-sheet", help="PNG of final grasp frames across viewpoints")
     s.add_argument("out")

@@ -1,0 +1,255 @@
+"""`mirror study levers`: each lever of the mirror route measured on more
+than one world (issue 24), kept only where it helps on all.
+
+A lever is a named variant of a row of Table 2: the row's preset with a
+few settings changed (`LEVERS`), fitted on that row's design (Exp IV's:
+trained on v0's demonstrations and all self-observation, tested on the box
+from v1-v4) with the row's split, so that each seed's lever and baseline
+see the same sequences. Each world (`data.world.WORLDS`) gets its
+recordings once, in OUT/<world>/recordings (or those of a `mirror
+reproduce` run of that world, `--recordings`), and each lever its own
+folder beside them, OUT/<world>/<lever>/, whose tasks (`reports.engine`)
+are kept under their keys, so a run resumes.
+
+OUT/results.json holds `grid` (one entry per world, lever and seed:
+`world`, `lever`, `seed`, `test_accuracy`, `ece`, `plain_rule_accuracy`,
+`map_error_last4_deg`, `bias_mean_length_deg`, `n_test`) and per (world,
+lever) the mean over seeds and its paired difference from the baseline;
+OUT/report.md the table.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from mirror_neurons.data import atomic
+from mirror_neurons.data.console import log
+from mirror_neurons.data.world import WORLDS
+from mirror_neurons.reports.engine import Engine, EngineSettings, Task
+from mirror_neurons.reports.experiments import BEST, EXPERIMENTS, TINY, Experiment, ReproduceConfig
+from mirror_neurons.reports.reproduce import _read_back, plan, run_sweep
+from mirror_neurons.reports.tasks import (
+    experiment_key,
+    recording_state,
+    run_path,
+    simulate_task,
+)
+
+EXP_IV = EXPERIMENTS[3]
+
+
+@dataclass(frozen=True)
+class Lever:
+    """A variant of `row` (`overrides` on its preset) and what it tests."""
+
+    name: str
+    row: Experiment
+    overrides: tuple[tuple[str, object], ...]
+    doc: str
+
+    @property
+    def experiment(self) -> Experiment:
+        return replace(self.row, overrides=self.row.overrides + self.overrides)
+
+
+#: The levers, the first of each row its baseline. Append; a name is a folder.
+LEVERS = {
+    lever.name: lever
+    for lever in (
+        Lever("study", EXP_IV, (), "Exp IV as the study built it: the baseline"),
+        Lever(
+            "own-likelihood",
+            EXP_IV,
+            (("own_grasps", "likelihood"),),
+            "the grasp likelihoods also learn from the learner's own grasps' glove",
+        ),
+        Lever(
+            "own-only",
+            EXP_IV,
+            (("own_grasps", "only"),),
+            "the purest mirror model: likelihoods from the learner's own grasps alone",
+        ),
+        Lever(
+            "learned",
+            EXP_IV,
+            (("learned_features", True),),
+            "features learned from self-observation in place of the PCA",
+        ),
+        Lever(
+            "learned-own-only",
+            EXP_IV,
+            (("learned_features", True), ("own_grasps", "only")),
+            "learned features and likelihoods from the learner's own grasps",
+        ),
+        Lever("best", BEST, (), "the best preset as it stands"),
+    )  # fmt: skip
+}
+#: The lever each is compared with, seed by seed.
+BASELINE = "study"
+
+
+@dataclass(frozen=True)
+class LeversConfig:
+    """The design: `base`'s seeds, overrides and simulation (a world's
+    settings go on top of it), the worlds and the levers."""
+
+    base: ReproduceConfig = ReproduceConfig()
+    worlds: tuple[str, ...] = ("default", "shifted")
+    levers: tuple[str, ...] = tuple(name for name in LEVERS if name != "best")
+
+    def world_config(self, world: str) -> ReproduceConfig:
+        return replace(self.base, simulation=replace(self.base.simulation, **WORLDS[world]))
+
+
+def tiny(seeds: tuple[int, ...] = (0,)) -> LeversConfig:
+    """At the tiny reproduce's scale, two levers: for tests."""
+    return LeversConfig(base=replace(TINY, seeds=seeds), levers=("study", "own-only"))
+
+
+def _log(msg: str) -> None:
+    log(f"study levers: {msg}")
+
+
+def _entry(world: str, lever: str, seed: int, r: dict) -> dict:
+    me = r.get("map_error") or {}
+    late = me.get("per_frame_from_end", {})
+    return {
+        "world": world,
+        "lever": lever,
+        "seed": seed,
+        "test_accuracy": r["test_accuracy"],
+        "ece": r["test"]["ece"],
+        "plain_rule_accuracy": (r.get("plain_rule") or {}).get("accuracy"),
+        "map_error_last4_deg": float(np.mean([late[str(t)] for t in range(4)])) if late else None,
+        "bias_mean_length_deg": (me.get("bias") or {}).get("mean_length_deg"),
+        "n_test": r["n_test"],
+    }
+
+
+def study_levers(
+    out: str | Path,
+    config: LeversConfig = LeversConfig(),
+    engine=EngineSettings(),
+    recordings: dict[str, Path] | None = None,
+) -> dict:
+    """Runs every (world, lever, seed) OUT lacks -> results.json's content;
+    writes it and the report into OUT. `recordings` maps a world to a
+    `mirror reproduce` folder of it whose recordings to use."""
+    out = Path(out).resolve()
+    unknown = [n for n in config.levers if n not in LEVERS]
+    if unknown:
+        raise ValueError(f"unknown lever {unknown[0]!r}; the levers are {', '.join(LEVERS)}")
+    with Engine(engine) as running:
+        sims: list[Task] = []
+        for world in config.worlds:
+            cfg = config.world_config(world)
+            home = out / world
+            home.mkdir(parents=True, exist_ok=True)
+            if recordings and world in recordings and not (home / "recordings").exists():
+                (home / "recordings").symlink_to(Path(recordings[world]).resolve() / "recordings")
+            for seed in cfg.seeds:
+                if recording_state(home, seed, cfg.simulation) != "ready":
+                    sims.append(Task(f"{world} seed {seed} recording", simulate_task,
+                                     (str(home), seed, cfg.simulation)))  # fmt: skip
+        cost = [run_sweep(out, config.base, running, sims)] if sims else []
+        tasks = []
+        for world in config.worlds:
+            for name in config.levers:
+                folder = out / world / name
+                folder.mkdir(parents=True, exist_ok=True)
+                if not (folder / "recordings").exists():
+                    (folder / "recordings").symlink_to(Path("..") / "recordings")
+                tasks += plan(folder, config.world_config(world), (LEVERS[name].experiment,),
+                              affordance=False, label=f"{world} {name} ", say=_log)  # fmt: skip
+        cost.append(run_sweep(out, config.base, running, tasks))
+    grid = []
+    for world in config.worlds:
+        cfg = config.world_config(world)
+        for name in config.levers:
+            exp = LEVERS[name].experiment
+            for seed in cfg.seeds:
+                r = _read_back(run_path(out / world / name, seed, exp.name),
+                               experiment_key(exp, cfg, seed), True)  # fmt: skip
+                grid.append(_entry(world, name, seed, r))
+    results = {
+        "grid": grid,
+        "worlds": list(config.worlds),
+        "levers": {n: LEVERS[n].doc for n in config.levers},
+        "seeds": list(config.base.seeds),
+        "summary": summarise(grid),
+    }
+    atomic.write_text(out / "sweep.json", json.dumps(cost, indent=1) + "\n")
+    atomic.write_text(out / "results.json", json.dumps(results, indent=1) + "\n")
+    atomic.write_text(out / "report.md", report(results))
+    return results
+
+
+KEYS = ("test_accuracy", "ece", "plain_rule_accuracy", "map_error_last4_deg",
+        "bias_mean_length_deg")  # fmt: skip
+
+
+def summarise(grid: list[dict]) -> list[dict]:
+    """Per (world, lever): the mean, min and max over seeds of each score,
+    and the mean paired difference of test accuracy from the baseline."""
+    cells: dict[tuple, list[dict]] = {}
+    for e in grid:
+        cells.setdefault((e["world"], e["lever"]), []).append(e)
+    out = []
+    for (world, lever), es in cells.items():
+        row: dict = {"world": world, "lever": lever, "seeds": len(es)}
+        for key in KEYS:
+            values = [e[key] for e in es if e[key] is not None]
+            if values:
+                row[key] = float(np.mean(values))
+                row[f"{key}_range"] = [float(min(values)), float(max(values))]
+        base = {e["seed"]: e["test_accuracy"] for e in cells.get((world, BASELINE), [])}
+        paired = [e["test_accuracy"] - base[e["seed"]] for e in es if e["seed"] in base]
+        if paired and lever != BASELINE:
+            row["vs_baseline"] = float(np.mean(paired))
+            row["vs_baseline_range"] = [float(min(paired)), float(max(paired))]
+        out.append(row)
+    return out
+
+
+def report(results: dict) -> str:
+    rows = results["summary"]
+    worlds = results["worlds"]
+
+    def cell(world, lever):
+        return next((r for r in rows if (r["world"], r["lever"]) == (world, lever)), None)
+
+    def fmt(r, key):
+        if not r or key not in r:
+            return "–"
+        lo, hi = r[f"{key}_range"]
+        return f"{r[key]:.3f} [{lo:.3f}, {hi:.3f}]"
+
+    lines = [
+        "# The levers, measured on each world",
+        "",
+        f"Seeds {results['seeds']}; test accuracy on the box from v1-v4, trained on v0 (mean over "
+        "seeds [min, max]); beside it the plain rule (nearest class mean, pooled spread) on the "
+        "same map readings, and the paired difference from the baseline "
+        f"(`{BASELINE}`), seed by seed.",
+        "",
+        "| lever | what | "
+        + " | ".join(f"{w}: accuracy | {w}: plain rule | {w}: vs baseline" for w in worlds)
+        + " |",
+        "|---|---|" + "---|---|---|" * len(worlds),
+    ]
+    for name, doc in results["levers"].items():
+        cells = []
+        for w in worlds:
+            c = cell(w, name)
+            cells += [fmt(c, "test_accuracy"), fmt(c, "plain_rule_accuracy"),
+                      fmt(c, "vs_baseline")]  # fmt: skip
+        lines.append(f"| `{name}` | {doc} | " + " | ".join(cells) + " |")
+    helps = [n for n in results["levers"] if n != BASELINE and all(
+        (c := cell(w, n)) and c.get("vs_baseline", 0) > 0 for w in worlds)]  # fmt: skip
+    lines += ["", "Levers that help on every world (mean paired gain > 0): "
+              + (", ".join(f"`{n}`" for n in helps) if helps else "none")]  # fmt: skip
+    return "\n".join(lines) + "\n"

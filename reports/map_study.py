@@ -1,0 +1,616 @@
+"""The map study (issue 24): what the visuo-motor map carries from the
+viewpoint it learned on to new ones, measured by what decides a grasp.
+
+For each recording (one seed of a world) and each feature route, the
+study's map -- one 15-5-1 tanh network per joint, trained by the study's
+own backprop (`inference.classical.train_vmm_backprop`) on Exp IV's data:
+all self-observation and the training viewpoint's demonstrations with
+their glove -- reads every demonstration, and is measured by
+
+- **spread and bias**: RMSE per viewpoint; per (viewpoint, grasp) the mean
+  signed error per joint over the last frames, its length by frame from
+  the end, and the true angles' between-grasp distance beside it
+  (`inference.evaluate`'s `_bias`, the one the joint model reports);
+- **separation**: per viewpoint, how far apart the two grasps' mean
+  readings of an object are in units of their pooled within-grasp spread
+  (a d'), against the same on the true angles;
+- **the cross-view classifier**: the plain rule of `inference.evaluate`
+  (`nearest_class_mean`) on sequence readings -- classes from the training
+  viewpoint's readings, scored on the new viewpoints' readings; the same on
+  the true angles (what the map had to carry); classes from the learner's
+  own grasps (their glove; the map's readings of them on new viewpoints);
+- **an oracle map** trained also on the glove of the even trials of the new
+  viewpoints (what these features hold there), scored on their odd trials
+  beside the plain map on the same trials;
+- **learning curves**: the same against the share of self-observation
+  sequences (study's features), and against the encoder's size (features
+  learned from self-observation, `data.encoder`).
+
+    mirror study map --out DIR RECORDING [RECORDING ...] [--seed S] [--tiny]
+
+Every number is per recording; `results.json` holds them with their mean
+and spread over recordings, `report.md` the tables and `figures/` the
+curves. A recording already studied in DIR (same file stamp and settings)
+is read back, not studied again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mirror_neurons.data import atomic
+from mirror_neurons.data.encoder import EncoderConfig
+from mirror_neurons.data.hand import FLEXION_JOINTS
+from mirror_neurons.data.recording import SELF_OBSERVATION, Recording, load_recording, read_motor
+from mirror_neurons.inference import dataset as ds
+from mirror_neurons.inference.classical import train_vmm_backprop
+from mirror_neurons.inference.evaluate import BIAS_LAST, _bias, nearest_class_mean
+from mirror_neurons.inference.settings import VisionSettings
+from mirror_neurons.model.vmm import vmm_forward
+
+RESULT_VERSION = 1
+#: The separation's floor on a joint's within-grasp sd (degrees): a joint
+#: the simulator holds fixed within a grasp would otherwise divide by ~0.
+SD_FLOOR_DEG = 1.0
+
+
+@dataclass(frozen=True)
+class MapStudyConfig:
+    """The study's settings, declared once.
+
+    - `training_view`: the viewpoint of the labelled demonstrations (Exp IV's).
+    - `window`: a sequence's closing frames that make its reading (Exp IV's 8).
+    - `n_pca`, `n_hidden`: the study's features and map.
+    - `fractions`: shares of the self-observation sequences of the curve.
+    - `encoders`: (channels, hidden) of the learned features' encoders, the
+      last the default `EncoderConfig`'s; `encoder_epochs`, `encoder_batch`
+      their training's.
+    """
+
+    training_view: str = "v0"
+    window: int = 8
+    n_pca: int = 15
+    n_hidden: int = 5
+    fractions: tuple[float, ...] = (0.125, 0.25, 0.5, 1.0)
+    encoders: tuple[tuple[tuple[int, int, int], int], ...] = (
+        ((8, 16, 32), 64),
+        ((16, 32, 64), 128),
+        ((32, 64, 128), 256),
+    )
+    encoder_epochs: int = EncoderConfig().epochs
+    encoder_batch: int = EncoderConfig().batch
+    max_epochs: int = 1000
+
+
+def tiny() -> MapStudyConfig:
+    """A configuration for tests: two fractions, one small encoder."""
+    return MapStudyConfig(
+        n_pca=5,
+        fractions=(0.5, 1.0),
+        encoders=(((4, 8, 8), 16),),
+        encoder_epochs=1,
+        encoder_batch=16,
+        max_epochs=200,
+    )
+
+
+@dataclass
+class _Rows:
+    """One row per sequence: its per-frame features `v`, glove `m`, `found`,
+    and its viewpoint, grasp, object, trial and role."""
+
+    seqs: list
+    feats: list = field(default_factory=list)
+
+    def pick(self, keep) -> _Rows:
+        idx = [i for i, s in enumerate(self.seqs) if keep(s)]
+        return _Rows([self.seqs[i] for i in idx], [self.feats[i] for i in idx])
+
+    def frames(self, window: int | None):
+        """Frames with a hand of each sequence's closing `window` frames ->
+        (v, m, sequence index, frame counted from the end)."""
+        v, m, seq, back = [], [], [], []
+        for i, f in enumerate(self.feats):
+            n = len(f.found)
+            keep = np.zeros(n, bool)
+            keep[ds.window(n, window)] = True
+            keep &= f.found
+            v.append(f.v[keep])
+            m.append(f.m[keep])
+            seq += [i] * int(keep.sum())
+            back.append(n - 1 - np.flatnonzero(keep))
+        return np.concatenate(v), np.concatenate(m), np.array(seq, int), np.concatenate(back)
+
+
+def _features(recording: Recording, route: VisionSettings, selfs, key) -> tuple:
+    """The route's feature pipeline, fitted on self-observation as a fit
+    does (`inference.prepare`), and its projection of `selfs`."""
+    raws = ds.raw_features(selfs, route.segmentation, progress=False)
+    if route.learned_features:
+        pipe, whiten = ds.fit_learned_features(
+            raws, [read_motor(s, FLEXION_JOINTS) for s in selfs], route.segmentation,
+            route.encoder, key=key,
+        )  # fmt: skip
+    else:
+        pipe, whiten = ds.fit_features(raws, route.n_pca, route.segmentation)
+    return pipe, whiten
+
+
+def _rows(seqs, pipe, whiten, route: VisionSettings) -> _Rows:
+    raws = ds.raw_features(seqs, route.segmentation, progress=False)
+    return _Rows(list(seqs), ds.sequence_features(seqs, ds.project(raws, pipe, whiten), True))
+
+
+def _train_map(key, train: list[_Rows], config: MapStudyConfig):
+    """The study's map on the frames of `train` (self-observation whole, the
+    demonstrations' closing `config.window` frames) -> predict(v) in degrees."""
+    parts = [r.frames(None if r is train[0] else config.window) for r in train]
+    v = np.concatenate([p[0] for p in parts])
+    m = np.concatenate([p[1] for p in parts])
+    motor = ds.Standardiser.fit(m)
+    res = train_vmm_backprop(key, v, motor(m), config.n_hidden, max_epochs=config.max_epochs)
+
+    def predict(x: np.ndarray) -> np.ndarray:
+        return motor.invert(np.asarray(vmm_forward(res.weights, jnp.asarray(x))))
+
+    return predict
+
+
+def _readings(rows: _Rows, predict, window: int):
+    """Per sequence, the mean map reading and the mean true angles over its
+    closing frames with a hand -> (readings (N, J), glove (N, J)); NaN rows
+    for a sequence with no such frame."""
+    v, m, seq, _ = rows.frames(window)
+    pred = predict(v) if len(v) else np.zeros((0, m.shape[1]))
+    n = len(rows.seqs)
+    out = np.full((2, n, m.shape[1]), np.nan)
+    for i in range(n):
+        here = seq == i
+        if here.any():
+            out[0, i], out[1, i] = pred[here].mean(axis=0), m[here].mean(axis=0)
+    return out[0], out[1]
+
+
+def _separation(x: np.ndarray, grasps: list, objects: list) -> float | None:
+    """d' of the two grasps of the one object with both: the length of the
+    difference of their means in units of the pooled within-grasp sd
+    (floored at `SD_FLOOR_DEG`)."""
+    for obj in sorted(set(objects)):
+        here = np.array([o == obj for o in objects]) & np.isfinite(x).all(axis=1)
+        kinds = sorted({g for g, h in zip(grasps, here, strict=True) if h})
+        if len(kinds) != 2:
+            continue
+        g = np.array(grasps)
+        by = [x[here & (g == k)] for k in kinds]
+        if min(len(b) for b in by) < 2:
+            return None
+        dof = sum(len(b) for b in by) - 2
+        var = sum(((b - b.mean(axis=0)) ** 2).sum(axis=0) for b in by) / dof
+        z = (by[0].mean(axis=0) - by[1].mean(axis=0)) / np.sqrt(np.maximum(var, SD_FLOOR_DEG**2))
+        return float(np.linalg.norm(z))
+    return None
+
+
+def _accuracy(train_x, train_rows: _Rows, test_x, test_rows: _Rows) -> dict:
+    """The plain rule per object, classes from (train_x, its rows' grasps),
+    scored on the test rows of objects with two grasps among the classes."""
+    right = total = 0
+    for obj in sorted({s.object for s in test_rows.seqs}):
+        tr = [i for i, s in enumerate(train_rows.seqs)
+              if s.object == obj and np.isfinite(train_x[i]).all()]  # fmt: skip
+        if len({train_rows.seqs[i].grasp for i in tr}) < 2:
+            continue
+        te = [i for i, s in enumerate(test_rows.seqs) if s.object == obj]
+        got = nearest_class_mean(train_x[tr], [train_rows.seqs[i].grasp for i in tr], test_x[te])
+        right += sum(d == test_rows.seqs[i].grasp for d, i in zip(got, te, strict=True))
+        total += len(te)
+    return {"accuracy": right / total if total else None, "n_test": total}
+
+
+def _measure(predict, demos: _Rows, own: _Rows, config: MapStudyConfig, test=None) -> dict:
+    """Everything the study reads off one map (see the module docstring);
+    `test` selects the new viewpoints' sequences it is scored on."""
+    tv = config.training_view
+    train = demos.pick(lambda s: s.viewpoint == tv)
+    new = demos.pick(test or (lambda s: s.viewpoint != tv))
+    # spread and bias, frame by frame
+    v, m, seq, back = demos.frames(config.window)
+    err = predict(v) - m
+    views = np.array([demos.seqs[i].viewpoint for i in seq])
+    grasps = np.array([demos.seqs[i].grasp or "" for i in seq])
+    scored = {s.sequence for s in new.seqs}
+    chosen = np.array([demos.seqs[i].sequence in scored for i in seq]) | (views == tv)
+    sq = (err**2).mean(axis=1)
+    obj = np.array([demos.seqs[i].object for i in seq])
+    box = _two_grasp_object(demos)
+    bias = _bias(err[chosen & (obj == box)], m[chosen & (obj == box)], views[chosen & (obj == box)],
+                 grasps[chosen & (obj == box)], back[chosen & (obj == box)])  # fmt: skip
+    per_view = {w: float(np.sqrt(sq[chosen & (views == w)].mean()))
+                for w in sorted(set(views[chosen]))}  # fmt: skip
+    new_lengths = [c["length_deg"] for k, c in bias["per_viewpoint_grasp"].items()
+                   if not k.startswith(f"{tv}/") and c["length_deg"] is not None]  # fmt: skip
+    # sequence readings, separation and the cross-view classifier
+    r_train, g_train = _readings(train, predict, config.window)
+    r_new, g_new = _readings(new, predict, config.window)
+    sep = {}
+    for w in sorted({s.viewpoint for s in train.seqs + new.seqs}):
+        rows, (r, g) = (train, (r_train, g_train)) if w == tv else (new, (r_new, g_new))
+        here = [i for i, s in enumerate(rows.seqs) if s.viewpoint == w]
+        gs, os_ = [rows.seqs[i].grasp for i in here], [rows.seqs[i].object for i in here]
+        sep[w] = {"readings": _separation(r[here], gs, os_), "glove": _separation(g[here], gs, os_)}
+    own_new = own.pick(lambda s: s.viewpoint != tv)
+    r_own = _readings(own_new, predict, config.window)[0] if own_new.seqs else None
+    g_own_all = _readings(own, predict, config.window)[1] if own.seqs else None
+    return {
+        "rmse_deg": {
+            "training_view": per_view.get(tv),
+            "new_views": float(np.sqrt(sq[chosen & (views != tv)].mean())),
+            "per_viewpoint": per_view,
+        },  # fmt: skip
+        "bias": bias,
+        "bias_new_mean_length_deg": float(np.mean(new_lengths)) if new_lengths else None,
+        "separation": sep,
+        "cross_view": {
+            "readings": _accuracy(r_train, train, r_new, new),
+            "glove": _accuracy(g_train, train, g_new, new),
+            "training_view_readings": _accuracy(r_train, train, r_train, train),
+            "own_glove": _accuracy(g_own_all, own, r_new, new) if own.seqs else None,
+            "own_readings": _accuracy(r_own, own_new, r_new, new) if own_new.seqs else None,
+        },
+    }
+
+
+def _two_grasp_object(demos: _Rows) -> str | None:
+    """The object demonstrated with both grasps (the box of Table 2)."""
+    for obj in sorted({s.object for s in demos.seqs}):
+        if len({s.grasp for s in demos.seqs if s.object == obj}) == 2:
+            return obj
+    return None
+
+
+def _even(seq) -> bool:
+    return int(hashlib.sha256(ds.trial_key(seq).encode()).hexdigest(), 16) % 2 == 0
+
+
+def study_recording(recording: Recording, config: MapStudyConfig, *, key) -> dict:
+    """The map study of one recording (see the module docstring)."""
+    selfs = recording.select(role=SELF_OBSERVATION)
+    own_seqs = recording.select(role="own")
+    demo_seqs = [s for s in recording.select(role="demonstration") if s.motor is not None]
+    if not any(s.viewpoint == config.training_view for s in demo_seqs):
+        raise ValueError(
+            f"{recording.root}: no demonstration with a glove from the training viewpoint "
+            f"{config.training_view!r}"
+        )
+    out: dict = {"recording": str(recording.root), "routes": {}, "curve": []}
+    k_map, k_curve, k_enc = jax.random.split(key, 3)
+    tv = config.training_view
+
+    def route_rows(route: VisionSettings, subset, k):
+        pipe, whiten = _features(recording, route, subset, k)
+        return (_rows(subset, pipe, whiten, route), _rows(demo_seqs, pipe, whiten, route),
+                _rows(own_seqs, pipe, whiten, route))  # fmt: skip
+
+    def study(route: VisionSettings, subset, k, oracle: bool):
+        self_rows, demos, own = route_rows(route, subset, k)
+        train = [self_rows, demos.pick(lambda s: s.viewpoint == tv)]
+        predict = _train_map(k, train, config)
+        res = _measure(predict, demos, own, config)
+        if oracle:
+            odd = lambda s: s.viewpoint != tv and not _even(s)  # noqa: E731
+            seen = demos.pick(lambda s: s.viewpoint != tv and _even(s))
+            oracle_predict = _train_map(k, [*train, seen], config)
+            res["oracle"] = {
+                "plain": _measure(predict, demos, own, config, test=odd),
+                "oracle": _measure(oracle_predict, demos, own, config, test=odd),
+            }
+        return res
+
+    pca = VisionSettings(n_pca=config.n_pca)
+    out["routes"]["pca"] = study(pca, selfs, k_map, oracle=True)
+    order = np.asarray(jax.random.permutation(k_curve, len(selfs)))
+    for frac in config.fractions:
+        subset = [selfs[i] for i in sorted(order[: max(int(round(frac * len(selfs))), 2)])]
+        res = out["routes"]["pca"] if frac == 1.0 else study(pca, subset, k_map, oracle=False)
+        out["curve"].append({"fraction": frac, "sequences": len(subset), **_curve_point(res)})
+    out["encoders"] = []
+    for channels, hidden in config.encoders:
+        enc = EncoderConfig(
+            channels=channels,
+            hidden=hidden,
+            epochs=config.encoder_epochs,
+            batch=config.encoder_batch,
+        )
+        res = study(VisionSettings(learned_features=True, encoder=enc), selfs, k_enc, oracle=False)
+        out["encoders"].append({"channels": list(channels), "hidden": hidden, **_curve_point(res)})
+    out["routes"]["learned"] = res
+    return out
+
+
+#: A curve's point: what it varies (labels) and what it scores.
+CURVE_LABELS = ("fraction", "sequences", "channels", "hidden")
+CURVE_SCORES = ("rmse_new_deg", "bias_new_mean_length_deg", "cross_view_readings")
+
+
+def _curve_point(res: dict) -> dict:
+    return {
+        "rmse_new_deg": res["rmse_deg"]["new_views"],
+        "bias_new_mean_length_deg": res["bias_new_mean_length_deg"],
+        "cross_view_readings": res["cross_view"]["readings"]["accuracy"],
+    }
+
+
+def _stamp(recording: Path, config: MapStudyConfig, seed: int) -> str:
+    manifest = recording / "manifest.csv"
+    st = manifest.stat()
+    text = json.dumps([str(recording.resolve()), st.st_mtime_ns, st.st_size,
+                       dataclasses.asdict(config), seed, RESULT_VERSION])  # fmt: skip
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def study_map(out: str | Path, recordings: list[str | Path], config: MapStudyConfig,
+              seed: int = 0, progress: bool = True) -> dict:  # fmt: skip
+    """Study each recording (resuming from OUT), then write OUT's
+    results.json, report.md and figures -> the results."""
+    out = Path(out)
+    recs = [load_recording(r) for r in recordings]  # refuse a bad one before any work
+    per = []
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(recs), desc="map study", unit="recording", file=sys.stderr,
+               disable=not progress)  # fmt: skip
+    for i, (path, rec) in enumerate(zip(recordings, recs, strict=True)):
+        stamp = _stamp(Path(path), config, seed)
+        cached = out / "recordings" / f"{i}-{stamp}.json"
+        if cached.exists():
+            per.append(json.loads(cached.read_text()))
+        else:
+            res = study_recording(rec, config, key=jax.random.fold_in(jax.random.PRNGKey(seed), i))
+            atomic.write_text(cached, json.dumps(res, indent=1))
+            per.append(res)
+        bar.update(1)
+    bar.close()
+    results = {"version": RESULT_VERSION, "config": dataclasses.asdict(config), "seed": seed,
+               "recordings": per, "summary": summarise(per)}  # fmt: skip
+    figures(results, out / "figures")
+    atomic.write_text(out / "results.json", json.dumps(results, indent=1))
+    atomic.write_text(out / "report.md", report(results))
+    return results
+
+
+def _stats(values) -> dict | None:
+    x = np.array([v for v in values if v is not None], float)
+    if not len(x):
+        return None
+    return {"mean": float(x.mean()), "sd": float(x.std(ddof=1)) if len(x) > 1 else 0.0,
+            "values": x.tolist()}  # fmt: skip
+
+
+def _get(d, *path):
+    for k in path:
+        if d is None:
+            return None
+        d = d[k] if isinstance(k, int) else d.get(k)
+    return d
+
+
+#: The summary's rows: a name and where each recording's value lives.
+SUMMARY = {
+    "rmse_training_view_deg": ("rmse_deg", "training_view"),
+    "rmse_new_views_deg": ("rmse_deg", "new_views"),
+    "bias_new_mean_length_deg": ("bias_new_mean_length_deg",),
+    "between_grasps_true_deg": ("bias", "between_grasps_true_deg"),
+    "cross_view_readings": ("cross_view", "readings", "accuracy"),
+    "cross_view_glove": ("cross_view", "glove", "accuracy"),
+    "training_view_readings": ("cross_view", "training_view_readings", "accuracy"),
+    "own_glove_classes": ("cross_view", "own_glove", "accuracy"),
+    "own_reading_classes": ("cross_view", "own_readings", "accuracy"),
+}
+
+
+def summarise(per: list[dict]) -> dict:
+    """Mean and spread over recordings of each route's headline numbers,
+    the separations, the oracle's and the curves'."""
+    out: dict = {"n_recordings": len(per)}
+    for route in ("pca", "learned"):
+        rs = [p["routes"][route] for p in per]
+        s = {name: _stats(_get(r, *path) for r in rs) for name, path in SUMMARY.items()}
+        views = sorted({w for r in rs for w in r["separation"]})
+        s["separation"] = {w: {k: _stats(_get(r, "separation", w, k) for r in rs)
+                               for k in ("readings", "glove")} for w in views}  # fmt: skip
+        if "oracle" in rs[0]:
+            s["oracle"] = {which: {name: _stats(_get(r, "oracle", which, *path) for r in rs)
+                                   for name in ("rmse_new_views_deg", "bias_new_mean_length_deg",
+                                                "cross_view_readings")
+                                   for path in [SUMMARY[name]]}
+                           for which in ("plain", "oracle")}  # fmt: skip
+        out[route] = s
+    for curve in ("curve", "encoders"):
+        out[curve] = []
+        for pts in zip(*[p[curve] for p in per], strict=True):
+            point = {k: v for k, v in pts[0].items() if k in CURVE_LABELS}
+            point |= {k: _stats(q[k] for q in pts) for k in CURVE_SCORES}
+            out[curve].append(point)
+    return out
+
+
+def _fmt(s: dict | None, digits: int = 2) -> str:
+    if not s:
+        return "–"
+    return f"{s['mean']:.{digits}f} ± {s['sd']:.{digits}f}"
+
+
+def report(results: dict) -> str:
+    """The map study's report section (markdown)."""
+    s = results["summary"]
+    n = s["n_recordings"]
+    tv = results["config"]["training_view"]
+    lines = [
+        "## The map study",
+        "",
+        f"The study's map (15-5-1 tanh per joint, the study's backprop) trained on Exp IV's data "
+        f"(all self-observation and viewpoint {tv}'s demonstrations with their glove), read on "
+        f"every demonstration; mean ± sd over {n} recordings. Bias: the mean signed error of a "
+        f"(viewpoint, grasp) over the last {BIAS_LAST} frames, its length averaged over the new "
+        "viewpoints' cells, beside the true angles' between-grasp distance. Classifier: the plain "
+        "rule (nearest class mean, pooled spread) on sequence readings of the object with both "
+        "grasps. (`reports/map_study.py`)",
+        "",
+        f"| | study's {results['config']['n_pca']} PCA | learned features |",
+        "|---|---|---|",
+    ]
+    names = {
+        "rmse_training_view_deg": f"map RMSE on {tv} (deg)",
+        "rmse_new_views_deg": "map RMSE on new viewpoints (deg)",
+        "bias_new_mean_length_deg": "bias on new viewpoints, length (deg)",
+        "between_grasps_true_deg": "between-grasp distance of the true angles (deg)",
+        "training_view_readings": f"classes from {tv}'s readings, scored on {tv}'s",
+        "cross_view_readings": f"classes from {tv}'s readings, scored on new viewpoints' readings",
+        "cross_view_glove": f"the same on the true angles ({tv}'s glove -> new viewpoints' glove)",
+        "own_glove_classes": "classes from the learner's own grasps' glove "
+        "-> new viewpoints' readings",
+        "own_reading_classes": "classes from the map's readings of the learner's own grasps "
+        "(new viewpoints)",
+    }
+    for key, label in names.items():
+        digits = 1 if key.endswith("_deg") else 2
+        lines.append(
+            f"| {label} | {_fmt(s['pca'][key], digits)} | {_fmt(s['learned'][key], digits)} |"
+        )
+    lines += [
+        "",
+        "Separation (d' of the two grasps' mean readings, pooled within-grasp sd), by viewpoint:",
+        "",
+        "| viewpoint | readings, 15 PCA | true angles | readings, learned |",
+        "|---|---|---|---|",
+    ]
+    for w, d in s["pca"]["separation"].items():
+        learned = s["learned"]["separation"].get(w, {}).get("readings")
+        lines.append(
+            f"| {w} | {_fmt(d['readings'], 1)} | {_fmt(d['glove'], 1)} | {_fmt(learned, 1)} |"
+        )
+    o = s["pca"].get("oracle")
+    if o:
+        lines += [
+            "",
+            "The oracle (15 PCA): the map trained also on the glove of the even trials of "
+            "the new viewpoints, scored on their odd trials beside the plain map on the same "
+            "trials:",
+            "",
+            "| map | RMSE (deg) | bias length (deg) | cross-view classifier |",
+            "|---|---|---|---|",
+        ]
+        for which in ("plain", "oracle"):
+            lines.append(
+                f"| {which} | {_fmt(o[which]['rmse_new_views_deg'], 1)} | "
+                f"{_fmt(o[which]['bias_new_mean_length_deg'], 1)} | "
+                f"{_fmt(o[which]['cross_view_readings'])} |"
+            )
+    lines += [
+        "",
+        "Learning curves (figures/map_curves.png):",
+        "",
+        "| self-observation (share, sequences) | RMSE new (deg) | bias length (deg) "
+        "| cross-view classifier |",
+        "|---|---|---|---|",
+    ]
+    for p in s["curve"]:
+        lines.append(
+            f"| {p['fraction']:g} ({p['sequences']}) | {_fmt(p['rmse_new_deg'], 1)} | "
+            f"{_fmt(p['bias_new_mean_length_deg'], 1)} | {_fmt(p['cross_view_readings'])} |"
+        )
+    lines += [
+        "",
+        "| encoder (channels / hidden) | RMSE new (deg) | bias length (deg) "
+        "| cross-view classifier |",
+        "|---|---|---|---|",
+    ]
+    for p in s["encoders"]:
+        lines.append(
+            f"| {'-'.join(map(str, p['channels']))} / {p['hidden']} | "
+            f"{_fmt(p['rmse_new_deg'], 1)} | "
+            f"{_fmt(p['bias_new_mean_length_deg'], 1)} | {_fmt(p['cross_view_readings'])} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def figures(results: dict, folder: Path) -> None:
+    """map_curves.png: RMSE, bias and the cross-view classifier against the
+    share of self-observation and the encoder's size (mean ± sd);
+    map_bias.png: the bias's length by frame from the end, per new viewpoint."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mirror_neurons.reports.figures import _save
+
+    s = results["summary"]
+    fig, axes = plt.subplots(2, 3, figsize=(11, 6), dpi=110)
+    keys = (("rmse_new_deg", "map RMSE, new viewpoints (deg)"),
+            ("bias_new_mean_length_deg", "bias length, new viewpoints (deg)"),
+            ("cross_view_readings", "cross-view classifier"))  # fmt: skip
+    for row, (curve, x_of, xlabel) in enumerate((
+        ("curve", lambda p: p["sequences"], "self-observation sequences"),
+        ("encoders", lambda p: p["channels"][-1], "encoder size (last conv channels)"),
+    )):  # fmt: skip
+        pts = s[curve]
+        xs = [x_of(p) for p in pts]
+        for ax, (k, label) in zip(axes[row], keys, strict=True):
+            m = np.array([p[k]["mean"] if p[k] else np.nan for p in pts])
+            sd = np.array([p[k]["sd"] if p[k] else np.nan for p in pts])
+            ax.plot(xs, m, "o-")
+            ax.fill_between(xs, m - sd, m + sd, alpha=0.25)
+            ax.set_xscale("log", base=2)
+            ax.set_xlabel(xlabel, fontsize=8)
+            ax.set_ylabel(label, fontsize=8)
+    fig.tight_layout()
+    _save(fig, folder / "map_curves.png")
+
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=110)
+    tv = results["config"]["training_view"]
+    for rec in results["recordings"][:1]:
+        cells = rec["routes"]["pca"]["bias"]["per_viewpoint_grasp"]
+        for name, c in cells.items():
+            by = c["length_by_frame_from_end_deg"]
+            ks = sorted(by, key=int)
+            ax.plot(
+                [int(k) for k in ks],
+                [by[k] for k in ks],
+                "-" if not name.startswith(tv) else "k-",
+                lw=1.2,
+                label=name,
+            )
+        true = rec["routes"]["pca"]["bias"].get("between_grasps_true_deg")
+        if true:
+            ax.axhline(
+                true / 3, color="grey", ls=":", label="a third of the between-grasp distance"
+            )
+    ax.invert_xaxis()
+    ax.set_xlabel("frame counted from the end")
+    ax.set_ylabel("bias length (deg)")
+    ax.set_title("the map's bias per viewpoint/grasp (first recording, 15 PCA)", fontsize=9)
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    _save(fig, folder / "map_bias.png")
+
+
+def main(
+    argv=None,
+) -> int:  # python -m mirror_neurons.reports.map_study (the CLI is mirror study map)
+    from mirror_neurons.reports.cli import main as cli
+
+    return cli(["study", "map", *(argv if argv is not None else sys.argv[1:])])
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,66 @@
+"""`mirror study levers` (`reports/levers.py`): tiny, in this process, on
+the default world: a lever and its baseline are paired on the same test
+sequences, the report reads the grid, a rerun resumes; and its refusals."""
+
+import json
+
+import pytest
+
+from mirror_neurons.reports.cli import main
+from mirror_neurons.reports.levers import LEVERS, summarise
+
+ARGV = ["study", "levers", "--tiny", "--seeds", "1", "--workers", "0", "--worlds", "default"]
+
+
+@pytest.mark.slow
+def test_a_lever_and_its_baseline_see_the_same_sequences(tmp_path, capsys):
+    out = tmp_path / "levers"
+    assert main([*ARGV, "--out", str(out)]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert {(e["world"], e["lever"], e["seed"]) for e in results["grid"]} == {
+        ("default", "study", 0), ("default", "own-only", 0)}  # fmt: skip
+    runs = [json.loads((out / "default" / lever / "runs" / "seed0" / "IV.json").read_text())
+            for lever in ("study", "own-only")]  # fmt: skip
+    assert [s["sequence"] for s in runs[0]["test_sequences"]] == [
+        s["sequence"] for s in runs[1]["test_sequences"]]  # fmt: skip
+    # one recording, shared by the levers
+    assert (out / "default" / "own-only" / "recordings").resolve() == (
+        out / "default" / "recordings").resolve()  # fmt: skip
+    report = (out / "report.md").read_text()
+    assert "`own-only`" in report and "Levers that help on every world" in report
+    capsys.readouterr()
+    assert main([*ARGV, "--out", str(out)]) == 0
+    assert "tasks in" not in capsys.readouterr().err  # resumed: no task run again
+
+
+def test_the_summary_pairs_each_seed_with_its_baseline():
+    grid = [
+        {"world": "w", "lever": "study", "seed": s, "test_accuracy": a, "ece": 0.1,
+         "plain_rule_accuracy": None, "map_error_last4_deg": None,
+         "bias_mean_length_deg": None, "n_test": 10}
+        for s, a in ((0, 0.5), (1, 0.9))
+    ] + [
+        {"world": "w", "lever": "own-only", "seed": s, "test_accuracy": a, "ece": 0.2,
+         "plain_rule_accuracy": 0.4, "map_error_last4_deg": 3.0,
+         "bias_mean_length_deg": 1.0, "n_test": 10}
+        for s, a in ((0, 0.7), (1, 0.8))
+    ]  # fmt: skip
+    rows = {r["lever"]: r for r in summarise(grid)}
+    assert rows["own-only"]["vs_baseline"] == pytest.approx(0.05)  # (0.2 - 0.1) / 2
+    assert rows["own-only"]["vs_baseline_range"] == pytest.approx([-0.1, 0.2])
+    assert "vs_baseline" not in rows["study"] and "plain_rule_accuracy" not in rows["study"]
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--levers", "study,nope"], "--levers must name some of " + ", ".join(LEVERS)),
+        (["--worlds", "mars"], "--worlds must name some of default, shifted, not 'mars'"),
+        (["--recordings", "mars=/x"], "--recordings takes WORLD=DIR with WORLD one of"),
+        (["--seeds", "0"], "--seeds must be >= 1, not 0"),
+    ],
+)
+def test_mirror_study_levers_refuses_bad_flags(tmp_path, capsys, extra, message):
+    assert main(["study", "levers", "--out", str(tmp_path / "o"), *extra]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
