@@ -29,6 +29,7 @@ from mirror_neurons.reports.sections import (
     _ece_noise,
     _evidence,
     _grasps,
+    _map_bias,
     _ours,
     _plain,
     _ppc,
@@ -137,6 +138,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
             "",
             "![imitation](figures/imitation.png)",
             "",
+            *_map_bias(results, ["IV", *plus]),
         ]
     lines += [
         "## Calibration and decision uncertainty",

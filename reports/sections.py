@@ -330,6 +330,39 @@ def _plain(exps: dict) -> list[str]:
     return out + [""]
 
 
+def _map_bias(results: list[dict], names: list[str]) -> list[str]:
+    """The map's bias on the test viewpoints against the distance it must
+    stay inside: per experiment, by seed, the mean length of the (viewpoint,
+    grasp) cells' mean signed error over the last frames, and the true
+    angles' between-grasp distance on the same frames (`evaluate._bias`)."""
+    rows = []
+    for name in names:
+        bs = [r["map_error"]["bias"] for r in results
+              if r["experiment"] == name and (r.get("map_error") or {}).get("bias")]  # fmt: skip
+        if not bs or any(b.get("between_grasps_true_deg") is None for b in bs):
+            continue
+        ratio = [b["mean_length_deg"] / b["between_grasps_true_deg"] for b in bs]
+        lengths = ", ".join(f"{b['mean_length_deg']:.1f}" for b in bs)
+        apart = ", ".join(f"{b['between_grasps_true_deg']:.1f}" for b in bs)
+        rows.append(f"| Exp {name} | {lengths} | {apart} | "
+                    f"{np.mean(ratio):.2f} [{min(ratio):.2f}, {max(ratio):.2f}] |")  # fmt: skip
+    if not rows:
+        return []
+    last = next(r["map_error"]["bias"]["last_frames"] for r in results
+                if (r.get("map_error") or {}).get("bias"))  # fmt: skip
+    return [
+        f"The map's bias on the test viewpoints: the mean signed error per joint of each "
+        f"(viewpoint, grasp) over the last {last} frames, its length averaged over the cells, "
+        "beside the true angles' between-grasp distance on the same frames (degrees, by seed); "
+        "the issue's goal is a ratio of at most 1/3:",
+        "",
+        "| | bias length | between-grasp distance | ratio, mean [min, max] |",
+        "|---|---|---|---|",
+        *rows,
+        "",
+    ]
+
+
 def _sure(results: list[dict]) -> list[str]:
     """How often each experiment's decisions are flagged uncertain, and how
     right the others are: test sequences pooled over seeds."""
