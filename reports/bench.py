@@ -10,6 +10,11 @@ same run (never as timed unit tests).
 - recognition throughput, frames/s of grasp posteriors over all posterior
   draws, against scikit-learn scoring the same frames with per-cell
   GaussianMixtures (goal: >= 5x faster, and >= 10,000 frames/s);
+- the best preset (learned features): its encoder's training in frames/s
+  (one epoch's steady cost, against the same network's forward pass), and
+  image to decision -- PNG files decoded, segmented, encoded and
+  recognised -- in frames/s against decoding the same files alone (the
+  floor);
 - `--sweep` alone: `mirror reproduce` from nothing in this process against
   the embedded Dask cluster of one worker per core (goals: >= 1.6x faster
   on 2 cores, and <= 6 minutes).
@@ -194,6 +199,9 @@ def run_benchmarks(args) -> tuple[dict, str]:
             model_results, model_lines = bench_model(rec, workers)
             results |= model_results
             lines += model_lines
+            best_results, best_lines = bench_best(rec, workers)
+            results |= best_results
+            lines += best_lines
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return results, "\n".join(lines)
@@ -373,6 +381,87 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
         ],
         f"  scikit-learn    {n_frames * SCALE / t_sk_big:9.0f} frames/s",
         f"  ours with one draw: {t_sk_big / big_timings[1]:.2f}x scikit-learn's speed",
+    ]
+    return res, lines
+
+
+#: The best preset's fit in the benchmark: its architecture (encoder, map,
+#: SVI starts and draws, so recognition does the same work), few steps: speed
+#: does not depend on how well the weights are trained.
+BENCH_BEST = {"viewpoints": ("v0",), "svi_steps": 200, "encoder.epochs": 1}
+
+
+def bench_best(rec, workers: int) -> tuple[dict, list[str]]:
+    import jax
+
+    from mirror_neurons.data.encoder import fit_encoder
+    from mirror_neurons.data.recording import SELF_OBSERVATION
+    from mirror_neurons.inference import dataset as ds
+    from mirror_neurons.inference.evaluate import recognize_sequences
+    from mirror_neurons.inference.fit import fit
+    from mirror_neurons.inference.presets import configure
+
+    config = configure("best", BENCH_BEST)
+    vision = config.vision
+    # The encoder's training: one epoch and 1 + k, from the same start; their
+    # difference is k epochs at steady state (no compilation in it), k enough
+    # for some 4,096 frames however small the recording.
+    selfs = rec.select(role=SELF_OBSERVATION)
+    raws = ds.raw_features(selfs, vision.segmentation, progress=False, workers=workers)
+    crops = np.concatenate([v[f] for v, f in raws])[:, : vision.segmentation.crop_size**2]
+    targets = np.random.default_rng(0).standard_normal((len(crops), 15)).astype(np.float32)
+    per_epoch = (len(crops) // vision.encoder.batch) * vision.encoder.batch
+    k = -(-4096 // max(per_epoch, 1))
+    seconds = {}
+    for epochs in (1, 1 + k):
+        enc = replace(vision.encoder, epochs=epochs)
+        t0 = time.perf_counter()
+        encoder = fit_encoder(crops, targets, vision.segmentation.crop_size, enc,
+                              key=jax.random.PRNGKey(0))  # fmt: skip
+        seconds[epochs] = time.perf_counter() - t0
+    t_train = max(seconds[1 + k] - seconds[1], 1e-9)
+    encoder(crops)  # compile for these crops' shape
+    t_forward = _best_of(lambda: encoder(crops))
+    # Image to decision with a fitted best model.
+    fitted = fit(rec, config, key=jax.random.PRNGKey(0), progress=False)
+    seqs = [s for s in rec.select(role="demonstration") if s.viewpoint != "v0"]
+    files = [f for s in seqs for f in frame_files(s.frames)]
+    recognize_sequences(fitted, seqs)  # compile
+
+    def image_to_decision():
+        ds._cache.clear()  # decode and segment again: no frame is served from memory
+        recognize_sequences(fitted, seqs)
+
+    def decode():
+        with ThreadPoolExecutor(workers) as pool:
+            list(pool.map(lambda f: cv2.imread(str(f), cv2.IMREAD_COLOR), files, chunksize=32))
+
+    t_decision = _best_of(image_to_decision)
+    t_decode = _best_of(decode)
+    res = {
+        "best": {
+            "encoder_training_frames_per_second": k * per_epoch / t_train,
+            "encoder_forward_frames_per_second": len(crops) / t_forward,
+            "encoder_training_frames": len(crops),
+            "encoder_first_epoch_seconds": seconds[1],
+            "image_to_decision_frames_per_second": len(files) / t_decision,
+            "decode_frames_per_second": len(files) / t_decode,
+            "image_to_decision_cost_vs_decode": t_decision / t_decode,
+            "frames": len(files),
+            "sequences": len(seqs),
+        }
+    }
+    b = res["best"]
+    lines = [
+        f"the best preset (learned features), {workers} threads:",
+        f"  encoder training     {b['encoder_training_frames_per_second']:9.0f} frames/s "
+        f"({k} epoch(s) of {len(crops)} self-observation crops at steady state; the first "
+        f"epoch, compiling, {seconds[1]:.1f} s); its forward pass "
+        f"{b['encoder_forward_frames_per_second']:.0f} frames/s",
+        f"  image to decision    {b['image_to_decision_frames_per_second']:9.0f} frames/s "
+        f"({len(seqs)} sequences, {len(files)} PNG frames: decode, segment, encode, recognise)",
+        f"  decode only (floor)  {b['decode_frames_per_second']:9.0f} frames/s; image to "
+        f"decision costs {b['image_to_decision_cost_vs_decode']:.2f}x decoding",
     ]
     return res, lines
 

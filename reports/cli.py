@@ -488,9 +488,10 @@ def cmd_study_levers(args) -> None:
 
 
 def cmd_study_map(args) -> None:
-    from mirror_neurons.reports.map_study import MapStudyConfig, study_map, tiny
+    from mirror_neurons.reports.map_study import MapStudyConfig, pca_only, study_map, tiny
 
     config = tiny() if args.tiny else MapStudyConfig()
+    config = pca_only(config) if args.pca_only else config
     results = study_map(args.out, args.recordings, config, seed=args.seed)
     s = results["summary"]["pca"]
 
@@ -754,6 +755,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", required=True, help="folder to write (a recording studied there is read back)"
     )
     s.add_argument("--seed", type=int, default=0, help="seed of the maps' and encoders' keys")
+    s.add_argument(
+        "--pca-only",
+        action="store_true",
+        help="the study's features alone: no encoder trained, no learned route",
+    )
     s.add_argument("--tiny", action="store_true", help="a tiny configuration (for tests)")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_study_map)

@@ -7,9 +7,10 @@ trained on v0's demonstrations and all self-observation, tested on the box
 from v1-v4) with the row's split, so that each seed's lever and baseline
 see the same sequences. Each world (`data.world.WORLDS`) gets its
 recordings once, in OUT/<world>/recordings (or those of a `mirror
-reproduce` run of that world, `--recordings`), and each lever its own
-folder beside them, OUT/<world>/<lever>/, whose tasks (`reports.engine`)
-are kept under their keys, so a run resumes.
+reproduce` run of that world, `--recordings`, whose Exp IV is then the
+baseline's fits), and each lever its own folder beside them,
+OUT/<world>/<lever>/, whose tasks (`reports.engine`) are kept under their
+keys, so a run resumes.
 
 OUT/results.json holds `grid` (one entry per world, lever and seed:
 `world`, `lever`, `seed`, `test_accuracy`, `ece`, `plain_rule_accuracy`,
@@ -149,8 +150,15 @@ def study_levers(
             cfg = config.world_config(world)
             home = out / world
             home.mkdir(parents=True, exist_ok=True)
-            if recordings and world in recordings and not (home / "recordings").exists():
-                (home / "recordings").symlink_to(Path(recordings[world]).resolve() / "recordings")
+            if recordings and world in recordings:
+                given = Path(recordings[world]).resolve()
+                if not (home / "recordings").exists():
+                    (home / "recordings").symlink_to(given / "recordings")
+                # The baseline is that run's Exp IV: its results are kept under the same keys.
+                base = home / BASELINE
+                if LEVERS[BASELINE].experiment == EXP_IV and not base.exists():
+                    base.mkdir()
+                    (base / "runs").symlink_to(given / "runs")
             for seed in cfg.seeds:
                 if recording_state(home, seed, cfg.simulation) != "ready":
                     sims.append(Task(f"{world} seed {seed} recording", simulate_task,

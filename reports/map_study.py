@@ -72,7 +72,8 @@ class MapStudyConfig:
     - `n_pca`, `n_hidden`: the study's features and map.
     - `fractions`: shares of the self-observation sequences of the curve.
     - `encoders`: (channels, hidden) of the learned features' encoders, the
-      last the default `EncoderConfig`'s; `encoder_epochs`, `encoder_batch`
+      last the default `EncoderConfig`'s and the learned route's (none: the
+      study's features alone, `pca_only`); `encoder_epochs`, `encoder_batch`
       their training's.
     """
 
@@ -89,6 +90,12 @@ class MapStudyConfig:
     encoder_epochs: int = EncoderConfig().epochs
     encoder_batch: int = EncoderConfig().batch
     max_epochs: int = 1000
+
+
+def pca_only(config: MapStudyConfig = MapStudyConfig()) -> MapStudyConfig:
+    """The study's features alone: no encoder is trained (each costs minutes
+    of a core per recording; see reports/benchmarks.md)."""
+    return dataclasses.replace(config, encoders=())
 
 
 def tiny() -> MapStudyConfig:
@@ -332,7 +339,8 @@ def study_recording(recording: Recording, config: MapStudyConfig, *, key) -> dic
         )
         res = study(VisionSettings(learned_features=True, encoder=enc), selfs, k_enc, oracle=False)
         out["encoders"].append({"channels": list(channels), "hidden": hidden, **_curve_point(res)})
-    out["routes"]["learned"] = res
+    if config.encoders:  # the last encoder, the default's, is the learned route
+        out["routes"]["learned"] = res
     return out
 
 
@@ -421,7 +429,7 @@ def summarise(per: list[dict]) -> dict:
     """Mean and spread over recordings of each route's headline numbers,
     the separations, the oracle's and the curves'."""
     out: dict = {"n_recordings": len(per)}
-    for route in ("pca", "learned"):
+    for route in [r for r in ("pca", "learned") if all(r in p["routes"] for p in per)]:
         rs = [p["routes"][route] for p in per]
         s = {name: _stats(_get(r, *path) for r in rs) for name, path in SUMMARY.items()}
         views = sorted({w for r in rs for w in r["separation"]})
@@ -481,10 +489,11 @@ def report(results: dict) -> str:
         "own_reading_classes": "classes from the map's readings of the learner's own grasps "
         "(new viewpoints)",
     }
+    learned = s.get("learned", {})
     for key, label in names.items():
         digits = 1 if key.endswith("_deg") else 2
         lines.append(
-            f"| {label} | {_fmt(s['pca'][key], digits)} | {_fmt(s['learned'][key], digits)} |"
+            f"| {label} | {_fmt(s['pca'][key], digits)} | {_fmt(learned.get(key), digits)} |"
         )
     lines += [
         "",
@@ -494,9 +503,9 @@ def report(results: dict) -> str:
         "|---|---|---|---|",
     ]
     for w, d in s["pca"]["separation"].items():
-        learned = s["learned"]["separation"].get(w, {}).get("readings")
+        other = learned.get("separation", {}).get(w, {}).get("readings")
         lines.append(
-            f"| {w} | {_fmt(d['readings'], 1)} | {_fmt(d['glove'], 1)} | {_fmt(learned, 1)} |"
+            f"| {w} | {_fmt(d['readings'], 1)} | {_fmt(d['glove'], 1)} | {_fmt(other, 1)} |"
         )
     o = s["pca"].get("oracle")
     if o:
@@ -564,6 +573,10 @@ def figures(results: dict, folder: Path) -> None:
         ("encoders", lambda p: p["channels"][-1], "encoder size (last conv channels)"),
     )):  # fmt: skip
         pts = s[curve]
+        if not pts:
+            for ax in axes[row]:
+                ax.set_axis_off()
+            continue
         xs = [x_of(p) for p in pts]
         for ax, (k, label) in zip(axes[row], keys, strict=True):
             m = np.array([p[k]["mean"] if p[k] else np.nan for p in pts])

@@ -110,6 +110,12 @@ def test_mirror_study_map_writes_its_report_and_reads_a_rerun_back(tiny_recordin
     monkeypatch.setattr(ms, "study_recording", fail)
     assert main(argv) == 0
     assert json.loads(capsys.readouterr().out)["recordings"] == results["recordings"]
+    monkeypatch.undo()
+    # the study's features alone: the same numbers for them, no encoder
+    assert main([*argv[:-1], "--pca-only", "--out", str(tmp_path / "pca"), "--json"]) == 0
+    alone = json.loads(capsys.readouterr().out)["recordings"][0]
+    assert set(alone["routes"]) == {"pca"} and alone["encoders"] == []
+    assert alone["routes"]["pca"] == pca
 
 
 def test_mirror_study_map_refuses_a_missing_recording(tmp_path, capsys):
