@@ -23,6 +23,7 @@ RESULTS = "reports/reference/results.json"
 BLOCKS = {
     "table2": RESULTS,
     "table2-late-closure": "reports/reference/late-closure/results.json",
+    "table2-shifted": "reports/reference/shifted/results.json",
 }
 
 

@@ -57,7 +57,7 @@ from mirror_neurons.inference.evaluate import BIAS_LAST, _bias, nearest_class_me
 from mirror_neurons.inference.settings import VisionSettings
 from mirror_neurons.model.vmm import vmm_forward
 
-RESULT_VERSION = 1
+RESULT_VERSION = 2  # 2: every classifier scored on the same object's sequences
 #: The separation's floor on a joint's within-grasp sd (degrees): a joint
 #: the simulator holds fixed within a grasp would otherwise divide by ~0.
 SD_FLOOR_DEG = 1.0
@@ -207,20 +207,18 @@ def _separation(x: np.ndarray, grasps: list, objects: list) -> float | None:
     return None
 
 
-def _accuracy(train_x, train_rows: _Rows, test_x, test_rows: _Rows) -> dict:
-    """The plain rule per object, classes from (train_x, its rows' grasps),
-    scored on the test rows of objects with two grasps among the classes."""
-    right = total = 0
-    for obj in sorted({s.object for s in test_rows.seqs}):
-        tr = [i for i, s in enumerate(train_rows.seqs)
-              if s.object == obj and np.isfinite(train_x[i]).all()]  # fmt: skip
-        if len({train_rows.seqs[i].grasp for i in tr}) < 2:
-            continue
-        te = [i for i, s in enumerate(test_rows.seqs) if s.object == obj]
-        got = nearest_class_mean(train_x[tr], [train_rows.seqs[i].grasp for i in tr], test_x[te])
-        right += sum(d == test_rows.seqs[i].grasp for d, i in zip(got, te, strict=True))
-        total += len(te)
-    return {"accuracy": right / total if total else None, "n_test": total}
+def _accuracy(train_x, train_rows: _Rows, test_x, test_rows: _Rows, obj: str | None) -> dict:
+    """The plain rule on the test rows of `obj` (the object demonstrated
+    with both grasps), classes from (train_x, its rows' grasps) of it;
+    accuracy None where the classes hold fewer than two grasps of it."""
+    tr = [i for i, s in enumerate(train_rows.seqs)
+          if s.object == obj and np.isfinite(train_x[i]).all()]  # fmt: skip
+    te = [i for i, s in enumerate(test_rows.seqs) if s.object == obj]
+    if len({train_rows.seqs[i].grasp for i in tr}) < 2 or not te:
+        return {"accuracy": None, "n_test": 0}
+    got = nearest_class_mean(train_x[tr], [train_rows.seqs[i].grasp for i in tr], test_x[te])
+    right = sum(d == test_rows.seqs[i].grasp for d, i in zip(got, te, strict=True))
+    return {"accuracy": right / len(te), "n_test": len(te)}
 
 
 def _measure(predict, demos: _Rows, own: _Rows, config: MapStudyConfig, test=None) -> dict:
@@ -266,12 +264,12 @@ def _measure(predict, demos: _Rows, own: _Rows, config: MapStudyConfig, test=Non
         "bias": bias,
         "bias_new_mean_length_deg": float(np.mean(new_lengths)) if new_lengths else None,
         "separation": sep,
-        "cross_view": {
-            "readings": _accuracy(r_train, train, r_new, new),
-            "glove": _accuracy(g_train, train, g_new, new),
-            "training_view_readings": _accuracy(r_train, train, r_train, train),
-            "own_glove": _accuracy(g_own_all, own, r_new, new) if own.seqs else None,
-            "own_readings": _accuracy(r_own, own_new, r_new, new) if own_new.seqs else None,
+        "cross_view": {  # all on the new viewpoints' sequences of the same object
+            "readings": _accuracy(r_train, train, r_new, new, box),
+            "glove": _accuracy(g_train, train, g_new, new, box),
+            "training_view_readings": _accuracy(r_train, train, r_train, train, box),
+            "own_glove": _accuracy(g_own_all, own, r_new, new, box) if own.seqs else None,
+            "own_readings": _accuracy(r_own, own_new, r_new, new, box) if own_new.seqs else None,
         },
     }
 

@@ -98,6 +98,11 @@ def test_mirror_study_map_writes_its_report_and_reads_a_rerun_back(tiny_recordin
     assert set(pca["cross_view"]) == {"readings", "glove", "training_view_readings", "own_glove",
                                       "own_readings"}  # fmt: skip
     assert pca["cross_view"]["glove"]["accuracy"] == 1.0  # the true angles decide the tiny box
+    # every classifier is scored on the same sequences: the new viewpoints' box
+    scored = [c for c in pca["cross_view"].values() if c and c["accuracy"] is not None]
+    assert {c["n_test"] for c in scored} - {
+        pca["cross_view"]["training_view_readings"]["n_test"]} == {
+        pca["cross_view"]["readings"]["n_test"]}  # fmt: skip
     assert pca["oracle"]["oracle"]["rmse_deg"]["new_views"] > 0
     assert [p["fraction"] for p in results["recordings"][0]["curve"]] == list(ms.tiny().fractions)
     assert "## The map study" in (out / "report.md").read_text()
