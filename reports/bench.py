@@ -157,25 +157,30 @@ def run_benchmarks(args) -> tuple[dict, str]:
     tmp = Path(tempfile.mkdtemp(prefix="mirror-bench-"))
     try:
         rec_path = tmp / "recording"
-        if args.skip_simulate:
-            config = SimulationConfig(trials=(("box", 4),), n_babble=8, write_masks=False)
+        if args.recording:  # a given recording: no simulation timed
+            rec = load_recording(args.recording, check_frames=False)
+            lines.append(f"on the recording {args.recording} (not simulated here)")
         else:
-            config = SimulationConfig()
-        t0 = time.perf_counter()
-        simulate(rec_path, seed=0, config=config, workers=workers, progress=False)
-        t_sim = time.perf_counter() - t0
-        rec = load_recording(rec_path, check_frames=False)
-        n_frames = sum(len(frame_files(s.frames)) for s in rec.sequences)
-        results["simulate"] = {
-            "default_design": not args.skip_simulate,
-            "seconds": t_sim,
-            "frames": n_frames,
-            "goal_seconds": 60.0,
-        }
-        lines.append(
-            f"simulate ({'default' if not args.skip_simulate else 'small'} design): "
-            f"{n_frames} frames in {t_sim:.1f} s ({n_frames / t_sim:.0f} frames/s); goal <= 60 s"
-        )
+            if args.skip_simulate:
+                config = SimulationConfig(trials=(("box", 4),), n_babble=8, write_masks=False)
+            else:
+                config = SimulationConfig()
+            t0 = time.perf_counter()
+            simulate(rec_path, seed=0, config=config, workers=workers, progress=False)
+            t_sim = time.perf_counter() - t0
+            rec = load_recording(rec_path, check_frames=False)
+            n_frames = sum(len(frame_files(s.frames)) for s in rec.sequences)
+            results["simulate"] = {
+                "default_design": not args.skip_simulate,
+                "seconds": t_sim,
+                "frames": n_frames,
+                "goal_seconds": 60.0,
+            }
+            lines.append(
+                f"simulate ({'default' if not args.skip_simulate else 'small'} design): "
+                f"{n_frames} frames in {t_sim:.1f} s ({n_frames / t_sim:.0f} frames/s); "
+                "goal <= 60 s"
+            )
         files = [f for s in rec.sequences for f in frame_files(s.frames)]
         files = (files * (args.frames // max(len(files), 1) + 1))[: args.frames]
         feat = bench_features(files, workers)

@@ -773,6 +773,12 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("bench", help="speed benchmarks, printed as ratios against peers")
     s.add_argument("--frames", type=int, default=3000, help="frames for the feature benchmark")
     s.add_argument("--skip-simulate", action="store_true", help="a small recording instead")
+    s.add_argument(
+        "--recording",
+        default=None,
+        metavar="DIR",
+        help="benchmark on this recording (no simulation timed)",
+    )
     s.add_argument("--skip-model", action="store_true", help="only the data benchmarks")
     s.add_argument(
         "--sweep",
