@@ -72,41 +72,30 @@ def _figure_map_error(results: list[dict], path: Path) -> None:
 
 
 def _figure_calibration(results: list[dict], path: Path) -> None:
-    """Reliability diagram (10 equal-width bins of the decision's probability,
-    pooled over seeds) and the histogram of decision probabilities."""
+    """The histogram of decision probabilities, pooled over seeds (the
+    calibration itself is arviz-plots' PAV diagram, `_figure_pava`)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(8.5, 3.4), dpi=110)
-    edges = np.linspace(0.5, 1.0, 6)
-    for name in ("I", "II", "III", "IV"):
+    fig, ax = plt.subplots(figsize=(4.8, 3.4), dpi=110)
+    for name in ("I", "II", "III", "IV", "IV+"):
         seqs = [q for r in results if r["experiment"] == name for q in r.get("test_sequences", [])]
         if not seqs:
             continue
         conf = np.array([q["p_decision"] for q in seqs])
-        correct = np.array([q["decision"] == q["truth"] for q in seqs])
-        b = np.clip(np.digitize(conf, edges[1:-1]), 0, len(edges) - 2)
-        xs = [conf[b == k].mean() for k in range(len(edges) - 1) if (b == k).any()]
-        ys = [correct[b == k].mean() for k in range(len(edges) - 1) if (b == k).any()]
-        axes[0].plot(xs, ys, "o-", label=f"Exp {name}")
-        axes[1].hist(
+        ax.hist(
             conf,
             bins=np.linspace(0.5, 1.0, 11),
             histtype="step",
             lw=1.5,
             label=f"Exp {name} ({sum(q['uncertain'] for q in seqs)} uncertain)",
         )
-    axes[0].plot([0.5, 1], [0.5, 1], "k:", lw=0.8)
-    axes[0].set_xlabel("probability of the decision")
-    axes[0].set_ylabel("share correct")
-    axes[0].set_title("reliability (test sequences, all seeds)", fontsize=9)
-    axes[0].legend(fontsize=7)
-    axes[1].set_xlabel("probability of the decision")
-    axes[1].set_ylabel("sequences")
-    axes[1].set_title("decision uncertainty", fontsize=9)
-    axes[1].legend(fontsize=7)
+    ax.set_xlabel("probability of the decision")
+    ax.set_ylabel("sequences")
+    ax.set_title("decision uncertainty (test sequences, all seeds)", fontsize=9)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     _save(fig, path)
 
@@ -237,6 +226,40 @@ def _figure_ppc(out: Path, seed: int, experiment: str, path: Path) -> bool:
     tree = az.from_dict({"posterior_predictive": rep, "observed_data": obs})
     pc = az.plot_ppc_dist(tree, num_samples=min(50, next(iter(rep.values())).shape[1]))
     # PlotCollection saves to a path only: write beside the target, then rename.
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    try:
+        pc.savefig(tmp, dpi=100)
+        os.replace(tmp, path)
+    finally:
+        plt.close("all")
+        tmp.unlink(missing_ok=True)
+    return True
+
+
+def _figure_pava(results: list[dict], experiment: str, path: Path, draws: int = 200) -> bool:
+    """PAV-adjusted calibration diagram (arviz-plots `plot_ppc_pava`) of the
+    experiment's test decisions pooled over seeds: the observed event is the
+    second grasp, its predictive draws Bernoulli with each sequence's
+    posterior probability of it (seeded, so the figure is reproducible)."""
+    import arviz as az
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rs = [r for r in results if r["experiment"] == experiment and r.get("test_sequences")]
+    if not rs or len(rs[0]["test"]["grasps"]) != 2:
+        return False
+    second = rs[0]["test"]["grasps"][1]
+    seqs = [q for r in rs for q in r["test_sequences"]]
+    y = np.array([q["truth"] == second for q in seqs], dtype=int)
+    p = np.array([q["p_truth"] if q["truth"] == second else 1.0 - q["p_truth"] for q in seqs])
+    rng = np.random.default_rng(0)
+    rep = (rng.random((1, draws, len(p))) < p).astype(int)
+    name = f"{second} (Exp {experiment})"
+    tree = az.from_dict({"posterior_predictive": {name: rep}, "observed_data": {name: y}})
+    pc = az.plot_ppc_pava(tree)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp.png")
     try:

@@ -465,7 +465,8 @@ def report(results: dict) -> str:
         "",
         f"The study's map (15-5-1 tanh per joint, the study's backprop) trained on Exp IV's data "
         f"(all self-observation and viewpoint {tv}'s demonstrations with their glove), read on "
-        f"every demonstration; mean ± sd over {n} recordings. Bias: the mean signed error of a "
+        f"every demonstration; the new viewpoints are all but {tv}; mean ± sd over {n} "
+        "recordings. Bias: the mean signed error of a "
         f"(viewpoint, grasp) over the last {BIAS_LAST} frames, its length averaged over the new "
         "viewpoints' cells, beside the true angles' between-grasp distance. Classifier: the plain "
         "rule (nearest class mean, pooled spread) on sequence readings of the object with both "
@@ -535,7 +536,12 @@ def report(results: dict) -> str:
             f"| {p['fraction']:g} ({p['sequences']}) | {_fmt(p['rmse_new_deg'], 1)} | "
             f"{_fmt(p['bias_new_mean_length_deg'], 1)} | {_fmt(p['cross_view_readings'])} |"
         )
+    if not s["encoders"]:
+        lines += ["", "No encoder was trained (`--pca-only`): no learned features."]
+        return "\n".join(lines) + "\n"
     lines += [
+        "",
+        "Against the encoder's size (learned features; the last is the default encoder):",
         "",
         "| encoder (channels / hidden) | RMSE new (deg) | bias length (deg) "
         "| cross-view classifier |",

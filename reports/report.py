@@ -17,6 +17,7 @@ from mirror_neurons.reports.figures import (
     _figure_calibration,
     _figure_imitation,
     _figure_map_error,
+    _figure_pava,
     _figure_ppc,
     _figure_reconstruction,
     _figure_table2,
@@ -38,6 +39,8 @@ from mirror_neurons.reports.sections import (
     _table2_row,
 )
 
+#: The experiments whose decisions get a PAV calibration diagram.
+PAVA_EXPERIMENTS = ("II", "IV", "IV+")
 REQUIRED_KEYS = ("train_accuracy", "test_accuracy", "n_train", "n_test", "modes")
 
 
@@ -143,7 +146,17 @@ def markdown(summary: dict, results: list[dict]) -> str:
     lines += [
         "## Calibration and decision uncertainty",
         "",
-        "![calibration](figures/calibration.png)",
+        "PAV-adjusted calibration diagrams (arviz-plots `plot_ppc_pava`) of the test decisions, "
+        "pooled over seeds: the observed frequency of the second grasp against the predicted "
+        "probability, with the band of a calibrated model's; then how sure the decisions are:",
+        "",
+        *[
+            f"![calibration, Exp {e}](figures/pava_{e}.png)"
+            for e in PAVA_EXPERIMENTS
+            if any(r["experiment"] == e for r in results)
+        ],  # fmt: skip
+        "",
+        "![decision uncertainty](figures/calibration.png)",
         "",
         "Final frames of test sequences (first seed) whose decision is uncertain — more than "
         "3 % of posterior draws would decide otherwise:",
@@ -197,6 +210,8 @@ def write_report(out: Path, summary: dict, results: list[dict]) -> None:
     _figure_imitation(results, figures / "imitation.png")
     for e in ("II", "IV"):
         _figure_ppc(out, summary["seeds"][0], e, figures / f"ppc_{e}.png")
+    for e in PAVA_EXPERIMENTS:
+        _figure_pava(results, e, figures / f"pava_{e}.png")
     _figure_uncertain(out, results, figures / "uncertain.png")
     atomic.write_text(out / "results.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
     atomic.write_text(out / "report.md", markdown(summary, results))
