@@ -420,29 +420,45 @@ def cmd_reproduce(args) -> None:
     _emit(args, summary, lambda s: _human_reproduce(s, args.out))
 
 
+def _study_seeds(args) -> tuple[int, ...]:
+    """A study's seeds, `--seeds K` from `--seed S`."""
+    if args.seeds < 1:
+        raise UsageError(f"--seeds must be >= 1, not {args.seeds}")
+    return tuple(range(args.seed, args.seed + args.seeds))
+
+
+def _names(flag: str, value: str, known) -> tuple[str, ...]:
+    """The comma-separated names of `flag`, each one of `known`."""
+    names = tuple(n.strip() for n in value.split(","))
+    if not names or any(n not in known for n in names):
+        raise UsageError(f"{flag} must name some of {', '.join(known)}, not {value!r}")
+    return names
+
+
+def _on_engine(args, run):
+    """`run(engine)` on the engine the flags name; its rules spelled as the flags."""
+    from mirror_neurons.reports.engine import EngineError, EngineSettings
+
+    try:
+        engine = EngineSettings(workers=args.workers, scheduler=args.scheduler, cache=args.cache)
+        return run(engine)
+    except EngineError as err:
+        raise UsageError(err.spelled(lambda name: f"--{name}")) from None
+
+
 def cmd_study_conditions(args) -> None:
     from dataclasses import replace
 
     from mirror_neurons.reports.conditions import ConditionsConfig, study_conditions, tiny
-    from mirror_neurons.reports.engine import EngineError, EngineSettings
 
-    if args.seeds < 1:
-        raise UsageError(f"--seeds must be >= 1, not {args.seeds}")
-    seeds = tuple(range(args.seed, args.seed + args.seeds))
+    seeds = _study_seeds(args)
     config = tiny(seeds) if args.tiny else ConditionsConfig()
     config = replace(config, base=replace(config.base, seeds=seeds))
     if args.experiments is not None:
         known = {e.name: e for e in config.experiments}
-        names = [n.strip() for n in args.experiments.split(",")]
-        if not names or any(n not in known for n in names):
-            raise UsageError(f"--experiments must name some of {', '.join(known)}, "
-                             f"not {args.experiments!r}")  # fmt: skip
+        names = _names("--experiments", args.experiments, known)
         config = replace(config, experiments=tuple(known[n] for n in names))
-    try:
-        engine = EngineSettings(workers=args.workers, scheduler=args.scheduler, cache=args.cache)
-        results = study_conditions(args.out, config, engine)
-    except EngineError as err:
-        raise UsageError(err.spelled(lambda name: f"--{name}")) from None
+    results = _on_engine(args, lambda engine: study_conditions(args.out, config, engine))
     _emit(args, results, lambda r: f"wrote {args.out}/report.md, results.json and figures/ "
                                    f"({len(r['grid'])} fits)")  # fmt: skip
 
@@ -450,24 +466,17 @@ def cmd_study_conditions(args) -> None:
 def cmd_study_levers(args) -> None:
     from dataclasses import replace
 
-    from mirror_neurons.reports.engine import EngineError, EngineSettings
     from mirror_neurons.reports.levers import LEVERS, LeversConfig, study_levers, tiny
 
-    if args.seeds < 1:
-        raise UsageError(f"--seeds must be >= 1, not {args.seeds}")
-    seeds = tuple(range(args.seed, args.seed + args.seeds))
+    seeds = _study_seeds(args)
     config = tiny(seeds) if args.tiny else LeversConfig()
     config = replace(config, base=replace(config.base, seeds=seeds))
     for flag, known, value in (
         ("--levers", LEVERS, args.levers),
         ("--worlds", WORLDS, args.worlds),
     ):
-        if value is None:
-            continue
-        names = tuple(n.strip() for n in value.split(","))
-        if not names or any(n not in known for n in names):
-            raise UsageError(f"{flag} must name some of {', '.join(known)}, not {value!r}")
-        config = replace(config, **{flag[2:]: names})
+        if value is not None:
+            config = replace(config, **{flag[2:]: _names(flag, value, known)})
     recordings = {}
     for item in args.recordings or []:
         world, _, folder = item.partition("=")
@@ -478,11 +487,7 @@ def cmd_study_levers(args) -> None:
             raise UsageError(f"--recordings {item}: {folder} holds no recordings/ folder "
                              "(a mirror reproduce output)")  # fmt: skip
         recordings[world] = Path(folder)
-    try:
-        engine = EngineSettings(workers=args.workers, scheduler=args.scheduler, cache=args.cache)
-        results = study_levers(args.out, config, engine, recordings)
-    except EngineError as err:
-        raise UsageError(err.spelled(lambda name: f"--{name}")) from None
+    results = _on_engine(args, lambda engine: study_levers(args.out, config, engine, recordings))
     _emit(args, results, lambda r: f"wrote {args.out}/report.md and results.json "
                                    f"({len(r['grid'])} fits)")  # fmt: skip
 

@@ -212,7 +212,6 @@ def _figure_ppc(out: Path, seed: int, experiment: str, path: Path) -> bool:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     f = out / "runs" / f"seed{seed}" / f"{experiment}.npz"
     if not f.exists():
@@ -225,15 +224,7 @@ def _figure_ppc(out: Path, seed: int, experiment: str, path: Path) -> bool:
         rep = {c.replace("__", " on "): z[f"rep_{c}"][None] for c in cells}
     tree = az.from_dict({"posterior_predictive": rep, "observed_data": obs})
     pc = az.plot_ppc_dist(tree, num_samples=min(50, next(iter(rep.values())).shape[1]))
-    # PlotCollection saves to a path only: write beside the target, then rename.
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    try:
-        pc.savefig(tmp, dpi=100)
-        os.replace(tmp, path)
-    finally:
-        plt.close("all")
-        tmp.unlink(missing_ok=True)
+    _save_collection(pc, path)
     return True
 
 
@@ -246,7 +237,6 @@ def _figure_pava(results: list[dict], experiment: str, path: Path, draws: int = 
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     rs = [r for r in results if r["experiment"] == experiment and r.get("test_sequences")]
     if not rs or len(rs[0]["test"]["grasps"]) != 2:
@@ -259,7 +249,15 @@ def _figure_pava(results: list[dict], experiment: str, path: Path, draws: int = 
     rep = (rng.random((1, draws, len(p))) < p).astype(int)
     name = f"{second} (Exp {experiment})"
     tree = az.from_dict({"posterior_predictive": {name: rep}, "observed_data": {name: y}})
-    pc = az.plot_ppc_pava(tree)
+    _save_collection(az.plot_ppc_pava(tree), path)
+    return True
+
+
+def _save_collection(pc, path: Path) -> None:
+    """An arviz-plots PlotCollection to `path`, atomically (it saves to a
+    path only: write beside the target, then rename)."""
+    import matplotlib.pyplot as plt
+
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp.png")
     try:
@@ -268,7 +266,6 @@ def _figure_pava(results: list[dict], experiment: str, path: Path, draws: int = 
     finally:
         plt.close("all")
         tmp.unlink(missing_ok=True)
-    return True
 
 
 def _figure_uncertain(out: Path, results: list[dict], path: Path, most: int = 12) -> int:
