@@ -101,8 +101,12 @@ def test_report_is_complete_and_valid(tiny_run):
         "imitation.png",
         "ppc_II.png",
         "ppc_IV.png",
+        "pava_II.png",
+        "pava_IV.png",
+        "pava_IV+.png",
     ):
         assert (tiny_run / "figures" / fig).stat().st_size > 1000
+    assert "![calibration, Exp IV](figures/pava_IV.png)" in report
 
 
 #: Resuming in this process (the embedded cluster's own runs are the
