@@ -539,6 +539,17 @@ def cmd_bench(args) -> None:
     _emit(args, results, lambda _: text)
 
 
+def _sweep_study_arguments(s, seeds_help: str) -> None:
+    """What every study run on the engine takes: its folder, seeds, the tiny
+    configuration, the engine and --json."""
+    s.add_argument("--out", required=True, help="folder to write (a run there is resumed)")
+    s.add_argument("--seeds", type=int, default=5, metavar="K", help=seeds_help)
+    s.add_argument("--seed", type=int, default=0, help="first seed")
+    s.add_argument("--tiny", action="store_true", help="a tiny configuration (for tests)")
+    add_engine_arguments(s)
+    s.add_argument("--json", action="store_true")
+
+
 def add_engine_arguments(s) -> None:
     """A sweep's engine (reports.engine): where its tasks run."""
     s.add_argument("--workers", type=int, default=None,
@@ -705,18 +716,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="Exp II, Exp IV and best across the reach's anticipation and occlusion "
         "(reports/conditions.py)",
     )
-    s.add_argument("--out", required=True, help="folder to write (a run there is resumed)")
-    s.add_argument("--seeds", type=int, default=5, metavar="K", help="seeds per condition")
+    _sweep_study_arguments(s, "seeds per condition")
     s.add_argument(
         "--experiments",
         default=None,
         metavar="E,...",
         help="only these of the map's experiments (default all: II,IV,best; --tiny: II,IV)",
     )
-    s.add_argument("--seed", type=int, default=0, help="first seed")
-    s.add_argument("--tiny", action="store_true", help="a tiny configuration (for tests)")
-    add_engine_arguments(s)
-    s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_study_conditions)
 
     s = studies.add_parser(
@@ -724,9 +730,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="levers of the mirror route on Exp IV's design, on each world, paired with "
         "the study's route (reports/levers.py)",
     )
-    s.add_argument("--out", required=True, help="folder to write (a run there is resumed)")
-    s.add_argument("--seeds", type=int, default=5, metavar="K", help="seeds per world")
-    s.add_argument("--seed", type=int, default=0, help="first seed")
+    _sweep_study_arguments(s, "seeds per world")
     s.add_argument(
         "--levers",
         default=None,
@@ -745,9 +749,6 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="WORLD=DIR",
         help="use the recordings of a mirror reproduce output of that world",
     )
-    s.add_argument("--tiny", action="store_true", help="a tiny configuration (for tests)")
-    add_engine_arguments(s)
-    s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_study_levers)
 
     s = studies.add_parser(

@@ -86,8 +86,14 @@ def tiny(seeds: tuple[int, ...] = (0,)) -> ConditionsConfig:
     )
 
 
+def map_error_last4(result: dict) -> float | None:
+    """An experiment result's map RMSE over its last four frames (None
+    without a map)."""
+    late = (result.get("map_error") or {}).get("per_frame_from_end", {})
+    return float(np.mean([late[str(t)] for t in range(4)])) if late else None
+
+
 def _entry(a, occlusion, exp, seed, result) -> dict:
-    late = result.get("map_error", {}).get("per_frame_from_end", {})
     return {
         "anticipation": a,
         "occlusion": occlusion,
@@ -95,7 +101,7 @@ def _entry(a, occlusion, exp, seed, result) -> dict:
         "seed": seed,
         "test_accuracy": result["test_accuracy"],
         "ece": result["test"]["ece"],
-        "map_error_last4_deg": float(np.mean([late[str(t)] for t in range(4)])) if late else None,
+        "map_error_last4_deg": map_error_last4(result),
         "n_test": result["n_test"],
     }
 

@@ -30,6 +30,7 @@ import numpy as np
 from mirror_neurons.data import atomic
 from mirror_neurons.data.console import log
 from mirror_neurons.data.world import WORLDS
+from mirror_neurons.reports.conditions import map_error_last4
 from mirror_neurons.reports.engine import Engine, EngineSettings, Task
 from mirror_neurons.reports.experiments import BEST, EXPERIMENTS, TINY, Experiment, ReproduceConfig
 from mirror_neurons.reports.reproduce import _read_back, plan, run_sweep
@@ -117,7 +118,6 @@ def _log(msg: str) -> None:
 
 def _entry(world: str, lever: str, seed: int, r: dict) -> dict:
     me = r.get("map_error") or {}
-    late = me.get("per_frame_from_end", {})
     return {
         "world": world,
         "lever": lever,
@@ -125,7 +125,7 @@ def _entry(world: str, lever: str, seed: int, r: dict) -> dict:
         "test_accuracy": r["test_accuracy"],
         "ece": r["test"]["ece"],
         "plain_rule_accuracy": (r.get("plain_rule") or {}).get("accuracy"),
-        "map_error_last4_deg": float(np.mean([late[str(t)] for t in range(4)])) if late else None,
+        "map_error_last4_deg": map_error_last4(r),
         "bias_mean_length_deg": (me.get("bias") or {}).get("mean_length_deg"),
         "n_test": r["n_test"],
     }
