@@ -60,6 +60,7 @@ def fit_classical(
             "b2": np.asarray(w.b2),
             "noise": resid.std(axis=0),
         }
+
         diag["backprop"] = {
             "epochs": res.epochs,
             "final_mse": float(res.mse[-1]),
@@ -82,6 +83,10 @@ def fit_classical(
     chosen = {}
     target, usable = mixture_targets(config.features, data)
     deconvolve = data.demo_guess is not None and not np.asarray(data.demo_glove).any()
+    if config.features == "motor" and model_config.demo_noise == "learned":
+        # Mixtures fitted to the readings hold their noise; fitted to the glove,
+        # the readings add the map's.
+        vmm["demo_noise"] = np.zeros_like(vmm["noise"]) if deconvolve else vmm["noise"]
     for cell, kk in zip(range(c), jax.random.split(key_gmm, c), strict=True):
         x = target[(np.asarray(data.demo_cell) == cell) & usable]
         if len(x) < 2:
@@ -89,9 +94,12 @@ def fit_classical(
         gmm, bics = fit_gmm_bic(kk, x, k_max)
         k = len(gmm.weights)
         var = gmm.variances
-        if deconvolve:
+        if deconvolve and model_config.demo_noise == "map":
             # Fitted to the map's outputs, the mixture already holds the map's
-            # noise, which recognition adds again: take it out (floored).
+            # noise, which recognition adds again: take it out (floored). With
+            # the demonstrations' own noise (`demo_noise="learned"`) the mixture
+            # fitted to their readings holds it, as in the study, and
+            # recognition adds none (`demo_noise` zero).
             var = np.maximum(var - vmm["noise"] ** 2, 0.05 * var)
         weights[cell, :k], loc[cell, :k], scale[cell, :k] = gmm.weights, gmm.means, np.sqrt(var)
         weights[cell, k:] = 1e-30  # unused slots carry no weight

@@ -42,7 +42,12 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from mirror_neurons.model.joint import ModelConfig, ModelData, motor_estimate
-from mirror_neurons.model.likelihood import Mixture, nearest_component, observation
+from mirror_neurons.model.likelihood import (
+    Mixture,
+    nearest_component,
+    observation,
+    reading_noise,
+)
 
 #: Posterior draws over which the dependence is averaged.
 MAX_DRAWS = 20
@@ -103,7 +108,7 @@ def cell_residuals(
     model) minus the mean of the cell's most responsible component, over that
     component's predictive standard deviation."""
     y = None if config.features == "visual" else motor_estimate(params, v)
-    obs = observation(config.features, y, params.get("noise"), params.get("noise_w"), v)
+    obs = observation(config.features, y, reading_noise(params), params.get("noise_w"), v)
     loc = params["loc"][cell]
     log_w = jnp.log(params["weights"][cell])
     k, var = nearest_component(obs, Mixture(log_w, loc, params["scale"][cell]))  # (F, K, D)

@@ -18,6 +18,7 @@ from mirror_neurons.inference.dependence import estimate_dependence
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import ModelData, motor_estimates
+from mirror_neurons.model.likelihood import reading_noise
 from mirror_neurons.model.mixture import count_modes
 from mirror_neurons.model.vmm import frame_noise
 
@@ -102,11 +103,15 @@ def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = No
     return np.asarray(fitted.motor.invert(np.asarray(y)))
 
 
-def noise_draws(draws: dict, v: np.ndarray, max_draws: int | None = None) -> np.ndarray:
+def noise_draws(
+    draws: dict, v: np.ndarray, max_draws: int | None = None, *, demos: bool = False
+) -> np.ndarray:
     """Each of the first `max_draws` draws' map noise sd on each frame of
     `v`, standardised: `(S, N, J)`, or `(S, 1, J)` (one per joint for all
-    frames) unless the model is `heteroscedastic`."""
-    noise = np.asarray(draws["noise"][:max_draws])
+    frames) unless the model is `heteroscedastic`. `demos`: the noise of its
+    readings of others' demonstrations (`model.likelihood.reading_noise`)
+    rather than of self-observation."""
+    noise = np.asarray((reading_noise(draws) if demos else draws["noise"])[:max_draws])
     if "noise_w" not in draws:
         return noise[:, None, :]
     per_draw = jax.vmap(frame_noise, in_axes=(0, 0, None))

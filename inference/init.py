@@ -109,6 +109,7 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
         "loc": lambda: jnp.asarray(np.array(locs)),
         "scale": lambda: jnp.full((c, k, d), 0.5),
         "noise": lambda: jnp.full(config.n_dims, 0.5),
+        "demo_noise": lambda: jnp.full(config.n_dims, 0.5),
         "offset": lambda: jnp.full(config.n_dims, 0.2),
         # the same noise everywhere
         "noise_w": lambda: jnp.zeros((config.n_inputs, config.n_dims)),

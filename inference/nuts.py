@@ -61,14 +61,14 @@ def fit_nuts(
 def convergence(draws: dict[str, np.ndarray]) -> dict:
     """R-hat and bulk/tail ESS (arviz) of label-invariant summaries: the
     affordance prior, the object prior, the sorted mixture weights and the
-    map's noise (hidden units and components are exchangeable, so their raw
+    map's noises (hidden units and components are exchangeable, so their raw
     coordinates are not identified)."""
     invariant = {
         "pi": draws["pi"],
         "rho": draws["rho"],
         "weights_sorted": np.sort(draws["weights"], axis=-1)[..., ::-1],
     }
-    for name in ("alpha", "noise", "offset", "noise_w"):
+    for name in ("alpha", "noise", "demo_noise", "offset", "noise_w"):
         if name in draws:
             invariant[name] = draws[name]
     tree = az.from_dict({"posterior": invariant})

@@ -29,7 +29,12 @@ from jax.scipy.special import logsumexp
 from jaxtyping import Array, Bool, Float, Int
 
 from mirror_neurons.model.joint import ModelConfig, motor_estimates
-from mirror_neurons.model.likelihood import Mixture, every_cell_loglik, observation
+from mirror_neurons.model.likelihood import (
+    Mixture,
+    every_cell_loglik,
+    observation,
+    reading_noise,
+)
 
 #: Credible mass of the reported intervals (the spec's 94 %).
 INTERVAL = 0.94
@@ -133,7 +138,7 @@ def grasp_log_posterior(
     def one(params, y):
         # Frames are the minor axis throughout (see `cell_logpdf_columns`).
         log_w = jnp.log(params["weights"])
-        obs = observation(config.features, y, params.get("noise"), params.get("noise_w"), flat)
+        obs = observation(config.features, y, reading_noise(params), params.get("noise_w"), flat)
         mix = Mixture(log_w, params["loc"], params["scale"])
         if motor:
             # The map's error is partly shared by a sequence's frames: integrate

@@ -232,6 +232,16 @@ class FitConfig:
                 "the learner's glove: it needs the motor route's Bayesian fit, not "
                 f"{'appearance only' if not motor else 'the classical route'}"
             )
+        if self.data.own_grasps == "only" and motor and self.model.demo_noise == "learned":
+            raise ValueError(
+                "own_grasps=only reads no demonstrations of others, so their readings' noise "
+                "cannot be learned (demo_noise=learned): set demo_noise=map"
+            )
+        if self.model.cut_feedback and engine == "nuts":
+            raise ValueError(
+                "cut_feedback stops a gradient in the density, which NUTS would follow as if it "
+                "were the density's: it needs svi (the classical route is cut already)"
+            )
         if self.model.map_layers and engine == "classical":
             raise ValueError("the classical route trains the study's per-joint networks only")
         if self.model.heteroscedastic and engine == "classical":

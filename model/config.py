@@ -17,6 +17,9 @@ from mirror_neurons.data.validate import at_least
 
 #: The routes: classify in motor space through the map, or on appearance alone.
 ROUTES = ("motor", "visual")
+#: What measures the map's readings of others' demonstrations: a noise of their
+#: own, learned from them, or the map's noise learned on self-observation.
+DEMO_NOISES = ("learned", "map")
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,26 @@ class ModelSettings:
     - `scale_loc`, `scale_sd`: log-normal prior of mixture standard deviations.
     - `weight_scale`: prior scale of the map's weights (times 1/sqrt(fan-in)).
     - `noise_scale`: half-normal prior scale of the map's per-joint noise.
+    - `demo_noise`: the noise of the map's readings of others' demonstrations.
+      `"map"` (the default): the map's noise learned on self-observation
+      measures them too. `"learned"`: one per joint of their own,
+      `demo_noise`, learned from those readings (and their glove where worn)
+      with the map's noise's prior; the self-observation noise then weighs
+      only self-observation. It weighs the joints as the readings' own spread
+      does (`tests/inference/test_demo_noise.py`), but learned on one
+      viewpoint's readings (which the map, free to move, clusters) it is
+      narrower than a new viewpoint's error: Exp IV fell from 0.833 to 0.600
+      in the default world, ECE 0.30 -> 0.58 in the shifted one, so it is not
+      the default (`reports/findings.md`, "Recognition against a plain rule").
+    - `cut_feedback`: the map and its noise learn from self-observation (and
+      any glove) alone; the readings of demonstrations without a glove train
+      the mixtures (and `demo_noise`) but do not move the map, as in the
+      study, where the map was trained before the classifier. A cut model
+      (Plummer 2015, Statistics and Computing 25:37), written as a stop of the
+      gradient in the density, so only for SVI. Measured with
+      `demo_noise="learned"`, it undoes that option's pull of the map towards
+      clustering one viewpoint's readings, but beats neither the default nor
+      the plain rule on either world (`reports/findings.md`).
     """
 
     features: str = "motor"
@@ -68,10 +91,14 @@ class ModelSettings:
     map_layers: tuple[int, ...] = ()
     heteroscedastic: bool = False
     noise_w_scale: float = 0.5
+    demo_noise: str = "map"
+    cut_feedback: bool = False
 
     def __post_init__(self):
         if self.features not in ROUTES:
             raise ValueError(f"features must be 'motor' or 'visual', not {self.features!r}")
+        if self.demo_noise not in DEMO_NOISES:
+            raise ValueError(f"demo_noise must be 'learned' or 'map', not {self.demo_noise!r}")
         if self.affordance_concentration is not None and not self.affordance_concentration > 0:
             raise ValueError(
                 f"affordance_concentration must be positive, not {self.affordance_concentration!r} "

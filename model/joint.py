@@ -22,7 +22,11 @@ mixture components k, joints j, frames n.
   component convolved with the measurement noise), so the map and the
   mixtures inform each other in one log density.
   With `heteroscedastic`, the noise also depends on the frame (the map
-  says where it is unsure: `model.vmm.frame_noise`).
+  says where it is unsure: `model.vmm.frame_noise`). With
+  `demo_noise="learned"` the readings of others' demonstrations have a
+  noise of their own, `demo_noise`, learned from them (the map errs on
+  other hands, seen from other places, unlike on one's own); with
+  `cut_feedback` they train the mixtures but not the map.
   The study's per-joint networks are the default; `map_layers` swaps in
   one deeper network shared by the joints (ours), and `self_batch` fits
   the self-observation on a random subsample per SVI step.
@@ -141,7 +145,9 @@ class HierarchicalDirichlet(dist.Distribution):
 
 def sample_priors(config: ModelConfig, n_joints: int):
     """Samples every global site -> (pi, rho, mixture params, map weights,
-    (noise, offset, noise_w)); `noise_w` is None unless `heteroscedastic`."""
+    (noise, offset, noise_w, demo)); `noise_w` is None unless
+    `heteroscedastic`; `demo`, the noise of the readings of others'
+    demonstrations, is `noise` itself unless `demo_noise="learned"`."""
     g, o, c, k, d = (
         config.n_grasps,
         config.n_objects,
@@ -174,7 +180,7 @@ def sample_priors(config: ModelConfig, n_joints: int):
     assert pi.shape[-2:] == (o, g) and weights.shape[-2:] == (c, k)
     assert loc.shape[-3:] == (c, k, d) and scale.shape == loc.shape
     if config.features != "motor":
-        return pi, rho, (weights, loc, scale), None, (None, None, None)
+        return pi, rho, (weights, loc, scale), None, (None, None, None, None)
 
     j, h, din = n_joints, config.n_hidden, config.n_inputs
     ws = config.weight_scale
@@ -186,13 +192,18 @@ def sample_priors(config: ModelConfig, n_joints: int):
             if config.shared_offset
             else jnp.zeros(j)
         )
+        demo = (
+            numpyro.sample("demo_noise", dist.HalfNormal(config.noise_scale))  # (J,)
+            if config.demo_noise == "learned"
+            else noise
+        )
     noise_w = None
     if config.heteroscedastic:
         with numpyro.plate("joints", j, dim=-1), numpyro.plate("inputs", din, dim=-2):
             noise_w = numpyro.sample(
                 "noise_w", dist.Normal(0.0, config.noise_w_scale / jnp.sqrt(din))
             )  # (Din, J)
-    noises = (noise, offset, noise_w)
+    noises = (noise, offset, noise_w, demo)
     if config.map_layers:
         return pi, rho, (weights, loc, scale), _deep_map(config, j), noises
     with numpyro.plate("joints", j, dim=-1):
@@ -249,7 +260,8 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
     - `init`: ignored here; the guide takes its starting point from it.
     """
     n_joints = data.self_m.shape[1] if data.self_m.ndim == 2 else config.n_dims
-    pi, rho, (weights, loc, scale), vmm, (noise, offset, noise_w) = sample_priors(config, n_joints)
+    pi, rho, (weights, loc, scale), vmm, noises = sample_priors(config, n_joints)
+    noise, offset, noise_w, demo_noise = noises
     log_w = jnp.log(weights)
 
     s = data.seq_object.shape[0]
@@ -305,7 +317,7 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         y = map_forward(vmm, data.demo_v)  # (F, J)
         # No glove: m is latent, integrated out against the mixture (frame by
         # frame: the offset a sequence shares is left out of the fit here).
-        obs = observation(config.features, y, noise, noise_w, data.demo_v)
+        obs = observation(config.features, *_cut(config, y, demo_noise, noise_w), data.demo_v)
         marginal = own_cell_loglik(obs, Mixture(log_w[cell], loc[cell], scale[cell]))
         numpyro.factor("demo_map", jnp.where(~data.demo_glove & data.demo_seen, marginal, 0.0))
     # Glove worn: the map's error is measured, shared within each sequence.
@@ -315,7 +327,23 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         glove = glove & ~data.demo_own
     numpyro.factor(
         "demo_map_glove",
-        _map_error_loglik(data.demo_m - y, seq, noise, offset, noise_w, data.demo_v, glove),
+        _map_error_loglik(data.demo_m - y, seq, demo_noise, offset, noise_w, data.demo_v, glove),
+    )
+
+
+def _cut(config: ModelConfig, y, demo_noise, noise_w):
+    """The map's readings `y` and its noises as the demonstrations without a
+    glove see them: with `cut_feedback`, constants to the map's sites (their
+    gradient stopped), so that those frames train only the mixtures and the
+    demonstrations' own noise."""
+    if not config.cut_feedback:
+        return y, demo_noise, noise_w
+    stop = jax.lax.stop_gradient
+    own = config.demo_noise == "learned"  # not the map's: it keeps its gradient
+    return (
+        stop(y),
+        demo_noise if own else stop(demo_noise),
+        None if noise_w is None else stop(noise_w),
     )
 
 

@@ -10,7 +10,8 @@ route:
   map's noise variance, one per joint, or one per frame and joint when the
   map says where it is unsure (`heteroscedastic`, `model.vmm.frame_noise`).
 
-`observation` gives (y, the added variance); `own_cell_loglik` scores each
+`observation` gives (y, the added variance), with the noise of the
+readings of others' demonstrations (`reading_noise`); `own_cell_loglik` scores each
 frame under its own cell's mixture (the fit), `every_cell_loglik` under
 every cell's (recognition), `nearest_component` finds each frame's most
 responsible component (the dependence of the evidence), and
@@ -49,6 +50,14 @@ class Mixture(NamedTuple):
     log_w: Array
     loc: Array
     scale: Array
+
+
+def reading_noise(params: dict):
+    """The per-joint noise of the map's readings of others' demonstrations in
+    a draw's `params`: their own (`demo_noise`, when the model learns it), or
+    else the map's noise learned on self-observation; None on the visual
+    route."""
+    return params.get("demo_noise", params.get("noise"))
 
 
 def noise_var(noise, noise_w, v) -> Float[Array, " J"] | Float[Array, "N J"]:

@@ -56,4 +56,6 @@ def latent_sites(config: ModelConfig) -> dict[str, tuple[tuple, object]]:
         sites["offset"] = ((n_joints,), dist.constraints.positive)
     if config.features == "motor" and config.heteroscedastic:
         sites["noise_w"] = ((config.n_inputs, n_joints), dist.constraints.real)
+    if config.features == "motor" and config.demo_noise == "learned":
+        sites["demo_noise"] = ((n_joints,), dist.constraints.positive)
     return sites

@@ -66,8 +66,8 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
         if not rows:
             continue
         x = np.concatenate([feats[i] for i in rows])
-        if through_map:  # the map's noise on these frames, every draw at once
-            noise = noise_draws(d, np.concatenate([vis[i] for i in rows]), n_draws)
+        if through_map:  # the noise of the map's readings of these frames, every draw at once
+            noise = noise_draws(d, np.concatenate([vis[i] for i in rows]), n_draws, demos=True)
         rep = np.empty((n_draws, len(x)))
         for s_i in range(n_draws):
             # A mixture draw, and on the mirror route what the map reports of it.

@@ -228,21 +228,31 @@ def test_without_the_demonstrators_glove_mixtures_live_in_the_maps_space(tiny_re
     with_glove = prepare(rec, cfg.replace(use_demo_glove=True), key=jax.random.PRNGKey(0),
                          progress=False).data  # fmt: skip
     assert with_glove.demo_guess is None and np.asarray(with_glove.demo_glove).all()
-    # The study's route: EM on what its own backprop map makes of the frames,
-    # the map's noise taken out again (recognition adds it back).
-    fitted = fit(rec, cfg.replace(inference="classical"), key=jax.random.PRNGKey(0),
-                 progress=False)  # fmt: skip
-    d = {k: v[0, 0] for k, v in fitted.draws.items()}
-    w = VMMWeights(*(jnp.asarray(x) for x in (np.transpose(d["w1"], (2, 1, 0)), d["b1"].T,
-                                               d["w2"].T, d["b2"])))  # fmt: skip
-    out = np.asarray(vmm_forward(w, jnp.asarray(data.demo_v)))
-    for c in range(fitted.model.n_cells):
-        x = out[(np.asarray(data.demo_cell) == c) & np.asarray(data.demo_seen)]
-        mean = (d["weights"][c][:, None] * d["loc"][c]).sum(0)
-        np.testing.assert_allclose(mean, x.mean(0), atol=2e-3)
-        # Undo the deconvolution (scale**2 = max(v - noise**2, 0.05 v)): EM's
-        # component variances v must give back the guesses' variance.
-        s2, n2 = d["scale"][c] ** 2, d["noise"] ** 2
-        v = np.where(s2 < 0.05 * n2 / 0.95, s2 / 0.05, s2 + n2)
-        total = (d["weights"][c][:, None] * (v + d["loc"][c] ** 2)).sum(0) - mean**2
-        np.testing.assert_allclose(total, x.var(0), rtol=2e-3, atol=2e-3)
+    # The study's route: EM on what its own backprop map makes of the frames.
+    # With the map's noise (the default, demo_noise="map") it is taken out
+    # again (recognition adds it back); with the readings' own noise
+    # (demo_noise="learned") it stays in the mixtures and recognition adds none.
+    for demo_noise in ("learned", "map"):
+        fitted = fit(rec, cfg.replace(inference="classical", demo_noise=demo_noise),
+                     key=jax.random.PRNGKey(0), progress=False)  # fmt: skip
+        d = {k: v[0, 0] for k, v in fitted.draws.items()}
+        w = VMMWeights(*(jnp.asarray(x) for x in (np.transpose(d["w1"], (2, 1, 0)), d["b1"].T,
+                                                   d["w2"].T, d["b2"])))  # fmt: skip
+        out = np.asarray(vmm_forward(w, jnp.asarray(data.demo_v)))
+        assert ("demo_noise" in d) == (demo_noise == "learned")
+        if demo_noise == "learned":
+            np.testing.assert_array_equal(d["demo_noise"], 0.0)
+        for c in range(fitted.model.n_cells):
+            x = out[(np.asarray(data.demo_cell) == c) & np.asarray(data.demo_seen)]
+            mean = (d["weights"][c][:, None] * d["loc"][c]).sum(0)
+            np.testing.assert_allclose(mean, x.mean(0), atol=2e-3)
+            s2, n2 = d["scale"][c] ** 2, d["noise"] ** 2
+            # Undo the deconvolution (scale**2 = max(v - noise**2, 0.05 v)): EM's
+            # component variances v must give back the guesses' variance.
+            v = (
+                s2
+                if demo_noise == "learned"
+                else np.where(s2 < 0.05 * n2 / 0.95, s2 / 0.05, s2 + n2)
+            )
+            total = (d["weights"][c][:, None] * (v + d["loc"][c] ** 2)).sum(0) - mean**2
+            np.testing.assert_allclose(total, x.var(0), rtol=2e-3, atol=2e-3)

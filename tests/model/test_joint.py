@@ -49,6 +49,11 @@ def test_trace_shapes_of_every_site():
         "demo_map": (15, 0),
     }
     assert tr["demo_map"]["fn"].batch_shape == (15,)
+    # the readings of others' demonstrations with a noise of their own
+    own = dataclasses.replace(cfg, demo_noise="learned")
+    assert trace_model(own, tiny_data(np.random.default_rng(0), own))["demo_noise"][
+        "value"
+    ].shape == (15,)
     assert tr["self_motor"]["fn"].batch_shape == ()
     shared = dataclasses.replace(cfg, shared_offset=True)
     assert trace_model(shared, tiny_data(np.random.default_rng(0), shared))["offset"][
@@ -301,3 +306,30 @@ def test_hierarchical_dirichlet_integrates_its_concentration_out():
     # The objects share alpha: how sharp one is says how sharp another is.
     a, b = (np.abs(draws[:, k, 0] - 0.5) for k in (0, 1))
     assert np.corrcoef(a, b)[0, 1] > 0.1
+
+
+@pytest.mark.parametrize("demo_noise", ["learned", "map"])
+def test_cut_feedback_stops_only_the_no_glove_frames_pull_on_the_map(demo_noise):
+    """With `cut_feedback`, the log joint's value is unchanged, its gradient
+    in the map's sites is that of the model without the no-glove frames
+    (they no longer move the map), and in the mixtures' sites it is the
+    uncut one (those frames still train the mixtures)."""
+    cfg = dataclasses.replace(tiny_config(k=2), demo_noise=demo_noise)
+    cut = dataclasses.replace(cfg, cut_feedback=True)
+    data = tiny_data(np.random.default_rng(4), cfg, glove=False)
+    values = initial_values(jax.random.PRNGKey(5), cfg, data)
+    values = dict(values, loc=values["loc"] + 0.3, b2=values["b2"] - 0.2)
+    unseen = data._replace(demo_seen=jnp.zeros_like(data.demo_seen))
+
+    def grad(c, d):
+        return jax.grad(lambda v: log_density(grasp_model, (c, d), {}, v)[0])(values)
+
+    assert _log_joint(cut, data, values) == pytest.approx(_log_joint(cfg, data, values), rel=1e-6)
+    full, cut_g, alone = grad(cfg, data), grad(cut, data), grad(cfg, unseen)
+    # the map's own noise weighs the no-glove frames only when they have none of their own
+    map_sites = ["w1", "b1", "w2", "b2"] + (["noise"] if demo_noise == "map" else [])
+    for name in map_sites:
+        np.testing.assert_allclose(cut_g[name], alone[name], rtol=1e-5, atol=1e-6)
+        assert not np.allclose(full[name], alone[name], rtol=1e-3)  # uncut, they pull it
+    for name in ["loc", "scale", "weights"] + (["demo_noise"] if demo_noise == "learned" else []):
+        np.testing.assert_allclose(cut_g[name], full[name], rtol=1e-5, atol=1e-6)
