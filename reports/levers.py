@@ -88,6 +88,25 @@ LEVERS = {
             "learned features and likelihoods from the learner's own grasps",
         ),
         Lever("best", BEST, (), "the best preset as it stands"),
+        Lever(
+            "demo-noise",
+            EXP_IV,
+            (("demo_noise", "learned"),),
+            "the map's readings of others' demonstrations with a noise of their own, learned "
+            "from them",
+        ),
+        Lever(
+            "demo-noise-cut",
+            EXP_IV,
+            (("demo_noise", "learned"), ("cut_feedback", True)),
+            "that noise, and a map trained on self-observation alone (a cut model)",
+        ),
+        Lever(
+            "demo-noise-cut-one-mode",
+            EXP_IV,
+            (("demo_noise", "learned"), ("cut_feedback", True), ("n_components", 1)),
+            "both, with one Gaussian per grasp and object in place of learned modes",
+        ),
     )  # fmt: skip
 }
 #: The lever each is compared with, seed by seed.
