@@ -150,3 +150,31 @@ def test_readme_slurm_snippet_hands_the_clusters_scheduler_to_reproduce(monkeypa
     exec(compile(block, "README.md", "exec"), {})  # noqa: S102 - our own README
     assert made[0]["cores"] == 1 and made[0]["processes"] == 1 and made[1] == {"jobs": 16}
     assert ran == [("out/reproduce", {"engine": EngineSettings(scheduler="tcp://10.1.2.3:8786")})]
+
+
+#: The committed reference runs of both worlds (`mirror reproduce`, and with
+#: `--world shifted`).
+REFERENCE_RUNS = ("reports/reference/results.json", "reports/reference/shifted/results.json")
+
+
+# Not met, measured (reports/findings.md, "Recognition against a plain rule"):
+# Exp IV 0.833 against 0.842 and Exp IV+ 0.935 against 0.944 in the default
+# world, Exp IV 0.331 against 0.388 in the shifted one; none of the measured
+# levers (demo_noise, cut_feedback, one mode) wins on both worlds. Strict: the
+# test fails as soon as a reference run meets the claim, so that the marker
+# goes with it.
+@pytest.mark.xfail(strict=True, reason="issue 24's Must, not met by the reference runs")
+@pytest.mark.parametrize("path", REFERENCE_RUNS)
+def test_recognition_is_not_beaten_by_the_plain_rule_in_the_reference_runs(path):
+    """On both worlds, over the five seeds, the joint model decides the new
+    viewpoints at least as accurately as a nearest class mean (pooled spread)
+    on the same map readings (`inference.evaluate.plain_rule`): Exp IV and
+    IV+, where recognition reads the map."""
+    r = json.loads((ROOT / path).read_text(encoding="utf-8"))
+    runs = {"IV": r["experiments"]["IV"], "IV+": r["beyond"]["IV+"]}
+    for name, x in runs.items():
+        assert len(x["test_accuracy_by_seed"]) == len(x["plain_rule_accuracy_by_seed"]) == 5
+        assert x["test_accuracy"] >= x["plain_rule_accuracy"], (
+            f"{path}: Exp {name} decides {x['test_accuracy']:.3f}, the plain rule "
+            f"{x['plain_rule_accuracy']:.3f}"
+        )
