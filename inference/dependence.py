@@ -108,7 +108,10 @@ def cell_residuals(
     model) minus the mean of the cell's most responsible component, over that
     component's predictive standard deviation."""
     y = None if config.features == "visual" else motor_estimate(params, v)
-    obs = observation(config.features, y, reading_noise(params), params.get("noise_w"), v)
+    obs = observation(
+        config.features, y, reading_noise(params), params.get("noise_w"), v,
+        params.get("error_factor"),
+    )  # fmt: skip
     loc = params["loc"][cell]
     log_w = jnp.log(params["weights"][cell])
     k, var = nearest_component(obs, Mixture(log_w, loc, params["scale"][cell]))  # (F, K, D)

@@ -110,6 +110,8 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
         "scale": lambda: jnp.full((c, k, d), 0.5),
         "noise": lambda: jnp.full(config.n_dims, 0.5),
         "demo_noise": lambda: jnp.full(config.n_dims, 0.5),
+        # a small error shared by joints j = r mod R (at zero its gradient vanishes)
+        "error_factor": lambda: 0.1 * _one_hot_rows(config.n_dims, config.map_error_rank),
         "offset": lambda: jnp.full(config.n_dims, 0.2),
         # the same noise everywhere
         "noise_w": lambda: jnp.zeros((config.n_inputs, config.n_dims)),
@@ -130,6 +132,11 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
     if unknown:
         raise NotImplementedError(f"no starting value for the latent site(s) {unknown}")
     return {name: values[name]() for name in sites}
+
+
+def _one_hot_rows(n: int, r: int):
+    """`(n, r)`: row j is 1 in column j mod r."""
+    return (jnp.arange(n)[:, None] % r == jnp.arange(r)[None, :]).astype(jnp.float32)
 
 
 def _glorot(key, shape: tuple, fan_in: int):

@@ -138,7 +138,14 @@ def grasp_log_posterior(
     def one(params, y):
         # Frames are the minor axis throughout (see `cell_logpdf_columns`).
         log_w = jnp.log(params["weights"])
-        obs = observation(config.features, y, reading_noise(params), params.get("noise_w"), flat)
+        obs = observation(
+            config.features,
+            y,
+            reading_noise(params),
+            params.get("noise_w"),
+            flat,
+            params.get("error_factor"),
+        )
         mix = Mixture(log_w, params["loc"], params["scale"])
         if motor:
             # The map's error is partly shared by a sequence's frames: integrate

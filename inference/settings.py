@@ -244,6 +244,10 @@ class FitConfig:
             )
         if self.model.map_layers and engine == "classical":
             raise ValueError("the classical route trains the study's per-joint networks only")
+        if self.model.map_error_rank and engine == "classical":
+            raise ValueError(
+                "a map error shared across joints (map_error_rank) needs the Bayesian routes"
+            )
         if self.model.heteroscedastic and engine == "classical":
             raise ValueError(
                 "a frame-dependent map noise (heteroscedastic) needs the Bayesian routes"

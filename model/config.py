@@ -73,6 +73,17 @@ class ModelSettings:
       `demo_noise="learned"`, it undoes that option's pull of the map towards
       clustering one viewpoint's readings, but beats neither the default nor
       the plain rule on either world (`reports/findings.md`).
+    - `map_error_rank`: R > 0 gives the map's error a part shared across
+      joints, covariance `error_factor error_factor'` (J x R, prior
+      N(0, noise_scale / sqrt(R)) per entry) on top of each joint's noise,
+      wherever the map is measured or read (self-observation, gloves, the
+      demonstrations' readings, recognition, the predictive checks): the
+      map errs on many joints at once, which Exp IV's predictive check of
+      the closure shows. 0 (the default): diagonal. Measured at R = 2 (the
+      `error-rank-2` lever, `reports/findings.md`): the one lever under which
+      recognition beats the plain rule on both worlds, the shifted one lifted
+      from 0.331 to 0.527 (ECE 0.30 -> 0.11), but the default world lowered
+      from 0.833 to 0.767, so it is not the default.
     """
 
     features: str = "motor"
@@ -93,6 +104,7 @@ class ModelSettings:
     noise_w_scale: float = 0.5
     demo_noise: str = "map"
     cut_feedback: bool = False
+    map_error_rank: int = 0
 
     def __post_init__(self):
         if self.features not in ROUTES:
@@ -110,6 +122,13 @@ class ModelSettings:
                 "(shared_offset)"
             )
         at_least(1, n_components=self.n_components, n_hidden=self.n_hidden)
+        at_least(0, map_error_rank=self.map_error_rank)
+        if self.map_error_rank and (self.heteroscedastic or self.shared_offset):
+            raise ValueError(
+                "a map error shared across joints (map_error_rank) is one per joint and frame: "
+                "it takes neither a frame-dependent noise (heteroscedastic) nor a shared offset "
+                "(shared_offset)"
+            )
         if any(int(w) < 1 for w in self.map_layers):
             raise ValueError(f"map_layers must be positive widths, not {self.map_layers}")
 

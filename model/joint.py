@@ -49,6 +49,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.likelihood import Mixture, observation, own_cell_loglik
+from mirror_neurons.model.mixture import lowrank_logpdf
 from mirror_neurons.model.vmm import (
     DeepWeights,
     VMMWeights,
@@ -145,9 +146,11 @@ class HierarchicalDirichlet(dist.Distribution):
 
 def sample_priors(config: ModelConfig, n_joints: int):
     """Samples every global site -> (pi, rho, mixture params, map weights,
-    (noise, offset, noise_w, demo)); `noise_w` is None unless
+    (noise, offset, noise_w, demo, factor)); `noise_w` is None unless
     `heteroscedastic`; `demo`, the noise of the readings of others'
-    demonstrations, is `noise` itself unless `demo_noise="learned"`."""
+    demonstrations, is `noise` itself unless `demo_noise="learned"`;
+    `factor`, the map's error shared across joints, None unless
+    `map_error_rank`."""
     g, o, c, k, d = (
         config.n_grasps,
         config.n_objects,
@@ -180,7 +183,7 @@ def sample_priors(config: ModelConfig, n_joints: int):
     assert pi.shape[-2:] == (o, g) and weights.shape[-2:] == (c, k)
     assert loc.shape[-3:] == (c, k, d) and scale.shape == loc.shape
     if config.features != "motor":
-        return pi, rho, (weights, loc, scale), None, (None, None, None, None)
+        return pi, rho, (weights, loc, scale), None, (None,) * 5
 
     j, h, din = n_joints, config.n_hidden, config.n_inputs
     ws = config.weight_scale
@@ -197,13 +200,20 @@ def sample_priors(config: ModelConfig, n_joints: int):
             if config.demo_noise == "learned"
             else noise
         )
+    factor = None
+    if config.map_error_rank:
+        r = config.map_error_rank
+        with numpyro.plate("joints_", j, dim=-2), numpyro.plate("rank", r, dim=-1):
+            factor = numpyro.sample(
+                "error_factor", dist.Normal(0.0, config.noise_scale / jnp.sqrt(r))
+            )  # (J, R)
     noise_w = None
     if config.heteroscedastic:
         with numpyro.plate("joints", j, dim=-1), numpyro.plate("inputs", din, dim=-2):
             noise_w = numpyro.sample(
                 "noise_w", dist.Normal(0.0, config.noise_w_scale / jnp.sqrt(din))
             )  # (Din, J)
-    noises = (noise, offset, noise_w, demo)
+    noises = (noise, offset, noise_w, demo, factor)
     if config.map_layers:
         return pi, rho, (weights, loc, scale), _deep_map(config, j), noises
     with numpyro.plate("joints", j, dim=-1):
@@ -261,7 +271,7 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
     """
     n_joints = data.self_m.shape[1] if data.self_m.ndim == 2 else config.n_dims
     pi, rho, (weights, loc, scale), vmm, noises = sample_priors(config, n_joints)
-    noise, offset, noise_w, demo_noise = noises
+    noise, offset, noise_w, demo_noise, factor = noises
     log_w = jnp.log(weights)
 
     s = data.seq_object.shape[0]
@@ -292,8 +302,11 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         # nb / batch, the real rows' sum stays unbiased.
         with numpyro.plate("self_frames", nb, subsample_size=batch) as idx:
             v = data.self_v[idx]
-            ll = frame_loglik(
-                data.self_m[idx] - map_forward(vmm, v), frame_noise(noise, noise_w, v)
+            resid = data.self_m[idx] - map_forward(vmm, v)
+            ll = (
+                frame_loglik(resid, frame_noise(noise, noise_w, v))
+                if factor is None
+                else lowrank_logpdf(resid, noise**2, factor)
             )
             if data.self_valid is not None:
                 ll = jnp.where(data.self_valid[idx], ll, 0.0)
@@ -303,7 +316,9 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         resid = data.self_m - map_forward(vmm, data.self_v)
         numpyro.factor(
             "self_motor",
-            _map_error_loglik(resid, seq, noise, offset, noise_w, data.self_v, data.self_valid),
+            _map_error_loglik(
+                resid, seq, noise, offset, noise_w, data.self_v, data.self_valid, factor
+            ),
         )
 
     with numpyro.plate("demo_frames", f, dim=-1):
@@ -317,7 +332,10 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         y = map_forward(vmm, data.demo_v)  # (F, J)
         # No glove: m is latent, integrated out against the mixture (frame by
         # frame: the offset a sequence shares is left out of the fit here).
-        obs = observation(config.features, *_cut(config, y, demo_noise, noise_w), data.demo_v)
+        y_seen, noise_seen, noise_w_seen, factor_seen = _cut(config, y, demo_noise, noise_w, factor)
+        obs = observation(
+            config.features, y_seen, noise_seen, noise_w_seen, data.demo_v, factor_seen
+        )
         marginal = own_cell_loglik(obs, Mixture(log_w[cell], loc[cell], scale[cell]))
         numpyro.factor("demo_map", jnp.where(~data.demo_glove & data.demo_seen, marginal, 0.0))
     # Glove worn: the map's error is measured, shared within each sequence.
@@ -327,33 +345,40 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         glove = glove & ~data.demo_own
     numpyro.factor(
         "demo_map_glove",
-        _map_error_loglik(data.demo_m - y, seq, demo_noise, offset, noise_w, data.demo_v, glove),
+        _map_error_loglik(
+            data.demo_m - y, seq, demo_noise, offset, noise_w, data.demo_v, glove, factor
+        ),
     )
 
 
-def _cut(config: ModelConfig, y, demo_noise, noise_w):
-    """The map's readings `y` and its noises as the demonstrations without a
-    glove see them: with `cut_feedback`, constants to the map's sites (their
-    gradient stopped), so that those frames train only the mixtures and the
-    demonstrations' own noise."""
+def _cut(config: ModelConfig, y, demo_noise, noise_w, factor):
+    """The map's readings `y` and its noises (as `observation` takes them) as
+    the demonstrations without a glove see them: with `cut_feedback`,
+    constants to the map's sites (their gradient stopped), so that those
+    frames train only the mixtures and the demonstrations' own noise."""
     if not config.cut_feedback:
-        return y, demo_noise, noise_w
+        return y, demo_noise, noise_w, factor
     stop = jax.lax.stop_gradient
     own = config.demo_noise == "learned"  # not the map's: it keeps its gradient
     return (
         stop(y),
         demo_noise if own else stop(demo_noise),
         None if noise_w is None else stop(noise_w),
+        None if factor is None else stop(factor),
     )
 
 
-def _map_error_loglik(resid, seq, noise, offset, noise_w, v, mask) -> Float[Array, ""]:
+def _map_error_loglik(resid, seq, noise, offset, noise_w, v, mask, factor=None) -> Float[Array, ""]:
     """log density of the map's errors `resid (N, J)` on frames with a glove:
     shared within each sequence (`shared_error_loglik`), or, with a
-    frame-dependent noise (which excludes a shared offset), frame by frame."""
-    if noise_w is None:
+    frame-dependent noise or an error shared across joints (`factor`; each
+    excludes a shared offset), frame by frame."""
+    if factor is not None:
+        ll = lowrank_logpdf(resid, noise**2, factor)
+    elif noise_w is None:
         return shared_error_loglik(resid, seq, noise, offset, mask)
-    ll = frame_loglik(resid, frame_noise(noise, noise_w, v))
+    else:
+        ll = frame_loglik(resid, frame_noise(noise, noise_w, v))
     return jnp.sum(ll if mask is None else jnp.where(mask, ll, 0.0))
 
 

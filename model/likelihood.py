@@ -8,7 +8,9 @@ route:
   noisy measurement of the latent motor state m ~ mixture, so each mixture
   component is convolved with the map's noise: its variance grows by the
   map's noise variance, one per joint, or one per frame and joint when the
-  map says where it is unsure (`heteroscedastic`, `model.vmm.frame_noise`).
+  map says where it is unsure (`heteroscedastic`, `model.vmm.frame_noise`);
+  with `map_error_rank` R > 0 the map also errs on many joints at once, a
+  low-rank covariance `factor factor'` on top (`model.mixture.lowrank_logpdf`).
 
 `observation` gives (y, the added variance), with the noise of the
 readings of others' demonstrations (`reading_noise`); `own_cell_loglik` scores each
@@ -27,19 +29,29 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
+from jax.scipy.special import logsumexp
 from jaxtyping import Array, Float, Int
 
-from mirror_neurons.model.mixture import cell_logpdf_columns, component_logpdf, mixture_logpdf
+from mirror_neurons.model.mixture import (
+    cell_logpdf_columns,
+    component_logpdf,
+    lowrank_logpdf,
+    lowrank_mixture_logpdf,
+    mixture_logpdf,
+)
 from mirror_neurons.model.vmm import frame_noise
 
 
 class Observation(NamedTuple):
     """What the mixtures explain of N frames: `y (N, D)`, and `var`, the
     variance the map's noise adds to every component (`(D,)`, or `(N, D)`
-    frame by frame; None on the visual route, which has no map)."""
+    frame by frame; None on the visual route, which has no map), and
+    `factor`, the map's error shared across joints (`(D, R)`, its covariance
+    `factor factor'`; None: the error is diagonal, `map_error_rank=0`)."""
 
     y: Float[Array, "N D"]
     var: Float[Array, " D"] | Float[Array, "N D"] | None
+    factor: Float[Array, "D R"] | None = None
 
 
 class Mixture(NamedTuple):
@@ -66,18 +78,21 @@ def noise_var(noise, noise_w, v) -> Float[Array, " J"] | Float[Array, "N J"]:
     return frame_noise(noise, noise_w, v) ** 2
 
 
-def observation(features: str, y_map, noise, noise_w, v) -> Observation:
+def observation(features: str, y_map, noise, noise_w, v, factor=None) -> Observation:
     """The frames' observation on `features`' route: `v` itself, or the map's
-    reading `y_map` (`(N, J)`, f(v)) with the map's noise variance."""
+    reading `y_map` (`(N, J)`, f(v)) with the map's noise variance (and its
+    error shared across joints, `factor`, where the model has one)."""
     if features == "visual":
         return Observation(v, None)
-    return Observation(y_map, noise_var(noise, noise_w, v))
+    return Observation(y_map, noise_var(noise, noise_w, v), factor)
 
 
 def own_cell_loglik(obs: Observation, mix: Mixture) -> Float[Array, " N"]:
     """log p(frame | its own cell) of every frame, `mix` each frame's cell's
     mixture (`(N, K, ...)`), components marginalised."""
     extra = obs.var if obs.var is None or obs.var.ndim == 1 else obs.var[:, None, :]
+    if obs.factor is not None:
+        return lowrank_mixture_logpdf(obs.y, mix.log_w, mix.loc, mix.scale**2 + extra, obs.factor)
     return mixture_logpdf(obs.y, mix.log_w, mix.loc, mix.scale, extra)
 
 
@@ -88,6 +103,10 @@ def every_cell_loglik(
     `(C, K, ...)`), frames the minor axis (`model.mixture.cell_logpdf_columns`);
     `shift` is taken off every reading first (a sequence's shared map offset)."""
     y = obs.y if shift is None else obs.y - shift
+    if obs.factor is not None:  # one noise per joint (not `heteroscedastic`: refused)
+        var = (mix.scale**2 + obs.var)[:, None]  # (C, 1, K, D)
+        comp = lowrank_logpdf(y[None, :, None, :] - mix.loc[:, None], var, obs.factor)
+        return logsumexp(mix.log_w[:, None, :] + comp, axis=-1)  # (C, N)
     extra = obs.var if obs.var is None or obs.var.ndim == 1 else obs.var.T
     return cell_logpdf_columns(y.T, mix.log_w, mix.loc, mix.scale, extra)
 
@@ -97,10 +116,14 @@ def nearest_component(
 ) -> tuple[Int[Array, " N"], Float[Array, "N K D"]]:
     """Each frame's most responsible component of its own cell's mixture
     (`mix`, `(N, K, ...)`), and every component's predictive variance for it
-    (`scale**2` plus the map's noise variance)."""
+    (`scale**2` plus the map's noise variance; with an error shared across
+    joints, its diagonal, `sum_r factor**2`: the marginal variance, each
+    joint on its own)."""
     var = mix.scale**2
     if obs.var is not None:
         var = var + (obs.var if obs.var.ndim == 1 else obs.var[:, None, :])
+    if obs.factor is not None:
+        var = var + jnp.sum(obs.factor**2, axis=-1)
     return jnp.argmax(mix.log_w + component_logpdf(obs.y, mix.loc, var), axis=-1), var
 
 
@@ -111,13 +134,17 @@ def replicate_frames(
     scale: np.ndarray,
     n: int,
     noise_sd: np.ndarray | None = None,
+    factor: np.ndarray | None = None,
 ) -> np.ndarray:
     """`n` frames `(n, D)` drawn from one cell's mixture (`weights (K,)`,
     `loc`, `scale (K, D)`) and, on the mirror route, measured by the map
-    (`noise_sd`, `(D,)` or `(n, D)`): the density the frame likelihood is of."""
+    (`noise_sd`, `(D,)` or `(n, D)`, and the error shared across joints,
+    `factor (D, R)`): the density the frame likelihood is of."""
     w = weights / weights.sum()
     k = rng.choice(len(w), size=n, p=w)
     sample = loc[k] + scale[k] * rng.standard_normal((n, loc.shape[-1]))
     if noise_sd is not None:
         sample = sample + noise_sd * rng.standard_normal(sample.shape)
+    if factor is not None:
+        sample = sample + rng.standard_normal((n, factor.shape[-1])) @ factor.T
     return sample

@@ -20,10 +20,39 @@ def component_logpdf(
     x: Float[Array, "N D"],
     loc: Float[Array, "N K D"] | Float[Array, "K D"],
     var: Float[Array, "N K D"] | Float[Array, "K D"],
-) -> Float[Array, "N K"]:
+) -> Float[Array, "*batch"]:
     """log N(x | loc_k, diag(var_k)) for every frame and component."""
     diff = x[..., None, :] - loc
     return -0.5 * jnp.sum(diff**2 / var + jnp.log(var) + LOG_2PI, axis=-1)
+
+
+def lowrank_logpdf(
+    diff: Float[Array, "*batch D"], var: Float[Array, "*batch D"], factor: Float[Array, "D R"]
+) -> Float[Array, "*batch"]:
+    """log N(diff | 0, diag(var) + factor factor') by the Woodbury identity:
+    the map's error shared across joints (`factor`, rank R) on top of each
+    joint's own (`var`); `var` broadcasts against `diff`."""
+    wd = factor / var[..., :, None]  # (..., D, R): diag(var)^-1 F
+    cap = jnp.eye(factor.shape[-1]) + jnp.einsum("...dr,ds->...rs", wd, factor)  # (..., R, R)
+    u = jnp.einsum("...d,...dr->...r", diff, wd)  # F' diag(var)^-1 diff
+    quad = jnp.sum(diff**2 / var, axis=-1) - jnp.einsum(
+        "...r,...r->...", u, jnp.linalg.solve(cap, u[..., None])[..., 0]
+    )
+    logdet = jnp.sum(jnp.log(var), axis=-1) + jnp.linalg.slogdet(cap)[1]
+    return -0.5 * (quad + logdet + diff.shape[-1] * LOG_2PI)
+
+
+def lowrank_mixture_logpdf(
+    x: Float[Array, "N D"],
+    log_weights: Float[Array, "N K"] | Float[Array, " K"],
+    loc: Float[Array, "N K D"] | Float[Array, "K D"],
+    var: Float[Array, "N K D"] | Float[Array, "K D"],
+    factor: Float[Array, "D R"],
+) -> Float[Array, " N"]:
+    """log sum_k w_k N(x | loc_k, diag(var_k) + factor factor'): a diagonal
+    mixture convolved with a map error that is low rank plus diagonal."""
+    comp = lowrank_logpdf(x[..., None, :] - loc, var, factor)  # (N, K)
+    return logsumexp(log_weights + comp, axis=-1)
 
 
 def mixture_logpdf(
@@ -45,7 +74,7 @@ def cell_logpdf_columns(
     loc: Float[Array, "C K D"],
     scale: Float[Array, "C K D"],
     extra_var: Float[Array, " D"] | Float[Array, "D N"] | None = None,
-) -> Float[Array, "C N"]:
+) -> Float[Array, "*batch"]:
     """Mixture log density of every frame (a column of `xt`) under every
     cell's mixture, `(D, N) -> (C, N)`.
 

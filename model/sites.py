@@ -56,6 +56,8 @@ def latent_sites(config: ModelConfig) -> dict[str, tuple[tuple, object]]:
         sites["offset"] = ((n_joints,), dist.constraints.positive)
     if config.features == "motor" and config.heteroscedastic:
         sites["noise_w"] = ((config.n_inputs, n_joints), dist.constraints.real)
+    if config.features == "motor" and config.map_error_rank:
+        sites["error_factor"] = ((n_joints, config.map_error_rank), dist.constraints.real)
     if config.features == "motor" and config.demo_noise == "learned":
         sites["demo_noise"] = ((n_joints,), dist.constraints.positive)
     return sites

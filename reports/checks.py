@@ -78,6 +78,7 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
                 d["scale"][s_i, c],
                 len(x),
                 noise[s_i] if through_map else None,
+                d["error_factor"][s_i] if "error_factor" in d else None,
             )
             rep[s_i] = stat(sample)
         out[f"obs_{name}"], out[f"rep_{name}"] = stat(x), rep

@@ -333,3 +333,73 @@ def test_cut_feedback_stops_only_the_no_glove_frames_pull_on_the_map(demo_noise)
         assert not np.allclose(full[name], alone[name], rtol=1e-3)  # uncut, they pull it
     for name in ["loc", "scale", "weights"] + (["demo_noise"] if demo_noise == "learned" else []):
         np.testing.assert_allclose(cut_g[name], full[name], rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("self_batch", [None, 4])
+def test_a_map_error_shared_across_joints_enters_every_map_term(self_batch):
+    """With `map_error_rank`, the log joint's map terms are, frame by frame,
+    multivariate normals with covariance diag(noise**2) + F F' (self-
+    observation, whole or subsampled, and gloves) and mixtures widened by it
+    (no glove), computed here directly with scipy; the site table, the guide
+    and the start hold `error_factor`."""
+    cfg = dataclasses.replace(tiny_config(k=2), map_error_rank=2, self_batch=self_batch)
+    rng = np.random.default_rng(23)
+    data = tiny_data(rng, cfg)
+    glove = np.arange(15) % 3 == 0
+    data = data._replace(demo_glove=jnp.asarray(glove))
+    tr = trace_model(cfg, data)
+    assert tr["error_factor"]["value"].shape == (15, 2)
+    assert latent_sites(cfg)["error_factor"][0] == (15, 2)
+    values = initial_values(jax.random.PRNGKey(3), cfg, data)
+    values["error_factor"] = jnp.asarray(rng.normal(size=(15, 2)) * 0.4, jnp.float32)
+    values["scale"] = jnp.asarray(rng.uniform(0.3, 1.0, size=(4, 2, 15)), jnp.float32)
+    p = {k: np.asarray(x, np.float64) for k, x in values.items()}
+    cov = np.diag(p["noise"] ** 2) + p["error_factor"] @ p["error_factor"].T
+
+    def map_of(v):
+        return numpy_map(p, np.asarray(v, np.float64))
+
+    sv, sm = np.asarray(data.self_v), np.asarray(data.self_m)
+    dv, dm, cell = np.asarray(data.demo_v), np.asarray(data.demo_m), np.asarray(data.demo_cell)
+    y = map_of(dv)
+    mixtures = 0.0
+    for f in np.flatnonzero(~glove):
+        comp = [np.log(p["weights"][cell[f], k]) + stats.multivariate_normal(
+            p["loc"][cell[f], k], np.diag(p["scale"][cell[f], k] ** 2) + cov).logpdf(y[f])
+            for k in range(2)]  # fmt: skip
+        mixtures += special.logsumexp(comp)
+    tr = handlers.trace(handlers.substitute(handlers.seed(grasp_model, 0), data=values)).get_trace(
+        cfg, data
+    )
+
+    def term(name):
+        return float(jnp.sum(tr[name]["fn"].log_prob(tr[name]["value"])))
+
+    errors = stats.multivariate_normal(np.zeros(15), cov)
+    resid = sm - map_of(sv)
+    if self_batch:  # the plate's subsample, scaled up to every frame
+        idx = np.asarray(tr["self_frames"]["value"])
+        own = errors.logpdf(resid[idx]).sum() * len(sv) / self_batch
+        assert term("self_motor") * len(sv) / self_batch == pytest.approx(own, rel=1e-5)
+    else:
+        assert term("self_motor") == pytest.approx(errors.logpdf(resid).sum(), rel=1e-5)
+    gloved = errors.logpdf(dm[glove] - y[glove]).sum()
+    assert term("demo_map_glove") == pytest.approx(gloved, rel=1e-5)
+    assert term("demo_map") == pytest.approx(mixtures, rel=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("settings", "message"),
+    [
+        (dict(map_error_rank=-1), "map_error_rank must be >= 0, not -1"),
+        (dict(map_error_rank=2, heteroscedastic=True),
+         "a map error shared across joints (map_error_rank) is one per joint and frame: it takes "
+         "neither a frame-dependent noise (heteroscedastic) nor a shared offset (shared_offset)"),
+        (dict(map_error_rank=2, inference="classical"),
+         "a map error shared across joints (map_error_rank) needs the Bayesian routes"),
+    ],
+)  # fmt: skip
+def test_map_error_rank_refusals(settings, message):
+    with pytest.raises(ValueError) as err:
+        FitConfig().replace(**settings)
+    assert str(err.value) == message

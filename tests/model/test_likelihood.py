@@ -101,3 +101,46 @@ def test_replicated_frames_follow_the_mixture_and_the_maps_noise():
     second = w @ (scale**2 + noise**2 + loc**2)
     np.testing.assert_allclose(x.mean(0), mean, atol=0.02)
     np.testing.assert_allclose(x.var(0), second - mean**2, rtol=0.02)
+
+
+def _scipy_lowrank(w, loc, scale, y, var, factor):
+    """log sum_k w_k N(y | loc_k, diag(scale_k**2 + var) + factor factor'), one frame."""
+    shared = factor @ factor.T
+    comps = [
+        np.log(w[k])
+        + stats.multivariate_normal(loc[k], np.diag(scale[k] ** 2 + var) + shared).logpdf(y)
+        for k in range(len(w))
+    ]
+    return logsumexp(comps)
+
+
+@pytest.mark.parametrize("rank", [1, 3])
+def test_a_map_error_shared_across_joints_is_a_full_covariance_to_scipy(rank):
+    """With `map_error_rank`, every layout scores each component with the
+    covariance diag(scale**2 + noise**2) + F F' (Woodbury, against scipy's
+    dense multivariate normal); the nearest component's variance is its
+    diagonal; replicated frames have that covariance."""
+    w, loc, scale, v, y, noise, _, cell = _case(6)
+    factor = np.random.default_rng(7).normal(scale=0.5, size=(D, rank))
+    obs = observation("motor", jnp.asarray(y), jnp.asarray(noise), None, jnp.asarray(v),
+                      jnp.asarray(factor))  # fmt: skip
+    truth = np.array([[_scipy_lowrank(w[c], loc[c], scale[c], y[n], noise**2, factor)
+                       for n in range(N)] for c in range(C)])  # fmt: skip
+    every = every_cell_loglik(obs, Mixture(jnp.log(w), jnp.asarray(loc), jnp.asarray(scale)))
+    np.testing.assert_allclose(every, truth, rtol=1e-4, atol=1e-4)
+    shift = np.random.default_rng(8).normal(size=D)
+    np.testing.assert_allclose(
+        every_cell_loglik(obs, Mixture(jnp.log(w), jnp.asarray(loc), jnp.asarray(scale)),
+                          jnp.asarray(shift)),
+        [[_scipy_lowrank(w[c], loc[c], scale[c], y[n] - shift, noise**2, factor)
+          for n in range(N)] for c in range(C)],
+        rtol=1e-4, atol=1e-4,
+    )  # fmt: skip
+    own = own_cell_loglik(obs, Mixture(jnp.log(w)[cell], loc[cell], scale[cell]))
+    np.testing.assert_allclose(own, truth[cell, np.arange(N)], rtol=1e-4, atol=1e-4)
+    _, var = nearest_component(obs, Mixture(jnp.log(w)[cell], loc[cell], scale[cell]))
+    np.testing.assert_allclose(var, scale[cell] ** 2 + noise**2 + (factor**2).sum(1), rtol=1e-5)
+    x = replicate_frames(np.random.default_rng(9), np.ones(1), loc[0, :1], scale[0, :1],
+                         200_000, noise, factor)  # fmt: skip
+    cov = np.diag(scale[0, 0] ** 2 + noise**2) + factor @ factor.T
+    np.testing.assert_allclose(np.cov(x.T), cov, atol=0.03 * np.abs(cov).max())
