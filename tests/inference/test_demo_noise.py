@@ -13,8 +13,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy import stats
-from synthetic import tiny_config
 
 from mirror_neurons.inference.evaluate import nearest_class_mean
 from mirror_neurons.inference.recognize import grasp_log_posterior
@@ -112,32 +110,6 @@ def test_the_demonstrations_own_noise_weighs_the_joints_as_the_readings_do():
     # own error, fitted under a noise of 1.0, varies with the frame), yet an
     # order of magnitude less than that noise.
     assert total[STRONG].max() < 0.2
-
-
-def test_recognition_measures_the_readings_with_the_demonstrations_noise():
-    """One draw, every map output 0.3: each cell N(0, 1) per joint widened by
-    `demo_noise` 0.2 where the draw has it, by the map's `noise` 0.5 where not."""
-    cfg = tiny_config(k=1, din=2, h=1)
-    params = {
-        "pi": jnp.asarray([[0.2, 0.8], [0.5, 0.5], [0.5, 0.5]]),
-        "rho": jnp.full(3, 1.0 / 3.0),
-        "weights": jnp.ones((4, 1)),
-        "loc": jnp.zeros((4, 1, 15)),
-        "scale": jnp.ones((4, 1, 15)),
-        "noise": jnp.full(15, 0.5),
-        "w1": jnp.zeros((2, 1, 15)),
-        "b1": jnp.zeros((1, 15)),
-        "w2": jnp.zeros((1, 15)),
-        "b2": jnp.full(15, 0.3),
-    }
-    v = jnp.asarray(np.random.default_rng(9).normal(size=(1, 3, 2)), jnp.float32)
-    for extra, sd in (({"demo_noise": jnp.full(15, 0.2)}, 0.2), ({}, 0.5)):
-        draws = {k: x[None] for k, x in (params | extra).items()}
-        lp = grasp_log_posterior(
-            cfg, draws, v, jnp.ones((1, 3), bool), jnp.asarray([0]), normalise=False
-        )
-        frame = stats.norm(0, np.sqrt(1 + sd**2)).logpdf(0.3) * 15
-        np.testing.assert_allclose(lp[0, 0], np.log([0.2, 0.8]) + 3 * frame, rtol=1e-5)
 
 
 @pytest.mark.parametrize(

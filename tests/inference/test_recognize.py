@@ -162,7 +162,11 @@ def test_motor_recognition_matches_a_direct_numpy_reference(layers, het):
     )
 
 
-def test_motor_recognition_convolves_the_map_noise():
+@pytest.mark.parametrize(("extra", "sd"), [({}, 0.5), ({"demo_noise": jnp.full(15, 0.2)}, 0.2)])
+def test_motor_recognition_convolves_the_map_noise(extra, sd):
+    """One draw, every map output 0.3: each cell N(0, 1) per joint widened by
+    the map's `noise` 0.5, or by the demonstrations' own `demo_noise` 0.2
+    where the draw has it (`demo_noise="learned"`)."""
     cfg = tiny_config(k=1, din=2, h=1)
     rng = np.random.default_rng(9)
     params = {
@@ -177,12 +181,10 @@ def test_motor_recognition_convolves_the_map_noise():
         "w2": jnp.zeros((1, 15)),
         "b2": jnp.full(15, 0.3),
     }
-    draws = {k: x[None] for k, x in params.items()}
+    draws = {k: x[None] for k, x in (params | extra).items()}
     v = jnp.asarray(rng.normal(size=(1, 3, 2)), jnp.float32)
     lp = grasp_log_posterior(
         cfg, draws, v, jnp.ones((1, 3), bool), jnp.asarray([0]), normalise=False
     )
-    # Every frame's map output is 0.3 on all 15 joints; each cell is N(0, 1)
-    # per joint, widened by the map's noise 0.5.
-    frame = stats.norm(0, np.sqrt(1 + 0.25)).logpdf(0.3) * 15
+    frame = stats.norm(0, np.sqrt(1 + sd**2)).logpdf(0.3) * 15
     np.testing.assert_allclose(lp[0, 0], np.log([0.2, 0.8]) + 3 * frame, rtol=1e-5)
