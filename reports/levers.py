@@ -107,6 +107,18 @@ LEVERS = {
             (("demo_noise", "learned"), ("cut_feedback", True), ("n_components", 1)),
             "both, with one Gaussian per grasp and object in place of learned modes",
         ),
+        Lever(
+            "error-rank-2",
+            EXP_IV,
+            (("map_error_rank", 2),),
+            "a map error shared across joints (rank 2) on top of each joint's noise",
+        ),
+        Lever(
+            "error-rank-2-cut",
+            EXP_IV,
+            (("map_error_rank", 2), ("cut_feedback", True)),
+            "that error, and a map trained on self-observation alone (a cut model)",
+        ),
     )  # fmt: skip
 }
 #: The lever each is compared with, seed by seed.
