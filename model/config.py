@@ -79,11 +79,11 @@ class ModelSettings:
       wherever the map is measured or read (self-observation, gloves, the
       demonstrations' readings, recognition, the predictive checks): the
       map errs on many joints at once, which Exp IV's predictive check of
-      the closure shows. 0 (the default): diagonal. Measured at R = 2 (the
-      `error-rank-2` lever, `reports/findings.md`): the one lever under which
-      recognition beats the plain rule on both worlds, the shifted one lifted
-      from 0.331 to 0.527 (ECE 0.30 -> 0.11), but the default world lowered
-      from 0.833 to 0.767, so it is not the default.
+      the closure shows. 0 (the default): diagonal. Measured at R = 1 and 2
+      (the `error-rank-*` levers, `reports/findings.md`): the one lever under
+      which recognition beats the plain rule on both worlds, the shifted one
+      lifted from 0.331 to 0.581 (R = 1; ECE 0.30 -> 0.14), but the default
+      world lowered from 0.833 to 0.781, so it is not the default.
     """
 
     features: str = "motor"

@@ -114,6 +114,12 @@ LEVERS = {
             "a map error shared across joints (rank 2) on top of each joint's noise",
         ),
         Lever(
+            "error-rank-1",
+            EXP_IV,
+            (("map_error_rank", 1),),
+            "a map error shared across joints in one direction",
+        ),
+        Lever(
             "error-rank-2-cut",
             EXP_IV,
             (("map_error_rank", 2), ("cut_feedback", True)),
