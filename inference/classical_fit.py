@@ -60,7 +60,6 @@ def fit_classical(
             "b2": np.asarray(w.b2),
             "noise": resid.std(axis=0),
         }
-
         diag["backprop"] = {
             "epochs": res.epochs,
             "final_mse": float(res.mse[-1]),

@@ -42,12 +42,7 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from mirror_neurons.model.joint import ModelConfig, ModelData, motor_estimate
-from mirror_neurons.model.likelihood import (
-    Mixture,
-    nearest_component,
-    observation,
-    reading_noise,
-)
+from mirror_neurons.model.likelihood import Mixture, draw_observation, nearest_component
 
 #: Posterior draws over which the dependence is averaged.
 MAX_DRAWS = 20
@@ -108,10 +103,7 @@ def cell_residuals(
     model) minus the mean of the cell's most responsible component, over that
     component's predictive standard deviation."""
     y = None if config.features == "visual" else motor_estimate(params, v)
-    obs = observation(
-        config.features, y, reading_noise(params), params.get("noise_w"), v,
-        params.get("error_factor"),
-    )  # fmt: skip
+    obs = draw_observation(config.features, params, y, v)
     loc = params["loc"][cell]
     log_w = jnp.log(params["weights"][cell])
     k, var = nearest_component(obs, Mixture(log_w, loc, params["scale"][cell]))  # (F, K, D)

@@ -29,12 +29,7 @@ from jax.scipy.special import logsumexp
 from jaxtyping import Array, Bool, Float, Int
 
 from mirror_neurons.model.joint import ModelConfig, motor_estimates
-from mirror_neurons.model.likelihood import (
-    Mixture,
-    every_cell_loglik,
-    observation,
-    reading_noise,
-)
+from mirror_neurons.model.likelihood import Mixture, draw_observation, every_cell_loglik
 
 #: Credible mass of the reported intervals (the spec's 94 %).
 INTERVAL = 0.94
@@ -138,14 +133,7 @@ def grasp_log_posterior(
     def one(params, y):
         # Frames are the minor axis throughout (see `cell_logpdf_columns`).
         log_w = jnp.log(params["weights"])
-        obs = observation(
-            config.features,
-            y,
-            reading_noise(params),
-            params.get("noise_w"),
-            flat,
-            params.get("error_factor"),
-        )
+        obs = draw_observation(config.features, params, y, flat)
         mix = Mixture(log_w, params["loc"], params["scale"])
         if motor:
             # The map's error is partly shared by a sequence's frames: integrate

@@ -302,11 +302,8 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         # nb / batch, the real rows' sum stays unbiased.
         with numpyro.plate("self_frames", nb, subsample_size=batch) as idx:
             v = data.self_v[idx]
-            resid = data.self_m[idx] - map_forward(vmm, v)
-            ll = (
-                frame_loglik(resid, frame_noise(noise, noise_w, v))
-                if factor is None
-                else lowrank_logpdf(resid, noise**2, factor)
+            ll = _frame_error_loglik(
+                data.self_m[idx] - map_forward(vmm, v), noise, noise_w, v, factor
             )
             if data.self_valid is not None:
                 ll = jnp.where(data.self_valid[idx], ll, 0.0)
@@ -373,13 +370,19 @@ def _map_error_loglik(resid, seq, noise, offset, noise_w, v, mask, factor=None) 
     shared within each sequence (`shared_error_loglik`), or, with a
     frame-dependent noise or an error shared across joints (`factor`; each
     excludes a shared offset), frame by frame."""
-    if factor is not None:
-        ll = lowrank_logpdf(resid, noise**2, factor)
-    elif noise_w is None:
+    if factor is None and noise_w is None:
         return shared_error_loglik(resid, seq, noise, offset, mask)
-    else:
-        ll = frame_loglik(resid, frame_noise(noise, noise_w, v))
+    ll = _frame_error_loglik(resid, noise, noise_w, v, factor)
     return jnp.sum(ll if mask is None else jnp.where(mask, ll, 0.0))
+
+
+def _frame_error_loglik(resid, noise, noise_w, v, factor) -> Float[Array, " N"]:
+    """log density of the map's error on each frame, frames independent: per
+    joint (its noise, frame-dependent with `noise_w`), or low rank plus
+    diagonal across joints (`factor`)."""
+    if factor is not None:
+        return lowrank_logpdf(resid, noise**2, factor)
+    return frame_loglik(resid, frame_noise(noise, noise_w, v))
 
 
 def _shared_map_layers(params: dict) -> int:

@@ -12,8 +12,9 @@ route:
   with `map_error_rank` R > 0 the map also errs on many joints at once, a
   low-rank covariance `factor factor'` on top (`model.mixture.lowrank_logpdf`).
 
-`observation` gives (y, the added variance), with the noise of the
-readings of others' demonstrations (`reading_noise`); `own_cell_loglik` scores each
+`observation` gives (y, the added variance), `draw_observation` the same
+under one posterior draw, with the noise of the readings of others'
+demonstrations (`reading_noise`); `own_cell_loglik` scores each
 frame under its own cell's mixture (the fit), `every_cell_loglik` under
 every cell's (recognition), `nearest_component` finds each frame's most
 responsible component (the dependence of the evidence), and
@@ -70,6 +71,16 @@ def reading_noise(params: dict):
     else the map's noise learned on self-observation; None on the visual
     route."""
     return params.get("demo_noise", params.get("noise"))
+
+
+def draw_observation(features: str, params: dict, y_map, v) -> Observation:
+    """`observation` of frames under one posterior draw's `params`: the noise
+    of the map's readings of others' demonstrations (`reading_noise`), and
+    the draw's frame-dependent noise and shared error where it has them."""
+    return observation(
+        features, y_map, reading_noise(params), params.get("noise_w"), v,
+        params.get("error_factor"),
+    )  # fmt: skip
 
 
 def noise_var(noise, noise_w, v) -> Float[Array, " J"] | Float[Array, "N J"]:

@@ -20,7 +20,7 @@ def component_logpdf(
     x: Float[Array, "N D"],
     loc: Float[Array, "N K D"] | Float[Array, "K D"],
     var: Float[Array, "N K D"] | Float[Array, "K D"],
-) -> Float[Array, "*batch"]:
+) -> Float[Array, "N K"]:
     """log N(x | loc_k, diag(var_k)) for every frame and component."""
     diff = x[..., None, :] - loc
     return -0.5 * jnp.sum(diff**2 / var + jnp.log(var) + LOG_2PI, axis=-1)
@@ -74,7 +74,7 @@ def cell_logpdf_columns(
     loc: Float[Array, "C K D"],
     scale: Float[Array, "C K D"],
     extra_var: Float[Array, " D"] | Float[Array, "D N"] | None = None,
-) -> Float[Array, "*batch"]:
+) -> Float[Array, "C N"]:
     """Mixture log density of every frame (a column of `xt`) under every
     cell's mixture, `(D, N) -> (C, N)`.
 
