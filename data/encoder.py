@@ -22,14 +22,16 @@ from __future__ import annotations
 import json
 import os
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import jax
 import jax.numpy as jnp
+import jax.scipy.ndimage
 import numpy as np
 from jaxtyping import Array, Float
 
 from mirror_neurons.data.validate import at_least
+from mirror_neurons.model.config import LATE
 
 #: Parameter names: convolution kernels `conv{k}` `(3, 3, C_in, C_out)` and
 #: biases `bias{k}`, the hidden layer `dense` `(F, H)` / `dense_bias`, the
@@ -61,6 +63,13 @@ class EncoderConfig:
       is scaled by a factor uniform in this range; `pixel_noise`: standard
       deviation of the noise added to the hand's pixels (the crop's unit is
       the hand's mean luminance).
+    - `rotation`, `zoom`: each training crop is also turned about its centre
+      by an angle uniform in +-`rotation` degrees and scaled by a factor
+      uniform in 1 +- `zoom` (bilinear, `warp`): what a camera rolled or set
+      nearer or farther than the learner's own would change in the crop,
+      for features that carry a grasp to new viewpoints (issue 24). Off (0)
+      by default; the amounts of the `best-augment` lever (15 degrees, 0.1)
+      are assumptions, not measurements of any camera.
     """
 
     channels: tuple[int, int, int] = (32, 64, 128)
@@ -73,6 +82,8 @@ class EncoderConfig:
     shift: int = 2
     gain: tuple[float, float] = (0.8, 1.25)
     pixel_noise: float = 0.05
+    rotation: float = field(default=0.0, metadata=LATE)
+    zoom: float = field(default=0.0, metadata=LATE)
 
     def __post_init__(self):
         if len(self.channels) != CONV_LAYERS or min(self.channels) < 1 or self.hidden < 1:
@@ -83,6 +94,30 @@ class EncoderConfig:
         at_least(1, "encoder: ", epochs=self.epochs, batch=self.batch)
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"encoder: dropout must be in [0, 1), not {self.dropout}")
+        if not 0.0 <= self.rotation <= 180.0:
+            raise ValueError(f"encoder: rotation must be in [0, 180] degrees, not {self.rotation}")
+        if not 0.0 <= self.zoom < 1.0:
+            raise ValueError(f"encoder: zoom must be in [0, 1), not {self.zoom}")
+
+
+def warp(
+    x: Float[Array, "N S S"], angle: Float[Array, " N"], scale: Float[Array, " N"]
+) -> Float[Array, "N S S"]:
+    """Each crop turned by `angle` (radians, counter-clockwise as displayed,
+    `np.rot90`'s sense) about its centre and magnified by `scale`,
+    bilinear, zero outside: output pixel p reads the input at
+    c + R(-angle) (p - c) / scale."""
+    s = x.shape[-1]
+    c = (s - 1) / 2.0
+    rows, cols = jnp.meshgrid(jnp.arange(s) - c, jnp.arange(s) - c, indexing="ij")
+
+    def one(img, a, z):
+        cos, sin = jnp.cos(a), jnp.sin(a)
+        src_r = (cos * rows + sin * cols) / z + c
+        src_c = (-sin * rows + cos * cols) / z + c
+        return jax.scipy.ndimage.map_coordinates(img, [src_r, src_c], order=1, mode="constant")
+
+    return jax.vmap(one)(x, angle, scale)
 
 
 def _forward(params: dict, x: Float[Array, "N S S"], key=None, dropout: float = 0.0):
@@ -211,6 +246,15 @@ def fit_encoder(
             k_gain, (len(xb), 1, 1), minval=config.gain[0], maxval=config.gain[1]
         )
         noise = config.pixel_noise * jax.random.normal(k_noise, xb.shape)
+        if config.rotation or config.zoom:
+            # (a key of its own, so that the other draws are those without it)
+            k_angle, k_zoom = jax.random.split(jax.random.fold_in(k, 1))
+            bound = np.deg2rad(config.rotation)
+            angle = jax.random.uniform(k_angle, (len(xb),), minval=-bound, maxval=bound)
+            scale = 1.0 + config.zoom * jax.random.uniform(
+                k_zoom, (len(xb),), minval=-1.0, maxval=1.0
+            )
+            xb = warp(xb, angle, scale)
         return xb * gain + noise * (xb > 0)
 
     @jax.jit

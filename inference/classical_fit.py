@@ -115,7 +115,7 @@ def fit_classical(
     )
     diag["seconds"] = time.perf_counter() - t0
     diag["modes"] = {k: float(v["components"]) for k, v in chosen.items()}
-    diag["evidence"] = evidence_dependence(fitted, data)
+    diag["evidence"] = evidence_dependence(fitted, data, prep.demo_trial)
     diag["pi_mean"] = by_object_and_grasp(labels, pi)
     if config.features == "motor":
         diag["map_train"] = map_error(

@@ -18,6 +18,10 @@ deviation) gives two numbers:
 - `effective_dims`: the participation ratio of the residuals' correlation
   matrix across dimensions, D**2 / ||C||_F**2, between 1 (all dimensions
   move together) and D (independent).
+- `trial_correlation`: rho over the frames of one trial, both eyes of a
+  binocular trial together (`inference.dataset.trial_key`), for recognition
+  that reads a trial's eyes together (`RecognitionSettings.binocular`):
+  its n frames, of both eyes, carry n / (1 + (n - 1) rho_trial).
 
 A sequence's summed frame log-likelihood is multiplied by
 
@@ -54,16 +58,24 @@ class Dependence(NamedTuple):
     - `frame_correlation`: rho in [0, 1].
     - `effective_dims`: in [1, `dims`].
     - `dims`: D, the dimensions of one frame's observation.
+    - `trial_correlation`: rho over a trial's frames, both eyes together;
+      None where it was not estimated (a model saved before it was): then
+      the eyes count as correlated as one eye's frames, `frame_correlation`.
     """
 
     frame_correlation: float
     effective_dims: float
     dims: int
+    trial_correlation: float | None = None
 
-    def weight(self, n_frames) -> np.ndarray:
-        """The evidence weight of sequences with `n_frames` frames (array-like)."""
+    def weight(self, n_frames, trial: bool = False) -> np.ndarray:
+        """The evidence weight of sequences with `n_frames` frames (array-like);
+        `trial`: of trials read together with `n_frames` frames over their eyes."""
         n = np.maximum(np.asarray(n_frames, np.float64), 1.0)
-        return (self.effective_dims / self.dims) / (1.0 + (n - 1.0) * self.frame_correlation)
+        rho = self.frame_correlation
+        if trial and self.trial_correlation is not None:
+            rho = self.trial_correlation
+        return (self.effective_dims / self.dims) / (1.0 + (n - 1.0) * rho)
 
 
 #: Naive Bayes: every frame and dimension counts in full.
@@ -113,24 +125,35 @@ def cell_residuals(
 
 
 def estimate_dependence(
-    config: ModelConfig, draws: dict, data: ModelData, max_draws: int = MAX_DRAWS
+    config: ModelConfig,
+    draws: dict,
+    data: ModelData,
+    max_draws: int = MAX_DRAWS,
+    trial: np.ndarray | None = None,
 ) -> Dependence:
     """The dependence of the training demonstrations' frame evidence, averaged
     over up to `max_draws` posterior draws (each draw is label-consistent, so
-    this is safe under label switching). `draws` sites have a leading draw axis."""
+    this is safe under label switching). `draws` sites have a leading draw axis;
+    `trial`, each demonstration sequence's trial (an id per sequence of
+    `data.demo_seq`), gives `trial_correlation` too."""
     seen = np.asarray(data.demo_seen)
     v = jnp.asarray(np.asarray(data.demo_v)[seen], jnp.float32)
     cell = jnp.asarray(np.asarray(data.demo_cell)[seen])
     seq = np.asarray(data.demo_seq)[seen]
     n = min(max_draws, len(next(iter(draws.values()))))
-    deps = [
-        residual_dependence(
-            np.asarray(cell_residuals(config, {k: x[i] for k, x in draws.items()}, v, cell)), seq
-        )
+    residuals = [
+        np.asarray(cell_residuals(config, {k: x[i] for k, x in draws.items()}, v, cell))
         for i in range(n)
     ]
+    deps = [residual_dependence(r, seq) for r in residuals]
+    rho_trial = None
+    if trial is not None:
+        frame_trial = np.asarray(trial)[seq]
+        rho_trial = float(np.mean([residual_dependence(r, frame_trial).frame_correlation
+                                   for r in residuals]))  # fmt: skip
     return Dependence(
         float(np.mean([x.frame_correlation for x in deps])),
         float(np.mean([x.effective_dims for x in deps])),
         deps[0].dims,
+        rho_trial,
     )

@@ -126,6 +126,15 @@ def dependence_of(fitted: FittedModel, evidence: str | None = None) -> Dependenc
     return Dependence(**est) if evidence == "dependent" and est else INDEPENDENT
 
 
+def groups_of(fitted: FittedModel, sequences: list[SequenceInfo]) -> np.ndarray | None:
+    """Which `sequences` recognition decides together: with
+    `recognition.binocular`, the eyes of one trial (`dataset.trial_key`, an id
+    per sequence); otherwise None, each alone."""
+    if not fitted.fit.recognition.binocular:
+        return None
+    return np.unique([ds.trial_key(s) for s in sequences], return_inverse=True)[1].astype(np.int32)
+
+
 def recognize_inputs(
     fitted: FittedModel,
     v,
@@ -134,8 +143,17 @@ def recognize_inputs(
     prior_per_frame: bool = False,
     max_draws: int | None = None,
     evidence: str | None = None,
+    group: np.ndarray | None = None,
 ) -> Recognition:
-    weight = dependence_of(fitted, evidence).weight(np.asarray(mask).sum(axis=1))
+    """Recognition of `sequence_inputs`; `group` (from `groups_of`): which
+    sequences are decided together, weighed as one trial of all their frames."""
+    frames = np.asarray(mask).sum(axis=1)
+    if group is None:
+        weight = dependence_of(fitted, evidence).weight(frames)
+    else:
+        group = np.asarray(group, np.int32)
+        trial_frames = np.bincount(group, frames, minlength=len(frames))[group]
+        weight = dependence_of(fitted, evidence).weight(trial_frames, trial=True)
     logp = grasp_log_posterior(
         fitted.model,
         fitted.device_draws(max_draws),
@@ -146,6 +164,7 @@ def recognize_inputs(
         prior_per_frame,
         normalise=False,
         weight=np.asarray(weight, np.float32),
+        group=group,
     )
     return summarise(np.asarray(logp))
 
@@ -165,6 +184,7 @@ def recognize_sequences(
         *sequence_inputs(fitted, sequences, progress),
         prior_per_frame=prior_per_frame,
         evidence=evidence,
+        group=groups_of(fitted, sequences),
     )
 
 
@@ -258,6 +278,7 @@ def evaluate_sequences(
         *sequence_inputs(fitted, seqs, proj=proj),
         prior_per_frame=prior_per_frame,
         evidence=evidence,
+        group=groups_of(fitted, seqs),
     )
     if keep is not None:
         keep.append(rec)
@@ -423,6 +444,21 @@ def nearest_class_mean(x_train: np.ndarray, y_train, x_test: np.ndarray) -> list
     return [labels[int(k)] for k in np.argmin(dist, axis=1)]
 
 
+def by_trial(fitted: FittedModel, sequences: list[SequenceInfo], x: np.ndarray) -> np.ndarray:
+    """Readings `x (N, J)` of `sequences`, each replaced by its recognition
+    group's mean over the finite ones (`groups_of`; unchanged when each
+    sequence is read alone)."""
+    group = groups_of(fitted, sequences)
+    if group is None:
+        return x
+    ok = np.isfinite(x).all(axis=1)
+    sums = np.zeros((len(x), x.shape[1]))
+    np.add.at(sums, group[ok], x[ok])
+    counts = np.bincount(group[ok], minlength=len(x))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (sums / counts[:, None])[group]
+
+
 def plain_rule(
     fitted: FittedModel, train: list[SequenceInfo], test: list[SequenceInfo],
     proj_train: list | None = None, proj_test: list | None = None,
@@ -435,9 +471,11 @@ def plain_rule(
     the grasp whose mean is nearest in those units; no prior, no mixture.
     -> {"accuracy", "n_test", "decisions"} (a sequence without a hand, or of
     an object with fewer than two grasps in `train`, decides the first
-    grasp it knows and counts)."""
-    x_train = sequence_readings(fitted, train, proj_train)
-    x_test = sequence_readings(fitted, test, proj_test)
+    grasp it knows and counts). Where recognition reads a trial's eyes together
+    (`recognition.binocular`), so does the rule: each sequence's reading is
+    its trial's mean over the eyes that saw a hand."""
+    x_train = by_trial(fitted, train, sequence_readings(fitted, train, proj_train))
+    x_test = by_trial(fitted, test, sequence_readings(fitted, test, proj_test))
     decisions: list = [None] * len(test)
     for obj in {s.object for s in test}:
         rows = [i for i, t in enumerate(train) if t.object == obj and np.isfinite(x_train[i]).all()]

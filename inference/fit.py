@@ -80,7 +80,7 @@ def fit(
         origin,
     )
     diag["modes"] = modes(fitted)
-    diag["evidence"] = evidence_dependence(fitted, data)
+    diag["evidence"] = evidence_dependence(fitted, data, prep.demo_trial)
     diag["n_components"] = model_config.n_components
     diag |= prep.selection
     pi, _ = conjugate_posterior(model_config, data)  # exact, whichever the inference

@@ -127,10 +127,11 @@ def map_noise(fitted: FittedModel, v: np.ndarray, max_draws: int = 50) -> np.nda
     return np.broadcast_to(rms, (len(v), rms.shape[-1])) * fitted.motor.sd
 
 
-def evidence_dependence(fitted: FittedModel, data: ModelData) -> dict:
+def evidence_dependence(fitted: FittedModel, data: ModelData, trial=None) -> dict:
     """The training demonstrations' frame dependence (JSON-able), which
-    recognition weighs evidence by when `recognition.evidence == "dependent"`."""
-    return estimate_dependence(fitted.model, fitted.flat_draws(), data)._asdict()
+    recognition weighs evidence by when `recognition.evidence == "dependent"`;
+    `trial`, each demonstration sequence's trial, adds the eyes' together."""
+    return estimate_dependence(fitted.model, fitted.flat_draws(), data, trial=trial)._asdict()
 
 
 def modes(fitted: FittedModel, threshold: float = 0.05) -> dict[str, float]:

@@ -31,6 +31,8 @@ class Prepared(NamedTuple):
     - `labels`, `pipeline`, `whiten`, `motor`: what recognition needs to read
       new frames the same way (`motor` is None on the visual route).
     - `selection`: diagnostics of the choices made before the fit.
+    - `demo_trial`: each demonstration sequence's trial (an id; the eyes of
+      a binocular trial share one), indexed like `data.demo_seq`.
     """
 
     config: FitConfig
@@ -41,6 +43,7 @@ class Prepared(NamedTuple):
     whiten: ds.Standardiser
     motor: ds.Standardiser | None
     selection: dict
+    demo_trial: np.ndarray
 
 
 def resolve_inclination(
@@ -178,4 +181,5 @@ def prepare(
         # Subsamples are for SVI's stochastic gradients; NUTS needs the exact density.
         self_batch=config.inference.self_batch if engine == "svi" else None,
     )
-    return Prepared(config, data, model_config, labels, pipe, whiten, motor, selection)
+    trial = np.unique([ds.trial_key(s) for s in demos], return_inverse=True)[1]
+    return Prepared(config, data, model_config, labels, pipe, whiten, motor, selection, trial)

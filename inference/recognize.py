@@ -7,7 +7,9 @@ For a sequence with frames t in the window and object o,
 
     p(g | frames, o) ∝ pi[o, g] * prod_t p(frame_t | g, o)
 
-(naive Bayes over frames, the prior counted once). The frames' summed
+(naive Bayes over frames, the prior counted once; with
+`RecognitionSettings.binocular` the frames of both eyes of a trial, decided
+together). The frames' summed
 log-likelihood is multiplied by a per-sequence evidence weight (1 is naive
 Bayes; `inference.dependence` estimates how much less correlated frames and
 dimensions are worth). With an empty object,
@@ -105,6 +107,7 @@ def grasp_log_posterior(
     normalise: bool = True,
     weight: Float[Array, " N"] | None = None,
     chunk_size: int | None = None,
+    group: Int[Array, " N"] | None = None,
 ) -> Float[Array, "S N G"]:
     """log p(g | frames, object) for every draw, sequence and grasp.
 
@@ -117,6 +120,9 @@ def grasp_log_posterior(
     - `weight`: each sequence's evidence weight (None: 1, naive Bayes).
     - `chunk_size`: draws whose map outputs are computed together (None:
       `draw_chunk` of the frames); the result does not depend on it.
+    - `group`: sequences decided together (the eyes of a binocular trial),
+      as ids in [0, N): each sequence gets its group's posterior, their
+      weighted frame evidence summed under one prior (None: each alone).
     - `normalise`: False returns log p(g, frames | object) up to a constant per
       sequence, so that the caller can normalise in float64 (a confident
       posterior's log probability is below float32's resolution near 0).
@@ -150,12 +156,21 @@ def grasp_log_posterior(
         if weight is not None:
             per_node = per_node * weight
         seq_ll = logsumexp(per_node, axis=0) - jnp.log(per_node.shape[0])  # (G, O, N)
-        times = mask.sum(axis=1) if prior_per_frame else 1.0
+        frames = mask.sum(axis=1)
+        if group is not None:
+            seq_ll = together(seq_ll)
+            frames = together(frames)
+        times = frames if prior_per_frame else 1.0
         joint = seq_ll + times * jnp.log(params["pi"]).T[..., None]  # (G, O, N)
         known = jnp.take_along_axis(joint, jnp.maximum(obj, 0)[None, None, :], axis=1)[:, 0]
         unknown = logsumexp(joint + jnp.log(params["rho"])[None, :, None], axis=1)
         logp = jnp.where(obj >= 0, known, unknown).T  # (N, G)
         return logp - logsumexp(logp, axis=1, keepdims=True) if normalise else logp
+
+    def together(x):
+        # Each sequence's value summed over its group, given back to each (last axis).
+        summed = jax.ops.segment_sum(jnp.moveaxis(x, -1, 0), group, num_segments=n)
+        return jnp.moveaxis(summed[group], 0, -1)
 
     def chunk(params):
         # The map runs on a chunk of draws at once, then the mixtures per draw.

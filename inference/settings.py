@@ -27,7 +27,7 @@ from mirror_neurons.data.encoder import EncoderConfig
 from mirror_neurons.data.features import SegmentationConfig
 from mirror_neurons.data.hand import motor_channels
 from mirror_neurons.data.validate import at_least
-from mirror_neurons.model.config import ModelSettings
+from mirror_neurons.model.config import LATE, ModelSettings
 
 #: How recognition counts a sequence's frames (`inference.dependence`).
 EVIDENCE = ("dependent", "naive")
@@ -187,9 +187,16 @@ class RecognitionSettings:
       correlated the training demonstrations show frames and dimensions to
       be (`inference.dependence`); `"naive"`: naive Bayes, every frame and
       dimension in full. The dependence is estimated and saved either way.
+    - `binocular`: both eyes of a binocular trial read together: the
+      sequences of one trial (`inference.dataset.trial_key`) are decided
+      together, their frames' evidence summed under one prior and, with
+      dependent evidence, weighed as one sequence of all their frames whose
+      correlation is the training trials' (`Dependence.trial_correlation`);
+      each eye's sequence gets its trial's posterior. False: each eye alone.
     """
 
     evidence: str = "dependent"
+    binocular: bool = field(default=False, metadata=LATE)
 
     def __post_init__(self):
         if self.evidence not in EVIDENCE:

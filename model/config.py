@@ -15,6 +15,39 @@ from dataclasses import dataclass
 
 from mirror_neurons.data.validate import at_least
 
+#: Field metadata of a setting added after results were kept under keys made
+#: without it: at its default it is left out of a configuration's key
+#: (`keyed`), so adding it stales no kept result; set, it enters the key.
+LATE = {"late": True}
+
+
+def keyed(obj):
+    """What a configuration's key is made of: `dataclasses.asdict(obj)`,
+    recursively, without the fields declared `LATE` that hold their defaults
+    (other values as they are)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        out = {}
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if f.metadata.get("late") and value == _default(f):
+                continue
+            out[f.name] = keyed(value)
+        return out
+    if isinstance(obj, (list, tuple)):
+        return [keyed(x) for x in obj]
+    if isinstance(obj, dict):
+        return {k: keyed(v) for k, v in obj.items()}
+    return obj
+
+
+def _default(f: dataclasses.Field):
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return dataclasses.MISSING
+
+
 #: The routes: classify in motor space through the map, or on appearance alone.
 ROUTES = ("motor", "visual")
 #: What measures the map's readings of others' demonstrations: a noise of their

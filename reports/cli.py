@@ -735,7 +735,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--levers",
         default=None,
         metavar="L,...",
-        help="only these levers (default: all but best; see reports/levers.py)",
+        help="only these levers (default: all but those on the best preset; see reports/levers.py)",
     )
     s.add_argument(
         "--worlds",

@@ -26,6 +26,7 @@ from mirror_neurons.inference.affordance import affordance_from_labels
 from mirror_neurons.inference.dataset import trial_key, trial_of
 from mirror_neurons.inference.evaluate import (
     evaluate_sequences,
+    groups_of,
     plain_rule,
     project_sequences,
     recognize_inputs,
@@ -35,6 +36,7 @@ from mirror_neurons.inference.evaluate import (
 from mirror_neurons.inference.fit import fit
 from mirror_neurons.inference.presets import configure
 from mirror_neurons.inference.settings import FitConfig
+from mirror_neurons.model.config import keyed
 from mirror_neurons.reports.checks import (
     _ppc_pvalues,
     predictive_check,
@@ -232,10 +234,15 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     # The grasp label's predictive log score per draw and held-out sequence.
     log_score = kept[0].log_draws[:, np.arange(len(test)), truth]
     temporal = {}
-    naive = recognize_inputs(fitted, *sequence_inputs(fitted, test, proj=proj), evidence="naive")
+    group = groups_of(fitted, test)
+    naive = recognize_inputs(
+        fitted, *sequence_inputs(fitted, test, proj=proj), evidence="naive", group=group
+    )
     naive_scores = scores(naive.mean, truth, len(fitted.labels.grasps))
     for w in TEMPORAL_WINDOWS:
-        r = recognize_inputs(fitted, *sequence_inputs(fitted, test, window=w, proj=proj))
+        r = recognize_inputs(
+            fitted, *sequence_inputs(fitted, test, window=w, proj=proj), group=group
+        )
         temporal[str(w)] = float((r.decision == truth).mean())
     n_test = len(test)
     k = round(test_scores.accuracy * n_test)
@@ -366,7 +373,7 @@ def fingerprint(*parts) -> str:
     """A short hash of configurations (dataclasses, dicts, strings): a result
     or recording made under another one is stale."""
     text = json.dumps(
-        [asdict(p) if hasattr(p, "__dataclass_fields__") else p for p in parts],
+        [keyed(p) for p in parts],
         sort_keys=True,
         default=str,
     )

@@ -32,7 +32,14 @@ from mirror_neurons.data.console import log
 from mirror_neurons.data.world import WORLDS
 from mirror_neurons.reports.conditions import map_error_last4
 from mirror_neurons.reports.engine import Engine, EngineSettings, Task
-from mirror_neurons.reports.experiments import BEST, EXPERIMENTS, TINY, Experiment, ReproduceConfig
+from mirror_neurons.reports.experiments import (
+    BEST,
+    BEYOND,
+    EXPERIMENTS,
+    TINY,
+    Experiment,
+    ReproduceConfig,
+)
 from mirror_neurons.reports.reproduce import _read_back, plan, run_sweep
 from mirror_neurons.reports.tasks import (
     experiment_key,
@@ -42,6 +49,7 @@ from mirror_neurons.reports.tasks import (
 )
 
 EXP_IV = EXPERIMENTS[3]
+EXP_IV_PLUS = BEYOND[0]
 
 
 @dataclass(frozen=True)
@@ -125,6 +133,38 @@ LEVERS = {
             (("map_error_rank", 2), ("cut_feedback", True)),
             "that error, and a map trained on self-observation alone (a cut model)",
         ),
+        Lever("best-pca", EXP_IV_PLUS, (), "Exp IV+ (the best-pca preset) as it stands"),
+        Lever(
+            "best-pca-own",
+            EXP_IV_PLUS,
+            (("own_grasps", "likelihood"),),
+            "Exp IV+ whose likelihoods also learn from the learner's own grasps' glove",
+        ),
+        Lever(
+            "best-own",
+            BEST,
+            (("own_grasps", "likelihood"),),
+            "the best preset whose likelihoods also learn from the learner's own grasps' glove",
+        ),
+        Lever(
+            "binocular",
+            EXP_IV,
+            (("binocular", True),),
+            "both eyes of a trial read together, weighed by the trials' own correlation",
+        ),
+        Lever(
+            "best-pca-binocular",
+            EXP_IV_PLUS,
+            (("binocular", True),),
+            "Exp IV+ with both eyes of a trial read together",
+        ),
+        Lever(
+            "best-augment",
+            BEST,
+            (("encoder.rotation", 15.0), ("encoder.zoom", 0.1)),
+            "the best preset whose encoder also learns from crops turned (+-15 degrees) and "
+            "scaled (+-10 %)",
+        ),
     )  # fmt: skip
 }
 #: The lever each is compared with, seed by seed.
@@ -138,7 +178,7 @@ class LeversConfig:
 
     base: ReproduceConfig = ReproduceConfig()
     worlds: tuple[str, ...] = ("default", "shifted")
-    levers: tuple[str, ...] = tuple(name for name in LEVERS if name != "best")
+    levers: tuple[str, ...] = tuple(n for n, lever in LEVERS.items() if lever.row != BEST)
 
     def world_config(self, world: str) -> ReproduceConfig:
         return replace(self.base, simulation=replace(self.base.simulation, **WORLDS[world]))

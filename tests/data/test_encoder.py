@@ -2,13 +2,15 @@
 
 import json
 import shutil
+from dataclasses import replace
 
 import cv2
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mirror_neurons.data.encoder import ConvEncoder, EncoderConfig, fit_encoder
+from mirror_neurons.data.encoder import ConvEncoder, EncoderConfig, fit_encoder, warp
 from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
 from mirror_neurons.data.recording import load_recording
 from mirror_neurons.inference.evaluate import recognize_sequences
@@ -93,6 +95,44 @@ def test_encoder_refuses_bad_input():
         fit_encoder(x, y, 32, SMALL, key=jax.random.PRNGKey(0))
     with pytest.raises(ValueError, match=r"dropout must be in \[0, 1\), not 1.0"):
         EncoderConfig(dropout=1.0)
+    with pytest.raises(ValueError, match=r"rotation must be in \[0, 180\] degrees, not -5.0"):
+        EncoderConfig(rotation=-5.0)
+    with pytest.raises(ValueError, match=r"zoom must be in \[0, 1\), not 1.0"):
+        EncoderConfig(zoom=1.0)
+
+
+@pytest.mark.parametrize(
+    ("degrees", "scale"), [(0.0, 1.0), (90.0, 1.0), (17.0, 1.1), (-30.0, 0.85)]
+)
+def test_the_augmenting_warp_is_scipys_affine_transform(degrees, scale):
+    from scipy import ndimage
+
+    rng = np.random.default_rng(5)
+    img = np.zeros((32, 32))
+    img[6:26, 6:26] = rng.uniform(0.2, 1.5, (20, 20))  # a zero margin: no edge conventions
+    a = np.deg2rad(degrees)
+    m = np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]]) / scale
+    c = np.full(2, 15.5)
+    ref = ndimage.affine_transform(img, m, offset=c - m @ c, order=1, mode="constant")
+    got = warp(jnp.asarray(img[None], jnp.float32), jnp.asarray([a]), jnp.asarray([scale]))[0]
+    np.testing.assert_allclose(np.asarray(got), ref, atol=1e-5)
+    if degrees == 90.0:  # a quarter turn moves pixels exactly
+        np.testing.assert_allclose(np.asarray(got), np.rot90(img), atol=1e-5)
+
+
+def test_augmenting_rotation_and_zoom_change_the_training_and_only_when_asked():
+    rng = np.random.default_rng(6)
+    crops, targets = _bars(rng, 64)
+    base = EncoderConfig(channels=(4, 8, 8), hidden=16, epochs=1, batch=32)
+    key = jax.random.PRNGKey(1)
+    plain = fit_encoder(crops, targets, 32, base, key=key).params
+    again = fit_encoder(crops, targets, 32, base, key=key).params
+    turned = fit_encoder(crops, targets, 32, replace(base, rotation=20.0), key=key).params
+    zoomed = fit_encoder(crops, targets, 32, replace(base, zoom=0.2), key=key).params
+    for k in plain:
+        np.testing.assert_array_equal(plain[k], again[k])
+    assert any(not np.array_equal(plain[k], turned[k]) for k in plain)
+    assert any(not np.array_equal(plain[k], zoomed[k]) for k in plain)
 
 
 QUICK = dict(svi_steps=200, n_draws=20, n_components=2, window=4)
