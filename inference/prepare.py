@@ -81,7 +81,7 @@ def check_inputs(
     """Refuses what a fit of `config` cannot use in `recording`, before any
     work: viewpoints it lacks, no demonstrations to fit on, no
     self-observation for the map, glove columns the configuration reads and
-    the recording lacks. Returns `config` with `inclination` resolved
+    the recording lacks. Returns `config` with `own_grasps` and `inclination` resolved
     (`resolve_inclination`), the self-observation rows the map learns from
     (none on the visual route) and the demonstration rows."""
     selfs, demos = ds.select_training(recording, config.data.viewpoints)
@@ -90,6 +90,13 @@ def check_inputs(
     elif not selfs:
         raise ValueError(f"{recording.root}: no self-observation rows to learn the map from")
     own = [s for s in selfs if s.role == "own"]
+    if config.data.own_grasps == "if-present":
+        if not own and progress:
+            log(
+                f"fit: {recording.root} has none of the learner's own grasps (actor=self, a "
+                "motor file and a grasp): the likelihoods learn from others' demonstrations"
+            )
+        config = config.replace(own_grasps="likelihood" if own else "map")
     if config.data.own_grasps != "map":
         if not own:
             raise ValueError(

@@ -38,8 +38,10 @@ ENGINES = ("svi", "nuts", "classical")
 #: recording's glove has them (otherwise the 15 flexion angles, with a
 #: one-line notice).
 INCLINATION = ("off", "on", "if-present")
-#: What the learner's own labelled grasps (format 1.1, `actor=self`) teach.
-OWN_GRASPS = ("map", "likelihood", "only")
+#: What the learner's own labelled grasps (format 1.1, `actor=self`) teach
+#: (`"if-present"`: `"likelihood"` where the recording has them, otherwise
+#: `"map"`, with a one-line notice).
+OWN_GRASPS = ("map", "likelihood", "only", "if-present")
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,9 @@ class DataSelection:
       mirror model), the demonstrations of others giving only the
       affordance prior. The learner's choice of grasp is its own, not the
       object's affordance, so own grasps never inform the prior.
+      `"if-present"`: `"likelihood"` on a recording that has own grasps and
+      `"map"` on one that has none (a one-line notice on stderr), so that a
+      preset runs on every recording of the format.
     """
 
     viewpoints: tuple[str, ...] | None = None

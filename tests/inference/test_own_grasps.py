@@ -107,7 +107,27 @@ def test_the_purest_mirror_model_learns_its_likelihoods_from_what_it_felt(prepar
     assert checked >= 3
 
 
-def test_own_grasps_refused_where_there_are_none(tiny_recording, tmp_path):
+def test_own_grasps_if_present_are_used_where_present_and_else_not(
+    tiny_recording, tmp_path, prepared, capsys
+):
+    rec, runs = prepared
+    key = jax.random.PRNGKey(0)
+    here = prepare(rec, CONFIG.replace(own_grasps="if-present"), key=key, progress=False)
+    assert here.config.data.own_grasps == "likelihood"
+    for a, b in zip(here.data, runs["likelihood"].data, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    bare = _without_own_grasps(tiny_recording, tmp_path)
+    none = prepare(load_recording(bare), CONFIG.replace(own_grasps="if-present"), key=key)
+    assert none.config.data.own_grasps == "map"
+    assert (
+        f"fit: {bare} has none of the learner's own grasps (actor=self, a motor file and a "
+        "grasp): the likelihoods learn from others' demonstrations" in capsys.readouterr().err
+    )
+
+
+def _without_own_grasps(tiny_recording, tmp_path):
+    """A copy of the tiny recording as format 1.0 wrote it: no actor column,
+    the learner's own grasps unlabelled."""
     bare = shutil.copytree(tiny_recording, tmp_path / "v1")
     with open(tiny_recording / "manifest.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -116,6 +136,11 @@ def test_own_grasps_refused_where_there_are_none(tiny_recording, tmp_path):
                            extrasaction="ignore")  # fmt: skip
         w.writeheader()
         w.writerows(dict(r, grasp="" if r["actor"] == "self" else r["grasp"]) for r in rows)
+    return bare
+
+
+def test_own_grasps_refused_where_there_are_none(tiny_recording, tmp_path):
+    bare = _without_own_grasps(tiny_recording, tmp_path)
     with pytest.raises(ValueError) as err:
         prepare(load_recording(bare), CONFIG.replace(own_grasps="only"), key=jax.random.PRNGKey(0),
                 progress=False)  # fmt: skip
@@ -128,7 +153,8 @@ def test_own_grasps_refused_where_there_are_none(tiny_recording, tmp_path):
 @pytest.mark.parametrize(
     "settings, message",
     [
-        (dict(own_grasps="both"), "own_grasps must be one of map, likelihood, only, not 'both'"),
+        (dict(own_grasps="both"),
+         "own_grasps must be one of map, likelihood, only, if-present, not 'both'"),
         (dict(own_grasps="only", features="visual"),
          "own_grasps=only learns the likelihoods in motor space from the learner's glove: it "
          "needs the motor route's Bayesian fit, not appearance only"),
