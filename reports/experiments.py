@@ -224,6 +224,9 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     fitted, train, test, rng = fit_experiment(recording, exp, config, seed)
     fit_cfg = experiment_config(exp, config)
     motor = fit_cfg.features == "motor"
+    # The learner's own grasps, where the fit's likelihoods learned from them.
+    learned_own = motor and fitted.fit.data.own_grasps != "map"
+    own = recording.select(role="own") if learned_own else []
     # Each sequence's features once, for every score, window and the plain rule.
     proj_train = project_sequences(fitted, train)
     train_scores = evaluate_sequences(fitted, train, proj=proj_train)
@@ -284,6 +287,13 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         # The baseline recognition must beat: the same map readings decided
         # by a nearest class mean (inference.evaluate.plain_rule).
         "plain_rule": plain_rule(fitted, train, test, proj_train, proj) if motor else None,
+        # Like for like where the likelihoods learn from the learner's own
+        # grasps: the rule's class means from their readings too.
+        "plain_rule_with_own": (
+            plain_rule(fitted, train + own, test, proj_train + project_sequences(fitted, own), proj)
+            if own
+            else None
+        ),
         "seconds": time.perf_counter() - t0,
     }
     ppc = predictive_check(fitted, train, seed)

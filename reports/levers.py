@@ -14,6 +14,8 @@ keys, so a run resumes.
 
 OUT/results.json holds `grid` (one entry per world, lever and seed:
 `world`, `lever`, `seed`, `test_accuracy`, `ece`, `plain_rule_accuracy`,
+`plain_rule_with_own_accuracy` (the rule's class means also from the learner's
+own grasps' readings, where the lever's likelihoods learn from them),
 `map_error_last4_deg`, `bias_mean_length_deg`, `n_test`) and per (world,
 lever) the mean over seeds and its paired difference from the baseline;
 OUT/report.md the table.
@@ -167,8 +169,14 @@ LEVERS = {
         ),
     )  # fmt: skip
 }
-#: The lever each is compared with, seed by seed.
+#: The lever Exp IV's levers are compared with, seed by seed.
 BASELINE = "study"
+
+
+def baseline_of(name: str) -> str:
+    """The lever `name` is compared with, seed by seed: the first of its row."""
+    row = LEVERS[name].row
+    return next(n for n, lever in LEVERS.items() if lever.row == row)
 
 
 @dataclass(frozen=True)
@@ -202,6 +210,7 @@ def _entry(world: str, lever: str, seed: int, r: dict) -> dict:
         "test_accuracy": r["test_accuracy"],
         "ece": r["test"]["ece"],
         "plain_rule_accuracy": (r.get("plain_rule") or {}).get("accuracy"),
+        "plain_rule_with_own_accuracy": (r.get("plain_rule_with_own") or {}).get("accuracy"),
         "map_error_last4_deg": map_error_last4(r),
         "bias_mean_length_deg": (me.get("bias") or {}).get("mean_length_deg"),
         "n_test": r["n_test"],
@@ -273,8 +282,8 @@ def study_levers(
     return results
 
 
-KEYS = ("test_accuracy", "ece", "plain_rule_accuracy", "map_error_last4_deg",
-        "bias_mean_length_deg")  # fmt: skip
+KEYS = ("test_accuracy", "ece", "plain_rule_accuracy", "plain_rule_with_own_accuracy",
+        "map_error_last4_deg", "bias_mean_length_deg")  # fmt: skip
 
 
 def summarise(grid: list[dict]) -> list[dict]:
@@ -287,13 +296,15 @@ def summarise(grid: list[dict]) -> list[dict]:
     for (world, lever), es in cells.items():
         row: dict = {"world": world, "lever": lever, "seeds": len(es)}
         for key in KEYS:
-            values = [e[key] for e in es if e[key] is not None]
+            values = [e[key] for e in es if e.get(key) is not None]
             if values:
                 row[key] = float(np.mean(values))
                 row[f"{key}_range"] = [float(min(values)), float(max(values))]
-        base = {e["seed"]: e["test_accuracy"] for e in cells.get((world, BASELINE), [])}
+        baseline = baseline_of(lever) if lever in LEVERS else BASELINE
+        base = {e["seed"]: e["test_accuracy"] for e in cells.get((world, baseline), [])}
         paired = [e["test_accuracy"] - base[e["seed"]] for e in es if e["seed"] in base]
-        if paired and lever != BASELINE:
+        if paired and lever != baseline:
+            row["baseline"] = baseline
             row["vs_baseline"] = float(np.mean(paired))
             row["vs_baseline_range"] = [float(min(paired)), float(max(paired))]
         out.append(row)
@@ -318,8 +329,9 @@ def report(results: dict) -> str:
         "",
         f"Seeds {results['seeds']}; test accuracy on the box from v1-v4, trained on v0 (mean over "
         "seeds [min, max]); beside it the plain rule (nearest class mean, pooled spread) on the "
-        "same map readings, and the paired difference from the baseline "
-        f"(`{BASELINE}`), seed by seed.",
+        "same map readings, and the paired difference, seed by seed, from the lever's baseline "
+        f"(the first of its row: `{BASELINE}` for Exp IV's levers, `best-pca` for Exp IV+'s, "
+        "`best` for the best preset's), where it was measured.",
         "",
         "| lever | what | "
         + " | ".join(f"{w}: accuracy | {w}: plain rule | {w}: vs baseline" for w in worlds)
@@ -333,7 +345,7 @@ def report(results: dict) -> str:
             cells += [fmt(c, "test_accuracy"), fmt(c, "plain_rule_accuracy"),
                       fmt(c, "vs_baseline")]  # fmt: skip
         lines.append(f"| `{name}` | {doc} | " + " | ".join(cells) + " |")
-    helps = [n for n in results["levers"] if n != BASELINE and all(
+    helps = [n for n in results["levers"] if n != baseline_of(n) and all(
         (c := cell(w, n)) and c.get("vs_baseline", 0) > 0 for w in worlds)]  # fmt: skip
     lines += ["", "Levers that help on every world (mean paired gain > 0): "
               + (", ".join(f"`{n}`" for n in helps) if helps else "none")]  # fmt: skip

@@ -23,6 +23,9 @@ def test_a_lever_and_its_baseline_see_the_same_sequences(tmp_path, capsys):
             for lever in ("study", "own-only")]  # fmt: skip
     assert [s["sequence"] for s in runs[0]["test_sequences"]] == [
         s["sequence"] for s in runs[1]["test_sequences"]]  # fmt: skip
+    # The like-for-like rule only where the likelihoods learn from own grasps.
+    assert runs[0]["plain_rule_with_own"] is None
+    assert runs[1]["plain_rule_with_own"]["n_test"] == runs[1]["n_test"]
     # one recording, shared by the levers
     assert (out / "default" / "own-only" / "recordings").resolve() == (
         out / "default" / "recordings").resolve()  # fmt: skip
@@ -44,8 +47,17 @@ def test_the_summary_pairs_each_seed_with_its_baseline():
          "plain_rule_accuracy": 0.4, "map_error_last4_deg": 3.0,
          "bias_mean_length_deg": 1.0, "n_test": 10}
         for s, a in ((0, 0.7), (1, 0.8))
+    ] + [
+        {"world": "w", "lever": lever, "seed": s, "test_accuracy": a, "ece": 0.1,
+         "plain_rule_accuracy": 0.5, "n_test": 10}
+        for lever, s, a in (("best-pca", 0, 0.9), ("best-pca", 1, 0.8),
+                            ("best-pca-own", 0, 0.95), ("best-pca-own", 1, 1.0))
     ]  # fmt: skip
     rows = {r["lever"]: r for r in summarise(grid)}
+    # Exp IV+'s levers against Exp IV+ itself, not the study's route.
+    assert rows["best-pca-own"]["baseline"] == "best-pca"
+    assert rows["best-pca-own"]["vs_baseline"] == pytest.approx(0.125)  # (0.05 + 0.2) / 2
+    assert "vs_baseline" not in rows["best-pca"]
     assert rows["own-only"]["vs_baseline"] == pytest.approx(0.05)  # (0.2 - 0.1) / 2
     assert rows["own-only"]["vs_baseline_range"] == pytest.approx([-0.1, 0.2])
     assert "vs_baseline" not in rows["study"] and "plain_rule_accuracy" not in rows["study"]
