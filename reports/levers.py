@@ -300,6 +300,13 @@ def summarise(grid: list[dict]) -> list[dict]:
             if values:
                 row[key] = float(np.mean(values))
                 row[f"{key}_range"] = [float(min(values)), float(max(values))]
+        # Recognition against the plain rule on its own readings, seed by seed.
+        against = [e["test_accuracy"] - e["plain_rule_accuracy"] for e in es
+                   if e.get("plain_rule_accuracy") is not None]  # fmt: skip
+        if against:
+            row["vs_rule"] = float(np.mean(against))
+            row["vs_rule_range"] = [float(min(against)), float(max(against))]
+            row["rule_wins"] = sum(d < 0 for d in against)
         baseline = baseline_of(lever) if lever in LEVERS else BASELINE
         base = {e["seed"]: e["test_accuracy"] for e in cells.get((world, baseline), [])}
         paired = [e["test_accuracy"] - base[e["seed"]] for e in es if e["seed"] in base]
@@ -334,15 +341,19 @@ def report(results: dict) -> str:
         "`best` for the best preset's), where it was measured.",
         "",
         "| lever | what | "
-        + " | ".join(f"{w}: accuracy | {w}: plain rule | {w}: vs baseline" for w in worlds)
+        + " | ".join(
+            f"{w}: accuracy | {w}: plain rule | {w}: seeds the rule wins | {w}: vs baseline"
+            for w in worlds
+        )  # fmt: skip
         + " |",
-        "|---|---|" + "---|---|---|" * len(worlds),
+        "|---|---|" + "---|---|---|---|" * len(worlds),
     ]
     for name, doc in results["levers"].items():
         cells = []
         for w in worlds:
             c = cell(w, name)
-            cells += [fmt(c, "test_accuracy"), fmt(c, "plain_rule_accuracy"),
+            wins = f"{c['rule_wins']} of {c['seeds']}" if c and "rule_wins" in c else "–"
+            cells += [fmt(c, "test_accuracy"), fmt(c, "plain_rule_accuracy"), wins,
                       fmt(c, "vs_baseline")]  # fmt: skip
         lines.append(f"| `{name}` | {doc} | " + " | ".join(cells) + " |")
     helps = [n for n in results["levers"] if n != baseline_of(n) and all(

@@ -50,14 +50,20 @@ def test_the_summary_pairs_each_seed_with_its_baseline():
     ] + [
         {"world": "w", "lever": lever, "seed": s, "test_accuracy": a, "ece": 0.1,
          "plain_rule_accuracy": 0.5, "n_test": 10}
-        for lever, s, a in (("best-pca", 0, 0.9), ("best-pca", 1, 0.8),
+        for lever, s, a in (("best-pca", 0, 0.9), ("best-pca", 1, 0.45),
                             ("best-pca-own", 0, 0.95), ("best-pca-own", 1, 1.0))
     ]  # fmt: skip
     rows = {r["lever"]: r for r in summarise(grid)}
     # Exp IV+'s levers against Exp IV+ itself, not the study's route.
     assert rows["best-pca-own"]["baseline"] == "best-pca"
-    assert rows["best-pca-own"]["vs_baseline"] == pytest.approx(0.125)  # (0.05 + 0.2) / 2
+    assert rows["best-pca-own"]["vs_baseline"] == pytest.approx(0.3)  # (0.05 + 0.55) / 2
     assert "vs_baseline" not in rows["best-pca"]
+    # and each against the plain rule on its own readings, seed by seed
+    assert rows["own-only"]["vs_rule"] == pytest.approx(0.35)  # (0.3 + 0.4) / 2
+    assert rows["best-pca"]["rule_wins"] == 1  # 0.9 and 0.45 against 0.5
+    assert rows["best-pca"]["vs_rule_range"] == pytest.approx([-0.05, 0.4])
+    assert rows["own-only"]["rule_wins"] == 0
+    assert "vs_rule" not in rows["study"]
     assert rows["own-only"]["vs_baseline"] == pytest.approx(0.05)  # (0.2 - 0.1) / 2
     assert rows["own-only"]["vs_baseline_range"] == pytest.approx([-0.1, 0.2])
     assert "vs_baseline" not in rows["study"] and "plain_rule_accuracy" not in rows["study"]
