@@ -116,7 +116,8 @@ class ModelSettings:
       (the `error-rank-*` levers, `reports/findings.md`): the one lever under
       which recognition beats the plain rule on both worlds, the shifted one
       lifted from 0.331 to 0.581 (R = 1; ECE 0.30 -> 0.14), but the default
-      world lowered from 0.833 to 0.781, so it is not the default.
+      world lowered from 0.833 to 0.781, so it is not the default. With
+      `heteroscedastic`, the diagonal is each frame's own noise.
     """
 
     features: str = "motor"
@@ -156,11 +157,10 @@ class ModelSettings:
             )
         at_least(1, n_components=self.n_components, n_hidden=self.n_hidden)
         at_least(0, map_error_rank=self.map_error_rank)
-        if self.map_error_rank and (self.heteroscedastic or self.shared_offset):
+        if self.map_error_rank and self.shared_offset:
             raise ValueError(
-                "a map error shared across joints (map_error_rank) is one per joint and frame: "
-                "it takes neither a frame-dependent noise (heteroscedastic) nor a shared offset "
-                "(shared_offset)"
+                "a map error shared across joints (map_error_rank) is the frames' own: it takes "
+                "no offset shared by a sequence's frames (shared_offset)"
             )
         if any(int(w) < 1 for w in self.map_layers):
             raise ValueError(f"map_layers must be positive widths, not {self.map_layers}")

@@ -381,7 +381,7 @@ def _frame_error_loglik(resid, noise, noise_w, v, factor) -> Float[Array, " N"]:
     joint (its noise, frame-dependent with `noise_w`), or low rank plus
     diagonal across joints (`factor`)."""
     if factor is not None:
-        return lowrank_logpdf(resid, noise**2, factor)
+        return lowrank_logpdf(resid, frame_noise(noise, noise_w, v) ** 2, factor)
     return frame_loglik(resid, frame_noise(noise, noise_w, v))
 
 

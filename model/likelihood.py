@@ -114,8 +114,10 @@ def every_cell_loglik(
     `(C, K, ...)`), frames the minor axis (`model.mixture.cell_logpdf_columns`);
     `shift` is taken off every reading first (a sequence's shared map offset)."""
     y = obs.y if shift is None else obs.y - shift
-    if obs.factor is not None:  # one noise per joint (not `heteroscedastic`: refused)
-        var = (mix.scale**2 + obs.var)[:, None]  # (C, 1, K, D)
+    if obs.factor is not None:
+        # the map's noise per joint (C, 1, K, D), or per frame and joint (C, N, K, D)
+        noise = obs.var if obs.var.ndim == 1 else obs.var[:, None, :]
+        var = mix.scale[:, None] ** 2 + noise
         comp = lowrank_logpdf(y[None, :, None, :] - mix.loc[:, None], var, obs.factor)
         return logsumexp(mix.log_w[:, None, :] + comp, axis=-1)  # (C, N)
     extra = obs.var if obs.var is None or obs.var.ndim == 1 else obs.var.T

@@ -161,6 +161,12 @@ LEVERS = {
             "Exp IV+ with both eyes of a trial read together",
         ),
         Lever(
+            "best-pca-rank-1",
+            EXP_IV_PLUS,
+            (("map_error_rank", 1),),
+            "Exp IV+ with a map error shared across joints in one direction",
+        ),
+        Lever(
             "best-augment",
             BEST,
             (("encoder.rotation", 15.0), ("encoder.zoom", 0.1)),

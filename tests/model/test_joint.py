@@ -335,14 +335,18 @@ def test_cut_feedback_stops_only_the_no_glove_frames_pull_on_the_map(demo_noise)
         np.testing.assert_allclose(cut_g[name], full[name], rtol=1e-5, atol=1e-6)
 
 
-@pytest.mark.parametrize("self_batch", [None, 4])
-def test_a_map_error_shared_across_joints_enters_every_map_term(self_batch):
+@pytest.mark.parametrize(
+    ("self_batch", "heteroscedastic"), [(None, False), (4, False), (None, True)]
+)
+def test_a_map_error_shared_across_joints_enters_every_map_term(self_batch, heteroscedastic):
     """With `map_error_rank`, the log joint's map terms are, frame by frame,
     multivariate normals with covariance diag(noise**2) + F F' (self-
-    observation, whole or subsampled, and gloves) and mixtures widened by it
-    (no glove), computed here directly with scipy; the site table, the guide
-    and the start hold `error_factor`."""
-    cfg = dataclasses.replace(tiny_config(k=2), map_error_rank=2, self_batch=self_batch)
+    observation, whole or subsampled, and gloves; with `heteroscedastic`,
+    each frame's own noise) and mixtures widened by it (no glove), computed
+    here directly with scipy; the site table, the guide and the start hold
+    `error_factor`."""
+    cfg = dataclasses.replace(tiny_config(k=2), map_error_rank=2, self_batch=self_batch,
+                              heteroscedastic=heteroscedastic)  # fmt: skip
     rng = np.random.default_rng(23)
     data = tiny_data(rng, cfg)
     glove = np.arange(15) % 3 == 0
@@ -353,19 +357,33 @@ def test_a_map_error_shared_across_joints_enters_every_map_term(self_batch):
     values = initial_values(jax.random.PRNGKey(3), cfg, data)
     values["error_factor"] = jnp.asarray(rng.normal(size=(15, 2)) * 0.4, jnp.float32)
     values["scale"] = jnp.asarray(rng.uniform(0.3, 1.0, size=(4, 2, 15)), jnp.float32)
+    if heteroscedastic:
+        values["noise_w"] = jnp.asarray(rng.normal(scale=0.3, size=values["noise_w"].shape),
+                                        jnp.float32)  # fmt: skip
     p = {k: np.asarray(x, np.float64) for k, x in values.items()}
-    cov = np.diag(p["noise"] ** 2) + p["error_factor"] @ p["error_factor"].T
+    shared = p["error_factor"] @ p["error_factor"].T
 
     def map_of(v):
         return numpy_map(p, np.asarray(v, np.float64))
 
+    def cov_of(v):  # each frame's covariance (model.vmm.frame_noise, NOISE_RANGE 2)
+        sd = np.broadcast_to(p["noise"], (len(v), 15))
+        if heteroscedastic:
+            sd = p["noise"] * np.exp(2.0 * np.tanh(np.asarray(v, np.float64) @ p["noise_w"] / 2))
+        return [np.diag(x**2) + shared for x in sd]
+
+    def error_logpdf(resid, v):
+        return np.array([stats.multivariate_normal(np.zeros(15), c).logpdf(r)
+                         for r, c in zip(resid, cov_of(v), strict=True)])  # fmt: skip
+
     sv, sm = np.asarray(data.self_v), np.asarray(data.self_m)
     dv, dm, cell = np.asarray(data.demo_v), np.asarray(data.demo_m), np.asarray(data.demo_cell)
     y = map_of(dv)
+    demo_cov = cov_of(dv)
     mixtures = 0.0
     for f in np.flatnonzero(~glove):
         comp = [np.log(p["weights"][cell[f], k]) + stats.multivariate_normal(
-            p["loc"][cell[f], k], np.diag(p["scale"][cell[f], k] ** 2) + cov).logpdf(y[f])
+            p["loc"][cell[f], k], np.diag(p["scale"][cell[f], k] ** 2) + demo_cov[f]).logpdf(y[f])
             for k in range(2)]  # fmt: skip
         mixtures += special.logsumexp(comp)
     tr = handlers.trace(handlers.substitute(handlers.seed(grasp_model, 0), data=values)).get_trace(
@@ -375,15 +393,14 @@ def test_a_map_error_shared_across_joints_enters_every_map_term(self_batch):
     def term(name):
         return float(jnp.sum(tr[name]["fn"].log_prob(tr[name]["value"])))
 
-    errors = stats.multivariate_normal(np.zeros(15), cov)
     resid = sm - map_of(sv)
     if self_batch:  # the plate's subsample, scaled up to every frame
         idx = np.asarray(tr["self_frames"]["value"])
-        own = errors.logpdf(resid[idx]).sum() * len(sv) / self_batch
+        own = error_logpdf(resid[idx], sv[idx]).sum() * len(sv) / self_batch
         assert term("self_motor") * len(sv) / self_batch == pytest.approx(own, rel=1e-5)
     else:
-        assert term("self_motor") == pytest.approx(errors.logpdf(resid).sum(), rel=1e-5)
-    gloved = errors.logpdf(dm[glove] - y[glove]).sum()
+        assert term("self_motor") == pytest.approx(error_logpdf(resid, sv).sum(), rel=1e-5)
+    gloved = error_logpdf(dm[glove] - y[glove], dv[glove]).sum()
     assert term("demo_map_glove") == pytest.approx(gloved, rel=1e-5)
     assert term("demo_map") == pytest.approx(mixtures, rel=1e-5)
 
@@ -392,9 +409,9 @@ def test_a_map_error_shared_across_joints_enters_every_map_term(self_batch):
     ("settings", "message"),
     [
         (dict(map_error_rank=-1), "map_error_rank must be >= 0, not -1"),
-        (dict(map_error_rank=2, heteroscedastic=True),
-         "a map error shared across joints (map_error_rank) is one per joint and frame: it takes "
-         "neither a frame-dependent noise (heteroscedastic) nor a shared offset (shared_offset)"),
+        (dict(map_error_rank=2, shared_offset=True),
+         "a map error shared across joints (map_error_rank) is the frames' own: it takes no "
+         "offset shared by a sequence's frames (shared_offset)"),
         (dict(map_error_rank=2, inference="classical"),
          "a map error shared across joints (map_error_rank) needs the Bayesian routes"),
     ],

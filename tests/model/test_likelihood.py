@@ -114,17 +114,23 @@ def _scipy_lowrank(w, loc, scale, y, var, factor):
     return logsumexp(comps)
 
 
-@pytest.mark.parametrize("rank", [1, 3])
-def test_a_map_error_shared_across_joints_is_a_full_covariance_to_scipy(rank):
+@pytest.mark.parametrize(("rank", "heteroscedastic"), [(1, False), (3, False), (2, True)])
+def test_a_map_error_shared_across_joints_is_a_full_covariance_to_scipy(rank, heteroscedastic):
     """With `map_error_rank`, every layout scores each component with the
     covariance diag(scale**2 + noise**2) + F F' (Woodbury, against scipy's
-    dense multivariate normal); the nearest component's variance is its
-    diagonal; replicated frames have that covariance."""
-    w, loc, scale, v, y, noise, _, cell = _case(6)
+    dense multivariate normal; with `heteroscedastic`, each frame's noise);
+    the nearest component's variance is its diagonal; replicated frames
+    have that covariance."""
+    w, loc, scale, v, y, noise, noise_w, cell = _case(6, heteroscedastic)
     factor = np.random.default_rng(7).normal(scale=0.5, size=(D, rank))
-    obs = observation("motor", jnp.asarray(y), jnp.asarray(noise), None, jnp.asarray(v),
+    nw = None if noise_w is None else jnp.asarray(noise_w)
+    obs = observation("motor", jnp.asarray(y), jnp.asarray(noise), nw, jnp.asarray(v),
                       jnp.asarray(factor))  # fmt: skip
-    truth = np.array([[_scipy_lowrank(w[c], loc[c], scale[c], y[n], noise**2, factor)
+    frame_var = np.broadcast_to(np.asarray(obs.var, np.float64), (N, D))
+    if heteroscedastic:
+        frame_sd = noise * np.exp(2.0 * np.tanh(v @ noise_w / 2.0))
+        np.testing.assert_allclose(frame_var, frame_sd**2, rtol=1e-5)
+    truth = np.array([[_scipy_lowrank(w[c], loc[c], scale[c], y[n], frame_var[n], factor)
                        for n in range(N)] for c in range(C)])  # fmt: skip
     every = every_cell_loglik(obs, Mixture(jnp.log(w), jnp.asarray(loc), jnp.asarray(scale)))
     np.testing.assert_allclose(every, truth, rtol=1e-4, atol=1e-4)
@@ -132,14 +138,16 @@ def test_a_map_error_shared_across_joints_is_a_full_covariance_to_scipy(rank):
     np.testing.assert_allclose(
         every_cell_loglik(obs, Mixture(jnp.log(w), jnp.asarray(loc), jnp.asarray(scale)),
                           jnp.asarray(shift)),
-        [[_scipy_lowrank(w[c], loc[c], scale[c], y[n] - shift, noise**2, factor)
+        [[_scipy_lowrank(w[c], loc[c], scale[c], y[n] - shift, frame_var[n], factor)
           for n in range(N)] for c in range(C)],
         rtol=1e-4, atol=1e-4,
     )  # fmt: skip
     own = own_cell_loglik(obs, Mixture(jnp.log(w)[cell], loc[cell], scale[cell]))
     np.testing.assert_allclose(own, truth[cell, np.arange(N)], rtol=1e-4, atol=1e-4)
     _, var = nearest_component(obs, Mixture(jnp.log(w)[cell], loc[cell], scale[cell]))
-    np.testing.assert_allclose(var, scale[cell] ** 2 + noise**2 + (factor**2).sum(1), rtol=1e-5)
+    np.testing.assert_allclose(
+        var, scale[cell] ** 2 + frame_var[:, None] + (factor**2).sum(1), rtol=1e-5
+    )
     x = replicate_frames(np.random.default_rng(9), np.ones(1), loc[0, :1], scale[0, :1],
                          200_000, noise, factor)  # fmt: skip
     cov = np.diag(scale[0, 0] ** 2 + noise**2) + factor @ factor.T
