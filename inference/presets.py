@@ -84,11 +84,12 @@ PRESETS: dict[str, Preset] = {
             the visual features learned from self-observation (`data.encoder`, a
             small convolutional network trained on the learner's own frames to
             predict its glove) in place of the PCA. The strongest route measured
-            on the default world (Exp IV's design, five seeds; see
-            reports/findings.md). Like `best-pca` it uses the hand's inclination
-            where the glove has those columns, and otherwise falls back to the 15
-            flexion angles with a one-line notice on stderr, so it runs on every
-            recording of the format.""",
+            on both the default and the shifted world (Exp IV's design, five seeds
+            each: 1.000 and 0.975), and not beaten there by a nearest class mean
+            on its own map readings (reports/findings.md). Like `best-pca` it
+            uses the hand's inclination where the glove has those columns, and
+            otherwise falls back to the 15 flexion angles with a one-line notice
+            on stderr, so it runs on every recording of the format.""",
             FitConfig(
                 data=_OURS_PCA.data,
                 vision=VisionSettings(learned_features=True),

@@ -198,6 +198,9 @@ class RecognitionSettings:
       dependent evidence, weighed as one sequence of all their frames whose
       correlation is the training trials' (`Dependence.trial_correlation`);
       each eye's sequence gets its trial's posterior. False: each eye alone.
+      Measured (the `binocular` levers, five seeds a world): it changes
+      Exp IV by -0.004 and -0.002, Exp IV+ by +0.013 and -0.006 (default,
+      shifted world); the two eyes see almost the same error, so it is off.
     """
 
     evidence: str = "dependent"

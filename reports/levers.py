@@ -167,6 +167,12 @@ LEVERS = {
             "Exp IV+ with a map error shared across joints in one direction",
         ),
         Lever(
+            "best-rank-1",
+            BEST,
+            (("map_error_rank", 1),),
+            "the best preset with a map error shared across joints in one direction",
+        ),
+        Lever(
             "best-augment",
             BEST,
             (("encoder.rotation", 15.0), ("encoder.zoom", 0.1)),

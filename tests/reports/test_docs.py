@@ -157,6 +157,38 @@ def test_readme_slurm_snippet_hands_the_clusters_scheduler_to_reproduce(monkeypa
 REFERENCE_RUNS = ("reports/reference/results.json", "reports/reference/shifted/results.json")
 
 
+#: Every route measured on both worlds, five seeds each (`mirror study levers`;
+#: reports/findings.md, "The routes on both worlds").
+ROUTES_RUN = "reports/reference/levers-routes/results.json"
+#: The routes whose recognition the plain rule does not beat on either world
+#: (mean over the seeds), and those it beats on one, as measured.
+NOT_BEATEN = ("error-rank-1", "best-pca-rank-1", "best")
+BEATEN = ("study", "binocular", "best-pca", "best-pca-binocular", "best-pca-own")
+
+
+@pytest.mark.parametrize(
+    "lever",
+    [*NOT_BEATEN]
+    + [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason="beaten by the plain rule"))
+       for n in BEATEN],
+)  # fmt: skip
+def test_each_route_against_the_plain_rule_on_both_worlds(lever):
+    """Issue 24's Must, route by route: on both worlds the joint model's
+    decisions on the new viewpoints are at least as accurate, over five
+    seeds, as a nearest class mean (pooled spread) on its own map readings.
+    A route listed as beaten is a strict expected failure: it turns red the
+    day a new reference run shows it is not."""
+    r = json.loads((ROOT / ROUTES_RUN).read_text(encoding="utf-8"))
+    rows = {(x["world"], x["lever"]): x for x in r["summary"]}
+    for world in ("default", "shifted"):
+        x = rows[(world, lever)]
+        assert x["seeds"] == 5
+        assert x["test_accuracy"] >= x["plain_rule_accuracy"], (
+            f"{lever} on the {world} world decides {x['test_accuracy']:.3f}, the plain rule "
+            f"{x['plain_rule_accuracy']:.3f}"
+        )
+
+
 # Not met, measured (reports/findings.md, "Recognition against a plain rule"):
 # Exp IV 0.833 against 0.842 and Exp IV+ 0.935 against 0.944 in the default
 # world, Exp IV 0.331 against 0.388 in the shifted one; none of the measured
