@@ -18,6 +18,9 @@ deviation) gives two numbers:
 - `effective_dims`: the participation ratio of the residuals' correlation
   matrix across dimensions, D**2 / ||C||_F**2, between 1 (all dimensions
   move together) and D (independent).
+- `lag_correlation`: the correlation of consecutive frames' residuals, for
+  recognition that reads a sequence as one smooth latent trajectory
+  (`RecognitionSettings.trajectory`).
 - `trial_correlation`: rho over the frames of one trial, both eyes of a
   binocular trial together (`inference.dataset.trial_key`), for recognition
   that reads a trial's eyes together (`RecognitionSettings.binocular`):
@@ -61,12 +64,16 @@ class Dependence(NamedTuple):
     - `trial_correlation`: rho over a trial's frames, both eyes together;
       None where it was not estimated (a model saved before it was): then
       the eyes count as correlated as one eye's frames, `frame_correlation`.
+    - `lag_correlation`: the correlation of consecutive frames' residuals,
+      in [0, 1], the smoothness of a sequence's latent trajectory
+      (`RecognitionSettings.trajectory="smooth"`); None where not estimated.
     """
 
     frame_correlation: float
     effective_dims: float
     dims: int
     trial_correlation: float | None = None
+    lag_correlation: float | None = None
 
     def weight(self, n_frames, trial: bool = False) -> np.ndarray:
         """The evidence weight of sequences with `n_frames` frames (array-like);
@@ -103,7 +110,11 @@ def residual_dependence(r: Float[np.ndarray, "F D"], seq: Int[np.ndarray, " F"])
     corr = (z.T @ z) / f
     corr = corr / np.sqrt(np.outer(np.diag(corr), np.diag(corr)))
     d_eff = d**2 / float((corr**2).sum())
-    return Dependence(float(np.clip(rho, 0.0, 1.0)), float(np.clip(d_eff, 1.0, d)), d)
+    # consecutive rows of one sequence (its frames in order)
+    same = seq[1:] == seq[:-1]
+    lag = float((z[1:][same] * z[:-1][same]).sum() / max(same.sum() * d, 1) / (z**2).mean())
+    return Dependence(float(np.clip(rho, 0.0, 1.0)), float(np.clip(d_eff, 1.0, d)), d,
+                      lag_correlation=float(np.clip(lag, 0.0, 1.0)))  # fmt: skip
 
 
 @partial(jax.jit, static_argnames=("config",))
@@ -156,4 +167,5 @@ def estimate_dependence(
         float(np.mean([x.effective_dims for x in deps])),
         deps[0].dims,
         rho_trial,
+        float(np.mean([x.lag_correlation for x in deps])),
     )

@@ -135,6 +135,21 @@ def groups_of(fitted: FittedModel, sequences: list[SequenceInfo]) -> np.ndarray 
     return np.unique([ds.trial_key(s) for s in sequences], return_inverse=True)[1].astype(np.int32)
 
 
+def smoothness(fitted: FittedModel) -> float | None:
+    """The lag-one correlation of a sequence's latent trajectory where
+    recognition reads one (`recognition.trajectory="smooth"`): the training
+    demonstrations' (`Dependence.lag_correlation`); None reads frames."""
+    if fitted.fit.recognition.trajectory != "smooth":
+        return None
+    lag = (fitted.diagnostics.get("evidence") or {}).get("lag_correlation")
+    if lag is None:
+        raise ValueError(
+            "trajectory=smooth reads the demonstrations' lag-one correlation, which this model "
+            "was saved without: fit it again"
+        )
+    return float(min(lag, 0.999))
+
+
 def recognize_inputs(
     fitted: FittedModel,
     v,
@@ -148,12 +163,16 @@ def recognize_inputs(
     """Recognition of `sequence_inputs`; `group` (from `groups_of`): which
     sequences are decided together, weighed as one trial of all their frames."""
     frames = np.asarray(mask).sum(axis=1)
-    if group is None:
-        weight = dependence_of(fitted, evidence).weight(frames)
+    dep = dependence_of(fitted, evidence)
+    smooth = smoothness(fitted)
+    if smooth is not None:  # the frames' correlation is modelled: weigh the dimensions only
+        weight = dep.weight(np.ones_like(frames))
+    elif group is None:
+        weight = dep.weight(frames)
     else:
         group = np.asarray(group, np.int32)
         trial_frames = np.bincount(group, frames, minlength=len(frames))[group]
-        weight = dependence_of(fitted, evidence).weight(trial_frames, trial=True)
+        weight = dep.weight(trial_frames, trial=True)
     logp = grasp_log_posterior(
         fitted.model,
         fitted.device_draws(max_draws),
@@ -165,6 +184,7 @@ def recognize_inputs(
         normalise=False,
         weight=np.asarray(weight, np.float32),
         group=group,
+        smooth=smooth,
     )
     return summarise(np.asarray(logp))
 

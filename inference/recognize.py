@@ -31,7 +31,12 @@ from jax.scipy.special import logsumexp
 from jaxtyping import Array, Bool, Float, Int
 
 from mirror_neurons.model.joint import ModelConfig, motor_estimates
-from mirror_neurons.model.likelihood import Mixture, draw_observation, every_cell_loglik
+from mirror_neurons.model.likelihood import (
+    Mixture,
+    draw_observation,
+    every_cell_loglik,
+    trajectory_cell_loglik,
+)
 
 #: Credible mass of the reported intervals (the spec's 94 %).
 INTERVAL = 0.94
@@ -108,6 +113,7 @@ def grasp_log_posterior(
     weight: Float[Array, " N"] | None = None,
     chunk_size: int | None = None,
     group: Int[Array, " N"] | None = None,
+    smooth: float | None = None,
 ) -> Float[Array, "S N G"]:
     """log p(g | frames, object) for every draw, sequence and grasp.
 
@@ -120,6 +126,9 @@ def grasp_log_posterior(
     - `weight`: each sequence's evidence weight (None: 1, naive Bayes).
     - `chunk_size`: draws whose map outputs are computed together (None:
       `draw_chunk` of the frames); the result does not depend on it.
+    - `smooth`: None reads the frames as independent draws of the cell's
+      mixture; a lag-one correlation in [0, 1) reads each sequence as one
+      latent trajectory (`model.likelihood.trajectory_cell_loglik`).
     - `group`: sequences decided together (the eyes of a binocular trial),
       as ids in [0, N): each sequence gets its group's posterior, their
       weighted frame evidence summed under one prior (None: each alone).
@@ -141,6 +150,16 @@ def grasp_log_posterior(
         log_w = jnp.log(params["weights"])
         obs = draw_observation(config.features, params, y, flat)
         mix = Mixture(log_w, params["loc"], params["scale"])
+        if smooth is not None:
+            # One trajectory per sequence and cell, pooled to the (grasp, object) pairs.
+            seq_obs = obs._replace(
+                y=obs.y.reshape(n, t, -1),
+                var=obs.var if obs.var is None or obs.var.ndim == 1 else obs.var.reshape(n, t, -1),
+            )
+            cell_seq = trajectory_cell_loglik(seq_obs, mix, mask, smooth)  # (C, N)
+            pair_seq = cell_seq[pool_idx] + pool_w[..., None]  # (G, O, M, N)
+            per_node = logsumexp(pair_seq, axis=2)[None]  # (1, G, O, N)
+            return finish(params, per_node)
         if motor:
             # The map's error is partly shared by a sequence's frames: integrate
             # that offset out (fixed Gauss-Hermite-like nodes), frames independent
@@ -153,6 +172,10 @@ def grasp_log_posterior(
         pair_ll = pair_ll[:, :, :, 0] if pool_w.shape[-1] == 1 else logsumexp(pair_ll, axis=3)
         pair_ll = pair_ll.reshape(-1, g_n, o_n, n, t)
         per_node = jnp.sum(jnp.where(mask, pair_ll, 0.0), axis=-1)  # (L, G, O, N)
+        return finish(params, per_node)
+
+    def finish(params, per_node):
+        # Weighted evidence (L, G, O, N) -> the log posterior of each grasp (N, G).
         if weight is not None:
             per_node = per_node * weight
         seq_ll = logsumexp(per_node, axis=0) - jnp.log(per_node.shape[0])  # (G, O, N)

@@ -38,6 +38,9 @@ ENGINES = ("svi", "nuts", "classical")
 #: recording's glove has them (otherwise the 15 flexion angles, with a
 #: one-line notice).
 INCLINATION = ("off", "on", "if-present")
+#: How recognition reads a sequence's frames: independent draws, or one
+#: smooth latent trajectory.
+TRAJECTORIES = ("frames", "smooth")
 #: What the learner's own labelled grasps (format 1.1, `actor=self`) teach
 #: (`"if-present"`: `"likelihood"` where the recording has them, otherwise
 #: `"map"`, with a one-line notice).
@@ -198,6 +201,15 @@ class RecognitionSettings:
       dependent evidence, weighed as one sequence of all their frames whose
       correlation is the training trials' (`Dependence.trial_correlation`);
       each eye's sequence gets its trial's posterior. False: each eye alone.
+    - `trajectory`: `"frames"` (the default): a sequence's frames are read
+      as independent draws of its cell's mixture, their evidence weighed by
+      `evidence`. `"smooth"`: they read one latent motor trajectory, under
+      each component a stationary AR(1) around its mean whose lag-one
+      correlation is the training demonstrations' (`Dependence.lag_correlation`),
+      so that frames where the object hides the fingers borrow from those
+      where it does not (`model.likelihood.trajectory_cell_loglik`); the
+      frames' correlation is then modelled, and `evidence` weighs only the
+      dimensions.
       Measured (the `binocular` levers, five seeds a world): it changes
       Exp IV by -0.004 and -0.002, Exp IV+ by +0.013 and -0.006 (default,
       shifted world); the two eyes see almost the same error, so it is off.
@@ -205,10 +217,20 @@ class RecognitionSettings:
 
     evidence: str = "dependent"
     binocular: bool = field(default=False, metadata=LATE)
+    trajectory: str = field(default="frames", metadata=LATE)
 
     def __post_init__(self):
         if self.evidence not in EVIDENCE:
             raise ValueError(f"evidence must be one of {EVIDENCE}, not {self.evidence!r}")
+        if self.trajectory not in TRAJECTORIES:
+            raise ValueError(
+                f"trajectory must be one of {', '.join(TRAJECTORIES)}, not {self.trajectory!r}"
+            )
+        if self.trajectory == "smooth" and self.binocular:
+            raise ValueError(
+                "a smooth trajectory (trajectory=smooth) is one eye's: the two eyes of a trial "
+                "would read one hand as two trajectories (binocular)"
+            )
 
 
 #: FitConfig's groups, in order, and the class of each.
@@ -259,6 +281,13 @@ class FitConfig:
             )
         if self.model.map_layers and engine == "classical":
             raise ValueError("the classical route trains the study's per-joint networks only")
+        if self.recognition.trajectory == "smooth" and (
+            self.model.map_error_rank or self.model.shared_offset
+        ):
+            raise ValueError(
+                "a smooth trajectory (trajectory=smooth) reads the map's error joint by joint: "
+                "it takes neither map_error_rank nor shared_offset"
+            )
         if self.model.map_error_rank and engine == "classical":
             raise ValueError(
                 "a map error shared across joints (map_error_rank) needs the Bayesian routes"

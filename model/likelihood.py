@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import logsumexp
@@ -122,6 +123,52 @@ def every_cell_loglik(
         return logsumexp(mix.log_w[:, None, :] + comp, axis=-1)  # (C, N)
     extra = obs.var if obs.var is None or obs.var.ndim == 1 else obs.var.T
     return cell_logpdf_columns(y.T, mix.log_w, mix.loc, mix.scale, extra)
+
+
+def trajectory_cell_loglik(
+    obs: Observation, mix: Mixture, mask: Array, smooth: float | Array
+) -> Float[Array, "C N"]:
+    """log p(a sequence's readings | cell) when its frames read one latent
+    motor trajectory: under component k the motor state's deviation from
+    `loc_k` follows a stationary AR(1) over the frames (sd `scale_k`, lag-one
+    correlation `smooth`), and each frame with a hand reads it with the map's
+    noise; a frame without one (`mask` False, e.g. the object hides the
+    fingers) is not read and borrows from the others through the trajectory.
+    One component per sequence, marginalised; joints independent (the map's
+    error is diagonal). `smooth` = 0 with one component is the frames
+    independent, the frame likelihood summed. A Kalman filter per joint.
+
+    `obs.y (N, T, D)` and `obs.var` `(D,)` or `(N, T, D)` (None: no map noise,
+    the visual route), `mask (N, T)`, `mix` every cell's `(C, K, ...)`."""
+    y = jnp.moveaxis(obs.y, 1, 0)  # (T, N, D)
+    if obs.var is None:
+        noise = jnp.zeros_like(y)
+    elif obs.var.ndim == 1:
+        noise = jnp.broadcast_to(obs.var, y.shape)
+    else:
+        noise = jnp.moveaxis(obs.var, 1, 0)
+    seen = jnp.moveaxis(mask, 1, 0)  # (T, N)
+    var = mix.scale[:, :, None, :] ** 2  # (C, K, 1, D)
+    loc = mix.loc[:, :, None, :]
+    phi = jnp.asarray(smooth, var.dtype)
+
+    def step(carry, inputs):
+        m, p, ll = carry  # the deviation's mean and variance given the frames so far
+        y_t, r_t, seen_t = inputs
+        total = p + r_t
+        innovation = y_t - loc - m
+        frame = -0.5 * jnp.sum(jnp.log(2 * jnp.pi * total) + innovation**2 / total, axis=-1)
+        gain = p / total
+        m = jnp.where(seen_t[:, None], m + gain * innovation, m)
+        p = jnp.where(seen_t[:, None], (1.0 - gain) * p, p)
+        ll = ll + jnp.where(seen_t, frame, 0.0)
+        # the next frame's prior: the trajectory moves on
+        return (phi * m, phi**2 * p + (1.0 - phi**2) * var, ll), None
+
+    shape = mix.loc.shape[:2] + y.shape[1:]  # (C, K, N, D)
+    start = (jnp.zeros(shape), jnp.broadcast_to(var, shape), jnp.zeros(shape[:-1]))
+    (_, _, ll), _ = jax.lax.scan(step, start, (y, noise, seen))
+    return logsumexp(mix.log_w[:, :, None] + ll, axis=1)  # (C, N)
 
 
 def nearest_component(

@@ -167,6 +167,18 @@ LEVERS = {
             "Exp IV+ with a map error shared across joints in one direction",
         ),
         Lever(
+            "smooth",
+            EXP_IV,
+            (("trajectory", "smooth"),),
+            "each sequence read as one latent motor trajectory, smooth over its frames",
+        ),
+        Lever(
+            "best-pca-smooth",
+            EXP_IV_PLUS,
+            (("trajectory", "smooth"),),
+            "Exp IV+ with each sequence read as one smooth latent trajectory",
+        ),
+        Lever(
             "best-rank-1",
             BEST,
             (("map_error_rank", 1),),
