@@ -209,7 +209,8 @@ class RecognitionSettings:
       so that frames where the object hides the fingers borrow from those
       where it does not (`model.likelihood.trajectory_cell_loglik`); the
       frames' correlation is then modelled, and `evidence` weighs only the
-      dimensions.
+      dimensions. Recognition only: the fit's mixtures stay frame by frame,
+      whose marginal is the trajectory's stationary one.
       Measured (the `binocular` levers, five seeds a world): it changes
       Exp IV by -0.004 and -0.002, Exp IV+ by +0.013 and -0.006 (default,
       shifted world); the two eyes see almost the same error, so it is off.

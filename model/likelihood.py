@@ -16,7 +16,9 @@ route:
 under one posterior draw, with the noise of the readings of others'
 demonstrations (`reading_noise`); `own_cell_loglik` scores each
 frame under its own cell's mixture (the fit), `every_cell_loglik` under
-every cell's (recognition), `nearest_component` finds each frame's most
+every cell's (recognition), `trajectory_cell_loglik` a whole sequence read
+as one smooth latent trajectory (recognition's `trajectory="smooth"`),
+`nearest_component` finds each frame's most
 responsible component (the dependence of the evidence), and
 `replicate_frames` draws frames from the same density (the predictive
 checks). The model (`model.joint.grasp_model`), recognition
