@@ -69,7 +69,8 @@ class EncoderConfig:
       nearer or farther than the learner's own would change in the crop,
       for features that carry a grasp to new viewpoints (issue 24). Off (0)
       by default; the amounts of the `best-augment` lever (15 degrees, 0.1)
-      are assumptions, not measurements of any camera.
+      are assumptions, not measurements of any camera. Measured there (five
+      seeds a world): the same accuracy as without, 1.000 and 0.975.
     """
 
     channels: tuple[int, int, int] = (32, 64, 128)

@@ -126,7 +126,7 @@ def test_a_setting_added_late_leaves_kept_keys_as_they_were():
     config = FitConfig()
     old = dataclasses.asdict(config)
     # The configuration as keyed before these settings existed:
-    del old["recognition"]["binocular"]
+    del old["recognition"]["binocular"], old["recognition"]["trajectory"]
     del old["vision"]["encoder"]["rotation"], old["vision"]["encoder"]["zoom"]
     text = json.dumps([old], sort_keys=True, default=str)
     assert fingerprint(config) == hashlib.sha256(text.encode()).hexdigest()[:16]
