@@ -117,7 +117,9 @@ class ModelSettings:
       which recognition beats the plain rule on both worlds, the shifted one
       lifted from 0.331 to 0.581 (R = 1; ECE 0.30 -> 0.14), but the default
       world lowered from 0.833 to 0.781, so it is not the default. With
-      `heteroscedastic`, the diagonal is each frame's own noise.
+      `heteroscedastic`, the diagonal is each frame's own noise: on Exp IV+
+      (R = 1) it helps both worlds (0.925 -> 0.975, 0.940 -> 0.944), on
+      `best` neither (-0.004, -0.006).
     """
 
     features: str = "motor"

@@ -162,8 +162,9 @@ REFERENCE_RUNS = ("reports/reference/results.json", "reports/reference/shifted/r
 ROUTES_RUN = "reports/reference/levers-routes/results.json"
 #: The routes whose recognition the plain rule does not beat on either world
 #: (mean over the seeds), and those it beats on one, as measured.
-NOT_BEATEN = ("error-rank-1", "best-pca-rank-1", "best")
-BEATEN = ("study", "binocular", "best-pca", "best-pca-binocular", "best-pca-own")
+NOT_BEATEN = ("error-rank-1", "best-pca-rank-1", "best", "best-augment")
+BEATEN = ("study", "binocular", "smooth", "best-pca", "best-pca-binocular", "best-pca-own",
+          "best-pca-smooth", "best-rank-1")  # fmt: skip
 
 
 @pytest.mark.parametrize(
