@@ -83,6 +83,12 @@ def trial_key(seq: SequenceInfo) -> str:
     return str(seq.motor) if seq.motor else trial_of(seq)
 
 
+def trial_ids(sequences: list[SequenceInfo]) -> np.ndarray:
+    """Each sequence's trial as an id in [0, N) (`trial_key`: the eyes of a
+    binocular trial share one) -> `(N,)` int32."""
+    return np.unique([trial_key(s) for s in sequences], return_inverse=True)[1].astype(np.int32)
+
+
 def _progress(label: str, done: int, total: int) -> None:
     if done == total or done % max(total // 5, 1) == 0:
         print(f"{label}: {done}/{total} sequences", file=sys.stderr, flush=True)

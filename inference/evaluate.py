@@ -128,11 +128,11 @@ def dependence_of(fitted: FittedModel, evidence: str | None = None) -> Dependenc
 
 def groups_of(fitted: FittedModel, sequences: list[SequenceInfo]) -> np.ndarray | None:
     """Which `sequences` recognition decides together: with
-    `recognition.binocular`, the eyes of one trial (`dataset.trial_key`, an id
-    per sequence); otherwise None, each alone."""
+    `recognition.binocular`, the eyes of one trial (`dataset.trial_ids`);
+    otherwise None, each alone."""
     if not fitted.fit.recognition.binocular:
         return None
-    return np.unique([ds.trial_key(s) for s in sequences], return_inverse=True)[1].astype(np.int32)
+    return ds.trial_ids(sequences)
 
 
 def smoothness(fitted: FittedModel) -> float | None:

@@ -188,5 +188,6 @@ def prepare(
         # Subsamples are for SVI's stochastic gradients; NUTS needs the exact density.
         self_batch=config.inference.self_batch if engine == "svi" else None,
     )
-    trial = np.unique([ds.trial_key(s) for s in demos], return_inverse=True)[1]
-    return Prepared(config, data, model_config, labels, pipe, whiten, motor, selection, trial)
+    return Prepared(
+        config, data, model_config, labels, pipe, whiten, motor, selection, ds.trial_ids(demos)
+    )

@@ -157,9 +157,7 @@ def grasp_log_posterior(
                 var=obs.var if obs.var is None or obs.var.ndim == 1 else obs.var.reshape(n, t, -1),
             )
             cell_seq = trajectory_cell_loglik(seq_obs, mix, mask, smooth)  # (C, N)
-            pair_seq = cell_seq[pool_idx] + pool_w[..., None]  # (G, O, M, N)
-            per_node = logsumexp(pair_seq, axis=2)[None]  # (1, G, O, N)
-            return finish(params, per_node)
+            return finish(params, to_pairs(cell_seq[None]))  # (1, G, O, N)
         if motor:
             # The map's error is partly shared by a sequence's frames: integrate
             # that offset out (fixed Gauss-Hermite-like nodes), frames independent
@@ -168,11 +166,14 @@ def grasp_log_posterior(
             cell_ll = jax.vmap(lambda sh: every_cell_loglik(obs, mix, sh))(shifts)  # (L, C, N*T)
         else:
             cell_ll = every_cell_loglik(obs, mix)[None]
-        pair_ll = cell_ll[:, pool_idx] + pool_w[..., None]  # (L, G, O, M, N*T)
-        pair_ll = pair_ll[:, :, :, 0] if pool_w.shape[-1] == 1 else logsumexp(pair_ll, axis=3)
-        pair_ll = pair_ll.reshape(-1, g_n, o_n, n, t)
+        pair_ll = to_pairs(cell_ll).reshape(-1, g_n, o_n, n, t)
         per_node = jnp.sum(jnp.where(mask, pair_ll, 0.0), axis=-1)  # (L, G, O, N)
         return finish(params, per_node)
+
+    def to_pairs(cell_ll):
+        # (L, C, F) log-likelihoods of cells -> (L, G, O, F) of (grasp, object) pairs.
+        pair = cell_ll[:, pool_idx] + pool_w[..., None]  # (L, G, O, M, F)
+        return pair[:, :, :, 0] if pool_w.shape[-1] == 1 else logsumexp(pair, axis=3)
 
     def finish(params, per_node):
         # Weighted evidence (L, G, O, N) -> the log posterior of each grasp (N, G).
