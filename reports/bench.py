@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import resource
 import shutil
 import tempfile
 import time
@@ -471,6 +472,14 @@ def bench_best(rec, workers: int) -> tuple[dict, list[str]]:
     return res, lines
 
 
+def _cpu_seconds() -> float:
+    """CPU seconds (user and system) of this process and of its children
+    that have ended: a closed cluster's worker processes, the simulation's."""
+    here = resource.getrusage(resource.RUSAGE_SELF)
+    ended = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return here.ru_utime + here.ru_stime + ended.ru_utime + ended.ru_stime
+
+
 def bench_sweep(
     config: ReproduceConfig, workers: int, unpinned: bool = False
 ) -> tuple[dict, list[str]]:
@@ -481,7 +490,12 @@ def bench_sweep(
     reads, and tracing and lowering). The in-process run goes first, while
     this process has compiled nothing (its cache is chosen at its first
     compile). With `unpinned`, a third run on the cluster with its workers
-    not pinned to their cores, each XLA then sizing its threads to all."""
+    not pinned to their cores, each XLA then sizing its threads to all.
+
+    Each run's CPU seconds say how many cores it kept busy, and so what
+    the cluster can gain at most: its own CPU work spread over `workers`
+    cores without a gap takes no less than work / workers seconds, which
+    bounds the speedup over the in-process run (`ceiling`)."""
     runs: dict = {}
     cases = [("in-process", 0, True), (f"{workers} workers", workers, True)]
     cases += [(f"{workers} workers, not pinned", workers, False)] if unpinned else []
@@ -489,9 +503,9 @@ def bench_sweep(
         tmp = Path(tempfile.mkdtemp(prefix="mirror-bench-sweep-"))
         try:
             settings = EngineSettings(workers=n, cache=str(tmp / "jax-cache"), pin=pin)
-            t0 = time.perf_counter()
+            t0, cpu0 = time.perf_counter(), _cpu_seconds()
             reproduce(tmp / "out", config, settings)
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, _cpu_seconds() - cpu0
             sweep = json.loads((tmp / "out" / "sweep.json").read_text())
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -500,7 +514,10 @@ def bench_sweep(
         runs[name] = {
             "workers": n,
             "wall_seconds": wall,
+            "cpu_seconds": cpu,
+            "cores_busy": cpu / wall,
             "task_seconds": sweep["task_seconds"],
+            "seconds_by_kind": sweep["seconds_by_kind"],
             "tasks": sweep["tasks_run"],
             "compiled": sweep["compiled"],
             "compile_share": compiling / sweep["task_seconds"],
@@ -512,8 +529,9 @@ def bench_sweep(
         }
     here, there = runs["in-process"], runs[f"{workers} workers"]
     speedup = here["wall_seconds"] / there["wall_seconds"]
+    ceiling = here["wall_seconds"] / (there["cpu_seconds"] / workers)
     result = {"sweep": {"seeds": len(config.seeds), "runs": runs, "speedup": speedup,
-                        "goal_speedup": 1.6, "goal_seconds": 360.0}}  # fmt: skip
+                        "ceiling": ceiling, "goal_speedup": 1.6, "goal_seconds": 360.0}}  # fmt: skip
     lines = [f"reproduce from nothing ({len(config.seeds)} seeds, {here['tasks']} tasks):"]
     for name, r in runs.items():
         c, before = r["compiled"], r["without_cache"]
@@ -523,10 +541,17 @@ def bench_sweep(
             f"{c['compile_seconds']:.0f} s, read {c['cache_hits']} from the cache in "
             f"{c['read_seconds']:.1f} s ({before['programs']} compiles, "
             f"{before['compile_seconds']:.0f} s, without it); compiling is "
-            f"{100 * r['compile_share']:.0f} % of the tasks' time"
+            f"{100 * r['compile_share']:.0f} % of the tasks' time; {r['cpu_seconds']:.0f} CPU "
+            f"seconds, {r['cores_busy']:.2f} cores busy"
         )
     lines.append(
         f"  speedup {speedup:.2f}x (goal >= 1.6x); {there['wall_seconds'] / 60:.1f} min on "
         f"{workers} workers (goal <= 6 min)"
+    )
+    kinds = ", ".join(f"{k} {v:.0f} s" for k, v in there["seconds_by_kind"].items())
+    lines.append(f"  the {workers} workers' task seconds by kind: {kinds}")
+    lines.append(
+        f"  at most {ceiling:.2f}x: the cluster's {there['cpu_seconds']:.0f} CPU seconds take "
+        f">= {there['cpu_seconds'] / workers:.0f} s on {workers} cores"
     )
     return result, lines

@@ -14,6 +14,7 @@ apart from the results.
 from __future__ import annotations
 
 import json
+import re
 import time
 from pathlib import Path
 
@@ -98,6 +99,16 @@ def _describe(task: Task, ran: Ran) -> str:
     return f"{task.key}: simulated ({cost})"
 
 
+def seconds_by_kind(seconds: dict[str, float]) -> dict[str, float]:
+    """Tasks' seconds summed by kind, the part of a key after its seed
+    ("recording", "experiment IV+", "affordance"), largest first."""
+    kinds: dict[str, float] = {}
+    for key, s in seconds.items():
+        kind = re.sub(r"^.*?seed \d+ ", "", key)
+        kinds[kind] = kinds.get(kind, 0.0) + s
+    return dict(sorted(kinds.items(), key=lambda kv: -kv[1]))
+
+
 def run_sweep(out: Path, config: ReproduceConfig, engine: Engine, tasks=None) -> dict:
     """Runs `tasks` (by default the tasks OUT lacks, `plan`) on `engine` ->
     what it cost (sweep.json)."""
@@ -112,6 +123,7 @@ def run_sweep(out: Path, config: ReproduceConfig, engine: Engine, tasks=None) ->
         "tasks_run_by_key": sorted(ran),
         "wall_seconds": time.perf_counter() - t0,
         "task_seconds": sum(r.seconds for r in ran.values()),
+        "seconds_by_kind": seconds_by_kind({k: r.seconds for k, r in ran.items()}),
         "processes": len({r.pid for r in ran.values()}),
         "compiled": compiled._asdict(),
     }

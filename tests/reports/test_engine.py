@@ -172,8 +172,9 @@ def test_the_persistent_cache_gives_a_second_process_what_the_first_compiled(tmp
 
 def test_the_sweep_benchmark_reads_each_runs_own_account(monkeypatch, capsys):
     """`mirror bench --sweep`, its two reproduce runs stubbed by runs that
-    write a known sweep.json: the speedup and the compile share are those
-    accounts' own arithmetic, each run had an empty cache of its own."""
+    write a known sweep.json: the speedup, the compile share, the cores
+    kept busy and the speedup's ceiling are those accounts' own
+    arithmetic, each run had an empty cache of its own."""
     import json
 
     from mirror_neurons.reports import bench
@@ -185,13 +186,19 @@ def test_the_sweep_benchmark_reads_each_runs_own_account(monkeypatch, capsys):
         n = settings.workers
         compiled = dict(programs=10 if n == 0 else 14, compile_seconds=30.0, cache_hits=4 * n,
                         read_seconds=1.0, saved_seconds=5.0, trace_seconds=9.0)  # fmt: skip
-        sweep = {"tasks_run": 7, "task_seconds": 200.0, "compiled": compiled}
+        by_kind = {"recording": 120.0, "experiment IV": 80.0}
+        sweep = {"tasks_run": 7, "task_seconds": 200.0, "compiled": compiled,
+                 "seconds_by_kind": by_kind}  # fmt: skip
         out.mkdir(parents=True)
         (out / "sweep.json").write_text(json.dumps(sweep))
 
     clock = iter([0.0, 300.0, 1000.0, 1150.0])
+    # CPU seconds so far: the in-process run used 540 (1.8 cores of its
+    # 300 s), the cluster 250 (its 150 s could not have been under 125).
+    cpu = iter([10.0, 550.0, 600.0, 850.0])
     monkeypatch.setattr(bench, "reproduce", fake_reproduce)
     monkeypatch.setattr(bench.time, "perf_counter", lambda: next(clock))
+    monkeypatch.setattr(bench, "_cpu_seconds", lambda: next(cpu))
     results, lines = bench.bench_sweep(bench.TINY, 2)
     assert [s.workers for s in seen] == [0, 2] and len({s.cache for s in seen}) == 2
     sweep = results["sweep"]
@@ -199,4 +206,44 @@ def test_the_sweep_benchmark_reads_each_runs_own_account(monkeypatch, capsys):
     two = sweep["runs"]["2 workers"]
     assert two["compile_share"] == pytest.approx(40.0 / 200.0)
     assert two["without_cache"] == {"programs": 22, "compile_seconds": 36.0}
-    assert lines[-1] == "  speedup 2.00x (goal >= 1.6x); 2.5 min on 2 workers (goal <= 6 min)"
+    assert sweep["runs"]["in-process"]["cores_busy"] == pytest.approx(1.8)
+    assert two["cpu_seconds"] == 250.0 and sweep["ceiling"] == pytest.approx(300.0 / 125.0)
+    assert lines[-2] == "  the 2 workers' task seconds by kind: recording 120 s, experiment IV 80 s"
+    assert lines[-3] == "  speedup 2.00x (goal >= 1.6x); 2.5 min on 2 workers (goal <= 6 min)"
+    assert lines[-1] == "  at most 2.40x: the cluster's 250 CPU seconds take >= 125 s on 2 cores"
+
+
+def test_cpu_seconds_count_an_ended_child_process():
+    """The CPU a child spent counts once it has ended (a closed cluster's
+    workers): a child that spins for 0.3 s adds at least 0.25 s."""
+    import subprocess
+    import sys
+
+    from mirror_neurons.reports import bench
+
+    before = bench._cpu_seconds()
+    spin = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.3: pass"
+    subprocess.run([sys.executable, "-c", spin], check=True)
+    assert bench._cpu_seconds() - before >= 0.25
+
+
+def test_task_seconds_are_summed_by_kind_whatever_the_label():
+    """A sweep's account sums its tasks' seconds by what they are, the part
+    of the key after the seed, also under a conditions map's label."""
+    from mirror_neurons.reports.reproduce import seconds_by_kind
+
+    seconds = {
+        "seed 0 recording": 50.0,
+        "seed 1 recording": 60.0,
+        "seed 0 experiment IV": 30.0,
+        "anticipation0.25-behind seed 12 experiment IV": 40.0,
+        "anticipation0.25-behind seed 12 recording": 5.0,
+        "seed 0 experiment IV+": 200.0,
+        "seed 0 affordance": 1.0,
+    }
+    assert list(seconds_by_kind(seconds).items()) == [
+        ("experiment IV+", 200.0),
+        ("recording", 115.0),
+        ("experiment IV", 70.0),
+        ("affordance", 1.0),
+    ]
