@@ -530,8 +530,16 @@ def bench_sweep(
     here, there = runs["in-process"], runs[f"{workers} workers"]
     speedup = here["wall_seconds"] / there["wall_seconds"]
     ceiling = here["wall_seconds"] / (there["cpu_seconds"] / workers)
-    result = {"sweep": {"seeds": len(config.seeds), "runs": runs, "speedup": speedup,
-                        "ceiling": ceiling, "goal_speedup": 1.6, "goal_seconds": 360.0}}  # fmt: skip
+    result = {
+        "sweep": {
+            "seeds": len(config.seeds),
+            "runs": runs,
+            "speedup": speedup,
+            "ceiling": ceiling,
+            "goal_speedup": 1.6,
+            "goal_seconds": 360.0,
+        }
+    }
     lines = [f"reproduce from nothing ({len(config.seeds)} seeds, {here['tasks']} tasks):"]
     for name, r in runs.items():
         c, before = r["compiled"], r["without_cache"]
