@@ -1,6 +1,7 @@
 # The few commands a newcomer needs. `make reproduce` and `make test` each do
 # all the set-up on a fresh machine: find Python >= 3.12 (override: PYTHON=...),
-# create .venv, install the package editable with its test extras.
+# create .venv, install the package editable with its test extras, at the
+# versions the project's results were made with (.ci/constraints.txt).
 VENV  := .venv
 PY    := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
@@ -10,10 +11,10 @@ OUT   ?= out
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml .ci/constraints.txt
 	@test -x $(PY) || { py=$$(.ci/find-python) && echo "using $$py" && $$py -m venv $(VENV); }
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -c .ci/constraints.txt -e '.[test]'
 	@touch $(STAMP)
 
 # The main job: the study's four experiments over 5 seeds, and the report.
