@@ -134,6 +134,7 @@ def study_conditions(
         "experiments": [e.name for e in config.experiments],
         "seeds": list(config.base.seeds),
         "summary": summarise(grid),
+        "effects": effects(grid),
     }
     atomic.write_text(out / "sweep.json", json.dumps(cost, indent=1) + "\n")
     atomic.write_text(out / "results.json", json.dumps(results, indent=1) + "\n")
@@ -156,6 +157,43 @@ def summarise(grid: list[dict]) -> list[dict]:
                 row[key] = float(np.mean(values))
                 row[f"{key}_range"] = [float(min(values)), float(max(values))]
         out.append(row)
+    return out
+
+
+def effects(grid: list[dict]) -> list[dict]:
+    """What each property of the world does to each experiment's test
+    accuracy, paired seed by seed: drawing the object behind the hand
+    (behind minus rendered) at each anticipation, and anticipation (its
+    largest minus its smallest on the map) under each occlusion setting ->
+    [{experiment, change, where, mean, range, up, seeds}], `up` the seeds
+    whose accuracy the change raised."""
+    acc = {(e["experiment"], e["occlusion"], e["anticipation"], e["seed"]): e["test_accuracy"]
+           for e in grid}  # fmt: skip
+    experiments = list(dict.fromkeys(e["experiment"] for e in grid))
+    occlusions = list(dict.fromkeys(e["occlusion"] for e in grid))
+    anticipations = sorted({e["anticipation"] for e in grid})
+    seeds = sorted({e["seed"] for e in grid})
+
+    def paired(exp, change, where, a, b):
+        d = [acc[exp, *b, s] - acc[exp, *a, s] for s in seeds
+             if (exp, *a, s) in acc and (exp, *b, s) in acc]  # fmt: skip
+        if not d:
+            return []
+        return [{"experiment": exp, "change": change, "where": where, "mean": float(np.mean(d)),
+                 "range": [float(min(d)), float(max(d))], "up": sum(x > 0 for x in d),
+                 "seeds": len(d)}]  # fmt: skip
+
+    out = []
+    for exp in experiments:
+        if {"rendered", "behind"} <= set(occlusions):
+            for a in anticipations:
+                out += paired(exp, "object behind the hand", f"anticipation {a:g}",
+                              ("rendered", a), ("behind", a))  # fmt: skip
+        if len(anticipations) > 1:
+            lo, hi = anticipations[0], anticipations[-1]
+            for occ in occlusions:
+                out += paired(exp, f"anticipation {lo:g} -> {hi:g}", f"object {occ}",
+                              (occ, lo), (occ, hi))  # fmt: skip
     return out
 
 
@@ -243,4 +281,18 @@ def report(results: dict) -> str:
         word = "reaches" if exp == "IV" else "falls to"
         lines.append(f"- Exp {exp} {word} the study's {target:.2f}: "
                      + (", ".join(met) if met else "nowhere on this map"))  # fmt: skip
+    if results.get("effects"):
+        lines += [
+            "",
+            "What each property of the world does to the test accuracy, paired seed by seed "
+            "(mean [min, max] over seeds; the seeds it raised):",
+            "",
+            "| experiment | change | where | effect | raised |",
+            "|---|---|---|---|---|",
+        ]
+        for e in results["effects"]:
+            lines.append(
+                f"| Exp {e['experiment']} | {e['change']} | {e['where']} | {e['mean']:+.3f} "
+                f"[{e['range'][0]:+.3f}, {e['range'][1]:+.3f}] | {e['up']} of {e['seeds']} |"
+            )
     return "\n".join(lines) + "\n"

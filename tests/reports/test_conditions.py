@@ -106,3 +106,42 @@ def test_every_experiment_of_the_map_splits_as_its_row(tiny_recording):
     assert names["best"] == names["IV"] == names["II"]
     draws = {e.name: split_rng(e, 0).random() for e in STUDY_EXPERIMENTS}
     assert len(set(draws.values())) == 3
+
+
+def test_the_effects_are_paired_seed_by_seed():
+    """A grid whose accuracies are a known sum: occlusion adds 0.2 + 0.1 s
+    (seed s), anticipation 1 adds 0.3 as rendered and 0.1 behind (one cell
+    left out); each
+    effect is that arithmetic, over the seeds both cells have."""
+    from mirror_neurons.reports.conditions import effects, report
+
+    def acc(occ, a, s):
+        return 0.5 + (0.2 + 0.1 * s) * (occ == "behind") + a * (0.3 if occ == "rendered" else 0.1)
+
+    grid = [{"experiment": "IV", "occlusion": occ, "anticipation": a, "seed": s,
+             "test_accuracy": acc(occ, a, s)}
+            for occ in ("rendered", "behind") for a in (0.0, 1.0) for s in (0, 1)]  # fmt: skip
+    grid = [e for e in grid if (e["occlusion"], e["anticipation"], e["seed"]) != ("behind", 0.0, 1)]
+    got = {(e["change"], e["where"]): e for e in effects(grid)}
+    assert set(got) == {
+        ("object behind the hand", "anticipation 0"),
+        ("object behind the hand", "anticipation 1"),
+        ("anticipation 0 -> 1", "object rendered"),
+        ("anticipation 0 -> 1", "object behind"),
+    }
+    at0, at1 = (
+        got["object behind the hand", "anticipation 0"],
+        got["object behind the hand", "anticipation 1"],
+    )
+    assert at0["seeds"] == 1 and at0["mean"] == pytest.approx(0.2)  # seed 1 lacks a cell
+    # At anticipation 1 occlusion adds 0.2 + 0.1 s - 0.2: 0 on seed 0 (not a raise), 0.1 on seed 1.
+    assert at1["seeds"] == 2 and at1["mean"] == pytest.approx(0.05) and at1["up"] == 1
+    assert at1["range"] == pytest.approx([0.0, 0.1])
+    assert got["anticipation 0 -> 1", "object rendered"]["mean"] == pytest.approx(0.3)
+    assert got["anticipation 0 -> 1", "object behind"]["seeds"] == 1
+    text = report({"summary": [], "seeds": [0, 1], "experiments": ["IV"], "occlusions": [],
+                   "anticipations": [], "effects": effects(grid)})  # fmt: skip
+    assert (
+        "| Exp IV | anticipation 0 -> 1 | object rendered | +0.300 [+0.300, +0.300] | 2 of 2 |"
+        in text
+    )
