@@ -4,7 +4,8 @@
 `update_readme` writes it between the markers `<!-- NAME:begin -->` and
 `<!-- NAME:end -->` of a Markdown file, so the table is generated, never
 typed in: `table2` from the reference run (`RESULTS`, the default world),
-and each of `BLOCKS` from its own. `python -m mirror_neurons.reports.headline`
+and each of `BLOCKS` from its own (the conditions map by
+`conditions_markdown`). `python -m mirror_neurons.reports.headline`
 rewrites every block of README.md and reports/findings.md.
 """
 
@@ -24,6 +25,7 @@ BLOCKS = {
     "table2": RESULTS,
     "table2-late-closure": "reports/reference/late-closure/results.json",
     "table2-shifted": "reports/reference/shifted/results.json",
+    "conditions": "reports/reference/conditions/results.json",
 }
 
 
@@ -98,6 +100,39 @@ def table2_markdown(results: dict) -> str:
     return "\n".join(lines)
 
 
+_OCCLUSION = {"rendered": "as rendered", "behind": "behind the hand"}
+
+
+def conditions_markdown(results: dict) -> str:
+    """The conditions map of a `mirror study conditions` results.json as a
+    Markdown table (no trailing newline): a row per occlusion setting and
+    experiment, a column per anticipation, each cell the test accuracy's
+    mean over seeds and its range."""
+    rows = {(r["occlusion"], r["experiment"], r["anticipation"]): r for r in results["summary"]}
+    ants = results["anticipations"]
+    head = [f"{a:g}" + (" (people)" if a == 1.0 else "") for a in ants]
+    n = len(results["seeds"])
+    lines = [
+        f"| object: experiment (test accuracy, mean [min, max] over {n} seeds) | anticipation "
+        + " | ".join(head) + " |",
+        "|---|" + "---|" * len(ants),
+    ]  # fmt: skip
+    for occlusion in results["occlusions"]:
+        for exp in results["experiments"]:
+            cells = []
+            for a in ants:
+                r = rows.get((occlusion, exp, a))
+                lo, hi = r["test_accuracy_range"] if r else (None, None)
+                cells.append(f"{r['test_accuracy']:.3f} [{lo:.3f}, {hi:.3f}]" if r else "–")
+            lines.append(f"| {_OCCLUSION.get(occlusion, occlusion)}: Exp {exp} | "
+                         + " | ".join(cells) + " |")  # fmt: skip
+    return "\n".join(lines)
+
+
+#: How each block is drawn from its results (Table 2 unless named here).
+RENDER = {"conditions": conditions_markdown}
+
+
 def replace_block(text: str, table: str, where: str = "the document", name: str = "table2") -> str:
     """`text` with everything between the markers of `name` replaced by `table`."""
     begin, end_marker = markers(name)
@@ -113,7 +148,7 @@ def update_readme(readme_path: str | Path, results_path: str | Path, name: str =
     readme_path = Path(readme_path)
     results = json.loads(Path(results_path).read_text(encoding="utf-8"))
     old = readme_path.read_text(encoding="utf-8")
-    new = replace_block(old, table2_markdown(results), str(readme_path), name)
+    new = replace_block(old, RENDER.get(name, table2_markdown)(results), str(readme_path), name)
     if new != old:
         readme_path.write_text(new, encoding="utf-8")
     return new != old

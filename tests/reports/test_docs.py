@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from mirror_neurons.reports.headline import BEGIN, BLOCKS, END, markers, table2_markdown
+from mirror_neurons.reports.headline import BEGIN, BLOCKS, END, RENDER, markers, table2_markdown
 from mirror_neurons.reports.headline import DOCUMENTS as HEADLINE_DOCUMENTS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -43,7 +43,7 @@ def test_table2_is_the_reference_run(doc):
             continue
         block = text[text.index(begin) + len(begin) : text.index(end)].strip("\n")
         results = json.loads((ROOT / path).read_text(encoding="utf-8"))
-        assert block == table2_markdown(results), (
+        assert block == RENDER.get(name, table2_markdown)(results), (
             f"{doc}'s {name} is stale: run python -m mirror_neurons.reports.headline"
         )
 
