@@ -107,7 +107,8 @@ def conditions_markdown(results: dict) -> str:
     """The conditions map of a `mirror study conditions` results.json as a
     Markdown table (no trailing newline): a row per occlusion setting and
     experiment, a column per anticipation, each cell the test accuracy's
-    mean over seeds and its range."""
+    mean over seeds and its range (and its number of seeds, where it has
+    fewer than the map)."""
     rows = {(r["occlusion"], r["experiment"], r["anticipation"]): r for r in results["summary"]}
     ants = results["anticipations"]
     head = [f"{a:g}" + (" (people)" if a == 1.0 else "") for a in ants]
@@ -123,7 +124,8 @@ def conditions_markdown(results: dict) -> str:
             for a in ants:
                 r = rows.get((occlusion, exp, a))
                 lo, hi = r["test_accuracy_range"] if r else (None, None)
-                cells.append(f"{r['test_accuracy']:.3f} [{lo:.3f}, {hi:.3f}]" if r else "–")
+                few = f" ({r['seeds']} seeds)" if r and r["seeds"] < n else ""
+                cells.append(f"{r['test_accuracy']:.3f} [{lo:.3f}, {hi:.3f}]{few}" if r else "–")
             lines.append(f"| {_OCCLUSION.get(occlusion, occlusion)}: Exp {exp} | "
                          + " | ".join(cells) + " |")  # fmt: skip
     return "\n".join(lines)
