@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import resource
 import shutil
 import tempfile
@@ -472,6 +473,54 @@ def bench_best(rec, workers: int) -> tuple[dict, list[str]]:
     return res, lines
 
 
+#: The probe of `machine_capacity`: the first trials of seed 0's default
+#: design, simulated (kinematics, rendering, noise, PNG files), the
+#: largest kind of work in a sweep.
+PROBE_TRIALS = 24
+
+
+def _probe(core: int | None, trials: int) -> float:
+    """Simulates the first `trials` trials of seed 0's default design into
+    a temporary folder, on `core` alone if given -> its wall seconds."""
+    from mirror_neurons.data import simulate as sim
+
+    if core is not None and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, [core])
+    config = SimulationConfig(write_masks=False)
+    subjects, jobs, seeds = sim._design(0, config)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        for job, seed in list(zip(jobs, seeds, strict=True))[:trials]:
+            sim._run_job(job, seed, subjects, config, tmp)
+        return time.perf_counter() - t0
+
+
+def capacity(alone: float, side_by_side: list[float]) -> float:
+    """How many times one copy's work `len(side_by_side)` copies run side
+    by side do in the time of the slowest (`alone`: one copy's seconds)."""
+    return len(side_by_side) * alone / max(side_by_side)
+
+
+def machine_capacity(n: int, trials: int = PROBE_TRIALS) -> dict:
+    """The parallel capacity of this machine's `n` cores, measured: one
+    copy of a probe (`_probe`) alone on a core, then `n` copies side by
+    side, one per core, each in its own spawned process. A schedule of
+    independent tasks on these cores cannot beat the alone copy by more
+    than `capacity`: the ceiling of any speedup on them, whatever the
+    engine (n when the cores share nothing)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    cores_ = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    pick = [cores_[k % len(cores_)] for k in range(n)] if cores_ else [None] * n
+    with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
+        list(pool.map(_probe, pick, [1] * n))  # imports and first calls, untimed
+        alone = pool.submit(_probe, pick[0], trials).result()
+        together = list(pool.map(_probe, pick, [trials] * n))
+    return {"cores": n, "trials": trials, "alone_seconds": alone,
+            "side_by_side_seconds": together, "capacity": capacity(alone, together)}  # fmt: skip
+
+
 def _cpu_seconds() -> float:
     """CPU seconds (user and system) of this process and of its children
     that have ended: a closed cluster's worker processes, the simulation's."""
@@ -495,7 +544,9 @@ def bench_sweep(
     Each run's CPU seconds say how many cores it kept busy, and so what
     the cluster can gain at most: its own CPU work spread over `workers`
     cores without a gap takes no less than work / workers seconds, which
-    bounds the speedup over the in-process run (`ceiling`)."""
+    bounds the speedup over the in-process run (`ceiling`). First, what
+    the machine's cores do side by side (`machine_capacity`)."""
+    machine = machine_capacity(workers)
     runs: dict = {}
     cases = [("in-process", 0, True), (f"{workers} workers", workers, True)]
     cases += [(f"{workers} workers, not pinned", workers, False)] if unpinned else []
@@ -536,6 +587,7 @@ def bench_sweep(
             "runs": runs,
             "speedup": speedup,
             "ceiling": ceiling,
+            "machine": machine,
             "goal_speedup": 1.6,
             "goal_seconds": 360.0,
         }
@@ -561,5 +613,10 @@ def bench_sweep(
     lines.append(
         f"  at most {ceiling:.2f}x: the cluster's {there['cpu_seconds']:.0f} CPU seconds take "
         f">= {there['cpu_seconds'] / workers:.0f} s on {workers} cores"
+    )
+    lines.append(
+        f"  this machine: {workers} copies of a simulation side by side do "
+        f"{machine['capacity']:.2f}x the work of one alone ({machine['alone_seconds']:.1f} s "
+        f"alone, {max(machine['side_by_side_seconds']):.1f} s side by side)"
     )
     return result, lines

@@ -199,6 +199,8 @@ def test_the_sweep_benchmark_reads_each_runs_own_account(monkeypatch, capsys):
     monkeypatch.setattr(bench, "reproduce", fake_reproduce)
     monkeypatch.setattr(bench.time, "perf_counter", lambda: next(clock))
     monkeypatch.setattr(bench, "_cpu_seconds", lambda: next(cpu))
+    machine = {"capacity": 1.25, "alone_seconds": 10.0, "side_by_side_seconds": [15.0, 16.0]}
+    monkeypatch.setattr(bench, "machine_capacity", lambda n: machine)
     results, lines = bench.bench_sweep(bench.TINY, 2)
     assert [s.workers for s in seen] == [0, 2] and len({s.cache for s in seen}) == 2
     sweep = results["sweep"]
@@ -208,9 +210,14 @@ def test_the_sweep_benchmark_reads_each_runs_own_account(monkeypatch, capsys):
     assert two["without_cache"] == {"programs": 22, "compile_seconds": 36.0}
     assert sweep["runs"]["in-process"]["cores_busy"] == pytest.approx(1.8)
     assert two["cpu_seconds"] == 250.0 and sweep["ceiling"] == pytest.approx(300.0 / 125.0)
-    assert lines[-2] == "  the 2 workers' task seconds by kind: recording 120 s, experiment IV 80 s"
-    assert lines[-3] == "  speedup 2.00x (goal >= 1.6x); 2.5 min on 2 workers (goal <= 6 min)"
-    assert lines[-1] == "  at most 2.40x: the cluster's 250 CPU seconds take >= 125 s on 2 cores"
+    assert lines[-3] == "  the 2 workers' task seconds by kind: recording 120 s, experiment IV 80 s"
+    assert lines[-4] == "  speedup 2.00x (goal >= 1.6x); 2.5 min on 2 workers (goal <= 6 min)"
+    assert lines[-2] == "  at most 2.40x: the cluster's 250 CPU seconds take >= 125 s on 2 cores"
+    assert lines[-1] == (
+        "  this machine: 2 copies of a simulation side by side do 1.25x the work of one "
+        "alone (10.0 s alone, 16.0 s side by side)"
+    )
+    assert sweep["machine"] is machine
 
 
 def test_cpu_seconds_count_an_ended_child_process():
@@ -247,3 +254,24 @@ def test_task_seconds_are_summed_by_kind_whatever_the_label():
         ("experiment IV", 70.0),
         ("affordance", 1.0),
     ]
+
+
+def test_capacity_is_the_work_done_side_by_side_over_the_slowest_copy():
+    """Two copies of 10 s of work finishing in 12.5 and 16 s did 20 s of
+    work in 16: 1.25 times one alone; cores that share nothing give 2."""
+    from mirror_neurons.reports.bench import capacity
+
+    assert capacity(10.0, [12.5, 16.0]) == pytest.approx(1.25)
+    assert capacity(10.0, [10.0, 10.0]) == pytest.approx(2.0)
+    assert capacity(8.0, [8.0]) == pytest.approx(1.0)
+
+
+def test_the_machine_probe_simulates_trials_on_a_core():
+    """The probe simulates its trials (a file per frame, timed) and the
+    capacity of one core is one copy's work by construction."""
+    from mirror_neurons.reports.bench import _probe, machine_capacity
+
+    assert _probe(None, 1) > 0.0
+    one = machine_capacity(1, trials=1)
+    assert one["cores"] == 1 and len(one["side_by_side_seconds"]) == 1
+    assert one["capacity"] == pytest.approx(one["alone_seconds"] / one["side_by_side_seconds"][0])
