@@ -146,7 +146,7 @@ def run_benchmarks(args) -> tuple[dict, str]:
     refused before any work (`MissingPeer`)."""
     if args.sweep:
         config = TINY if args.tiny else ReproduceConfig()
-        results, lines = bench_sweep(config, cores(), unpinned=args.unpinned)
+        results, lines = bench_sweep(config, cores(), unpinned=args.unpinned, warm=args.warm)
         return results, "\n".join(lines)
     if not args.skip_model and importlib.util.find_spec("sklearn") is None:
         raise MissingPeer(
@@ -529,8 +529,30 @@ def _cpu_seconds() -> float:
     return here.ru_utime + here.ru_stime + ended.ru_utime + ended.ru_stime
 
 
+def _account(workers: int, wall: float, cpu: float, sweep: dict) -> dict:
+    """One run of `bench_sweep`: its times, and what its sweep.json says it compiled."""
+    c = Compiled(**sweep["compiled"])
+    compiling = c.compile_seconds + c.read_seconds + c.trace_seconds
+    return {
+        "workers": workers,
+        "wall_seconds": wall,
+        "cpu_seconds": cpu,
+        "cores_busy": cpu / wall,
+        "task_seconds": sweep["task_seconds"],
+        "seconds_by_kind": sweep["seconds_by_kind"],
+        "tasks": sweep["tasks_run"],
+        "compiled": sweep["compiled"],
+        "compile_share": compiling / sweep["task_seconds"],
+        # Without the persistent cache every read would have been a compile.
+        "without_cache": {
+            "programs": c.programs + c.cache_hits,
+            "compile_seconds": c.compile_seconds + c.read_seconds + c.saved_seconds,
+        },
+    }
+
+
 def bench_sweep(
-    config: ReproduceConfig, workers: int, unpinned: bool = False
+    config: ReproduceConfig, workers: int, unpinned: bool = False, warm: bool = False
 ) -> tuple[dict, list[str]]:
     """`mirror reproduce` from nothing (an empty output folder and an empty
     compilation cache each time) in this process, then on the embedded
@@ -540,6 +562,9 @@ def bench_sweep(
     this process has compiled nothing (its cache is chosen at its first
     compile). With `unpinned`, a third run on the cluster with its workers
     not pinned to their cores, each XLA then sizing its threads to all.
+    With `warm`, a last run on the cluster into a new output folder with
+    the compilation cache the cluster's first run left: a user's second
+    reproduce.
 
     Each run's CPU seconds say how many cores it kept busy, and so what
     the cluster can gain at most: its own CPU work spread over `workers`
@@ -548,37 +573,30 @@ def bench_sweep(
     the machine's cores do side by side (`machine_capacity`)."""
     machine = machine_capacity(workers)
     runs: dict = {}
-    cases = [("in-process", 0, True), (f"{workers} workers", workers, True)]
+    cluster = f"{workers} workers"
+    cases = [("in-process", 0, True), (cluster, workers, True)]
     cases += [(f"{workers} workers, not pinned", workers, False)] if unpinned else []
-    for name, n, pin in cases:
-        tmp = Path(tempfile.mkdtemp(prefix="mirror-bench-sweep-"))
-        try:
-            settings = EngineSettings(workers=n, cache=str(tmp / "jax-cache"), pin=pin)
+    cases += [(f"{workers} workers, warm cache", workers, True)] if warm else []
+    caches: dict[str, Path] = {}
+    folders: list[Path] = []
+    try:
+        for name, n, pin in cases:
+            tmp = Path(tempfile.mkdtemp(prefix="mirror-bench-sweep-"))
+            folders.append(tmp)
+            caches[name] = caches[cluster] if name.endswith("warm cache") else tmp / "jax-cache"
+            settings = EngineSettings(workers=n, cache=str(caches[name]), pin=pin)
             t0, cpu0 = time.perf_counter(), _cpu_seconds()
-            reproduce(tmp / "out", config, settings)
-            wall, cpu = time.perf_counter() - t0, _cpu_seconds() - cpu0
-            sweep = json.loads((tmp / "out" / "sweep.json").read_text())
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-        c = Compiled(**sweep["compiled"])
-        compiling = c.compile_seconds + c.read_seconds + c.trace_seconds
-        runs[name] = {
-            "workers": n,
-            "wall_seconds": wall,
-            "cpu_seconds": cpu,
-            "cores_busy": cpu / wall,
-            "task_seconds": sweep["task_seconds"],
-            "seconds_by_kind": sweep["seconds_by_kind"],
-            "tasks": sweep["tasks_run"],
-            "compiled": sweep["compiled"],
-            "compile_share": compiling / sweep["task_seconds"],
-            # Without the persistent cache every read would have been a compile.
-            "without_cache": {
-                "programs": c.programs + c.cache_hits,
-                "compile_seconds": c.compile_seconds + c.read_seconds + c.saved_seconds,
-            },
-        }
-    here, there = runs["in-process"], runs[f"{workers} workers"]
+            try:
+                reproduce(tmp / "out", config, settings)
+                wall, cpu = time.perf_counter() - t0, _cpu_seconds() - cpu0
+                sweep = json.loads((tmp / "out" / "sweep.json").read_text())
+            finally:
+                shutil.rmtree(tmp / "out", ignore_errors=True)
+            runs[name] = _account(n, wall, cpu, sweep)
+    finally:
+        for folder in folders:
+            shutil.rmtree(folder, ignore_errors=True)
+    here, there = runs["in-process"], runs[cluster]
     speedup = here["wall_seconds"] / there["wall_seconds"]
     ceiling = here["wall_seconds"] / (there["cpu_seconds"] / workers)
     result = {

@@ -797,6 +797,11 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="with --sweep: also the cluster with its workers not pinned to cores",
     )
+    s.add_argument(
+        "--warm",
+        action="store_true",
+        help="with --sweep: also a second run on the cluster, its compilation cache kept",
+    )
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_bench)
     return p

@@ -2,6 +2,7 @@
 study's sweep on every kind of cluster is in test_sweep.py, slow)."""
 
 import os
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -218,6 +219,37 @@ def test_the_sweep_benchmark_reads_each_runs_own_account(monkeypatch, capsys):
         "alone (10.0 s alone, 16.0 s side by side)"
     )
     assert sweep["machine"] is machine
+
+
+def test_the_warm_run_reuses_the_clusters_cache_and_nothing_is_left(monkeypatch, tmp_path):
+    """With `warm`, a third run on the cluster is handed the cache the
+    cluster's run wrote (and finds it there); every folder is removed."""
+    import json
+
+    from mirror_neurons.reports import bench
+
+    seen = []
+
+    def fake_reproduce(out, config, settings):
+        cache = Path(settings.cache)
+        seen.append((settings.workers, cache, cache.exists()))
+        cache.mkdir(parents=True, exist_ok=True)
+        compiled = dict(programs=1, compile_seconds=1.0, cache_hits=0, read_seconds=0.0,
+                        saved_seconds=0.0, trace_seconds=0.0)  # fmt: skip
+        sweep = {"tasks_run": 1, "task_seconds": 10.0, "compiled": compiled,
+                 "seconds_by_kind": {"recording": 10.0}}  # fmt: skip
+        out.mkdir(parents=True)
+        (out / "sweep.json").write_text(json.dumps(sweep))
+
+    monkeypatch.setattr(bench.tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(bench, "reproduce", fake_reproduce)
+    monkeypatch.setattr(bench, "machine_capacity", lambda n: {"capacity": 2.0, "alone_seconds":
+                        1.0, "side_by_side_seconds": [1.0, 1.0]})  # fmt: skip
+    results, _ = bench.bench_sweep(bench.TINY, 2, warm=True)
+    assert list(results["sweep"]["runs"]) == ["in-process", "2 workers", "2 workers, warm cache"]
+    (_, here, _), (_, cold, found_cold), (n, warm, found_warm) = seen
+    assert n == 2 and warm == cold != here and not found_cold and found_warm
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_cpu_seconds_count_an_ended_child_process():
