@@ -458,7 +458,14 @@ def cmd_study_conditions(args) -> None:
         known = {e.name: e for e in config.experiments}
         names = _names("--experiments", args.experiments, known)
         config = replace(config, experiments=tuple(known[n] for n in names))
-    results = _on_engine(args, lambda engine: study_conditions(args.out, config, engine))
+
+    def run(engine):
+        try:
+            return study_conditions(args.out, config, engine, kept_only=args.kept)
+        except FileNotFoundError as err:  # --kept on a folder that holds nothing of the map
+            raise UsageError(f"--kept: {err}") from None
+
+    results = _on_engine(args, run)
     _emit(args, results, lambda r: f"wrote {args.out}/report.md, results.json and figures/ "
                                    f"({len(r['grid'])} fits)")  # fmt: skip
 
@@ -722,6 +729,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="E,...",
         help="only these of the map's experiments (default all: II,IV,best; --tiny: II,IV)",
+    )
+    s.add_argument(
+        "--kept",
+        action="store_true",
+        help="run nothing: report the map as far as OUT holds it (each cell's seeds counted)",
     )
     s.set_defaults(func=cmd_study_conditions)
 

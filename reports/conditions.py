@@ -33,7 +33,7 @@ from mirror_neurons.data.simulate import SimulationConfig
 from mirror_neurons.reports.engine import Engine, EngineSettings
 from mirror_neurons.reports.experiments import BEST, EXPERIMENTS, TINY, Experiment, ReproduceConfig
 from mirror_neurons.reports.reproduce import _read_back, plan, run_sweep
-from mirror_neurons.reports.tasks import experiment_key, run_path
+from mirror_neurons.reports.tasks import experiment_key, kept, run_path
 
 ANTICIPATIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: Occlusion settings: the world as rendered, and the object drawn behind the hand.
@@ -107,26 +107,41 @@ def _entry(a, occlusion, exp, seed, result) -> dict:
 
 
 def study_conditions(
-    out: str | Path, config: ConditionsConfig = ConditionsConfig(), engine=EngineSettings()
+    out: str | Path,
+    config: ConditionsConfig = ConditionsConfig(),
+    engine=EngineSettings(),
+    kept_only: bool = False,
 ) -> dict:
     """Runs the map (resuming) -> results.json's content; writes it, the
-    figures and the report into OUT."""
+    figures and the report into OUT. With `kept_only` it runs nothing and
+    reads the map as far as OUT holds it (a run partway done): a cell then
+    has the seeds that were kept, which its summary counts."""
     out = Path(out).resolve()
     conditions = config.conditions()
-    with Engine(engine) as running:
-        out.mkdir(parents=True, exist_ok=True)
-        tasks = []
-        for _, _, name, cond in conditions:
-            tasks += plan(out / name, cond, config.experiments, affordance=False,
-                          label=f"{name} ", say=_log)  # fmt: skip
-        cost = run_sweep(out, config.base, running, tasks)
-    grid = [
-        _entry(a, occlusion, exp, seed, _read_back(
-            run_path(out / name, seed, exp.name), experiment_key(exp, cond, seed), True))
-        for a, occlusion, name, cond in conditions
-        for seed in cond.seeds
-        for exp in config.experiments
-    ]  # fmt: skip
+    cells = [(a, occlusion, name, cond, seed, exp) for a, occlusion, name, cond in conditions
+             for seed in cond.seeds for exp in config.experiments]  # fmt: skip
+    if kept_only:
+        if not out.is_dir():
+            raise FileNotFoundError(f"{out}: no such folder, so nothing is kept there")
+        cost = None
+        found = [(c, kept(run_path(out / c[2], c[4], c[5].name),
+                          experiment_key(c[5], c[3], c[4]), True)) for c in cells]  # fmt: skip
+        grid = [_entry(a, o, exp, seed, r) for (a, o, _, _, seed, exp), r in found if r]
+        if not grid:
+            raise FileNotFoundError(f"{out}: holds no result of this map")
+    else:
+        with Engine(engine) as running:
+            out.mkdir(parents=True, exist_ok=True)
+            tasks = []
+            for _, _, name, cond in conditions:
+                tasks += plan(out / name, cond, config.experiments, affordance=False,
+                              label=f"{name} ", say=_log)  # fmt: skip
+            cost = run_sweep(out, config.base, running, tasks)
+        grid = [
+            _entry(a, occlusion, exp, seed, _read_back(
+                run_path(out / name, seed, exp.name), experiment_key(exp, cond, seed), True))
+            for a, occlusion, name, cond, seed, exp in cells
+        ]  # fmt: skip
     results = {
         "grid": grid,
         "anticipations": list(config.anticipations),
@@ -136,7 +151,8 @@ def study_conditions(
         "summary": summarise(grid),
         "effects": effects(grid),
     }
-    atomic.write_text(out / "sweep.json", json.dumps(cost, indent=1) + "\n")
+    if cost is not None:
+        atomic.write_text(out / "sweep.json", json.dumps(cost, indent=1) + "\n")
     atomic.write_text(out / "results.json", json.dumps(results, indent=1) + "\n")
     figures(results, out / "figures")
     atomic.write_text(out / "report.md", report(results))

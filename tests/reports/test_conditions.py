@@ -64,6 +64,34 @@ def test_a_second_run_resumes_and_runs_nothing(run, capsys):
     assert json.loads((out / "sweep.json").read_text())["tasks_run"] == 0
 
 
+def test_kept_reports_what_the_folder_holds_and_runs_nothing(run, tmp_path, capsys):
+    """--kept on a finished map gives its grid again; on a map with one
+    fit missing, the grid without that fit; nothing is fitted either way."""
+    import shutil
+
+    out, results = run
+    assert main([*ARGV, "--out", str(out), "--kept", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["grid"] == results["grid"]
+    part = tmp_path / "part"
+    shutil.copytree(out, part)
+    (part / "anticipation1.00-behind" / "runs" / "seed0" / "II.json").unlink()
+    assert main([*ARGV, "--out", str(part), "--kept", "--json"]) == 0
+    grid = json.loads(capsys.readouterr().out)["grid"]
+    assert grid == [e for e in results["grid"]
+                    if (e["anticipation"], e["occlusion"]) != (1.0, "behind")]  # fmt: skip
+    assert not (part / "anticipation1.00-behind" / "runs" / "seed0" / "II.json").exists()
+
+
+def test_kept_on_a_folder_without_the_map_is_refused(tmp_path, capsys):
+    out = tmp_path / "none"
+    assert main([*ARGV, "--out", str(out), "--kept"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert (
+        err == f"mirror study conditions: --kept: {out}: no such folder, so nothing is kept there"
+    )
+    assert not out.exists()
+
+
 def test_the_maps_error_is_its_last_four_frames():
     from mirror_neurons.reports.conditions import STUDY_EXPERIMENTS, _entry
 
