@@ -43,6 +43,8 @@ OCCLUSIONS = ("rendered", "behind")
 STUDY_EXPERIMENTS = (EXPERIMENTS[1], EXPERIMENTS[3], BEST)
 #: The study's numbers the report reads the map against.
 STUDY_TARGETS = {"IV": 0.97, "II": 0.30}
+#: The accuracy our best route is to reach (issue 23's goal, from anticipation 0.5 up).
+BEST_TARGET = 0.99
 
 
 @dataclass(frozen=True)
@@ -285,8 +287,11 @@ def report(results: dict) -> str:
     for occlusion in results["occlusions"]:
         for a in results["anticipations"]:
             cells = [cell(occlusion, a, e) for e in results["experiments"]]
+            n = len(results["seeds"])
             acc = [f"{c['test_accuracy']:.3f} [{c['test_accuracy_range'][0]:.3f}, "
-                   f"{c['test_accuracy_range'][1]:.3f}]" if c else "–" for c in cells]  # fmt: skip
+                   f"{c['test_accuracy_range'][1]:.3f}]"
+                   + (f" ({c['seeds']} seeds)" if c["seeds"] < n else "") if c else "–"
+                   for c in cells]  # fmt: skip
             iv = cell(occlusion, a, "IV")
             err = f"{iv['map_error_last4_deg']:.1f}" if iv and "map_error_last4_deg" in iv else "–"
             lines.append(f"| {occlusion} | {a:g} | " + " | ".join(acc) + f" | {err} |")
@@ -297,6 +302,11 @@ def report(results: dict) -> str:
         word = "reaches" if exp == "IV" else "falls to"
         lines.append(f"- Exp {exp} {word} the study's {target:.2f}: "
                      + (", ".join(met) if met else "nowhere on this map"))  # fmt: skip
+    if any(r["experiment"] == "best" for r in rows):
+        met = [f"{r['occlusion']} at {r['anticipation']:g}" for r in rows
+               if r["experiment"] == "best" and r["test_accuracy"] >= BEST_TARGET]  # fmt: skip
+        lines.append(f"- `best` at or above {BEST_TARGET:.2f} (issue 23's goal from anticipation "
+                     "0.5 up): " + (", ".join(met) if met else "nowhere on this map"))  # fmt: skip
     if results.get("effects"):
         lines += [
             "",

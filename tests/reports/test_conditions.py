@@ -173,3 +173,23 @@ def test_the_effects_are_paired_seed_by_seed():
         "| Exp IV | anticipation 0 -> 1 | object rendered | +0.300 [+0.300, +0.300] | 2 of 2 |"
         in text
     )
+
+
+def test_the_report_counts_a_cells_seeds_and_reads_best_against_its_goal():
+    """A map partway done (`best` on 2 of 5 seeds): its cells say so, and
+    the report names where `best` is at or above 0.99 and where not."""
+    from mirror_neurons.reports.conditions import report
+
+    def row(a, exp, acc, seeds):
+        return {"occlusion": "rendered", "anticipation": a, "experiment": exp, "seeds": seeds,
+                "test_accuracy": acc, "test_accuracy_range": [acc, acc]}  # fmt: skip
+
+    summary = [row(0.0, "IV", 0.5, 5), row(0.0, "best", 0.98, 2), row(1.0, "IV", 0.8, 5),
+               row(1.0, "best", 1.0, 2)]  # fmt: skip
+    text = report({"summary": summary, "seeds": [0, 1, 2, 3, 4], "experiments": ["IV", "best"],
+                   "occlusions": ["rendered"], "anticipations": [0.0, 1.0]})  # fmt: skip
+    assert "| rendered | 0 | 0.500 [0.500, 0.500] | 0.980 [0.980, 0.980] (2 seeds) | – |" in text
+    assert (
+        "- `best` at or above 0.99 (issue 23's goal from anticipation 0.5 up): rendered at 1\n"
+        in text
+    )
