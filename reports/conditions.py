@@ -32,6 +32,7 @@ from mirror_neurons.data.console import log
 from mirror_neurons.data.simulate import SimulationConfig
 from mirror_neurons.reports.engine import Engine, EngineSettings
 from mirror_neurons.reports.experiments import BEST, EXPERIMENTS, TINY, Experiment, ReproduceConfig
+from mirror_neurons.reports.headline import accuracy_cell
 from mirror_neurons.reports.reproduce import _read_back, plan, run_sweep
 from mirror_neurons.reports.tasks import experiment_key, kept, run_path
 
@@ -126,11 +127,6 @@ def study_conditions(
         if not out.is_dir():
             raise FileNotFoundError(f"{out}: no such folder, so nothing is kept there")
         cost = None
-        found = [(c, kept(run_path(out / c[2], c[4], c[5].name),
-                          experiment_key(c[5], c[3], c[4]), True)) for c in cells]  # fmt: skip
-        grid = [_entry(a, o, exp, seed, r) for (a, o, _, _, seed, exp), r in found if r]
-        if not grid:
-            raise FileNotFoundError(f"{out}: holds no result of this map")
     else:
         with Engine(engine) as running:
             out.mkdir(parents=True, exist_ok=True)
@@ -139,11 +135,16 @@ def study_conditions(
                 tasks += plan(out / name, cond, config.experiments, affordance=False,
                               label=f"{name} ", say=_log)  # fmt: skip
             cost = run_sweep(out, config.base, running, tasks)
-        grid = [
-            _entry(a, occlusion, exp, seed, _read_back(
-                run_path(out / name, seed, exp.name), experiment_key(exp, cond, seed), True))
-            for a, occlusion, name, cond, seed, exp in cells
-        ]  # fmt: skip
+    # What OUT holds of each cell: with `kept_only` what is there, else what
+    # this run made (`_read_back` refuses a result of another run).
+    read = kept if kept_only else _read_back
+    grid = []
+    for a, occlusion, name, cond, seed, exp in cells:
+        result = read(run_path(out / name, seed, exp.name), experiment_key(exp, cond, seed), True)
+        if result is not None:
+            grid.append(_entry(a, occlusion, exp, seed, result))
+    if kept_only and not grid:
+        raise FileNotFoundError(f"{out}: holds no result of this map")
     results = {
         "grid": grid,
         "anticipations": list(config.anticipations),
@@ -284,14 +285,11 @@ def report(results: dict) -> str:
         + " | Exp IV's map, last 4 frames |",
         "|---|---|" + "---|" * len(results["experiments"]) + "---|",
     ]
+    n = len(results["seeds"])
     for occlusion in results["occlusions"]:
         for a in results["anticipations"]:
             cells = [cell(occlusion, a, e) for e in results["experiments"]]
-            n = len(results["seeds"])
-            acc = [f"{c['test_accuracy']:.3f} [{c['test_accuracy_range'][0]:.3f}, "
-                   f"{c['test_accuracy_range'][1]:.3f}]"
-                   + (f" ({c['seeds']} seeds)" if c["seeds"] < n else "") if c else "–"
-                   for c in cells]  # fmt: skip
+            acc = [accuracy_cell(c, n) for c in cells]
             iv = cell(occlusion, a, "IV")
             err = f"{iv['map_error_last4_deg']:.1f}" if iv and "map_error_last4_deg" in iv else "–"
             lines.append(f"| {occlusion} | {a:g} | " + " | ".join(acc) + f" | {err} |")

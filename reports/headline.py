@@ -103,6 +103,17 @@ def table2_markdown(results: dict) -> str:
 _OCCLUSION = {"rendered": "as rendered", "behind": "behind the hand"}
 
 
+def accuracy_cell(row: dict | None, n: int) -> str:
+    """A conditions map's cell (a row of its summary, or None: "–"): the
+    test accuracy's mean [min, max] over seeds, and its number of seeds
+    where it has fewer than the map's `n`."""
+    if row is None:
+        return "–"
+    lo, hi = row["test_accuracy_range"]
+    few = f" ({row['seeds']} seeds)" if row["seeds"] < n else ""
+    return f"{row['test_accuracy']:.3f} [{lo:.3f}, {hi:.3f}]{few}"
+
+
 def conditions_markdown(results: dict) -> str:
     """The conditions map of a `mirror study conditions` results.json as a
     Markdown table (no trailing newline): a row per occlusion setting and
@@ -120,12 +131,7 @@ def conditions_markdown(results: dict) -> str:
     ]  # fmt: skip
     for occlusion in results["occlusions"]:
         for exp in results["experiments"]:
-            cells = []
-            for a in ants:
-                r = rows.get((occlusion, exp, a))
-                lo, hi = r["test_accuracy_range"] if r else (None, None)
-                few = f" ({r['seeds']} seeds)" if r and r["seeds"] < n else ""
-                cells.append(f"{r['test_accuracy']:.3f} [{lo:.3f}, {hi:.3f}]{few}" if r else "–")
+            cells = [accuracy_cell(rows.get((occlusion, exp, a)), n) for a in ants]
             lines.append(f"| {_OCCLUSION.get(occlusion, occlusion)}: Exp {exp} | "
                          + " | ".join(cells) + " |")  # fmt: skip
     return "\n".join(lines)
