@@ -475,8 +475,12 @@ def bench_best(rec, workers: int) -> tuple[dict, list[str]]:
 
 #: The probe of `machine_capacity`: the first trials of seed 0's default
 #: design, simulated (kinematics, rendering, noise, PNG files), the
-#: largest kind of work in a sweep.
-PROBE_TRIALS = 24
+#: largest kind of work in a sweep. 48 trials take about 7 s on a core;
+#: rounds of 24 (about 3 s) gave 1.55x and 1.65x, rounds of 48 1.93x and
+#: 1.89x (20 December 2026, idle 2-core AMD EPYC), so a round is long and
+#: the capacity is the median of several.
+PROBE_TRIALS = 48
+PROBE_ROUNDS = 3
 
 
 def _probe(core: int | None, trials: int) -> float:
@@ -501,24 +505,33 @@ def capacity(alone: float, side_by_side: list[float]) -> float:
     return len(side_by_side) * alone / max(side_by_side)
 
 
-def machine_capacity(n: int, trials: int = PROBE_TRIALS) -> dict:
+def median_round(rounds: list[dict]) -> dict:
+    """The round of median `capacity` (the lower middle of an even count)."""
+    return sorted(rounds, key=lambda r: r["capacity"])[(len(rounds) - 1) // 2]
+
+
+def machine_capacity(n: int, trials: int = PROBE_TRIALS, rounds: int = PROBE_ROUNDS) -> dict:
     """The parallel capacity of this machine's `n` cores, measured: one
     copy of a probe (`_probe`) alone on a core, then `n` copies side by
-    side, one per core, each in its own spawned process. A schedule of
-    independent tasks on these cores cannot beat the alone copy by more
-    than `capacity`: the ceiling of any speedup on them, whatever the
-    engine (n when the cores share nothing)."""
+    side, one per core, each in its own spawned process; `rounds` times,
+    and the round of median capacity is the answer (every round is kept in
+    `rounds`). A schedule of independent tasks on these cores cannot beat
+    the alone copy by more than `capacity`: the ceiling of any speedup on
+    them, whatever the engine (n when the cores share nothing)."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     cores_ = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     pick = [cores_[k % len(cores_)] for k in range(n)] if cores_ else [None] * n
+    done = []
     with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
         list(pool.map(_probe, pick, [1] * n))  # imports and first calls, untimed
-        alone = pool.submit(_probe, pick[0], trials).result()
-        together = list(pool.map(_probe, pick, [trials] * n))
-    return {"cores": n, "trials": trials, "alone_seconds": alone,
-            "side_by_side_seconds": together, "capacity": capacity(alone, together)}  # fmt: skip
+        for _ in range(rounds):
+            alone = pool.submit(_probe, pick[0], trials).result()
+            together = list(pool.map(_probe, pick, [trials] * n))
+            done.append({"alone_seconds": alone, "side_by_side_seconds": together,
+                         "capacity": capacity(alone, together)})  # fmt: skip
+    return {"cores": n, "trials": trials, **median_round(done), "rounds": done}
 
 
 def _cpu_seconds() -> float:
@@ -632,9 +645,11 @@ def bench_sweep(
         f"  at most {ceiling:.2f}x: the cluster's {there['cpu_seconds']:.0f} CPU seconds take "
         f">= {there['cpu_seconds'] / workers:.0f} s on {workers} cores"
     )
+    each = ", ".join(f"{r['capacity']:.2f}x" for r in machine["rounds"])
     lines.append(
         f"  this machine: {workers} copies of a simulation side by side do "
         f"{machine['capacity']:.2f}x the work of one alone ({machine['alone_seconds']:.1f} s "
-        f"alone, {max(machine['side_by_side_seconds']):.1f} s side by side)"
+        f"alone, {max(machine['side_by_side_seconds']):.1f} s side by side; the median of "
+        f"{len(machine['rounds'])} rounds: {each})"
     )
     return result, lines

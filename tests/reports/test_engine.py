@@ -200,7 +200,9 @@ def test_the_sweep_benchmark_reads_each_runs_own_account(monkeypatch, capsys):
     monkeypatch.setattr(bench, "reproduce", fake_reproduce)
     monkeypatch.setattr(bench.time, "perf_counter", lambda: next(clock))
     monkeypatch.setattr(bench, "_cpu_seconds", lambda: next(cpu))
-    machine = {"capacity": 1.25, "alone_seconds": 10.0, "side_by_side_seconds": [15.0, 16.0]}
+    median = {"capacity": 1.25, "alone_seconds": 10.0, "side_by_side_seconds": [15.0, 16.0]}
+    rounds = [dict(median, capacity=1.5), median, dict(median, capacity=1.0)]
+    machine = {**median, "rounds": rounds}
     monkeypatch.setattr(bench, "machine_capacity", lambda n: machine)
     results, lines = bench.bench_sweep(bench.TINY, 2)
     assert [s.workers for s in seen] == [0, 2] and len({s.cache for s in seen}) == 2
@@ -216,7 +218,7 @@ def test_the_sweep_benchmark_reads_each_runs_own_account(monkeypatch, capsys):
     assert lines[-2] == "  at most 2.40x: the cluster's 250 CPU seconds take >= 125 s on 2 cores"
     assert lines[-1] == (
         "  this machine: 2 copies of a simulation side by side do 1.25x the work of one "
-        "alone (10.0 s alone, 16.0 s side by side)"
+        "alone (10.0 s alone, 16.0 s side by side; the median of 3 rounds: 1.50x, 1.25x, 1.00x)"
     )
     assert sweep["machine"] is machine
 
@@ -243,8 +245,8 @@ def test_the_warm_run_reuses_the_clusters_cache_and_nothing_is_left(monkeypatch,
 
     monkeypatch.setattr(bench.tempfile, "tempdir", str(tmp_path))
     monkeypatch.setattr(bench, "reproduce", fake_reproduce)
-    monkeypatch.setattr(bench, "machine_capacity", lambda n: {"capacity": 2.0, "alone_seconds":
-                        1.0, "side_by_side_seconds": [1.0, 1.0]})  # fmt: skip
+    one = {"capacity": 2.0, "alone_seconds": 1.0, "side_by_side_seconds": [1.0, 1.0]}
+    monkeypatch.setattr(bench, "machine_capacity", lambda n: {**one, "rounds": [one]})
     results, _ = bench.bench_sweep(bench.TINY, 2, warm=True)
     assert list(results["sweep"]["runs"]) == ["in-process", "2 workers", "2 workers, warm cache"]
     (_, here, _), (_, cold, found_cold), (n, warm, found_warm) = seen
@@ -298,12 +300,25 @@ def test_capacity_is_the_work_done_side_by_side_over_the_slowest_copy():
     assert capacity(8.0, [8.0]) == pytest.approx(1.0)
 
 
+def test_the_median_round_is_the_middle_capacity_the_lower_of_two():
+    from mirror_neurons.reports.bench import median_round
+
+    rounds = [{"capacity": c} for c in (1.93, 1.55, 1.89)]
+    assert median_round(rounds) == {"capacity": 1.89}
+    assert median_round(rounds[:2]) == {"capacity": 1.55}
+    assert median_round(rounds[:1]) == {"capacity": 1.93}
+
+
 def test_the_machine_probe_simulates_trials_on_a_core():
     """The probe simulates its trials (a file per frame, timed) and the
-    capacity of one core is one copy's work by construction."""
+    capacity of one core is one copy's work by construction, in each
+    round; the answer is one of the rounds it keeps."""
     from mirror_neurons.reports.bench import _probe, machine_capacity
 
     assert _probe(None, 1) > 0.0
-    one = machine_capacity(1, trials=1)
-    assert one["cores"] == 1 and len(one["side_by_side_seconds"]) == 1
-    assert one["capacity"] == pytest.approx(one["alone_seconds"] / one["side_by_side_seconds"][0])
+    one = machine_capacity(1, trials=1, rounds=2)
+    assert one["cores"] == 1 and len(one["rounds"]) == 2
+    for r in one["rounds"]:
+        assert len(r["side_by_side_seconds"]) == 1
+        assert r["capacity"] == pytest.approx(r["alone_seconds"] / r["side_by_side_seconds"][0])
+    assert {k: one[k] for k in one["rounds"][0]} in one["rounds"]
