@@ -77,9 +77,12 @@ def convergence(draws: dict[str, np.ndarray]) -> dict:
         # arviz 1.x returns the posterior group itself (or a tree holding it).
         return result["posterior"] if "posterior" in getattr(result, "children", {}) else result
 
-    rhat = node(az.rhat(tree))
-    ess_bulk = node(az.ess(tree, method="bulk"))
-    ess_tail = node(az.ess(tree, method="tail"))
+    # A quantity constant over draws divides 0 by 0 in arviz: its NaN is
+    # read as undefined below (`_extreme`), so it is not a warning.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rhat = node(az.rhat(tree))
+        ess_bulk = node(az.ess(tree, method="bulk"))
+        ess_tail = node(az.ess(tree, method="tail"))
     out = {"rhat_max": {}, "ess_bulk_min": {}, "ess_tail_min": {}}
     for name in invariant:
         out["rhat_max"][name] = _extreme(np.nanmax, rhat[name].values)

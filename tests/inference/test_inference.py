@@ -57,6 +57,25 @@ def test_convergence_diagnostics_flag_disagreeing_chains():
     assert msgs[-1] == "3 divergent transitions: the posterior is not trusted"
 
 
+def test_a_quantity_constant_over_draws_has_no_diagnostic_and_no_warning():
+    """A prior fixed over draws (a one-component mixture's weight is
+    constant too): its R-hat is undefined, NaN, without a warning (arviz
+    counts its ESS as the draws'); the rest are still read."""
+    import warnings
+
+    rng = np.random.default_rng(5)
+    draws = {
+        "pi": rng.dirichlet([5, 5], size=(2, 100, 3)),
+        "rho": np.full((2, 100, 3), 1.0 / 3.0),
+        "weights": np.ones((2, 100, 2, 1)),
+    }
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        d = convergence(draws)
+    assert np.isnan(d["rhat_max"]["rho"]) and np.isnan(d["rhat_max"]["weights_sorted"])
+    assert d["rhat_max"]["pi"] < 1.05 and d["ess_bulk_min"]["pi"] > 50
+
+
 def test_fit_recognize_round_trip_through_a_model_folder(fitted_motor, tiny_recording, tmp_path):
     rec = load_recording(tiny_recording)
     path = save_model(fitted_motor, tmp_path / "m")
