@@ -270,6 +270,11 @@ def report(results: dict) -> str:
         return next((r for r in rows if (r["occlusion"], r["anticipation"], r["experiment"])
                      == (occlusion, a, exp)), None)  # fmt: skip
 
+    def where(exp: str, met_by) -> str:
+        met = [f"{r['occlusion']} at {r['anticipation']:g}" for r in rows
+               if r["experiment"] == exp and met_by(r["test_accuracy"])]  # fmt: skip
+        return ", ".join(met) if met else "nowhere on this map"
+
     lines = [
         "# Where the study's claim holds: the conditions map",
         "",
@@ -293,18 +298,17 @@ def report(results: dict) -> str:
             iv = cell(occlusion, a, "IV")
             err = f"{iv['map_error_last4_deg']:.1f}" if iv and "map_error_last4_deg" in iv else "–"
             lines.append(f"| {occlusion} | {a:g} | " + " | ".join(acc) + f" | {err} |")
-    lines += ["", "Where the study's numbers are met (means over seeds):", ""]
-    for exp, target, test in (("IV", 0.97, lambda v: v >= 0.97), ("II", 0.30, lambda v: v <= 0.30)):
-        met = [f"{r['occlusion']} at {r['anticipation']:g}" for r in rows
-               if r["experiment"] == exp and test(r["test_accuracy"])]  # fmt: skip
-        word = "reaches" if exp == "IV" else "falls to"
-        lines.append(f"- Exp {exp} {word} the study's {target:.2f}: "
-                     + (", ".join(met) if met else "nowhere on this map"))  # fmt: skip
+    iv, ii = STUDY_TARGETS["IV"], STUDY_TARGETS["II"]
+    lines += [
+        "",
+        "Where the study's numbers are met (means over seeds):",
+        "",
+        f"- Exp IV reaches the study's {iv:.2f}: {where('IV', lambda v: v >= iv)}",
+        f"- Exp II falls to the study's {ii:.2f}: {where('II', lambda v: v <= ii)}",
+    ]
     if any(r["experiment"] == "best" for r in rows):
-        met = [f"{r['occlusion']} at {r['anticipation']:g}" for r in rows
-               if r["experiment"] == "best" and r["test_accuracy"] >= BEST_TARGET]  # fmt: skip
         lines.append(f"- `best` at or above {BEST_TARGET:.2f} (issue 23's goal from anticipation "
-                     "0.5 up): " + (", ".join(met) if met else "nowhere on this map"))  # fmt: skip
+                     f"0.5 up): {where('best', lambda v: v >= BEST_TARGET)}")  # fmt: skip
     if results.get("effects"):
         lines += [
             "",
