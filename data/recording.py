@@ -350,6 +350,30 @@ def load_recording(root: str | Path, check_frames: bool = True) -> Recording:
     return Recording(root, tuple(sequences))
 
 
+def join_recordings(recordings: list[Recording]) -> Recording:
+    """Recordings read as one: the sequences of each in turn, under the
+    first one's folder (a learner's recording and a test recording of the
+    same people, say, each kept where it is). Every sequence and trial name
+    must belong to one recording only.
+
+    **Raises:** `RecordingError` naming both folders when a sequence or
+    trial name is in two of them."""
+    if not recordings:
+        raise ValueError("join_recordings needs at least one recording")
+    owner: dict[str, Path] = {}
+    for rec in recordings:
+        names = {s.sequence for s in rec.sequences}
+        names |= {f"trial {t}" for s in rec.sequences if (t := s.metadata.get("trial"))}
+        for name in sorted(names):
+            if name in owner:
+                raise RecordingError(
+                    f"{rec.root}: {name} is also in {owner[name]}; recordings read together "
+                    "must not share sequence or trial names"
+                )
+            owner[name] = rec.root
+    return Recording(recordings[0].root, tuple(s for rec in recordings for s in rec.sequences))
+
+
 def summarize(recording: Recording) -> dict:
     """What a recording holds: counts by role, grasp, object, viewpoint,
     camera; `by_grasp_object` counts the demonstrations of others,

@@ -72,14 +72,24 @@ class SequenceFeatures(NamedTuple):
 
 
 def trial_of(seq: SequenceInfo) -> str:
-    """The trial a sequence belongs to by name (its two eyes share one)."""
+    """The trial a sequence belongs to (its two eyes share one): the
+    manifest's `trial` column where it has one, or else its name without a
+    camera suffix (`-left`, `_left`)."""
+    if trial := seq.metadata.get("trial"):
+        return trial
     name = seq.sequence
-    return name.rsplit("-", 1)[0] if seq.camera and name.endswith(f"-{seq.camera}") else name
+    for sep in "-_":
+        if seq.camera and name.endswith(f"{sep}{seq.camera}"):
+            return name[: -len(seq.camera) - 1]
+    return name
 
 
 def trial_key(seq: SequenceInfo) -> str:
-    """What a sequence shares with the other eye of its trial: the glove
-    file, or else its name without the camera suffix."""
+    """What a sequence shares with the other eye of its trial: the
+    manifest's `trial` column, or else the glove file, or else its name
+    without the camera suffix."""
+    if trial := seq.metadata.get("trial"):
+        return f"trial {trial}"
     return str(seq.motor) if seq.motor else trial_of(seq)
 
 

@@ -329,6 +329,7 @@ def evaluate_sequences(
             "truth": s.grasp,
             "decision": fitted.labels.grasps[rec.decision[i]],
             "viewpoint": s.viewpoint,
+            "object": s.object,
             "p_truth": float(rec.mean[i, truth[i]]),
             "p_decision": float(rec.mean[i, rec.decision[i]]),
             "uncertain": bool(rec.uncertain[i]),
@@ -405,8 +406,8 @@ def _bias(err, truth, views, grasps, back) -> dict:
     beside it the between-grasp distance of the true angles on the same
     frames (the length of the difference of the grasps' mean angles, over
     the sequences given: one object's, to mean a grasp's), which a bias must
-    stay well inside for the grasps to stay apart; `mean_length_deg` is the
-    mean of the cells' lengths."""
+    stay well inside for the grasps to stay apart, and that distance as the
+    map reads it; `mean_length_deg` is the mean of the cells' lengths."""
     out: dict = {"last_frames": BIAS_LAST, "per_viewpoint_grasp": {}}
     last = back < BIAS_LAST
     for view in sorted(set(views)):
@@ -424,6 +425,8 @@ def _bias(err, truth, views, grasps, back) -> dict:
     if len(kinds) == 2:
         means = [truth[last & (grasps == g)].mean(axis=0) for g in kinds]
         out["between_grasps_true_deg"] = float(np.linalg.norm(means[0] - means[1]))
+        read = [(truth + err)[last & (grasps == g)].mean(axis=0) for g in kinds]
+        out["between_grasps_read_deg"] = float(np.linalg.norm(read[0] - read[1]))
     lengths = [c["length_deg"] for c in out["per_viewpoint_grasp"].values() if c["length_deg"]]
     out["mean_length_deg"] = float(np.mean(lengths)) if lengths else None
     return out
@@ -479,9 +482,23 @@ def by_trial(fitted: FittedModel, sequences: list[SequenceInfo], x: np.ndarray) 
         return (sums / counts[:, None])[group]
 
 
+def glove_readings(fitted: FittedModel, sequences: list[SequenceInfo]) -> np.ndarray:
+    """What the glove felt in each sequence: its angles (the model's motor
+    channels, degrees) averaged over the fit's window of last frames ->
+    `(N, J)`; the sequences must have a motor file."""
+    channels = fitted.fit.motor_channels
+    out = np.full((len(sequences), len(channels)), np.nan)
+    for i, s in enumerate(sequences):
+        m = read_motor(s, channels)
+        if len(m):
+            out[i] = m[ds.window(len(m), fitted.fit.data.window)].mean(axis=0)
+    return out
+
+
 def plain_rule(
     fitted: FittedModel, train: list[SequenceInfo], test: list[SequenceInfo],
     proj_train: list | None = None, proj_test: list | None = None,
+    x_train: np.ndarray | None = None,
 ) -> dict:  # fmt: skip
     """The baseline recognition must beat on its own inputs: the same map
     readings (`sequence_readings`) decided by a nearest class mean with a
@@ -493,8 +510,12 @@ def plain_rule(
     an object with fewer than two grasps in `train`, decides the first
     grasp it knows and counts). Where recognition reads a trial's eyes together
     (`recognition.binocular`), so does the rule: each sequence's reading is
-    its trial's mean over the eyes that saw a hand."""
-    x_train = by_trial(fitted, train, sequence_readings(fitted, train, proj_train))
+    its trial's mean over the eyes that saw a hand. `x_train (N, J)` gives
+    the class means' inputs in place of the map's readings of `train` (the
+    felt glove of the learner's own grasps, `glove_readings`, say)."""
+    if x_train is None:
+        x_train = sequence_readings(fitted, train, proj_train)
+    x_train = by_trial(fitted, train, x_train)
     x_test = by_trial(fitted, test, sequence_readings(fitted, test, proj_test))
     decisions: list = [None] * len(test)
     for obj in {s.object for s in test}:

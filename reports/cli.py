@@ -473,17 +473,34 @@ def cmd_study_conditions(args) -> None:
 def cmd_study_levers(args) -> None:
     from dataclasses import replace
 
+    from mirror_neurons.data.recording import load_recording
     from mirror_neurons.reports.levers import LEVERS, LeversConfig, study_levers, tiny
 
     seeds = _study_seeds(args)
     config = tiny(seeds) if args.tiny else LeversConfig()
     config = replace(config, base=replace(config.base, seeds=seeds))
+    if args.object is not None:
+        config = replace(config, base=replace(config.base, object=args.object))
+    if args.worlds == "none":
+        config = replace(config, worlds=())
     for flag, known, value in (
         ("--levers", LEVERS, args.levers),
-        ("--worlds", WORLDS, args.worlds),
+        ("--worlds", WORLDS, None if args.worlds == "none" else args.worlds),
     ):
         if value is not None:
             config = replace(config, **{flag[2:]: _names(flag, value, known)})
+    recorded: dict[str, list[tuple[str, ...]]] = {}
+    for item in args.recorded or []:
+        world, _, paths = item.partition("=")
+        folders = tuple(p for p in paths.split("+") if p)
+        if not world or not folders or world in WORLDS:
+            raise UsageError(f"--recorded takes NAME=REC[+REC...] with NAME not one of the "
+                             f"simulated worlds ({', '.join(WORLDS)}), not {item!r}")  # fmt: skip
+        for folder in folders:
+            load_recording(folder, check_frames=False)  # refused here, before any work
+        recorded.setdefault(world, []).append(folders)
+    if not config.worlds and not recorded:
+        raise UsageError("--worlds none leaves no world: give one with --recorded")
     recordings = {}
     for item in args.recordings or []:
         world, _, folder = item.partition("=")
@@ -494,7 +511,9 @@ def cmd_study_levers(args) -> None:
             raise UsageError(f"--recordings {item}: {folder} holds no recordings/ folder "
                              "(a mirror reproduce output)")  # fmt: skip
         recordings[world] = Path(folder)
-    results = _on_engine(args, lambda engine: study_levers(args.out, config, engine, recordings))
+    results = _on_engine(
+        args, lambda engine: study_levers(args.out, config, engine, recordings, recorded)
+    )
     _emit(args, results, lambda r: f"wrote {args.out}/report.md and results.json "
                                    f"({len(r['grid'])} fits)")  # fmt: skip
 
@@ -753,7 +772,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--worlds",
         default=None,
         metavar="W,...",
-        help="only these worlds (default: default,shifted; data/world.py)",
+        help="only these simulated worlds (default: default,shifted; data/world.py), or none",
+    )
+    s.add_argument(
+        "--object",
+        default=None,
+        metavar="OBJECT",
+        help="the object trained and tested on (default: box), or all (scored on each)",
+    )
+    s.add_argument(
+        "--recorded",
+        action="append",
+        metavar="NAME=REC[+REC...]",
+        help="a world made by other code, one seed per use: the recordings read as one (a "
+        "learner's and its test recording), trained on v0 and tested on v1-v4 as the others",
     )
     s.add_argument(
         "--recordings",

@@ -26,7 +26,9 @@ from mirror_neurons.inference.affordance import affordance_from_labels
 from mirror_neurons.inference.dataset import trial_key, trial_of
 from mirror_neurons.inference.evaluate import (
     evaluate_sequences,
+    glove_readings,
     groups_of,
+    map_error_by_view,
     plain_rule,
     project_sequences,
     recognize_inputs,
@@ -139,6 +141,7 @@ class ReproduceConfig:
         default_factory=lambda: SimulationConfig(write_masks=False)
     )
     overrides: tuple[tuple[str, object], ...] = ()
+    #: The object the experiments train and test on, or `ALL_OBJECTS`.
     object: str = "box"
 
 
@@ -161,9 +164,14 @@ def experiment_config(exp: Experiment, config: ReproduceConfig) -> FitConfig:
     return configure(exp.preset, dict(config.overrides) | dict(exp.overrides))
 
 
+#: `ReproduceConfig.object` for a design on every object (scored on each).
+ALL_OBJECTS = "all"
+
+
 def split(recording: Recording, exp: Experiment, obj: str, rng: np.random.Generator):
-    """-> (training sequences, test sequences) of `exp`, balanced by grasp."""
-    demos = [s for s in recording.select(role="demonstration") if s.object == obj]
+    """-> (training sequences, test sequences) of `exp` on the object `obj`
+    (or every object, `ALL_OBJECTS`), balanced by grasp."""
+    demos = [s for s in recording.select(role="demonstration") if obj in (s.object, ALL_OBJECTS)]
     train, test = [], []
     for view in exp.train_views:
         for grasp in sorted({s.grasp for s in demos}):
@@ -224,9 +232,11 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     fitted, train, test, rng = fit_experiment(recording, exp, config, seed)
     fit_cfg = experiment_config(exp, config)
     motor = fit_cfg.features == "motor"
-    # The learner's own grasps, where the fit's likelihoods learned from them.
+    # The learner's own grasps of the object, and whether the fit's likelihoods learned from them.
+    own_all = [s for s in recording.select(role="own") if config.object in (s.object, ALL_OBJECTS)]
+    own_all = own_all if motor else []
     learned_own = motor and fitted.fit.data.own_grasps != "map"
-    own = recording.select(role="own") if learned_own else []
+    own = own_all if learned_own else []
     # Each sequence's features once, for every score, window and the plain rule.
     proj_train = project_sequences(fitted, train)
     train_scores = evaluate_sequences(fitted, train, proj=proj_train)
@@ -270,9 +280,11 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
             for k2 in (
                 "brier",
                 "ece",
+                "ece_calibrated",
                 "log_loss",
                 "confusion",
                 "per_viewpoint",
+                "per_object",
                 "uncertain",
                 "grasps",
             )
@@ -294,11 +306,35 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
             if own
             else None
         ),
+        # The same rule with classes from the learner's own grasps alone: as the
+        # map reads them, and as the glove felt them.
+        "plain_rule_own_readings": (
+            plain_rule(fitted, own_all, test, project_sequences(fitted, own_all), proj)
+            if own_all
+            else None
+        ),
+        "plain_rule_own_glove": (
+            plain_rule(fitted, own_all, test, None, proj, x_train=glove_readings(fitted, own_all))
+            if own_all
+            else None
+        ),
+        "box_bias": {"others": object_bias(fitted, test), "own": object_bias(fitted, own_all)}
+        if motor
+        else None,
         "seconds": time.perf_counter() - t0,
     }
     ppc = predictive_check(fitted, train, seed)
     result["ppc_pvalues"] = {k[len("obs_") :]: v for k, v in _ppc_pvalues(ppc).items()}
     return result, log_score, ppc
+
+
+def object_bias(fitted, sequences: list[SequenceInfo], obj: str = "box") -> dict | None:
+    """The map's bias on the sequences of `obj` (the `bias` of
+    `map_error_by_view`, per viewpoint and grasp; None without any): on
+    others' demonstrations and on the learner's own grasps, to hold one
+    against the other viewpoint by viewpoint."""
+    here = [s for s in sequences if s.object == obj]
+    return (map_error_by_view(fitted, here).get("bias") or None) if here else None
 
 
 def _trials_by_object(seqs: list[SequenceInfo], objects) -> dict[str, int]:

@@ -45,6 +45,7 @@ from mirror_neurons.reports.experiments import (
 from mirror_neurons.reports.reproduce import _read_back, plan, run_sweep
 from mirror_neurons.reports.tasks import (
     experiment_key,
+    recording_id,
     recording_state,
     run_path,
     simulate_task,
@@ -149,6 +150,19 @@ LEVERS = {
             "the best preset whose likelihoods also learn from the learner's own grasps' glove",
         ),
         Lever(
+            "best-map",
+            BEST,
+            (("own_grasps", "map"),),
+            "the best preset whose likelihoods learn from others' demonstrations alone (own "
+            "grasps teach the map only)",
+        ),
+        Lever(
+            "best-own-only",
+            BEST,
+            (("own_grasps", "only"),),
+            "the best preset whose likelihoods learn from the learner's own grasps' glove alone",
+        ),
+        Lever(
             "binocular",
             EXP_IV,
             (("binocular", True),),
@@ -216,6 +230,12 @@ class LeversConfig:
         return replace(self.base, simulation=replace(self.base.simulation, **WORLDS[world]))
 
 
+#: A world given as recordings (`study_levers`' `recorded`): per seed, the
+#: folders read as one recording (a learner's, and the test recording of
+#: the people it watches).
+Recorded = dict[str, list[tuple[str, ...]]]
+
+
 def tiny(seeds: tuple[int, ...] = (0,)) -> LeversConfig:
     """At the tiny reproduce's scale, two levers: for tests."""
     return LeversConfig(base=replace(TINY, seeds=seeds), levers=("study", "own-only"))
@@ -225,6 +245,56 @@ def _log(msg: str) -> None:
     log(f"study levers: {msg}")
 
 
+def box_scores(rows: list[dict], obj: str = "box") -> dict:
+    """The accuracy on `obj` of a result's `test_sequences`, over all its
+    viewpoints and on the worst one ({} when `obj` is not among them)."""
+    here = [r for r in rows if r.get("object", obj) == obj]
+    if not here:
+        return {}
+    views: dict[str, list[bool]] = {}
+    for r in here:
+        views.setdefault(r["viewpoint"], []).append(r["decision"] == r["truth"])
+    worst = min(views, key=lambda v: (np.mean(views[v]), v))
+    return {
+        "box_accuracy": float(np.mean([r["decision"] == r["truth"] for r in here])),
+        "worst_box_viewpoint": worst,
+        "worst_box_viewpoint_accuracy": float(np.mean(views[worst])),
+    }
+
+
+def bias_diagnosis(box_bias: dict | None) -> dict:
+    """The map's readings of the box, others' against the learner's own:
+    the mean length of each one's bias (over viewpoint and grasp cells), the
+    mean distance between the two at the same cell (what classes learned
+    from one are off by on the other), and the true and read distances
+    between the grasps of others ({} without both)."""
+    others, own = (box_bias or {}).get("others"), (box_bias or {}).get("own")
+    if not others:
+        return {}
+    out = {
+        "bias_others_deg": others.get("mean_length_deg"),
+        "between_grasps_true_deg": others.get("between_grasps_true_deg"),
+        "between_grasps_read_deg": others.get("between_grasps_read_deg"),
+    }
+    if own:
+        cells = [(o["mean_error_deg"], own["per_viewpoint_grasp"][c]["mean_error_deg"])
+                 for c, o in others["per_viewpoint_grasp"].items()
+                 if c in own["per_viewpoint_grasp"]]  # fmt: skip
+        gaps = [np.linalg.norm(np.subtract(a, b)) for a, b in cells if a and b]
+        out["bias_own_deg"] = own.get("mean_length_deg")
+        out["bias_others_vs_own_deg"] = float(np.mean(gaps)) if gaps else None
+    return out
+
+
+#: The plain rules of a result, by the name of their accuracy in an entry.
+RULES = {
+    "plain_rule_accuracy": "plain_rule",
+    "plain_rule_with_own_accuracy": "plain_rule_with_own",
+    "plain_rule_own_readings_accuracy": "plain_rule_own_readings",
+    "plain_rule_own_glove_accuracy": "plain_rule_own_glove",
+}
+
+
 def _entry(world: str, lever: str, seed: int, r: dict) -> dict:
     me = r.get("map_error") or {}
     return {
@@ -232,11 +302,13 @@ def _entry(world: str, lever: str, seed: int, r: dict) -> dict:
         "lever": lever,
         "seed": seed,
         "test_accuracy": r["test_accuracy"],
+        **box_scores(r["test_sequences"]),
         "ece": r["test"]["ece"],
-        "plain_rule_accuracy": (r.get("plain_rule") or {}).get("accuracy"),
-        "plain_rule_with_own_accuracy": (r.get("plain_rule_with_own") or {}).get("accuracy"),
+        "ece_calibrated_p95": (r["test"].get("ece_calibrated") or {}).get("p95"),
+        **{name: (r.get(key) or {}).get("accuracy") for name, key in RULES.items()},
         "map_error_last4_deg": map_error_last4(r),
         "bias_mean_length_deg": (me.get("bias") or {}).get("mean_length_deg"),
+        **bias_diagnosis(r.get("box_bias")),
         "n_test": r["n_test"],
     }
 
@@ -246,14 +318,32 @@ def study_levers(
     config: LeversConfig = LeversConfig(),
     engine=EngineSettings(),
     recordings: dict[str, Path] | None = None,
+    recorded: Recorded | None = None,
 ) -> dict:
     """Runs every (world, lever, seed) OUT lacks -> results.json's content;
     writes it and the report into OUT. `recordings` maps a world to a
-    `mirror reproduce` folder of it whose recordings to use."""
+    `mirror reproduce` folder of it whose recordings to use; `recorded`
+    adds worlds made by other code, given as recordings (seed i is the
+    i-th entry, read as it is; the fit's seed is i too)."""
     out = Path(out).resolve()
     unknown = [n for n in config.levers if n not in LEVERS]
     if unknown:
         raise ValueError(f"unknown lever {unknown[0]!r}; the levers are {', '.join(LEVERS)}")
+    recorded = {w: [tuple(str(Path(p).resolve()) for p in ps) for ps in sets]
+                for w, sets in (recorded or {}).items()}  # fmt: skip
+    clash = [w for w in recorded if w in config.worlds]
+    if clash:
+        raise ValueError(f"world {clash[0]!r} is simulated and given as recordings: rename one")
+    worlds = config.worlds + tuple(recorded)
+
+    def world_config(world: str) -> ReproduceConfig:
+        if world in recorded:
+            return replace(config.base, seeds=tuple(range(len(recorded[world]))))
+        return config.world_config(world)
+
+    def given(world: str) -> dict[int, tuple[str, ...]] | None:
+        return dict(enumerate(recorded[world])) if world in recorded else None
+
     with Engine(engine) as running:
         sims: list[Task] = []
         for world in config.worlds:
@@ -275,27 +365,30 @@ def study_levers(
                                      (str(home), seed, cfg.simulation)))  # fmt: skip
         cost = [run_sweep(out, config.base, running, sims)] if sims else []
         tasks = []
-        for world in config.worlds:
+        for world in worlds:
             for name in config.levers:
                 folder = out / world / name
                 folder.mkdir(parents=True, exist_ok=True)
-                if not (folder / "recordings").exists():
+                if world not in recorded and not (folder / "recordings").exists():
                     (folder / "recordings").symlink_to(Path("..") / "recordings")
-                tasks += plan(folder, config.world_config(world), (LEVERS[name].experiment,),
-                              affordance=False, label=f"{world} {name} ", say=_log)  # fmt: skip
+                tasks += plan(folder, world_config(world), (LEVERS[name].experiment,),
+                              affordance=False, label=f"{world} {name} ", say=_log,
+                              recorded=given(world))  # fmt: skip
         cost.append(run_sweep(out, config.base, running, tasks))
     grid = []
-    for world in config.worlds:
-        cfg = config.world_config(world)
+    for world in worlds:
+        cfg = world_config(world)
+        ids = {seed: recording_id(paths) for seed, paths in (given(world) or {}).items()}
         for name in config.levers:
             exp = LEVERS[name].experiment
             for seed in cfg.seeds:
                 r = _read_back(run_path(out / world / name, seed, exp.name),
-                               experiment_key(exp, cfg, seed), True)  # fmt: skip
+                               experiment_key(exp, cfg, seed, ids.get(seed)), True)  # fmt: skip
                 grid.append(_entry(world, name, seed, r))
     results = {
         "grid": grid,
-        "worlds": list(config.worlds),
+        "worlds": list(worlds),
+        "recorded": recorded,
         "levers": {n: LEVERS[n].doc for n in config.levers},
         "seeds": list(config.base.seeds),
         "summary": summarise(grid),
@@ -306,8 +399,10 @@ def study_levers(
     return results
 
 
-KEYS = ("test_accuracy", "ece", "plain_rule_accuracy", "plain_rule_with_own_accuracy",
-        "map_error_last4_deg", "bias_mean_length_deg")  # fmt: skip
+KEYS = ("test_accuracy", "box_accuracy", "worst_box_viewpoint_accuracy", "ece",
+        "ece_calibrated_p95", *RULES, "map_error_last4_deg", "bias_mean_length_deg",
+        "bias_others_deg", "bias_own_deg", "bias_others_vs_own_deg", "between_grasps_true_deg",
+        "between_grasps_read_deg")  # fmt: skip
 
 
 def summarise(grid: list[dict]) -> list[dict]:

@@ -30,6 +30,7 @@ from mirror_neurons.reports.tasks import (
     experiment_key,
     experiment_task,
     kept,
+    recording_id,
     recording_path,
     recording_state,
     run_path,
@@ -48,19 +49,27 @@ def plan(
     affordance: bool = True,
     label: str = "",
     say=_log,
+    recorded: dict[int, tuple[str, ...]] | None = None,
 ) -> list[Task]:
     """The tasks whose results OUT does not hold (each kept one logged):
     per seed its recording, `experiments` and (the first seed's, if
     `affordance`) the affordance study; `label` goes before every task's
     key (a sweep of several such plans keeps them apart); `say` logs (by
-    default as `mirror reproduce`)."""
+    default as `mirror reproduce`). `recorded` gives each seed recordings
+    to read as they are (`tasks.open_recording`) in place of simulating."""
+    if recorded and affordance:
+        raise ValueError(
+            "the affordance study reads the simulator's truth: not on recordings given"
+        )
     tasks: list[Task] = []
     for i, seed in enumerate(config.seeds):
         todo: list[Task] = []
-        recording: str | Ref = str(recording_path(out, seed))
+        given = recorded[seed] if recorded else None
+        recording: str | tuple[str, ...] | Ref = given or str(recording_path(out, seed))
+        made = recording_id(given) if given else None
         name = f"{label}seed {seed}"
         for exp in experiments:
-            path, key = run_path(out, seed, exp.name), experiment_key(exp, config, seed)
+            path, key = run_path(out, seed, exp.name), experiment_key(exp, config, seed, made)
             if kept(path, key, with_draws=True) is not None:
                 say(f"{name} experiment {exp.name}: done before, kept")
                 continue
@@ -73,7 +82,11 @@ def plan(
         if affordance and i == 0 and kept(run_path(out, seed, "affordance"), key) is None:
             args = (str(out), recording, config, seed, key)
             todo.append(Task(f"{name} affordance", affordance_task, args))
-        if todo and (state := recording_state(out, seed, config.simulation)) != "ready":
+        if (
+            given is None
+            and todo
+            and (state := recording_state(out, seed, config.simulation)) != "ready"
+        ):
             say(f"{name}: " + (
                 "the kept recording has another design; simulating it again"
                 if state == "other" else "simulating the recording"

@@ -24,6 +24,7 @@ asked for (or that cannot be read) is stale, and the task runs again.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import multiprocessing
@@ -34,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from mirror_neurons.data import atomic
-from mirror_neurons.data.recording import load_recording
+from mirror_neurons.data.recording import Recording, join_recordings, load_recording
 from mirror_neurons.data.simulate import SIMULATOR_VERSION, SimulationConfig, simulate
 from mirror_neurons.inference.presets import configure
 from mirror_neurons.reports.experiments import (
@@ -50,7 +51,7 @@ from mirror_neurons.reports.experiments import (
 #: The version of what an experiment's result holds and how it is computed
 #: (the splits, the scores, the checks): raise it when they change, so that
 #: results kept from before are made again.
-RESULT_VERSION = 2  # 2: the plain rule beside each motor-route decision
+RESULT_VERSION = 3  # 2: the plain rule beside each decision; 3: its classes from own grasps
 
 
 def versions() -> dict[str, str]:
@@ -105,19 +106,38 @@ def simulate_task(out: str, seed: int, simulation: SimulationConfig) -> str:
     return str(path)
 
 
+def open_recording(recording: str | tuple[str, ...]) -> Recording:
+    """The recording a task reads: one folder, or several read as one
+    (`data.recording.join_recordings`: a learner's and its test recording)."""
+    paths = (recording,) if isinstance(recording, str) else tuple(recording)
+    return join_recordings([load_recording(p, check_frames=False) for p in paths])
+
+
+def recording_id(paths: tuple[str, ...]) -> str:
+    """What a result made on recordings the sweep did not simulate depends
+    on: each one's manifest and motor files, by content (so a recording
+    edited in place is read again)."""
+    digest = hashlib.sha256()
+    for p in paths:
+        rec = load_recording(p, check_frames=False)
+        digest.update((Path(p) / "manifest.csv").read_bytes())
+        for s in rec.sequences:
+            if s.motor is not None:
+                digest.update(s.motor.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 # ------------------------------------------------------------ experiments
 
 
-def experiment_key(exp: Experiment, config: ReproduceConfig, seed: int) -> str:
+def experiment_key(
+    exp: Experiment, config: ReproduceConfig, seed: int, recorded: str | None = None
+) -> str:
+    """`exp`'s result key for `seed`: on the run's simulated recording, or
+    on recordings given as they are (`recorded`, their `recording_id`)."""
+    made = (config.simulation, SIMULATOR_VERSION) if recorded is None else ("recorded", recorded)
     return fingerprint(
-        exp,
-        experiment_config(exp, config),
-        config.simulation,
-        SIMULATOR_VERSION,
-        config.object,
-        seed,
-        RESULT_VERSION,
-        versions(),
+        exp, experiment_config(exp, config), *made, config.object, seed, RESULT_VERSION, versions()
     )
 
 
@@ -143,13 +163,18 @@ def kept(path: Path, key: str, with_draws: bool = False) -> dict | None:
 
 
 def experiment_task(
-    out: str, recording: str, exp: Experiment, config: ReproduceConfig, seed: int, key: str
+    out: str,
+    recording: str | tuple[str, ...],
+    exp: Experiment,
+    config: ReproduceConfig,
+    seed: int,
+    key: str,
 ) -> dict:
     """Fits and scores `exp` for `seed` on the recording at `recording`,
+    (or the recordings read as one, `open_recording`) and
     writes its result under `key` (`experiment_key`) -> the few numbers
     the log shows."""
-    rec = load_recording(recording, check_frames=False)
-    res, log_score, ppc = run_experiment(rec, exp, config, seed)
+    res, log_score, ppc = run_experiment(open_recording(recording), exp, config, seed)
     res["fingerprint"] = key
     path = run_path(out, seed, exp.name)
     buf = io.BytesIO()
