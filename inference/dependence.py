@@ -67,6 +67,8 @@ class Dependence(NamedTuple):
     - `lag_correlation`: the correlation of consecutive frames' residuals,
       in [0, 1], the smoothness of a sequence's latent trajectory
       (`RecognitionSettings.trajectory="smooth"`); None where not estimated.
+    - `temper`: a factor on every weight, learned from the learner's own
+      grasps (`inference.calibrate`); 1 where it was not.
     """
 
     frame_correlation: float
@@ -74,6 +76,7 @@ class Dependence(NamedTuple):
     dims: int
     trial_correlation: float | None = None
     lag_correlation: float | None = None
+    temper: float = 1.0
 
     def weight(self, n_frames, trial: bool = False) -> np.ndarray:
         """The evidence weight of sequences with `n_frames` frames (array-like);
@@ -82,7 +85,7 @@ class Dependence(NamedTuple):
         rho = self.frame_correlation
         if trial and self.trial_correlation is not None:
             rho = self.trial_correlation
-        return (self.effective_dims / self.dims) / (1.0 + (n - 1.0) * rho)
+        return self.temper * (self.effective_dims / self.dims) / (1.0 + (n - 1.0) * rho)
 
 
 #: Naive Bayes: every frame and dimension counts in full.

@@ -162,17 +162,33 @@ def recognize_inputs(
 ) -> Recognition:
     """Recognition of `sequence_inputs`; `group` (from `groups_of`): which
     sequences are decided together, weighed as one trial of all their frames."""
+    weight = evidence_weight(fitted, mask, evidence, group)
+    logp = log_evidence(fitted, v, mask, objs, weight, prior_per_frame, max_draws, group)
+    return summarise(logp)
+
+
+def evidence_weight(
+    fitted: FittedModel, mask, evidence: str | None = None, group: np.ndarray | None = None
+) -> np.ndarray:
+    """Each sequence's evidence weight `(N,)` (`inference.dependence`): of its
+    window's frames with a hand (`mask (N, T)`), or of its group's."""
     frames = np.asarray(mask).sum(axis=1)
     dep = dependence_of(fitted, evidence)
-    smooth = smoothness(fitted)
-    if smooth is not None:  # the frames' correlation is modelled: weigh the dimensions only
-        weight = dep.weight(np.ones_like(frames))
-    elif group is None:
-        weight = dep.weight(frames)
-    else:
-        group = np.asarray(group, np.int32)
-        trial_frames = np.bincount(group, frames, minlength=len(frames))[group]
-        weight = dep.weight(trial_frames, trial=True)
+    if smoothness(fitted) is not None:  # the frames' correlation is modelled: dimensions only
+        return dep.weight(np.ones_like(frames))
+    if group is None:
+        return dep.weight(frames)
+    group = np.asarray(group, np.int32)
+    return dep.weight(np.bincount(group, frames, minlength=len(frames))[group], trial=True)
+
+
+def log_evidence(
+    fitted: FittedModel, v, mask, objs, weight, prior_per_frame: bool = False,
+    max_draws: int | None = None, group: np.ndarray | None = None,
+) -> np.ndarray:  # fmt: skip
+    """log p(g, frames | object) per draw, sequence and grasp, `(S, N, G)`,
+    up to a constant per sequence, with the frames' evidence weighed by
+    `weight (N,)` (`model`'s `grasp_log_posterior`, unnormalised)."""
     logp = grasp_log_posterior(
         fitted.model,
         fitted.device_draws(max_draws),
@@ -183,10 +199,10 @@ def recognize_inputs(
         prior_per_frame,
         normalise=False,
         weight=np.asarray(weight, np.float32),
-        group=group,
-        smooth=smooth,
+        group=None if group is None else np.asarray(group, np.int32),
+        smooth=smoothness(fitted),
     )
-    return summarise(np.asarray(logp))
+    return np.asarray(logp)
 
 
 def recognize_sequences(

@@ -16,6 +16,7 @@ import numpy as np
 from mirror_neurons.data.console import log
 from mirror_neurons.data.recording import Recording
 from mirror_neurons.inference.affordance import affordance_summary, conjugate_posterior
+from mirror_neurons.inference.calibrate import own_grasp_temper
 from mirror_neurons.inference.classical_fit import fit_classical
 from mirror_neurons.inference.fitted import FittedModel, evidence_dependence, map_error, modes
 from mirror_neurons.inference.nuts import fit_nuts, warn_on_diagnostics
@@ -81,6 +82,11 @@ def fit(
     )
     diag["modes"] = modes(fitted)
     diag["evidence"] = evidence_dependence(fitted, data, prep.demo_trial)
+    if config.recognition.temper == "own":
+        own = recording.select(role="own")
+        if not own and progress:
+            log(f"fit: {recording.root} has none of the learner's own grasps: temper stays 1")
+        diag["evidence"]["temper"] = own_grasp_temper(fitted, own)
     diag["n_components"] = model_config.n_components
     diag |= prep.selection
     pi, _ = conjugate_posterior(model_config, data)  # exact, whichever the inference

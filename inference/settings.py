@@ -41,6 +41,8 @@ INCLINATION = ("off", "on", "if-present")
 #: How recognition reads a sequence's frames: independent draws, or one
 #: smooth latent trajectory.
 TRAJECTORIES = ("frames", "smooth")
+#: Recognition's evidence tempering (`RecognitionSettings.temper`).
+TEMPERS = ("off", "own")
 #: What the learner's own labelled grasps (format 1.1, `actor=self`) teach
 #: (`"if-present"`: `"likelihood"` where the recording has them, otherwise
 #: `"map"`, with a one-line notice).
@@ -214,11 +216,17 @@ class RecognitionSettings:
       Measured (the `binocular` levers, five seeds a world): it changes
       Exp IV by -0.004 and -0.002, Exp IV+ by +0.013 and -0.006 (default,
       shifted world); the two eyes see almost the same error, so it is off.
+    - `temper`: one of `TEMPERS`. `"off"`: the evidence weighed as
+      `evidence` says. `"own"`: every weight also multiplied by one factor
+      learned after the fit from the learner's own grasps, recognised
+      through the map from the viewpoints they were seen from
+      (`inference.calibrate`); 1 on a recording without them.
     """
 
     evidence: str = "dependent"
     binocular: bool = field(default=False, metadata=LATE)
     trajectory: str = field(default="frames", metadata=LATE)
+    temper: str = field(default="off", metadata=LATE)
 
     def __post_init__(self):
         if self.evidence not in EVIDENCE:
@@ -227,6 +235,8 @@ class RecognitionSettings:
             raise ValueError(
                 f"trajectory must be one of {', '.join(TRAJECTORIES)}, not {self.trajectory!r}"
             )
+        if self.temper not in TEMPERS:
+            raise ValueError(f"temper must be one of {', '.join(TEMPERS)}, not {self.temper!r}")
         if self.trajectory == "smooth" and self.binocular:
             raise ValueError(
                 "a smooth trajectory (trajectory=smooth) is one eye's: the two eyes of a trial "
@@ -269,6 +279,11 @@ class FitConfig:
                 f"own_grasps={self.data.own_grasps} learns the likelihoods in motor space from "
                 "the learner's glove: it needs the motor route's Bayesian fit, not "
                 f"{'appearance only' if not motor else 'the classical route'}"
+            )
+        if self.recognition.temper != "off" and engine == "classical":
+            raise ValueError(
+                f"temper={self.recognition.temper} learns a factor on the evidence weight of a "
+                "Bayesian fit: the classical route has none"
             )
         if self.data.own_grasps == "only" and motor and self.model.demo_noise == "learned":
             raise ValueError(

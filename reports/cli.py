@@ -523,7 +523,8 @@ def cmd_study_map(args) -> None:
 
     config = tiny() if args.tiny else MapStudyConfig()
     config = pca_only(config) if args.pca_only else config
-    results = study_map(args.out, args.recordings, config, seed=args.seed)
+    recordings = [tuple(r.split("+")) if "+" in r else r for r in args.recordings]
+    results = study_map(args.out, recordings, config, seed=args.seed)
     s = results["summary"]["pca"]
 
     def line(r: dict) -> str:
@@ -800,7 +801,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="what the visuo-motor map carries to new viewpoints: bias, separation, "
         "the cross-view classifier, an oracle, learning curves (reports/map_study.py)",
     )
-    s.add_argument("recordings", nargs="+", metavar="RECORDING", help="one per seed or world")
+    s.add_argument(
+        "recordings",
+        nargs="+",
+        metavar="RECORDING",
+        help="one per seed or world; REC+REC reads recordings as one (a learner's and its test)",
+    )
     s.add_argument(
         "--out", required=True, help="folder to write (a recording studied there is read back)"
     )

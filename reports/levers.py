@@ -35,6 +35,7 @@ from mirror_neurons.data.world import WORLDS
 from mirror_neurons.reports.conditions import map_error_last4
 from mirror_neurons.reports.engine import Engine, EngineSettings, Task
 from mirror_neurons.reports.experiments import (
+    ALL_OBJECTS,
     BEST,
     BEYOND,
     EXPERIMENTS,
@@ -161,6 +162,25 @@ LEVERS = {
             BEST,
             (("own_grasps", "only"),),
             "the best preset whose likelihoods learn from the learner's own grasps' glove alone",
+        ),
+        Lever(
+            "best-map-temper",
+            BEST,
+            (("own_grasps", "map"), ("temper", "own")),
+            "best-map whose evidence weight is tempered by a factor learned from the learner's "
+            "own grasps, recognised through the map",
+        ),
+        Lever(
+            "best-own-temper",
+            BEST,
+            (("own_grasps", "likelihood"), ("temper", "own")),
+            "best-own with that tempering",
+        ),
+        Lever(
+            "best-own-only-temper",
+            BEST,
+            (("own_grasps", "only"), ("temper", "own")),
+            "best-own-only with that tempering",
         ),
         Lever(
             "binocular",
@@ -295,6 +315,16 @@ RULES = {
 }
 
 
+def _box_rule(rule: dict | None, rows: list[dict], obj: str = "box") -> float | None:
+    """A plain rule's accuracy on `obj`'s test sequences (`rows`, the
+    result's `test_sequences`, in the order of its decisions)."""
+    if not rule:
+        return None
+    right = [d == r["truth"] for d, r in zip(rule["decisions"], rows, strict=True)
+             if r.get("object", obj) == obj]  # fmt: skip
+    return float(np.mean(right)) if right else None
+
+
 def _entry(world: str, lever: str, seed: int, r: dict) -> dict:
     me = r.get("map_error") or {}
     return {
@@ -306,6 +336,9 @@ def _entry(world: str, lever: str, seed: int, r: dict) -> dict:
         "ece": r["test"]["ece"],
         "ece_calibrated_p95": (r["test"].get("ece_calibrated") or {}).get("p95"),
         **{name: (r.get(key) or {}).get("accuracy") for name, key in RULES.items()},
+        **{
+            f"{name}_box": _box_rule(r.get(key), r["test_sequences"]) for name, key in RULES.items()
+        },
         "map_error_last4_deg": map_error_last4(r),
         "bias_mean_length_deg": (me.get("bias") or {}).get("mean_length_deg"),
         **bias_diagnosis(r.get("box_bias")),
@@ -389,6 +422,7 @@ def study_levers(
         "grid": grid,
         "worlds": list(worlds),
         "recorded": recorded,
+        "object": config.base.object,
         "levers": {n: LEVERS[n].doc for n in config.levers},
         "seeds": list(config.base.seeds),
         "summary": summarise(grid),
@@ -400,7 +434,8 @@ def study_levers(
 
 
 KEYS = ("test_accuracy", "box_accuracy", "worst_box_viewpoint_accuracy", "ece",
-        "ece_calibrated_p95", *RULES, "map_error_last4_deg", "bias_mean_length_deg",
+        "ece_calibrated_p95", *RULES, *(f"{k}_box" for k in RULES), "map_error_last4_deg",
+        "bias_mean_length_deg",
         "bias_others_deg", "bias_own_deg", "bias_others_vs_own_deg", "between_grasps_true_deg",
         "between_grasps_read_deg")  # fmt: skip
 
@@ -440,6 +475,8 @@ def summarise(grid: list[dict]) -> list[dict]:
 def report(results: dict) -> str:
     rows = results["summary"]
     worlds = results["worlds"]
+    obj = results.get("object", "box")
+    obj = "every object" if obj == ALL_OBJECTS else f"the {obj}"
 
     def cell(world, lever):
         return next((r for r in rows if (r["world"], r["lever"]) == (world, lever)), None)
@@ -453,7 +490,7 @@ def report(results: dict) -> str:
     lines = [
         "# The levers, measured on each world",
         "",
-        f"Seeds {results['seeds']}; test accuracy on the box from v1-v4, trained on v0 (mean over "
+        f"Seeds {results['seeds']}; test accuracy on {obj} from v1-v4, trained on v0 (mean over "
         "seeds [min, max]); beside it the plain rule (nearest class mean, pooled spread) on the "
         "same map readings, and the paired difference, seed by seed, from the lever's baseline "
         f"(the first of its row: `{BASELINE}` for Exp IV's levers, `best-pca` for Exp IV+'s, "
@@ -475,8 +512,89 @@ def report(results: dict) -> str:
             cells += [fmt(c, "test_accuracy"), fmt(c, "plain_rule_accuracy"), wins,
                       fmt(c, "vs_baseline")]  # fmt: skip
         lines.append(f"| `{name}` | {doc} | " + " | ".join(cells) + " |")
+    lines += ["", *worlds_table(results), "", *diagnosis_table(results)]
     helps = [n for n in results["levers"] if n != baseline_of(n) and all(
         (c := cell(w, n)) and c.get("vs_baseline", 0) > 0 for w in worlds)]  # fmt: skip
     lines += ["", "Levers that help on every world (mean paired gain > 0): "
               + (", ".join(f"`{n}`" for n in helps) if helps else "none")]  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+def _cells(results: dict) -> dict[tuple[str, str], dict]:
+    return {(r["world"], r["lever"]): r for r in results["summary"]}
+
+
+def _mean_range(r: dict | None, key: str) -> str:
+    if not r or r.get(key) is None:
+        return "–"
+    lo, hi = r[f"{key}_range"]
+    return f"{r[key]:.3f} [{lo:.3f}, {hi:.3f}]" if r["seeds"] > 1 else f"{r[key]:.3f}"
+
+
+def worlds_table(results: dict) -> list[str]:
+    """Markdown lines: per lever and world, the box, every object tested,
+    ECE (and the p95 a calibrated model would reach on as many decisions),
+    the worst viewpoint's box, and the plain rules beside them."""
+    cells = _cells(results)
+    lines = [
+        "## Every world: the box, every object, calibration, the plain rules",
+        "",
+        "Mean over seeds [min, max]. *all*: every object tested (the box alone where the run "
+        "tests only the box); *worst view*: the box on the viewpoint where it is decided worst, "
+        "mean over seeds; *ECE (calibrated p95)*: the decisions' ECE, and the 95th percentile a "
+        "calibrated model would score on as many decisions. The plain rule (nearest class mean, "
+        "pooled spread) decides the same readings with its classes from (a) the training "
+        "demonstrations' readings, (a+own) those and the learner's own grasps' readings, (b) "
+        "the own grasps' readings alone, (c) the glove the learner felt in its own grasps: "
+        "each on the box / on every object tested.",
+        "",
+        "| world | lever | seeds | box | all | ECE (calibrated p95) | worst view | "
+        "rule (a) | rule (a+own) | rule (b) | rule (c) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for world in results["worlds"]:
+        for lever in results["levers"]:
+            r = cells.get((world, lever))
+            if not r:
+                continue
+            ece = _mean_range(r, "ece")
+            if r.get("ece_calibrated_p95") is not None:
+                ece += f" ({r['ece_calibrated_p95']:.3f})"
+            lines.append(
+                f"| {world} | `{lever}` | {r['seeds']} | {_mean_range(r, 'box_accuracy')} | "
+                f"{_mean_range(r, 'test_accuracy')} | {ece} | "
+                f"{_mean_range(r, 'worst_box_viewpoint_accuracy')} | "
+                + " | ".join(f"{_mean_range(r, k + '_box')} / {_mean_range(r, k)}" for k in RULES)
+                + " |"
+            )
+    return lines
+
+
+def diagnosis_table(results: dict) -> list[str]:
+    """Markdown lines: per lever and world, the map's readings of the box
+    (`bias_diagnosis`), means over seeds, in degrees."""
+    cells = _cells(results)
+    lines = [
+        "## The map's readings of the box",
+        "",
+        "Degrees, means over seeds, over the last frames of each sequence (`inference.evaluate`'s "
+        "bias): the length of the map's mean error on others' test demonstrations and on the "
+        "learner's own grasps (per viewpoint and grasp, then averaged), the distance between "
+        "the two at the same viewpoint and grasp (what classes learned from the one are off by "
+        "on the other; – where the own grasps were seen from other viewpoints), and the "
+        "distance between the two grasps of others, true and as the map reads it.",
+        "",
+        "| world | lever | bias, others | bias, own | others against own | "
+        "between grasps, true | between grasps, read |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    keys = ("bias_others_deg", "bias_own_deg", "bias_others_vs_own_deg",
+            "between_grasps_true_deg", "between_grasps_read_deg")  # fmt: skip
+    for world in results["worlds"]:
+        for lever in results["levers"]:
+            r = cells.get((world, lever))
+            if not r or r.get("bias_others_deg") is None:
+                continue
+            values = [f"{r[k]:.1f}" if r.get(k) is not None else "–" for k in keys]
+            lines.append(f"| {world} | `{lever}` | " + " | ".join(values) + " |")
+    return lines

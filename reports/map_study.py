@@ -50,7 +50,13 @@ import numpy as np
 from mirror_neurons.data import atomic
 from mirror_neurons.data.encoder import EncoderConfig
 from mirror_neurons.data.hand import FLEXION_JOINTS
-from mirror_neurons.data.recording import SELF_OBSERVATION, Recording, load_recording, read_motor
+from mirror_neurons.data.recording import (
+    SELF_OBSERVATION,
+    Recording,
+    join_recordings,
+    load_recording,
+    read_motor,
+)
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.classical import train_vmm_backprop
 from mirror_neurons.inference.evaluate import BIAS_LAST, _bias, nearest_class_mean
@@ -355,27 +361,34 @@ def _curve_point(res: dict) -> dict:
     }
 
 
-def _stamp(recording: Path, config: MapStudyConfig, seed: int) -> str:
-    manifest = recording / "manifest.csv"
-    st = manifest.stat()
-    text = json.dumps([str(recording.resolve()), st.st_mtime_ns, st.st_size,
-                       dataclasses.asdict(config), seed, RESULT_VERSION])  # fmt: skip
+def _stamp(recording: tuple[Path, ...], config: MapStudyConfig, seed: int) -> str:
+    files = []
+    for folder in recording:
+        st = (folder / "manifest.csv").stat()
+        files.append([str(folder.resolve()), st.st_mtime_ns, st.st_size])
+    files = files[0] if len(files) == 1 else files  # one recording's stamp as it always was
+    text = json.dumps([*files, dataclasses.asdict(config), seed, RESULT_VERSION])
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def study_map(out: str | Path, recordings: list[str | Path], config: MapStudyConfig,
+def study_map(out: str | Path, recordings: list, config: MapStudyConfig,
               seed: int = 0, progress: bool = True) -> dict:  # fmt: skip
     """Study each recording (resuming from OUT), then write OUT's
-    results.json, report.md and figures -> the results."""
+    results.json, report.md and figures -> the results. A recording may be
+    a tuple of folders, read as one (`data.recording.join_recordings`: a
+    learner's and its test recording)."""
     out = Path(out)
-    recs = [load_recording(r) for r in recordings]  # refuse a bad one before any work
+    recordings = [tuple(map(Path, r)) if isinstance(r, (tuple, list)) else (Path(r),)
+                  for r in recordings]  # fmt: skip
+    # (each refused, if bad, before any work)
+    recs = [join_recordings([load_recording(p) for p in r]) for r in recordings]
     per = []
     from tqdm import tqdm
 
     bar = tqdm(total=len(recs), desc="map study", unit="recording", file=sys.stderr,
                disable=not progress)  # fmt: skip
     for i, (path, rec) in enumerate(zip(recordings, recs, strict=True)):
-        stamp = _stamp(Path(path), config, seed)
+        stamp = _stamp(path, config, seed)
         cached = out / "recordings" / f"{i}-{stamp}.json"
         if cached.exists():
             per.append(json.loads(cached.read_text()))

@@ -3,6 +3,7 @@ malformed case of `data/FORMAT.md` with a message naming the file,
 the row and the rule."""
 
 import csv
+import dataclasses
 import shutil
 
 import cv2
@@ -13,12 +14,13 @@ from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.data.recording import (
     SELF_OBSERVATION,
     RecordingError,
+    join_recordings,
     load_recording,
     read_frames,
     read_motor,
     summarize,
 )
-from mirror_neurons.inference.dataset import select_training
+from mirror_neurons.inference.dataset import select_training, trial_key, trial_of
 
 
 def test_reads_what_simulate_writes(tiny_recording):
@@ -346,3 +348,47 @@ def test_a_fit_reads_a_recording_with_and_without_its_actor_column_alike(tiny_re
         assert (a is None) == (b is None), name
         if a is not None:
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
+
+
+def test_recordings_read_as_one_keep_each_ones_sequences_and_refuse_shared_names(small, tmp_path):
+    root, rows = small
+    other = tmp_path / "other"
+    shutil.copytree(root, other)
+    renamed = [dict(r, sequence=f"test-{r['sequence']}") for r in rows]
+    write_manifest(other, renamed)
+    a, b = load_recording(root), load_recording(other)
+    joined = join_recordings([a, b])
+    assert joined.root == a.root
+    assert [s.sequence for s in joined.sequences] == [r["sequence"] for r in rows + renamed]
+    assert joined.sequences[2].frames == b.sequences[0].frames  # read where it is
+    with pytest.raises(RecordingError) as err:
+        join_recordings([a, load_recording(root)])
+    assert str(err.value) == (
+        f"{root}: {rows[0]['sequence']} is also in {root}; recordings read together must not "
+        "share sequence or trial names"
+    )
+    # A trial column shared across the recordings is refused as well.
+    write_manifest(root, [dict(r, trial="t1") for r in rows], header=[*rows[0], "trial"])
+    write_manifest(other, [dict(r, trial="t1") for r in renamed], header=[*rows[0], "trial"])
+    with pytest.raises(RecordingError) as err:
+        join_recordings([load_recording(root), load_recording(other)])
+    assert str(err.value) == (
+        f"{other}: trial t1 is also in {root}; recordings read together must not share "
+        "sequence or trial names"
+    )
+
+
+def test_a_trial_column_names_the_trial_and_camera_suffixes_are_read_either_way(small):
+    root, rows = small
+    seq = load_recording(root).sequences[0]
+    assert seq.camera == "left" and seq.sequence.endswith("-left")
+    assert trial_of(seq) == seq.sequence[: -len("-left")]
+    underscored = dataclasses.replace(seq, sequence=seq.sequence[: -len("-left")] + "_left")
+    assert trial_of(underscored) == trial_of(seq)
+    assert trial_of(dataclasses.replace(seq, camera=None)) == seq.sequence
+    # Each eye its own glove file, one trial column: the column decides.
+    write_manifest(root, [dict(r, trial="t7") for r in rows], header=[*rows[0], "trial"])
+    both = load_recording(root).sequences
+    assert [trial_of(s) for s in both] == ["t7", "t7"]
+    assert [trial_key(s) for s in both] == ["trial t7", "trial t7"]
+    assert both[0].motor != both[1].motor

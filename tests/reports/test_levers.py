@@ -2,8 +2,11 @@
 the default world: a lever and its baseline are paired on the same test
 sequences, the report reads the grid, a rerun resumes; and its refusals."""
 
+import csv
 import json
+import shutil
 
+import numpy as np
 import pytest
 
 from mirror_neurons.reports.cli import main
@@ -81,4 +84,72 @@ def test_the_summary_pairs_each_seed_with_its_baseline():
 def test_mirror_study_levers_refuses_bad_flags(tmp_path, capsys, extra, message):
     assert main(["study", "levers", "--out", str(tmp_path / "o"), *extra]) == 2
     assert message in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def _split_recording(recording, tmp_path):
+    """The recording as two, as another lab may ship it: the learner's
+    (self-observation, its own grasps, others' demonstrations from v0) and
+    a test recording (others' demonstrations from the other viewpoints)."""
+    with open(recording / "manifest.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    test = [r for r in rows if r["grasp"] and r["actor"] != "self" and r["viewpoint"] != "v0"]
+    parts = {"learner": [r for r in rows if r not in test], "test": test}
+    for name, part in parts.items():
+        shutil.copytree(recording, tmp_path / name)
+        with open(tmp_path / name / "manifest.csv", "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(part)
+    return tmp_path / "learner", tmp_path / "test"
+
+
+def test_a_world_given_as_recordings_decides_as_the_same_world_simulated(tmp_path, capsys):
+    out = tmp_path / "levers"
+    assert main([*ARGV, "--levers", "study", "--object", "all", "--out", str(out)]) == 0
+    simulated = json.loads((out / "default" / "study" / "runs" / "seed0" / "IV.json").read_text())
+    learner, test = _split_recording(out / "default" / "recordings" / "seed0", tmp_path)
+    given = tmp_path / "given"
+    argv = [*ARGV[:-2], "--worlds", "none", "--levers", "study", "--object", "all"]
+    assert main([*argv, "--out", str(given), "--recorded", f"lab={learner}+{test}"]) == 0
+    results = json.loads((given / "results.json").read_text())
+    assert results["worlds"] == ["lab"]
+    assert results["recorded"] == {"lab": [[str(learner), str(test)]]}
+    (entry,) = results["grid"]
+    recorded = json.loads((given / "lab" / "study" / "runs" / "seed0" / "IV.json").read_text())
+    # The same rows in the same order, the same key's stream: the same decisions.
+    assert recorded["test_sequences"] == simulated["test_sequences"]
+    assert entry["test_accuracy"] == simulated["test_accuracy"]
+    assert {s["object"] for s in recorded["test_sequences"]} == {
+        "box", "small_sphere", "large_sphere"}  # fmt: skip
+    rows = [s for s in recorded["test_sequences"] if s["object"] == "box"]
+    assert entry["box_accuracy"] == np.mean([s["decision"] == s["truth"] for s in rows])
+    capsys.readouterr()
+    assert main([*argv, "--out", str(given), "--recorded", f"lab={learner}+{test}"]) == 0
+    assert "tasks in" not in capsys.readouterr().err  # kept under its recordings' key
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--recorded", "default=/x"],
+         "--recorded takes NAME=REC[+REC...] with NAME not one of the simulated worlds "
+         "(default, shifted), not 'default=/x'"),
+        (["--recorded", "lab="], "--recorded takes NAME=REC[+REC...]"),
+        (["--worlds", "none"], "--worlds none leaves no world: give one with --recorded"),
+    ],
+)  # fmt: skip
+def test_recorded_worlds_refused(tmp_path, capsys, extra, message):
+    assert main(["study", "levers", "--out", str(tmp_path / "o"), *extra]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_recorded_world_that_is_no_recording_is_refused_naming_it(tmp_path, capsys):
+    missing = tmp_path / "nowhere"
+    argv = ["study", "levers", "--out", str(tmp_path / "o"), "--recorded", f"lab={missing}"]
+    assert main(argv) == 2
+    assert f"{missing}: not a folder (a recording is a folder with a manifest.csv)" in (
+        capsys.readouterr().err
+    )
     assert not (tmp_path / "o").exists()
