@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path, PurePosixPath
 
 import cv2
@@ -353,25 +353,30 @@ def load_recording(root: str | Path, check_frames: bool = True) -> Recording:
 def join_recordings(recordings: list[Recording]) -> Recording:
     """Recordings read as one: the sequences of each in turn, under the
     first one's folder (a learner's recording and a test recording of the
-    same people, say, each kept where it is). Every sequence and trial name
-    must belong to one recording only.
+    same people, say, each kept where it is). A `trial` column names trials
+    within its own recording, so each is qualified by its recording's
+    folder (`FOLDER:TRIAL`); one recording is returned as it is.
 
-    **Raises:** `RecordingError` naming both folders when a sequence or
-    trial name is in two of them."""
+    **Raises:** `RecordingError` naming both folders when a sequence name is
+    in two of them."""
     if not recordings:
         raise ValueError("join_recordings needs at least one recording")
+    if len(recordings) == 1:
+        return recordings[0]
     owner: dict[str, Path] = {}
+    sequences = []
     for rec in recordings:
-        names = {s.sequence for s in rec.sequences}
-        names |= {f"trial {t}" for s in rec.sequences if (t := s.metadata.get("trial"))}
-        for name in sorted(names):
-            if name in owner:
+        for s in rec.sequences:
+            if s.sequence in owner:
                 raise RecordingError(
-                    f"{rec.root}: {name} is also in {owner[name]}; recordings read together "
-                    "must not share sequence or trial names"
+                    f"{rec.root}: sequence {s.sequence} is also in {owner[s.sequence]}; "
+                    "recordings read together must not share sequence names"
                 )
-            owner[name] = rec.root
-    return Recording(recordings[0].root, tuple(s for rec in recordings for s in rec.sequences))
+            owner[s.sequence] = rec.root
+            if trial := s.metadata.get("trial"):
+                s = replace(s, metadata=s.metadata | {"trial": f"{rec.root}:{trial}"})
+            sequences.append(s)
+    return Recording(recordings[0].root, tuple(sequences))
 
 
 def summarize(recording: Recording) -> dict:

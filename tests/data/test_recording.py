@@ -357,6 +357,7 @@ def test_recordings_read_as_one_keep_each_ones_sequences_and_refuse_shared_names
     renamed = [dict(r, sequence=f"test-{r['sequence']}") for r in rows]
     write_manifest(other, renamed)
     a, b = load_recording(root), load_recording(other)
+    assert join_recordings([a]) is a
     joined = join_recordings([a, b])
     assert joined.root == a.root
     assert [s.sequence for s in joined.sequences] == [r["sequence"] for r in rows + renamed]
@@ -364,18 +365,16 @@ def test_recordings_read_as_one_keep_each_ones_sequences_and_refuse_shared_names
     with pytest.raises(RecordingError) as err:
         join_recordings([a, load_recording(root)])
     assert str(err.value) == (
-        f"{root}: {rows[0]['sequence']} is also in {root}; recordings read together must not "
-        "share sequence or trial names"
+        f"{root}: sequence {rows[0]['sequence']} is also in {root}; recordings read together "
+        "must not share sequence names"
     )
-    # A trial column shared across the recordings is refused as well.
+    # A trial column names trials within its recording: the same name in two
+    # recordings is two trials.
     write_manifest(root, [dict(r, trial="t1") for r in rows], header=[*rows[0], "trial"])
     write_manifest(other, [dict(r, trial="t1") for r in renamed], header=[*rows[0], "trial"])
-    with pytest.raises(RecordingError) as err:
-        join_recordings([load_recording(root), load_recording(other)])
-    assert str(err.value) == (
-        f"{other}: trial t1 is also in {root}; recordings read together must not share "
-        "sequence or trial names"
-    )
+    joined = join_recordings([load_recording(root), load_recording(other)])
+    keys = [trial_key(s) for s in joined.sequences]
+    assert keys == [f"trial {root}:t1"] * 2 + [f"trial {other}:t1"] * 2
 
 
 def test_a_trial_column_names_the_trial_and_camera_suffixes_are_read_either_way(small):
