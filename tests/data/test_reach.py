@@ -54,8 +54,11 @@ def test_the_grasps_flexion_diverges_over_the_reach_as_peoples_does(default_desi
     tau, ratio = between_grasps(default_design)
     for when in (0.25, 0.5, 0.75, 0.9):
         got = float(np.interp(when, tau, ratio))
-        # measured (seed 0): 0.085, 0.37, 0.78, 0.95 against 0.08, 0.38, 0.765, 0.93
-        assert abs(got - measured(when)) <= 0.1, (when, got)
+        # Measured (21 December 2026): seed 0 0.0845, 0.367, 0.770, 0.943 against
+        # 0.08, 0.38, 0.765, 0.93, at most 0.013 off; seeds 1 and 2 at most 0.019
+        # and 0.020 off. The bound, 1.5 times the largest of those, fails a
+        # curve moved by a third of its value at a quarter of the reach.
+        assert abs(got - measured(when)) <= 0.03, (when, got)
     # and monotonically, as hands mold (Santello & Soechting 1998)
     assert np.all(np.diff(ratio[tau < 1.0]) > -0.03)
 
@@ -93,8 +96,9 @@ def test_the_hand_opens_past_the_object_and_more_for_larger_ones(mga):
     assert mga[("large_sphere", "power")][1] > mga[("box", "power")][1]
 
 
-@pytest.mark.xfail(strict=True, reason="this hand's thumb cannot make the grasps' MGAs differ "
-                   "as people's do without bending the flexion curve (data/reach.py)")  # fmt: skip
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="this hand's thumb cannot make the grasps' MGAs differ as people's do "
+                   "without bending the flexion curve (data/reach.py)")  # fmt: skip
 def test_palm_opposition_opens_wider_and_later_than_pad_opposition(mga):
     power, precision = mga[("box", "power")], mga[("box", "precision")]
     assert power[1] > precision[1] and power[0] > precision[0]

@@ -110,21 +110,37 @@ def test_affordance_posterior_takes_another_hyperprior():
 
 
 def test_affordance_draws_follow_their_exact_posterior(fitted_motor):
-    """The fit's draws of pi and alpha (exact, not the guide's) against the
-    posterior means they are drawn from."""
+    """The fit's own draws of pi and alpha (drawn from their exact posterior,
+    not the guide's) against that posterior, within Monte Carlo error."""
     draws, diag = fitted_motor.draws, fitted_motor.diagnostics
-    pi = draws["pi"].reshape(-1, *draws["pi"].shape[2:])
     assert draws["alpha"].shape == draws["pi"].shape[:2]
-    big = affordance_posterior(
+    pi = draws["pi"].reshape(-1, *draws["pi"].shape[2:])  # (n, objects, grasps)
+    alpha = draws["alpha"].reshape(-1)
+    n = len(pi)
+    exact = affordance_posterior(
         np.array(
             [[diag["pi_trials"][o][g] for g in ("power", "precision")] for o in diag["pi_mean"]]
         )
     )
-    alpha, many = big.draw(jax.random.PRNGKey(1), (20_000,))
-    np.testing.assert_allclose(many.mean(0), big.mean(), atol=0.01)
-    assert alpha.mean() == pytest.approx(diag["affordance_concentration"]["mean"], rel=0.03)
+    ref_alpha, ref_pi = exact.draw(jax.random.PRNGKey(1), (20_000,))
+    ref_alpha, ref_pi = np.asarray(ref_alpha), np.asarray(ref_pi)
     # (float32 rounds a share within 6e-8 of 1 to 1; the other stays above 0)
     assert (pi > 0).all() and (pi <= 1).all() and np.allclose(pi.sum(-1), 1.0, atol=1e-5)
+    # Each object's share of power, standardised by the exact posterior: n
+    # draws a object, three objects. Their mean is within 4 standard errors
+    # of 0 and their spread is the posterior's: the chi-square bounds of a sd
+    # from 3n values at 99.9 % are about [0.78, 1.25] for n = 20. A fit that
+    # kept the guide's pi, or one value of it, has no such spread.
+    z = (pi[..., 0] - ref_pi[..., 0].mean(0)) / ref_pi[..., 0].std(0)
+    assert abs(z.mean()) < 4 / np.sqrt(z.size)
+    assert 0.7 < z.std() < 1.35
+    # The concentration alike, against its exact posterior's mean and spread.
+    za = (alpha - ref_alpha.mean()) / ref_alpha.std()
+    assert abs(za.mean()) < 4 / np.sqrt(n)
+    assert 0.5 < za.std() < 1.6  # about the 99.9 % chi-square bounds for n = 20
+    # and the exact draws themselves are the posterior the diagnostics report
+    np.testing.assert_allclose(ref_pi.mean(0), exact.mean(), atol=0.01)
+    assert ref_alpha.mean() == pytest.approx(diag["affordance_concentration"]["mean"], rel=0.03)
 
 
 def test_learning_the_affordance_concentration_leaves_the_rest_of_the_fit_alone(tiny_recording):

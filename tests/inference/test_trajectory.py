@@ -96,7 +96,25 @@ def test_recognition_of_a_smooth_trajectory_reduces_to_the_frames_when_it_is_not
         np.testing.assert_allclose(np.asarray(grasp_log_posterior(*args, smooth=0.0)), frames,
                                    atol=1e-5)  # fmt: skip
         smooth = np.asarray(grasp_log_posterior(*args, smooth=0.9))
-        assert np.abs(smooth - frames).max() > 1e-2  # correlated frames count for less
+        assert np.abs(smooth - frames).max() > 1e-2
+    # Correlated frames count for less, and in the same direction: a sequence
+    # of one posture seen three or four times moves the log odds of the
+    # grasps away from the prior's by less than as many independent frames
+    # do, and by more than one frame alone, with the same sign.
+    still = np.repeat(v[:, :1], 4, axis=1)
+    obj = np.zeros(3, int)  # the object both grasps afford
+
+    def log_odds(m, smooth=None):
+        lp = np.asarray(grasp_log_posterior(cfg, draws, still, m, obj, smooth=smooth))[0]
+        prior = np.asarray(grasp_log_posterior(cfg, draws, still, np.zeros_like(m), obj))[0]
+        return (lp[:, 1] - lp[:, 0]) - (prior[:, 1] - prior[:, 0])
+
+    frames, smooth = log_odds(mask), log_odds(mask, smooth=0.9)
+    one = log_odds(np.eye(4, dtype=bool)[[0, 0, 0]])
+    assert (np.sign(smooth) == np.sign(frames)).all() and (np.sign(one) == np.sign(frames)).all()
+    assert (np.abs(one) < np.abs(smooth)).all() and (np.abs(smooth) < np.abs(frames)).all()
+    # independent frames: exactly as many times one frame's evidence
+    np.testing.assert_allclose(frames, one * mask.sum(axis=1), rtol=1e-4)
 
 
 def test_the_smoothness_is_the_residuals_lag_one_correlation():

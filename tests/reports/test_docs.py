@@ -170,7 +170,8 @@ BEATEN = ("study", "binocular", "smooth", "best-pca", "best-pca-binocular", "bes
 @pytest.mark.parametrize(
     "lever",
     [*NOT_BEATEN]
-    + [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason="beaten by the plain rule"))
+    + [pytest.param(n, marks=pytest.mark.xfail(strict=True, raises=AssertionError,
+                                               reason="beaten by the plain rule"))
        for n in BEATEN],
 )  # fmt: skip
 def test_each_route_against_the_plain_rule_on_both_worlds(lever):
@@ -182,8 +183,9 @@ def test_each_route_against_the_plain_rule_on_both_worlds(lever):
     r = json.loads((ROOT / ROUTES_RUN).read_text(encoding="utf-8"))
     rows = {(x["world"], x["lever"]): x for x in r["summary"]}
     for world in ("default", "shifted"):
-        x = rows[(world, lever)]
-        assert x["seeds"] == 5
+        x = rows[(world, lever)]  # (a KeyError, not the expected failure, for a renamed route)
+        if x["seeds"] != 5:
+            raise ValueError(f"{lever} on the {world} world has {x['seeds']} seeds, not 5")
         assert x["test_accuracy"] >= x["plain_rule_accuracy"], (
             f"{lever} on the {world} world decides {x['test_accuracy']:.3f}, the plain rule "
             f"{x['plain_rule_accuracy']:.3f}"
@@ -196,7 +198,9 @@ def test_each_route_against_the_plain_rule_on_both_worlds(lever):
 # levers (demo_noise, cut_feedback, one mode) wins on both worlds. Strict: the
 # test fails as soon as a reference run meets the claim, so that the marker
 # goes with it.
-@pytest.mark.xfail(strict=True, reason="issue 24's Must, not met by the reference runs")
+@pytest.mark.xfail(
+    strict=True, raises=AssertionError, reason="not met by the reference runs (findings)"
+)
 @pytest.mark.parametrize("path", REFERENCE_RUNS)
 def test_recognition_is_not_beaten_by_the_plain_rule_in_the_reference_runs(path):
     """On both worlds, over the five seeds, the joint model decides the new
@@ -206,7 +210,8 @@ def test_recognition_is_not_beaten_by_the_plain_rule_in_the_reference_runs(path)
     r = json.loads((ROOT / path).read_text(encoding="utf-8"))
     runs = {"IV": r["experiments"]["IV"], "IV+": r["beyond"]["IV+"]}
     for name, x in runs.items():
-        assert len(x["test_accuracy_by_seed"]) == len(x["plain_rule_accuracy_by_seed"]) == 5
+        if not len(x["test_accuracy_by_seed"]) == len(x["plain_rule_accuracy_by_seed"]) == 5:
+            raise ValueError(f"{path}: Exp {name} is not of five seeds with their plain rule")
         assert x["test_accuracy"] >= x["plain_rule_accuracy"], (
             f"{path}: Exp {name} decides {x['test_accuracy']:.3f}, the plain rule "
             f"{x['plain_rule_accuracy']:.3f}"

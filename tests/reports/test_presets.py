@@ -3,6 +3,7 @@
 registry lists them; unknown names and settings are refused with the valid
 ones named, and values of the wrong type with the type they need."""
 
+import dataclasses
 import json
 import shutil
 
@@ -101,3 +102,47 @@ def test_every_setting_has_one_flat_name():
     assert keys["encoder.epochs"] == ("vision", "encoder", "epochs")
     for key in keys:  # every name reads back what replace() sets
         assert config.replace(**{key: config.get(key)}) == config
+    # and a value other than the current one lands where its name says, and
+    # nowhere else
+    # (a group of settings, `segmentation`, `encoder`: each of its own has a name)
+    leaves = [k for k in keys if not dataclasses.is_dataclass(config.get(k))]
+    for key in leaves:
+        alternative, changed = _another_value(config, key)
+        assert changed.get(key) == alternative != config.get(key), key
+        assert [k for k in leaves if changed.get(k) != config.get(k)] == [key]
+
+
+def _choices() -> list[str]:
+    """Every name the settings' modules declare as a choice (their tuples of strings)."""
+    from mirror_neurons.inference import settings
+    from mirror_neurons.model import config
+
+    names = [v for m in (settings, config) for v in vars(m).values()
+             if isinstance(v, tuple) and v and all(isinstance(x, str) for x in v)]  # fmt: skip
+    return sorted({x for t in names for x in t})
+
+
+def _another_value(config: FitConfig, key: str):
+    """A valid value of `key` other than `config`'s, and the config with it."""
+    value = config.get(key)
+    if isinstance(value, bool):
+        candidates = [not value]
+    elif isinstance(value, int):
+        candidates = [value + 1, value * 2, 1, 2]
+    elif isinstance(value, float):
+        candidates = [value * 2 or 0.5, value / 2, 0.25, 0.9, 3.0]
+    elif isinstance(value, str):
+        candidates = _choices()
+    elif isinstance(value, tuple):
+        candidates = [value[:-1], value + value[-1:], value[::-1], ("v1",), (8,)] if value else [
+            (16,), ("v0",)]  # fmt: skip
+    else:  # None
+        candidates = [4, 2.0, ("v0",), (16,), True, "on"]
+    for candidate in candidates:
+        if candidate == value:
+            continue
+        try:
+            return candidate, config.replace(**{key: candidate})
+        except (ValueError, TypeError):
+            continue
+    raise AssertionError(f"no other valid value found for {key!r} (now {value!r})")

@@ -42,25 +42,30 @@ def in_process(tmp_path_factory):
 def test_an_embedded_cluster_of_two_workers_loses_nothing_to_a_killed_worker(
     in_process, tmp_path, monkeypatch
 ):
-    """One worker killed (by its pid) once the first task has finished:
-    Dask reruns its task elsewhere, and the results are the in-process ones."""
-    killed = []
-    describe = rp._describe
+    """One task kills its own worker on its first attempt (by its pid,
+    mid-task): Dask runs it again on a worker that lives, and the results
+    are the in-process ones."""
+    from sweep_faults import crash_once
 
-    def kill_after_the_first(task, ran):
-        # The worker that finished first has taken its next task by now.
-        if not killed:
-            os.kill(ran.pid, signal.SIGKILL)
-            killed.append(ran.pid)
-        return describe(task, ran)
+    marker = tmp_path / "attempts"
+    plan = rp.plan
 
-    monkeypatch.setattr(rp, "_describe", kill_after_the_first)
+    def with_a_fault(*args, **kwargs):
+        tasks = plan(*args, **kwargs)
+        i = next(i for i, t in enumerate(tasks) if t.key.endswith("experiment IV"))
+        t = tasks[i]
+        tasks[i] = rp.Task(t.key, crash_once, (str(marker), t.fn, *t.args))
+        return tasks
+
+    monkeypatch.setattr(rp, "plan", with_a_fault)
     results, sweep = _reproduce(tmp_path / "out", "--workers", "2")
     assert sweep["mode"] == "embedded" and sweep["workers"] == 2
     assert sweep["tasks_run"] == TASKS
-    assert sweep["processes"] >= 2  # both workers ran tasks, neither is this process
+    # The task ran twice, in two processes; the first is gone.
+    first, second = map(int, marker.read_text().split())
+    assert first != second
     with pytest.raises(ProcessLookupError):
-        os.kill(killed[0], 0)
+        os.kill(first, 0)
     assert results == in_process
 
 
