@@ -67,13 +67,18 @@ def tempered_log_score(
     return out
 
 
+def own_grasp_cells(fitted: FittedModel, own: list[SequenceInfo]) -> list[SequenceInfo]:
+    """The learner's own grasps `own` of the (grasp, object) cells the model knows."""
+    known = {(fitted.labels.grasps[g], fitted.labels.objects[o]) for g, o in fitted.labels.cells}
+    return [s for s in own if (s.grasp, s.object) in known]
+
+
 def own_grasp_temper(fitted: FittedModel, own: list[SequenceInfo]) -> float:
     """The factor on the fitted evidence weight under which the learner's own
-    grasps `own` (of cells the model knows) are recognised best in the mean
-    log score (`log_score`), relative to the weight the model holds now; 1.0
-    for no own grasp."""
-    known = {(fitted.labels.grasps[g], fitted.labels.objects[o]) for g, o in fitted.labels.cells}
-    own = [s for s in own if (s.grasp, s.object) in known]
+    grasps `own` (of cells the model knows, `own_grasp_cells`) are recognised
+    best in the mean log score (`log_score`), relative to the weight the
+    model holds now; 1.0 for no own grasp."""
+    own = own_grasp_cells(fitted, own)
     if not own:
         return 1.0
     return float(GRID[int(np.argmax(log_score(fitted, own)))])

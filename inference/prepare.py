@@ -16,7 +16,7 @@ from mirror_neurons.data.hand import INCLINATION_CHANNELS
 from mirror_neurons.data.recording import Recording, RecordingError, SequenceInfo, read_motor
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.init import heldout_choice, lacks_glove, provisional_motor
-from mirror_neurons.inference.settings import FitConfig
+from mirror_neurons.inference.settings import OWN_GRASPS_IF_PRESENT, FitConfig
 from mirror_neurons.model.config import ModelConfig, sized
 from mirror_neurons.model.joint import ModelData
 
@@ -90,13 +90,15 @@ def check_inputs(
     elif not selfs:
         raise ValueError(f"{recording.root}: no self-observation rows to learn the map from")
     own = [s for s in selfs if s.role == "own"]
-    if config.data.own_grasps == "if-present":
+    if config.data.own_grasps in OWN_GRASPS_IF_PRESENT:
         if not own and progress:
             log(
                 f"fit: {recording.root} has none of the learner's own grasps (actor=self, a "
                 "motor file and a grasp): the likelihoods learn from others' demonstrations"
             )
-        config = config.replace(own_grasps="likelihood" if own else "map")
+        config = config.replace(
+            own_grasps=OWN_GRASPS_IF_PRESENT[config.data.own_grasps] if own else "map"
+        )
     if config.data.own_grasps != "map":
         if not own:
             raise ValueError(

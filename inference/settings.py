@@ -43,10 +43,11 @@ INCLINATION = ("off", "on", "if-present")
 TRAJECTORIES = ("frames", "smooth")
 #: Recognition's evidence tempering (`RecognitionSettings.temper`).
 TEMPERS = ("off", "own")
-#: What the learner's own labelled grasps (format 1.1, `actor=self`) teach
-#: (`"if-present"`: `"likelihood"` where the recording has them, otherwise
-#: `"map"`, with a one-line notice).
-OWN_GRASPS = ("map", "likelihood", "only", "if-present")
+#: What the learner's own labelled grasps (format 1.1, `actor=self`) teach.
+OWN_GRASPS = ("map", "likelihood", "only", "if-present", "only-if-present")
+#: The values of `own_grasps` that depend on the recording: what each is
+#: where the recording has own grasps (elsewhere `"map"`, with a notice).
+OWN_GRASPS_IF_PRESENT = {"if-present": "likelihood", "only-if-present": "only"}
 
 
 @dataclass(frozen=True)
@@ -77,9 +78,10 @@ class DataSelection:
       mirror model), the demonstrations of others giving only the
       affordance prior. The learner's choice of grasp is its own, not the
       object's affordance, so own grasps never inform the prior.
-      `"if-present"`: `"likelihood"` on a recording that has own grasps and
-      `"map"` on one that has none (a one-line notice on stderr), so that a
-      preset runs on every recording of the format.
+      `"if-present"` and `"only-if-present"`: `"likelihood"` and `"only"`
+      on a recording that has own grasps, and `"map"` on one that has none
+      (a one-line notice on stderr), so that a preset runs on every
+      recording of the format.
     """
 
     viewpoints: tuple[str, ...] | None = None
@@ -285,10 +287,11 @@ class FitConfig:
                 f"temper={self.recognition.temper} learns a factor on the evidence weight of a "
                 "Bayesian fit: the classical route has none"
             )
-        if self.data.own_grasps == "only" and motor and self.model.demo_noise == "learned":
+        only = ("only", "only-if-present")
+        if self.data.own_grasps in only and motor and self.model.demo_noise == "learned":
             raise ValueError(
-                "own_grasps=only reads no demonstrations of others, so their readings' noise "
-                "cannot be learned (demo_noise=learned): set demo_noise=map"
+                f"own_grasps={self.data.own_grasps} reads no demonstrations of others, so "
+                "their readings' noise cannot be learned (demo_noise=learned): set demo_noise=map"
             )
         if self.model.cut_feedback and engine == "nuts":
             raise ValueError(

@@ -23,6 +23,7 @@ from mirror_neurons.data.recording import SELF_OBSERVATION, Recording, SequenceI
 from mirror_neurons.data.simulate import SimulationConfig
 from mirror_neurons.data.world import AFFORDANCES, GRASPS
 from mirror_neurons.inference.affordance import affordance_from_labels
+from mirror_neurons.inference.calibrate import own_grasp_cells, own_grasp_temper
 from mirror_neurons.inference.dataset import trial_key, trial_of
 from mirror_neurons.inference.evaluate import (
     evaluate_sequences,
@@ -321,11 +322,31 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         "box_bias": {"others": object_bias(fitted, test), "own": object_bias(fitted, own_all)}
         if motor
         else None,
+        "tempered": tempered(fitted, recording.select(role="own"), test, proj),
         "seconds": time.perf_counter() - t0,
     }
     ppc = predictive_check(fitted, train, seed)
     result["ppc_pvalues"] = {k[len("obs_") :]: v for k, v in _ppc_pvalues(ppc).items()}
     return result, log_score, ppc
+
+
+def tempered(fitted, own: list[SequenceInfo], test: list[SequenceInfo], proj) -> dict | None:
+    """What recognition with `recognition.temper="own"` decides on `test`
+    with the fit as it is: the factor its own grasps `own` give
+    (`inference.calibrate`), and the scores with it (the same fit's draws:
+    the factor is learned after the fit and changes recognition only).
+    None on a fit tempered already, or without own grasps of a cell it knows."""
+    if fitted.fit.recognition.temper != "off" or fitted.fit.inference.inference == "classical":
+        return None
+    if not own_grasp_cells(fitted, own):
+        return None
+    factor = own_grasp_temper(fitted, own)
+    evidence = fitted.diagnostics["evidence"] | {"temper": factor}
+    with_it = replace(fitted, diagnostics=fitted.diagnostics | {"evidence": evidence})
+    scored = evaluate_sequences(with_it, test, proj=proj)
+    return {"temper": factor, "accuracy": scored.accuracy, "ece": scored.ece,
+            "sequences": [{k: r[k] for k in ("decision", "p_decision")}
+                          for r in scored.sequences]}  # fmt: skip
 
 
 def object_bias(fitted, sequences: list[SequenceInfo], obj: str = "box") -> dict | None:

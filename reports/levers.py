@@ -325,6 +325,21 @@ def _box_rule(rule: dict | None, rows: list[dict], obj: str = "box") -> float | 
     return float(np.mean(right)) if right else None
 
 
+def _tempered(t: dict | None, rows: list[dict]) -> dict:
+    """The scores of recognition with `temper=own` on the same fit
+    (`experiments.tempered`): its factor, ECE, and the box's accuracy."""
+    if not t:
+        return {}
+    box = [row["truth"] == seq["decision"] for row, seq in zip(rows, t["sequences"], strict=True)
+           if row.get("object", "box") == "box"]  # fmt: skip
+    return {
+        "temper": t["temper"],
+        "tempered_accuracy": t["accuracy"],
+        "tempered_box_accuracy": float(np.mean(box)) if box else None,
+        "tempered_ece": t["ece"],
+    }
+
+
 def _entry(world: str, lever: str, seed: int, r: dict) -> dict:
     me = r.get("map_error") or {}
     return {
@@ -342,6 +357,7 @@ def _entry(world: str, lever: str, seed: int, r: dict) -> dict:
         "map_error_last4_deg": map_error_last4(r),
         "bias_mean_length_deg": (me.get("bias") or {}).get("mean_length_deg"),
         **bias_diagnosis(r.get("box_bias")),
+        **_tempered(r.get("tempered"), r["test_sequences"]),
         "n_test": r["n_test"],
     }
 
@@ -437,7 +453,8 @@ KEYS = ("test_accuracy", "box_accuracy", "worst_box_viewpoint_accuracy", "ece",
         "ece_calibrated_p95", *RULES, *(f"{k}_box" for k in RULES), "map_error_last4_deg",
         "bias_mean_length_deg",
         "bias_others_deg", "bias_own_deg", "bias_others_vs_own_deg", "between_grasps_true_deg",
-        "between_grasps_read_deg")  # fmt: skip
+        "between_grasps_read_deg", "temper", "tempered_accuracy", "tempered_box_accuracy",
+        "tempered_ece")  # fmt: skip
 
 
 def summarise(grid: list[dict]) -> list[dict]:
@@ -546,11 +563,13 @@ def worlds_table(results: dict) -> list[str]:
         "pooled spread) decides the same readings with its classes from (a) the training "
         "demonstrations' readings, (a+own) those and the learner's own grasps' readings, (b) "
         "the own grasps' readings alone, (c) the glove the learner felt in its own grasps: "
-        "each on the box / on every object tested.",
+        "each on the box / on every object tested. *tempered*: the same fit recognising with "
+        "`recognition.temper=own` (the evidence weight times the factor its own grasps give, "
+        "mean over seeds).",
         "",
         "| world | lever | seeds | box | all | ECE (calibrated p95) | worst view | "
-        "rule (a) | rule (a+own) | rule (b) | rule (c) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "rule (a) | rule (a+own) | rule (b) | rule (c) | tempered: box, ECE (factor) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for world in results["worlds"]:
         for lever in results["levers"]:
@@ -565,9 +584,16 @@ def worlds_table(results: dict) -> list[str]:
                 f"{_mean_range(r, 'test_accuracy')} | {ece} | "
                 f"{_mean_range(r, 'worst_box_viewpoint_accuracy')} | "
                 + " | ".join(f"{_mean_range(r, k + '_box')} / {_mean_range(r, k)}" for k in RULES)
-                + " |"
+                + f" | {_tempered_cell(r)} |"
             )
     return lines
+
+
+def _tempered_cell(r: dict) -> str:
+    if r.get("tempered_ece") is None:
+        return "–"
+    return (f"{_mean_range(r, 'tempered_box_accuracy')}, {r['tempered_ece']:.3f} "
+            f"({r['temper']:.2f})")  # fmt: skip
 
 
 def diagnosis_table(results: dict) -> list[str]:

@@ -117,8 +117,11 @@ def test_the_demonstrations_own_noise_weighs_the_joints_as_the_readings_do():
     [
         (dict(demo_noise="self"), "demo_noise must be 'learned' or 'map', not 'self'"),
         (dict(own_grasps="only", demo_noise="learned"),
-         "own_grasps=only reads no demonstrations of others, so their readings' noise cannot be "
-         "learned (demo_noise=learned): set demo_noise=map"),
+         "own_grasps=only reads no demonstrations of others, so their readings' noise cannot "
+         "be learned (demo_noise=learned): set demo_noise=map"),
+        (dict(own_grasps="only-if-present", demo_noise="learned"),
+         "own_grasps=only-if-present reads no demonstrations of others, so their readings' "
+         "noise cannot be learned (demo_noise=learned): set demo_noise=map"),
         (dict(cut_feedback=True, inference="nuts"),
          "cut_feedback stops a gradient in the density, which NUTS would follow as if it were "
          "the density's: it needs svi (the classical route is cut already)"),

@@ -13,8 +13,9 @@ from fits import QUICK
 from mirror_neurons.data.recording import load_recording, read_motor
 from mirror_neurons.inference.dataset import window
 from mirror_neurons.inference.fit import fit
-from mirror_neurons.inference.prepare import prepare
-from mirror_neurons.inference.settings import FitConfig
+from mirror_neurons.inference.prepare import check_inputs, prepare
+from mirror_neurons.inference.presets import configure
+from mirror_neurons.inference.settings import OWN_GRASPS_IF_PRESENT, FitConfig
 
 CONFIG = FitConfig().replace(**QUICK | {"n_components": 1}, viewpoints=("v0",))  # no held-out K
 
@@ -154,7 +155,8 @@ def test_own_grasps_refused_where_there_are_none(tiny_recording, tmp_path):
     "settings, message",
     [
         (dict(own_grasps="both"),
-         "own_grasps must be one of map, likelihood, only, if-present, not 'both'"),
+         "own_grasps must be one of map, likelihood, only, if-present, only-if-present, not "
+         "'both'"),
         (dict(own_grasps="only", features="visual"),
          "own_grasps=only learns the likelihoods in motor space from the learner's glove: it "
          "needs the motor route's Bayesian fit, not appearance only"),
@@ -167,3 +169,26 @@ def test_own_grasps_settings_refused(settings, message):
     with pytest.raises(ValueError) as err:
         FitConfig().replace(**settings)
     assert str(err.value) == message
+
+
+def test_the_default_preset_learns_from_own_grasps_where_they_are_labelled(
+    tiny_recording, tmp_path, capsys
+):
+    # What the learner knows of its own grasps is in the model by default.
+    config = configure()
+    assert config.data.own_grasps in OWN_GRASPS_IF_PRESENT
+    rec = load_recording(tiny_recording)
+    resolved, _, demos = check_inputs(rec, config, progress=False)
+    assert resolved.data.own_grasps == OWN_GRASPS_IF_PRESENT[config.data.own_grasps] != "map"
+    own = rec.select(role="own")
+    assert own and [s for s in demos if s.role == "own"] == own
+    # A recording without them: others' demonstrations alone, said in one line.
+    bare = _without_own_grasps(tiny_recording, tmp_path)
+    capsys.readouterr()
+    resolved, _, demos = check_inputs(load_recording(bare), config)
+    assert resolved.data.own_grasps == "map" and not [s for s in demos if s.role == "own"]
+    notice = (
+        f"fit: {bare} has none of the learner's own grasps (actor=self, a motor file and a "
+        "grasp): the likelihoods learn from others' demonstrations"
+    )
+    assert capsys.readouterr().err.splitlines().count(notice) == 1
