@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import types
 import typing
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from mirror_neurons.inference.settings import (
     DataSelection,
@@ -79,19 +79,22 @@ PRESETS: dict[str, Preset] = {
         ),
         Preset(
             "best",
-            "our strongest route: best-pca on features learned from self-observation",
+            "our strongest route: best-pca on learned features, grasps known as one's own",
             """The default of `mirror fit` and `mirror_neurons.fit`: `best-pca` with
             the visual features learned from self-observation (`data.encoder`, a
             small convolutional network trained on the learner's own frames to
-            predict its glove) in place of the PCA. The strongest route measured
-            on both the default and the shifted world (Exp IV's design, five seeds
-            each: 1.000 and 0.975), and not beaten there by a nearest class mean
-            on its own map readings (reports/findings.md). Like `best-pca` it
-            uses the hand's inclination where the glove has those columns, and
-            otherwise falls back to the 15 flexion angles with a one-line notice
-            on stderr, so it runs on every recording of the format.""",
+            predict its glove) in place of the PCA, and grasp likelihoods learned
+            from the glove the learner felt in its own labelled grasps
+            (`own_grasps=only-if-present`): another's grasp is recognised as the
+            one the learner would make itself, others' demonstrations giving the
+            affordance prior. On a recording without own grasps the likelihoods
+            learn from others' demonstrations read through the map, and a line on
+            stderr says so. Like `best-pca` it uses the hand's inclination where
+            the glove has those columns, and otherwise the 15 flexion angles with
+            a one-line notice, so it runs on every recording of the format. Chosen
+            across three worlds by the rule in reports/findings.md.""",
             FitConfig(
-                data=_OURS_PCA.data,
+                data=replace(_OURS_PCA.data, own_grasps="only-if-present"),
                 vision=VisionSettings(learned_features=True),
                 model=_OURS_PCA.model,
                 inference=_OURS_PCA.inference,

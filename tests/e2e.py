@@ -49,7 +49,9 @@ CONFIGS = {
     "visual": ("study-visual", {}),
     "study": ("study", {}),
     "best-pca": ("best-pca", {}),
-    "best": ("best", {}),
+    # The best preset with others' demonstrations in its likelihoods, the
+    # configuration its bounds were measured with (e2e_spread.json's "best").
+    "best-map": ("best", {"own_grasps": "map"}),
     "descriptors": ("study", {"segmentation": SegmentationConfig(upright=True, descriptors=True)}),
     "inclination": (
         "study",
@@ -141,7 +143,7 @@ def run_fits(recording: Path, plan: dict[str, tuple[int, ...]], workers: int = 2
     """Every (configuration, seed) of `plan` on the embedded cluster ->
     {name: [scores by seed]}. The costliest first, so that the cluster's
     workers finish together."""
-    cost = {"best": 5, "learned": 4, "best-pca": 3}
+    cost = {"best-map": 5, "learned": 4, "best-pca": 3}
     order = sorted(((n, s) for n, seeds in plan.items() for s in seeds),
                    key=lambda ns: -cost.get(ns[0], 1))  # fmt: skip
     tasks = [Task(f"{n} seed {s}", fit_task, (str(recording), n, s)) for n, s in order]

@@ -33,7 +33,7 @@ PLAN = {
     "study": (0, 1),
     "inclination": (0, 1),
     "best-pca": (0,),
-    "best": (0,),
+    "best-map": (0,),
 }
 
 
@@ -133,10 +133,11 @@ def test_our_motor_model_transfers_to_new_viewpoints(fits):
 
 
 def test_learned_features_read_the_fingers_better_and_decide_every_new_viewpoint(fits):
-    """The default preset, best: best-pca on features a convolutional
-    network learned from self-observation instead of the crop's principal
-    components."""
-    (ours,), (pca,) = fits["best"], fits["best-pca"]
+    """The best preset with its likelihoods learned from others'
+    demonstrations (`own_grasps=map`, the lever `best-map`): best-pca on
+    features a convolutional network learned from self-observation instead
+    of the crop's principal components."""
+    (ours,), (pca,) = fits["best-map"], fits["best-pca"]
     # measured (2 seeds x 4 starts): every start and both pooled fits 1.000
     # of 192 sequences, ECE <= 0.001; map RMSE 10.83 [10.80, 10.87] degrees
     # against best-pca's 12.84 [12.43, 12.86]; the inclination 15.4-15.6
