@@ -88,8 +88,10 @@ def test_cli_fits_the_shared_map_on_our_features_and_reloads_it(tiny_recording, 
     assert seg.upright and seg.descriptors and loaded.fit.segmentation == seg
     assert loaded.pipeline.pca.scale.shape == (32 * 32 + 17,)
     assert loaded.fit.evidence == "naive" and dependence_of(loaded) == INDEPENDENT
-    kept = {"frame_correlation", "effective_dims", "dims", "trial_correlation", "lag_correlation"}
+    kept = {"frame_correlation", "effective_dims", "dims", "trial_correlation", "lag_correlation",
+            "temper"}  # fmt: skip
     assert set(loaded.diagnostics["evidence"]) == kept
+    assert loaded.diagnostics["evidence"]["temper"] == 1.0  # recognition.temper off
     assert loaded.draws["map2_w"].shape[-2:] == (4, 15)
     assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1", "--json"]) == 0
     scored = json.loads(capsys.readouterr().out)
