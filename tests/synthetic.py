@@ -145,3 +145,22 @@ def trace_model(cfg, data):
 
     jax.eval_shape(run)
     return out
+
+
+def two_grasp_fit(key, data, test_v, n_dims=15, **config):
+    """SVI (2,000 steps, 20 draws) of a planted model of two grasps of one
+    object, one Gaussian each, on `data`; and each row of `test_v (N, D)`
+    decided as a one-frame sequence -> (draws flattened over starts, decisions)."""
+    from mirror_neurons.inference.recognize import grasp_log_posterior
+    from mirror_neurons.inference.settings import InferenceSettings
+    from mirror_neurons.inference.svi import fit_svi
+
+    cfg = ModelConfig(n_grasps=2, n_objects=1, cells=((0, 0), (1, 0)), n_dims=n_dims,
+                      n_inputs=n_dims, n_components=1, **config)  # fmt: skip
+    settings = InferenceSettings(svi_steps=2000, n_draws=20, learning_rate=0.01)
+    draws, _ = fit_svi(key, cfg, data, settings, progress=False)
+    d = {k: jnp.asarray(x.reshape(-1, *x.shape[2:])) for k, x in draws.items()}
+    n = len(test_v)
+    v = jnp.asarray(np.asarray(test_v)[:, None, :], jnp.float32)
+    lp = grasp_log_posterior(cfg, d, v, jnp.ones((n, 1), bool), jnp.zeros(n, int))
+    return d, np.argmax(np.asarray(jax.nn.logsumexp(lp, axis=0)), axis=-1)

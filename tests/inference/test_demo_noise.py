@@ -13,12 +13,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from synthetic import two_grasp_fit
 
 from mirror_neurons.inference.evaluate import nearest_class_mean
-from mirror_neurons.inference.recognize import grasp_log_posterior
-from mirror_neurons.inference.settings import FitConfig, InferenceSettings
-from mirror_neurons.inference.svi import fit_svi
-from mirror_neurons.model.config import ModelConfig
+from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.model.joint import ModelData
 
 WEAK, STRONG = np.arange(8), np.arange(8, 15)
@@ -57,23 +55,7 @@ def _planted(rng, n_self=800, n_demo=60, n_test=200):
 
 
 def _accuracy(demo_noise, data, test_v, test_g):
-    cfg = ModelConfig(
-        n_grasps=2, n_objects=1, cells=((0, 0), (1, 0)), n_dims=15, n_inputs=15,
-        n_components=1, demo_noise=demo_noise,
-    )  # fmt: skip
-    draws, _ = fit_svi(
-        jax.random.PRNGKey(3),
-        cfg,
-        data,
-        InferenceSettings(svi_steps=2000, n_draws=20, learning_rate=0.01),
-        progress=False,
-    )
-    d = {k: jnp.asarray(x.reshape(-1, *x.shape[2:])) for k, x in draws.items()}
-    v = jnp.asarray(test_v[:, None, :], jnp.float32)
-    lp = grasp_log_posterior(
-        cfg, d, v, jnp.ones((len(test_v), 1), bool), jnp.zeros(len(test_v), int)
-    )
-    decided = np.argmax(np.asarray(jax.nn.logsumexp(lp, axis=0)), axis=-1)
+    d, decided = two_grasp_fit(jax.random.PRNGKey(3), data, test_v, demo_noise=demo_noise)
     return float(np.mean(decided == test_g)), d
 
 

@@ -18,11 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from synthetic import two_grasp_fit
 
-from mirror_neurons.inference.recognize import grasp_log_posterior
-from mirror_neurons.inference.settings import InferenceSettings
-from mirror_neurons.inference.svi import fit_svi
-from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import ModelData
 
 J = 15
@@ -72,25 +69,7 @@ def _planted(rng, sign: float, mode: str, n_self=800, n_demo=40, n_own=40, n_tes
 
 
 def _fit(data, test_v):
-    cfg = ModelConfig(
-        n_grasps=2, n_objects=1, cells=((0, 0), (1, 0)), n_dims=J, n_inputs=J, n_components=1
-    )
-    draws, _ = fit_svi(
-        jax.random.PRNGKey(5),
-        cfg,
-        data,
-        InferenceSettings(svi_steps=2000, n_draws=20, learning_rate=0.01),
-        progress=False,
-    )
-    d = {k: jnp.asarray(x.reshape(-1, *x.shape[2:])) for k, x in draws.items()}
-    lp = grasp_log_posterior(
-        cfg,
-        d,
-        jnp.asarray(test_v[:, None, :], jnp.float32),
-        jnp.ones((len(test_v), 1), bool),
-        jnp.zeros(len(test_v), int),
-    )
-    decided = np.argmax(np.asarray(jax.nn.logsumexp(lp, axis=0)), axis=-1)
+    d, decided = two_grasp_fit(jax.random.PRNGKey(5), data, test_v, n_dims=J)
     loc = np.asarray(d["loc"]).mean(0)[:, 0]  # (cells, J): each grasp's class mean
     return loc, decided
 
