@@ -240,6 +240,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     own = own_all if learned_own else []
     # Each sequence's features once, for every score, window and the plain rule.
     proj_train = project_sequences(fitted, train)
+    proj_own = project_sequences(fitted, own_all) if own_all else []
     train_scores = evaluate_sequences(fitted, train, proj=proj_train)
     kept: list = []
     proj = project_sequences(fitted, test)
@@ -303,23 +304,22 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         # Like for like where the likelihoods learn from the learner's own
         # grasps: the rule's class means from their readings too.
         "plain_rule_with_own": (
-            plain_rule(fitted, train + own, test, proj_train + project_sequences(fitted, own), proj)
-            if own
-            else None
+            plain_rule(fitted, train + own, test, proj_train + proj_own, proj) if own else None
         ),
         # The same rule with classes from the learner's own grasps alone: as the
         # map reads them, and as the glove felt them.
         "plain_rule_own_readings": (
-            plain_rule(fitted, own_all, test, project_sequences(fitted, own_all), proj)
-            if own_all
-            else None
+            plain_rule(fitted, own_all, test, proj_own, proj) if own_all else None
         ),
         "plain_rule_own_glove": (
             plain_rule(fitted, own_all, test, None, proj, x_train=glove_readings(fitted, own_all))
             if own_all
             else None
         ),
-        "box_bias": {"others": object_bias(fitted, test), "own": object_bias(fitted, own_all)}
+        "box_bias": {
+            "others": object_bias(fitted, test, proj),
+            "own": object_bias(fitted, own_all, proj_own),
+        }
         if motor
         else None,
         "tempered": tempered(fitted, recording.select(role="own"), test, proj),
@@ -349,13 +349,17 @@ def tempered(fitted, own: list[SequenceInfo], test: list[SequenceInfo], proj) ->
                           for r in scored.sequences]}  # fmt: skip
 
 
-def object_bias(fitted, sequences: list[SequenceInfo], obj: str = "box") -> dict | None:
+def object_bias(fitted, sequences: list[SequenceInfo], proj: list, obj: str = "box") -> dict | None:
     """The map's bias on the sequences of `obj` (the `bias` of
     `map_error_by_view`, per viewpoint and grasp; None without any): on
     others' demonstrations and on the learner's own grasps, to hold one
-    against the other viewpoint by viewpoint."""
-    here = [s for s in sequences if s.object == obj]
-    return (map_error_by_view(fitted, here).get("bias") or None) if here else None
+    against the other viewpoint by viewpoint. `proj`: the sequences'
+    `project_sequences`."""
+    here = [i for i, s in enumerate(sequences) if s.object == obj]
+    if not here:
+        return None
+    seqs, their = [sequences[i] for i in here], [proj[i] for i in here]
+    return map_error_by_view(fitted, seqs, their).get("bias") or None
 
 
 def _trials_by_object(seqs: list[SequenceInfo], objects) -> dict[str, int]:
