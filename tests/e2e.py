@@ -7,25 +7,28 @@ The bounds of test_end_to_end.py are taken from the spread of these scores
 over fit seeds (and, for the presets that pool several SVI starts, over
 their starts), measured by
 
-    python tests/e2e.py OUT.json --seeds 0,1,2,3,4
+    python tests/e2e.py reports/reference/e2e_spread.json
 
-on the recording of seed 0 of `WORLD`; reports/reference/e2e_spread.json
-holds the run the tests cite (importable by the engine's workers: `tests/`
-is on the path of the process that starts them, and so of theirs).
+on the recording of seed 0 of the shipped default world (`WORLDS`);
+reports/reference/e2e_spread.json holds the run the tests cite, with the
+command, the machine and the versions that made it. The module is
+importable by the engine's workers: `tests/` is on the path of the process
+that starts them, and so of theirs.
 
-`WORLD` is the late-closure reach, the default of simulator versions
-before 4 (their recordings, to the byte, but for truth.json): every bound
-was measured there, and the human-calibrated default of version 4 is
-measured by `mirror reproduce` (reports/findings.md) until the spread is
-taken again on it.
+`--world late-closure` measures the reach of simulator versions before 4
+(reports/reference/late-closure/e2e_spread.json), the world the learner's
+repertoire test (`repertoire_task`) was measured in.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
 import sys
 from dataclasses import replace
+from importlib import metadata
 from pathlib import Path
 
 import jax
@@ -40,8 +43,11 @@ from mirror_neurons.inference.presets import configure
 from mirror_neurons.reports.engine import Engine, EngineSettings, Task
 
 NEW = ("v1", "v2", "v3", "v4")
-#: The world the bounds were measured in (see above).
-WORLD = {"reach": "late-closure"}
+#: The worlds a spread is measured in: the shipped default, and the reach of
+#: simulator versions before 4 (SimulationConfig overrides).
+WORLDS = {"default": {}, "late-closure": {"reach": "late-closure"}}
+#: The world test_repertoire's bounds were measured in.
+REPERTOIRE_WORLD = WORLDS["late-closure"]
 
 #: The fits: name -> (preset, overrides). The presets, and the levers between
 #: the study's motor route and ours (reports/findings.md).
@@ -49,8 +55,8 @@ CONFIGS = {
     "visual": ("study-visual", {}),
     "study": ("study", {}),
     "best-pca": ("best-pca", {}),
-    # The best preset with others' demonstrations in its likelihoods, the
-    # configuration its bounds were measured with (e2e_spread.json's "best").
+    "best": ("best", {}),
+    # The best preset with others' demonstrations in its likelihoods.
     "best-map": ("best", {"own_grasps": "map"}),
     "descriptors": ("study", {"segmentation": SegmentationConfig(upright=True, descriptors=True)}),
     "inclination": (
@@ -117,7 +123,7 @@ def repertoire_task(folder: str, both: bool) -> dict:
     the experiment's result and the subjects' tucks."""
     from mirror_neurons.reports.experiments import EXPERIMENTS, ReproduceConfig, run_experiment
 
-    config = SimulationConfig(write_masks=False, self_both_grips=both, **WORLD)
+    config = SimulationConfig(write_masks=False, self_both_grips=both, **REPERTOIRE_WORLD)
     rec = simulate(Path(folder) / "rec", seed=1, config=config, progress=False)
     subjects = json.loads((rec / "truth" / "truth.json").read_text())["subjects"]
     exp = replace(EXPERIMENTS[3], overrides=(("learned_features", True),))
@@ -131,10 +137,11 @@ def run_tasks(tasks: list[Task], workers: int = 2, progress: bool = False) -> di
         return {k: r.result for k, r in engine.run(tasks).items()}
 
 
-def default_recording(path: Path) -> Path:
-    """The default recording of seed 0 at `path` (made unless it is there)."""
+def default_recording(path: Path, world: str = "default") -> Path:
+    """The recording of seed 0 of `WORLDS[world]` at `path` (made unless it is there)."""
     if not (path / "manifest.csv").exists():
-        simulate(path, seed=0, config=SimulationConfig(write_masks=False, **WORLD), progress=False)
+        config = SimulationConfig(write_masks=False, **WORLDS[world])
+        simulate(path, seed=0, config=config, progress=False)
     return path
 
 
@@ -143,7 +150,7 @@ def run_fits(recording: Path, plan: dict[str, tuple[int, ...]], workers: int = 2
     """Every (configuration, seed) of `plan` on the embedded cluster ->
     {name: [scores by seed]}. The costliest first, so that the cluster's
     workers finish together."""
-    cost = {"best-map": 5, "learned": 4, "best-pca": 3}
+    cost = {"best": 5, "best-map": 5, "learned": 4, "best-pca": 3}
     order = sorted(((n, s) for n, seeds in plan.items() for s in seeds),
                    key=lambda ns: -cost.get(ns[0], 1))  # fmt: skip
     tasks = [Task(f"{n} seed {s}", fit_task, (str(recording), n, s)) for n, s in order]
@@ -177,22 +184,69 @@ def spread(scores: dict[str, list[dict]]) -> dict:
     return table
 
 
+#: The spread's default plan: configuration -> fit seeds (the pooled presets'
+#: four SVI starts each make their seeds' starts twelve).
+SPREAD_PLAN = {
+    "visual": (0, 1, 2, 3, 4),
+    "study": (0, 1, 2, 3, 4),
+    "inclination": (0, 1, 2, 3, 4),
+    "best-pca": (0, 1, 2),
+    "best": (0, 1, 2),
+}
+
+
+def _cpu() -> str:
+    """The CPU's model name (Linux), else the platform's word for it."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def provenance(argv: list[str], world: str) -> dict:
+    """What made a spread: its command, world, machine and versions."""
+    packages = ("jax", "jaxlib", "numpyro", "numpy", "opencv-python-headless")
+    return {
+        "command": " ".join(["python tests/e2e.py", *argv]),
+        "world": world,
+        "machine": f"{_cpu()}, {len(os.sched_getaffinity(0))} cores",
+        "python": platform.python_version(),
+        "versions": {p: metadata.version(p) for p in packages},
+    }
+
+
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("out", help="JSON file of the scores and their spread")
-    p.add_argument("--seeds", default="0,1,2,3,4")
-    p.add_argument("--configs", default=",".join(CONFIGS))
-    p.add_argument("--recording", default="out/e2e-recording")
+    p.add_argument("--seeds", help="fit seeds of every configuration (default: SPREAD_PLAN's)")
+    p.add_argument("--configs", default=",".join(SPREAD_PLAN))
+    p.add_argument("--world", choices=tuple(WORLDS), default="default")
+    p.add_argument("--recording", help="where the recording is kept (default: out/e2e-WORLD)")
     p.add_argument("--workers", type=int, default=2)
     args = p.parse_args(argv)
-    seeds = tuple(int(s) for s in args.seeds.split(","))
-    plan = {name: seeds for name in args.configs.split(",")}
-    rec = default_recording(Path(args.recording))
+    names = args.configs.split(",")
+    if args.seeds:
+        seeds = tuple(int(s) for s in args.seeds.split(","))
+        plan = {name: seeds for name in names}
+    else:
+        plan = {name: SPREAD_PLAN.get(name, (0, 1, 2)) for name in names}
+    rec = default_recording(Path(args.recording or f"out/e2e-{args.world}"), args.world)
     scores = run_fits(rec, plan, args.workers, progress=True)
-    text = json.dumps({"seeds": list(seeds), "spread": spread(scores), "scores": scores},
-                      indent=1, sort_keys=True)  # fmt: skip
-    Path(args.out).write_text(text + "\n")
-    print(json.dumps(spread(scores), indent=1))
+    table = spread(scores)
+    result = provenance(argv, args.world) | {
+        "seeds": {name: list(s) for name, s in plan.items()},
+        "spread": table,
+        "scores": scores,
+    }
+    out = Path(args.out)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
+    tmp.replace(out)
+    print(json.dumps(table, indent=1))
     return 0
 
 

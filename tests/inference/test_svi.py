@@ -111,11 +111,17 @@ def test_recovers_a_known_map():
     )
     pred = np.asarray(jax.vmap(lambda ww: vmm_forward(ww, jnp.asarray(v[1200:])))(w)).mean(0)
     rmse = np.sqrt(((pred - m[1200:]) ** 2).mean())
-    assert rmse < 0.2  # noise 0.1; the targets' spread is about 1
-    assert m[1200:].std() > 0.6
+    # Measured over fit keys 0-4 on 2 cores of an AMD EPYC (jax 0.12.1): the
+    # held-out RMSE 0.111-0.118 against the planted noise's 0.1 (its own
+    # sampling sd over 4,500 values is 0.001), the learned noise's median
+    # 0.108-0.110 and its largest joint 0.116-0.175 (keys 2 and 4: a joint's
+    # network settles in a worse optimum). Each bound is the extreme plus
+    # the keys' spread.
+    assert m[1200:].std() > 0.6  # the targets' spread is about 1
+    assert rmse < 0.125
     noise = np.asarray(d["noise"].mean(0))
-    assert abs(np.median(noise) - 0.1) < 0.02  # per-joint noise is learned ...
-    assert noise.max() < 0.2  # ... though a joint's network can settle in a worse optimum
+    assert 0.1 < np.median(noise) < 0.112  # per-joint noise is learned ...
+    assert noise.max() < 0.19  # ... above the planted noise by the map's own error
 
 
 # In the slow suite (CI runs it): the fast one must stay under 10 minutes
@@ -179,6 +185,9 @@ def test_recovers_a_known_shared_map_from_subsamples():
     d = {k: jnp.asarray(x[0]) for k, x in draws.items()}
     pred = np.asarray(jax.vmap(lambda p: motor_estimate(p, jnp.asarray(v[1200:])))(d)).mean(0)
     rmse = np.sqrt(((pred - m[1200:]) ** 2).mean())
+    # Measured over fit keys 0-4 (as above): the held-out RMSE 0.111-0.113
+    # against the planted noise's 0.1, the learned noise's median
+    # 0.108-0.110; each bound the extreme plus a few times the keys' spread.
     assert m[1200:].std() > 0.6
-    assert rmse < 0.2  # noise 0.1
-    assert abs(np.median(np.asarray(d["noise"].mean(0))) - 0.1) < 0.03
+    assert rmse < 0.118
+    assert 0.1 < np.median(np.asarray(d["noise"].mean(0))) < 0.112

@@ -8,7 +8,7 @@ a learner whose own precision grips go both ways
 (`SimulationConfig.self_both_grips`; the people, their frames and the
 learner's power grasps are the same bytes), decides them. See
 reports/findings.md, "What the learner has not done itself, it does not read".
-The two worlds (the late-closure reach of tests/e2e.py's `WORLD`, where it
+The two worlds (the late-closure reach of tests/e2e.py's `REPERTOIRE_WORLD`, where it
 was measured) are simulated and fitted side by side, on the sweep engine.
 """
 

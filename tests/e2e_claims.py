@@ -1,0 +1,290 @@
+"""The slow suite's end-to-end claims as data: each a score of the fits of
+tests/e2e.py (a median over fit seeds, or over the SVI starts a preset
+pools, never one fit), a direction and a bound.
+
+Every bound is taken from reports/reference/e2e_spread.json (the shipped
+default world, measured by `python tests/e2e.py`; its file holds the
+command, the machine and the versions). The rule: the bound sits half a
+`unit` outside the measured extreme of the claim's value over the
+reference's seeds, `unit` being the smallest change the claim is about (one
+sequence of the scored set, 1/n, for accuracies and calibration errors;
+0.1 for a ratio of log losses; 0.1 degrees for a map's error). The extreme
+passes and one unit beyond it fails: a slow-suite median at the extreme
+fails when it moves by one sequence, and one inside the spread fails when
+it moves past the spread. tests/reports/test_e2e_bounds.py holds every
+bound to that rule on the reference, so that a bound loosened, or a
+reference measured again without its bounds, fails the fast suite.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+#: Fit seeds per configuration that the slow suite runs (tests/e2e.py's
+#: CONFIGS): the study's routes over three or two, the pooled presets over
+#: their own four starts.
+PLAN = {
+    "visual": (0, 1, 2),
+    "study": (0, 1, 2),
+    "inclination": (0, 1),
+    "best-pca": (0,),
+    "best": (0,),
+}
+
+#: Sequences of each scored set of the default recording's design: v0's
+#: (its 24 training trials' two cameras), v0's box, the four new viewpoints',
+#: their box, one object of theirs.
+N_V0, N_V0_BOX, N_NEW, N_NEW_BOX, N_NEW_OBJECT = 48, 24, 192, 96, 48
+
+
+def median(runs: list[dict], *path) -> float:
+    """The median over `runs` of the score at `path` (keys into each)."""
+    values = []
+    for run in runs:
+        for key in path:
+            run = run[key]
+        values.append(run)
+    return float(np.median(values))
+
+
+def starts(runs: list[dict]) -> float:
+    """The median over every SVI start of `runs` of its accuracy on the new viewpoints."""
+    return float(np.median([s["accuracy"] for run in runs for s in run["starts"]]))
+
+
+def worst_object(runs: list[dict]) -> float:
+    """The median over `runs` of the least accuracy of one object on the new viewpoints."""
+    return float(np.median([min(o["accuracy"] for o in r["new"]["per_object"].values())
+                            for r in runs]))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Claim:
+    """`value(fits) op bound`, `fits` being {configuration: [scores by seed]}."""
+
+    value: Callable[[dict], float]
+    op: str  # ">=" or "<="
+    unit: float  # the smallest change the claim is about (see the module's rule)
+    configs: tuple[str, ...]
+    bound: float = float("nan")  # BOUNDS'
+
+    def holds(self, fits: dict) -> tuple[bool, float]:
+        v = self.value(fits)
+        return (v >= self.bound if self.op == ">=" else v <= self.bound), v
+
+
+def _claim(configs: str, value, op: str, unit: float) -> Claim:
+    return Claim(value, op, unit, tuple(configs.split()))
+
+
+_CLAIMS: dict[str, Claim] = {
+    # Appearance only works on its viewpoint (the study: 100 %) ...
+    "appearance-v0-box": _claim(
+        "visual", lambda f: median(f["visual"], "v0_box", "accuracy"), ">=", 1 / N_V0_BOX
+    ),
+    # ... and loses on new ones (the study: 30 %).
+    "appearance-new-box": _claim(
+        "visual", lambda f: median(f["visual"], "new_box", "accuracy"), "<=", 1 / N_NEW_BOX
+    ),
+    "appearance-new": _claim(
+        "visual", lambda f: median(f["visual"], "new", "accuracy"), "<=", 1 / N_NEW
+    ),
+    # The motor route fits its training viewpoint.
+    "motor-v0": _claim("study", lambda f: median(f["study"], "v0", "accuracy"), ">=", 1 / N_V0),
+    # Weighing evidence by its dependence calibrates the new viewpoints.
+    "weighed-ece": _claim("study", lambda f: median(f["study"], "new", "ece"), "<=", 1 / N_NEW),
+    "weighed-ece-against-naive": _claim(
+        "study",
+        lambda f: median(f["study"], "new_naive", "ece") - median(f["study"], "new", "ece"),
+        ">=",
+        1 / N_NEW,
+    ),  # fmt: skip
+    "weighed-log-loss-ratio": _claim(
+        "study",
+        lambda f: (
+            median(f["study"], "new_naive", "log_loss") / median(f["study"], "new", "log_loss")
+        ),
+        ">=",
+        0.1,
+    ),  # fmt: skip
+    "weighed-accuracy-gain": _claim(
+        "study",
+        lambda f: (
+            median(f["study"], "new", "accuracy") - median(f["study"], "new_naive", "accuracy")
+        ),
+        ">=",
+        1 / N_NEW,
+    ),  # fmt: skip
+    # The hand's inclination decides the box from new viewpoints.
+    "inclination-box": _claim(
+        "inclination",
+        lambda f: median(f["inclination"], "new_box", "accuracy"),
+        ">=",
+        1 / N_NEW_BOX,
+    ),  # fmt: skip
+    "inclination-box-gain": _claim(
+        "inclination study",
+        lambda f: (
+            median(f["inclination"], "new_box", "accuracy")
+            - median(f["study"], "new_box", "accuracy")
+        ),
+        ">=",
+        1 / N_NEW_BOX,
+    ),  # fmt: skip
+    "inclination-new": _claim(
+        "inclination",
+        lambda f: median(f["inclination"], "new", "accuracy"),
+        ">=",
+        1 / N_NEW,
+    ),  # fmt: skip
+    "inclination-ece": _claim(
+        "inclination", lambda f: median(f["inclination"], "new", "ece"), "<=", 1 / N_NEW
+    ),
+    # ... and the fingers are read no better: the gain is the inclination's.
+    "inclination-reads-fingers-alike": _claim(
+        "inclination study",
+        lambda f: (
+            median(f["study"], "new", "map_error", "rmse_deg")
+            - median(f["inclination"], "new", "map_error", "rmse_deg")
+        ),
+        "<=",
+        0.1,
+    ),  # fmt: skip
+    # Our motor model (best-pca, Exp IV+) transfers; appearance falls far lower.
+    "best-pca-starts": _claim("best-pca", lambda f: starts(f["best-pca"]), ">=", 1 / N_NEW),
+    "best-pca-new": _claim(
+        "best-pca", lambda f: median(f["best-pca"], "new", "accuracy"), ">=", 1 / N_NEW
+    ),
+    "best-pca-ece": _claim(
+        "best-pca", lambda f: median(f["best-pca"], "new", "ece"), "<=", 1 / N_NEW
+    ),
+    "best-pca-worst-object": _claim(
+        "best-pca", lambda f: worst_object(f["best-pca"]), ">=", 1 / N_NEW_OBJECT
+    ),
+    "best-pca-over-appearance": _claim(
+        "best-pca visual",
+        lambda f: median(f["best-pca"], "new", "accuracy") - median(f["visual"], "new", "accuracy"),
+        ">=",
+        1 / N_NEW,
+    ),  # fmt: skip
+    # The default preset (learned features, own grasps' likelihoods).
+    "best-starts": _claim("best", lambda f: starts(f["best"]), ">=", 1 / N_NEW),
+    "best-new": _claim("best", lambda f: median(f["best"], "new", "accuracy"), ">=", 1 / N_NEW),
+    "best-ece": _claim("best", lambda f: median(f["best"], "new", "ece"), "<=", 1 / N_NEW),
+    "best-worst-object": _claim("best", lambda f: worst_object(f["best"]), ">=", 1 / N_NEW_OBJECT),
+    # Its learned features read the hand's inclination better than best-pca's components.
+    "best-reads-inclination-better": _claim(
+        "best best-pca",
+        lambda f: (
+            median(f["best-pca"], "new", "map_error", "inclination_rmse_deg")
+            - median(f["best"], "new", "map_error", "inclination_rmse_deg")
+        ),
+        ">=",
+        0.1,
+    ),  # fmt: skip
+    "best-inclination-rmse": _claim(
+        "best",
+        lambda f: median(f["best"], "new", "map_error", "inclination_rmse_deg"),
+        "<=",
+        0.1,
+    ),  # fmt: skip
+}
+
+
+#: Each claim's bound, by the module's rule from the reference (its seeds'
+#: [min, max] beside it): `python tests/e2e_claims.py` prints the table.
+BOUNDS = {
+    "appearance-v0-box": 0.9791,  # [1.0000, 1.0000] over 5 seeds
+    "appearance-new-box": 0.7761,  # [0.7188, 0.7708] over 5 seeds
+    "appearance-new": 0.5756,  # [0.5365, 0.5729] over 5 seeds
+    "motor-v0": 0.9687,  # [0.9792, 1.0000] over 5 seeds
+    "weighed-ece": 0.0714,  # [0.0355, 0.0687] over 5 seeds
+    "weighed-ece-against-naive": 0.0554,  # [0.0580, 0.1059] over 5 seeds
+    "weighed-log-loss-ratio": 5.364,  # [5.4140, 6.6516] over 5 seeds
+    "weighed-accuracy-gain": 0.0494,  # [0.0521, 0.0729] over 5 seeds
+    "inclination-box": 0.901,  # [0.9062, 0.9688] over 5 seeds
+    "inclination-box-gain": 0.1197,  # [0.1250, 0.1875] over 5 seeds
+    "inclination-new": 0.9401,  # [0.9427, 0.9635] over 5 seeds
+    "inclination-ece": 0.0443,  # [0.0147, 0.0417] over 5 seeds
+    "inclination-reads-fingers-alike": -0.4726,  # [-0.7757, -0.5227] over 5 seeds
+    "best-pca-starts": 0.9375,  # [0.9401, 0.9609] over 3 seeds
+    "best-pca-new": 0.9453,  # [0.9479, 0.9740] over 3 seeds
+    "best-pca-ece": 0.0307,  # [0.0169, 0.0280] over 3 seeds
+    "best-pca-worst-object": 0.9062,  # [0.9167, 0.9479] over 3 seeds
+    "best-pca-over-appearance": 0.3723,  # [0.3750, 0.4323] over 3 seeds
+    "best-starts": 0.9973,  # [1.0000, 1.0000] over 3 seeds
+    "best-new": 0.9973,  # [1.0000, 1.0000] over 3 seeds
+    "best-ece": 0.006,  # [0.0014, 0.0033] over 3 seeds
+    "best-worst-object": 0.9895,  # [1.0000, 1.0000] over 3 seeds
+    "best-reads-inclination-better": 2.4685,  # [2.5186, 3.8132] over 3 seeds
+    "best-inclination-rmse": 18.6115,  # [17.7050, 18.5615] over 3 seeds
+}
+
+CLAIMS = {name: replace(c, bound=BOUNDS.get(name, float("nan"))) for name, c in _CLAIMS.items()}
+
+
+def check(fits: dict, *names: str) -> None:
+    """Asserts the claims `names` on `fits`, naming each that fails."""
+    failed = []
+    for name in names:
+        ok, v = CLAIMS[name].holds(fits)
+        if not ok:
+            c = CLAIMS[name]
+            failed.append(f"{name}: {v:.4f} is not {c.op} {c.bound:.4f}")
+    assert not failed, "; ".join(failed)
+
+
+def reference(path) -> dict:
+    """The spread file tests/e2e.py writes (reports/reference/e2e_spread.json)."""
+    import json
+    from pathlib import Path
+
+    return json.loads(Path(path).read_text())
+
+
+def runs_of(ref: dict, plan: dict[str, tuple[int, ...]]) -> dict:
+    """The reference's scores of `plan`'s seeds: {configuration: [scores by seed]}."""
+    return {
+        name: [ref["scores"][name][ref["seeds"][name].index(s)] for s in seeds]
+        for name, seeds in plan.items()
+    }
+
+
+def per_seed(claim: Claim, ref: dict) -> list[float]:
+    """The claim's value on each seed of the reference alone (the i-th seed
+    of each of its configurations, for as many seeds as they all have)."""
+    n = min(len(ref["seeds"][c]) for c in claim.configs)
+    return [claim.value({c: [ref["scores"][c][i]] for c in claim.configs}) for i in range(n)]
+
+
+def derived_bound(claim: Claim, ref: dict) -> float:
+    """The module's rule: half a unit outside the extreme over the
+    reference's seeds, rounded outward to four decimals."""
+    values = per_seed(claim, ref)
+    if claim.op == ">=":
+        return float(np.floor((min(values) - claim.unit / 2) * 1e4) / 1e4)
+    return float(np.ceil((max(values) + claim.unit / 2) * 1e4) / 1e4)
+
+
+def table(ref: dict) -> str:
+    """Markdown: each claim's median over the slow suite's seeds, its seeds'
+    [min, max], its bound, and the bound the rule derives."""
+    fits = runs_of(ref, {c: s for c, s in PLAN.items() if c in ref["scores"]})
+    lines = ["| claim | slow suite's median | reference seeds [min, max] | bound | derived |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for name, c in CLAIMS.items():
+        v, seeds = c.value(fits), per_seed(c, ref)
+        lines.append(f"| {name} | {v:.4f} | [{min(seeds):.4f}, {max(seeds):.4f}] (n={len(seeds)}) "
+                     f"| {c.op} {c.bound:.4f} | {derived_bound(c, ref):.4f} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    import sys
+
+    print(
+        table(reference(sys.argv[1] if len(sys.argv) > 1 else "reports/reference/e2e_spread.json"))
+    )
