@@ -4,6 +4,7 @@ at the measured extreme moved outward by one unit, and the slow suite's own
 seeds clearing it on the reference. A bound loosened, or a reference
 measured again without the bounds following it, fails here in seconds."""
 
+import re
 from pathlib import Path
 
 import pytest
@@ -37,3 +38,9 @@ def test_the_slow_suites_seeds_clear_each_bound_on_the_reference_by_no_more_than
     assert ok, (value, claim.bound)
     seeds = per_seed(claim, REF)
     assert abs(value - claim.bound) <= max(seeds) - min(seeds) + claim.unit / 2 + 1e-4
+
+
+def test_the_slow_suite_checks_every_claim_and_only_claims_there_are():
+    text = (ROOT / "tests" / "reports" / "test_end_to_end.py").read_text()
+    named = re.findall(r'"([a-z0-9-]+)"', " ".join(re.findall(r"check\(fits, ([^)]*)\)", text)))
+    assert sorted(named) == sorted(CLAIMS)

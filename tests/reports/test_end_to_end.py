@@ -142,7 +142,7 @@ def test_learned_features_read_the_fingers_better_than_principal_components(fits
 def test_the_default_preset_decides_every_object_from_new_viewpoints(fits):
     """The default preset (`best`): best-pca on features a convolutional
     network learned from self-observation, its grasp likelihoods learned
-    from the glove of the learner's own grasps; its map reads the fingers
-    better than best-pca's principal components."""
+    from the glove of the learner's own grasps; its map reads the hand's
+    inclination better than best-pca's principal components."""
     check(fits, "best-starts", "best-new", "best-ece", "best-worst-object",
-          "best-reads-fingers-better", "best-inclination-rmse")  # fmt: skip
+          "best-reads-inclination-better", "best-inclination-rmse")  # fmt: skip
