@@ -15,7 +15,9 @@ import csv
 import json
 import multiprocessing
 import os
+import shutil
 import sys
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -95,6 +97,8 @@ class SimulationConfig:
       population people and the learner are drawn from (`world.People`) and
       the room's light (`world.LightingPool`). `SimulationConfig.world(name)`
       gives a named world's (`world.WORLDS`).
+    - `write_masks`: also write the renderer's hand mask of every frame
+      (`truth/masks/`), the ground truth of skin segmentation.
     """
 
     trials: tuple = (("small_sphere", 6), ("large_sphere", 6), ("box", 12))
@@ -107,7 +111,7 @@ class SimulationConfig:
     people: world.People = world.People()
     lighting: world.LightingPool = world.LightingPool()
     noise_sd: float = 3.0
-    write_masks: bool = True
+    write_masks: bool = False
     self_both_grips: bool = False
     reach: str = "human"
     anticipation: float = 1.0
@@ -361,6 +365,35 @@ def _progress(done: int, total: int, label: str) -> None:
         print(f"{label}: {done}/{total} trials", end=end, file=sys.stderr, flush=True)
 
 
+def _render(jobs, seeds, subjects, config, root: Path, workers: int, progress: bool) -> list:
+    """Renders `jobs` into `root` with `workers` processes -> their
+    `(index, rows, truth)`, in the order of `jobs`."""
+    args = [(j, s, subjects, config, str(root)) for j, s in zip(jobs, seeds, strict=True)]
+    if workers == 1:
+        done, pool = map(lambda a: _run_job(*a), args), None
+    else:
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+        done = (f.result() for f in [pool.submit(_run_job, *a) for a in args])
+    results = []
+    try:
+        for k, result in enumerate(done):
+            results.append(result)
+            if progress:
+                _progress(k + 1, len(jobs), "simulate")
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    return results
+
+
+def _finish(root: Path, seed: int, config: SimulationConfig, subjects, results: list) -> None:
+    """The manifest and the truth of a recording whose trials `results`
+    (`(index, rows, truth)`, any order) are rendered in `root`."""
+    results = sorted(results, key=lambda r: r[0])
+    _write_manifest(root / "manifest.csv", [row for _, rows, _ in results for row in rows])
+    _write_truth(root / "truth" / "truth.json", seed, config, subjects, [t for *_, t in results])
+
+
 def simulate(
     out: str | os.PathLike,
     seed: int = 0,
@@ -385,30 +418,84 @@ def simulate(
     if out.exists() and not force:  # refuse before any work
         raise FileExistsError(f"{out}: already exists (pass force=True to replace it)")
     subjects, jobs, seeds = _design(seed, config)
-
+    # By default a process per core, but none for a small design: starting
+    # one (spawn, imports) costs more than a hundred trials do.
+    workers = workers or min(cores(), max(1, len(jobs) // JOBS_PER_PROCESS))
     with atomic.directory(out, force=force) as tmp:
-        results = [None] * len(jobs)
-        # By default a process per core, but none for a small design: starting
-        # one (spawn, imports) costs more than a hundred trials do.
-        workers = workers or min(cores(), max(1, len(jobs) // JOBS_PER_PROCESS))
-        args = [(j, s, subjects, config, str(tmp)) for j, s in zip(jobs, seeds, strict=True)]
-        if workers == 1:
-            done = map(lambda a: _run_job(*a), args)
-            pool = None
-        else:
-            pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
-            done = (f.result() for f in [pool.submit(_run_job, *a) for a in args])
-        try:
-            for k, (i, rows, truth) in enumerate(done):
-                results[i] = (rows, truth)
-                if progress:
-                    _progress(k + 1, len(jobs), "simulate")
-        finally:
-            if pool is not None:
-                pool.shutdown(cancel_futures=True)
-        _write_manifest(tmp / "manifest.csv", [r for rows, _ in results for r in rows])
-        _write_truth(tmp / "truth" / "truth.json", seed, config, subjects, [t for _, t in results])
+        results = _render(jobs, seeds, subjects, config, tmp, workers, progress)
+        _finish(tmp, seed, config, subjects, results)
     return out
+
+
+def simulate_part(
+    out: str | os.PathLike, seed: int, config: SimulationConfig, part: int, parts: int
+) -> list:
+    """Renders the trials `part`, `part + parts`, ... of the recording of
+    `seed` and `config` into the folder `out` (replaced, atomically), in
+    this process -> their `(index, rows, truth)`, for `assemble`.
+
+    Every trial draws from its own child of the seed's stream, so the
+    recording `assemble` makes of the parts is byte-identical to
+    `simulate`'s, however many parts it is split into."""
+    if not 0 <= part < parts:
+        raise ValueError(f"part must be in [0, {parts}), not {part}")
+    subjects, jobs, seeds = _design(seed, config)
+    mine = list(range(part, len(jobs), parts))
+    with atomic.directory(out, force=True) as tmp:
+        results = _render([jobs[i] for i in mine], [seeds[i] for i in mine], subjects, config,
+                          tmp, workers=1, progress=False)  # fmt: skip
+    return results
+
+
+def assemble(
+    out: str | os.PathLike,
+    seed: int,
+    config: SimulationConfig,
+    parts: list[tuple[str | os.PathLike, list]],
+    force: bool = False,
+) -> Path:
+    """The recording of `seed` and `config` at `out` (written atomically)
+    from its parts, each `(folder, results)` of `simulate_part`, which
+    must hold every trial once; the parts' folders are moved into it."""
+    out = Path(out)
+    subjects, jobs, _ = _design(seed, config)
+    results = [r for _, rs in parts for r in rs]
+    counts = Counter(r[0] for r in results)
+    missing = [i for i in range(len(jobs)) if i not in counts]
+    repeated = sorted(i for i, c in counts.items() if c > 1)
+    if missing or repeated:
+        said = [f"{w} {_spans(i)}" for w, i in (("missing", missing), ("repeated", repeated)) if i]
+        raise ValueError(f"{out}: the parts must hold each of the recording's {len(jobs)} "
+                         f"trials once; {'; '.join(said)}")  # fmt: skip
+    with atomic.directory(out, force=force) as tmp:
+        for folder, _ in parts:
+            _merge(Path(folder), tmp)
+        _finish(tmp, seed, config, subjects, results)
+    for folder, _ in parts:
+        shutil.rmtree(folder, ignore_errors=True)
+    return out
+
+
+def _merge(src: Path, dst: Path) -> None:
+    """Moves the tree `src` into `dst`, folder by folder (renames, no copies)."""
+    for item in src.iterdir():
+        target = dst / item.name
+        if item.is_dir() and target.exists():
+            _merge(item, target)
+        else:
+            item.rename(target)
+
+
+def _spans(indices: list[int]) -> str:
+    """Sorted distinct `[0, 1, 2, 5]` -> "0-2, 5"."""
+    out, i = [], 0
+    while i < len(indices):
+        j = i
+        while j + 1 < len(indices) and indices[j + 1] == indices[j] + 1:
+            j += 1
+        out.append(str(indices[i]) if i == j else f"{indices[i]}-{indices[j]}")
+        i = j + 1
+    return ", ".join(out)
 
 
 def _write_manifest(path: Path, rows: list[dict]) -> None:

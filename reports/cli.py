@@ -71,7 +71,7 @@ def cmd_simulate(args) -> None:
         n_babble=args.babble,
         demo_frames=args.frames,
         babble_frames=max(args.frames + 5, 2),
-        write_masks=not args.no_masks,
+        write_masks=args.masks,
         self_both_grips=args.self_both_grips,
         reach=args.reach,
         anticipation=args.anticipation,
@@ -617,7 +617,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--frames", type=int, default=15, help="frames per demonstration")
     s.add_argument("--workers", type=int, default=None)
-    s.add_argument("--no-masks", action="store_true", help="skip the ground-truth hand masks")
+    s.add_argument(
+        "--masks",
+        action="store_true",
+        help="also write the renderer's hand mask of every frame (truth/masks/)",
+    )
+    # The default since masks are written only when asked; kept for scripts.
+    s.add_argument("--no-masks", action="store_true", help=argparse.SUPPRESS)
     s.add_argument(
         "--self-both-grips",
         action="store_true",

@@ -134,11 +134,18 @@ class Ref:
 
 @dataclass(frozen=True)
 class Task:
-    """One unit of work: `fn(*args)`, named `key` (unique in its sweep)."""
+    """One unit of work: `fn(*args)`, named `key` (unique in its sweep).
+
+    `priority`: a cluster starts the ready task of the highest first (ties
+    in the order given). `cost`: its expected share of the work, in any
+    unit common to the sweep; the progress bar counts it, so that its
+    estimate is of the work that remains, not of the tasks."""
 
     key: str
     fn: Callable[..., Any]
     args: tuple = ()
+    priority: int = 0
+    cost: float = 1.0
 
 
 class Compiled(NamedTuple):
@@ -348,7 +355,7 @@ class Engine:
             raise EngineError(f"task keys repeat: {sorted({k for k in keys if keys.count(k) > 1})}")
         if not tasks:
             return {}
-        with _progress(len(tasks), self.settings.progress) as bar:
+        with _progress(sum(t.cost for t in tasks), self.settings.progress) as bar:
             if self.settings.mode == "in-process":
                 done = self._run_here(tasks)
             else:
@@ -361,7 +368,7 @@ class Engine:
                     ran[task.key] = result
                     line = on_done(task, result) if on_done else task.key
                     bar.write(f"[{len(ran)}/{len(tasks)}] {line}")
-                    bar.update()
+                    bar.update(task.cost)
             finally:
                 done.close()  # pending tasks cancelled now, while the client is open
         return ran
@@ -380,9 +387,8 @@ class Engine:
         try:
             for task in tasks:
                 args = [futures[a.key] if isinstance(a, Ref) else a for a in task.args]
-                fut = client.submit(
-                    call, task.fn, self.cache, *args, key=f"{task.key} [{run}]", pure=False
-                )
+                fut = client.submit(call, task.fn, self.cache, *args, key=f"{task.key} [{run}]",
+                                    pure=False, priority=task.priority)  # fmt: skip
                 futures[task.key], by_future[fut.key] = fut, task
             for fut in as_completed(list(futures.values())):
                 yield by_future[fut.key], fut.result()
@@ -402,17 +408,18 @@ class _Bar:
         else:
             self.bar.write(line, file=sys.stderr)
 
-    def update(self) -> None:
+    def update(self, cost: float) -> None:
         if self.bar is not None:
-            self.bar.update()
+            self.bar.update(cost)
 
 
 @contextlib.contextmanager
-def _progress(total: int, show: bool) -> Iterator[_Bar]:
+def _progress(total: float, show: bool) -> Iterator[_Bar]:
     if not show:
         yield _Bar(None)
         return
     from tqdm import tqdm
 
-    with tqdm(total=total, file=sys.stderr, unit="task", dynamic_ncols=True) as bar:
+    fmt = "{l_bar}{bar}| {percentage:.0f}% of the work [{elapsed}<{remaining}]"
+    with tqdm(total=total, file=sys.stderr, bar_format=fmt, dynamic_ncols=True) as bar:
         yield _Bar(bar)

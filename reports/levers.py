@@ -48,8 +48,8 @@ from mirror_neurons.reports.tasks import (
     experiment_key,
     recording_id,
     recording_state,
+    recording_tasks,
     run_path,
-    simulate_task,
 )
 
 EXP_IV = EXPERIMENTS[3]
@@ -410,8 +410,7 @@ def study_levers(
                     (base / "runs").symlink_to(given / "runs")
             for seed in cfg.seeds:
                 if recording_state(home, seed, cfg.simulation) != "ready":
-                    sims.append(Task(f"{world} seed {seed} recording", simulate_task,
-                                     (str(home), seed, cfg.simulation)))  # fmt: skip
+                    sims += recording_tasks(home, seed, cfg.simulation, f"{world} seed {seed}")[0]
         cost = [run_sweep(out, config.base, running, sims)] if sims else []
         tasks = []
         for world in worlds:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import re
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from mirror_neurons.data import atomic
@@ -33,9 +34,15 @@ from mirror_neurons.reports.tasks import (
     recording_id,
     recording_path,
     recording_state,
+    recording_tasks,
     run_path,
-    simulate_task,
 )
+
+#: Each kind of task's expected share of a sweep's work, for the progress
+#: bar: the task-seconds of one default reproduce on 2 cores, per task.
+COST = {"recording": 135.0, "affordance": 100.0, "IV+": 90.0, "IV": 60.0}
+#: An experiment not in COST (Exp I-III, appearance only).
+COST_OTHER = 8.0
 
 
 def _log(msg: str) -> None:
@@ -63,6 +70,9 @@ def plan(
         )
     tasks: list[Task] = []
     for i, seed in enumerate(config.seeds):
+        # Seed by seed: the first seed's recording, then its experiments,
+        # come before the next seed's, so that results arrive early.
+        priority = -i
         todo: list[Task] = []
         given = recorded[seed] if recorded else None
         recording: str | tuple[str, ...] | Ref = given or str(recording_path(out, seed))
@@ -77,11 +87,13 @@ def plan(
                 say(f"{name} experiment {exp.name}: kept result is stale "
                      "(another configuration); running it again")  # fmt: skip
             args = (str(out), recording, exp, config, seed, key)
-            todo.append(Task(f"{name} experiment {exp.name}", experiment_task, args))
+            todo.append(Task(f"{name} experiment {exp.name}", experiment_task, args, priority,
+                             COST.get(exp.name, COST_OTHER)))  # fmt: skip
         key = affordance_key(config, seed)
         if affordance and i == 0 and kept(run_path(out, seed, "affordance"), key) is None:
             args = (str(out), recording, config, seed, key)
-            todo.append(Task(f"{name} affordance", affordance_task, args))
+            todo.append(Task(f"{name} affordance", affordance_task, args, priority,
+                             COST["affordance"]))  # fmt: skip
         if (
             given is None
             and todo
@@ -91,10 +103,9 @@ def plan(
                 "the kept recording has another design; simulating it again"
                 if state == "other" else "simulating the recording"
             ))  # fmt: skip
-            ref = Ref(f"{name} recording")
-            todo = [Task(ref.key, simulate_task, (str(out), seed, config.simulation))] + [
-                Task(t.key, t.fn, (t.args[0], ref, *t.args[2:])) for t in todo
-            ]
+            sims, ref = recording_tasks(out, seed, config.simulation, name, priority,
+                                        COST["recording"])  # fmt: skip
+            todo = sims + [replace(t, args=(t.args[0], ref, *t.args[2:])) for t in todo]
         tasks += todo
     return tasks
 
@@ -117,7 +128,7 @@ def seconds_by_kind(seconds: dict[str, float]) -> dict[str, float]:
     ("recording", "experiment IV+", "affordance"), largest first."""
     kinds: dict[str, float] = {}
     for key, s in seconds.items():
-        kind = re.sub(r"^.*?seed \d+ ", "", key)
+        kind = re.sub(r" part \d+/\d+$", "", re.sub(r"^.*?seed \d+ ", "", key))
         kinds[kind] = kinds.get(kind, 0.0) + s
     return dict(sorted(kinds.items(), key=lambda kv: -kv[1]))
 

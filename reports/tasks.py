@@ -6,7 +6,11 @@ returns a small summary:
 
 - `simulate_task`: one seed's recording, `OUT/recordings/seed<S>/`. Its
   key is its design (the simulation's settings, the simulator's version,
-  the seed), kept in the recording's `truth/truth.json`.
+  the seed), kept in the recording's `truth/truth.json`. A sweep makes it
+  of `RECORDING_PARTS` tasks of its trials (`simulate_part_task`, each in
+  `OUT/recordings/.seed<S>.part<K>of<N>/`) and one that assembles them
+  (`assemble_task`), so that the cluster's workers render one recording
+  together; it is the same bytes however it is split (`data.simulate`).
 - `experiment_task`: one (seed, experiment) fit, scored,
   `OUT/runs/seed<S>/<E>.json` and its `.npz` of log scores and predictive
   draws, both holding the key; the `.npz` is written first, so that the
@@ -36,8 +40,15 @@ import numpy as np
 
 from mirror_neurons.data import atomic
 from mirror_neurons.data.recording import Recording, join_recordings, load_recording
-from mirror_neurons.data.simulate import SIMULATOR_VERSION, SimulationConfig, simulate
+from mirror_neurons.data.simulate import (
+    SIMULATOR_VERSION,
+    SimulationConfig,
+    assemble,
+    simulate,
+    simulate_part,
+)
 from mirror_neurons.inference.presets import configure
+from mirror_neurons.reports.engine import Ref, Task
 from mirror_neurons.reports.experiments import (
     AFFORDANCE_VERSION,
     Experiment,
@@ -104,6 +115,52 @@ def simulate_task(out: str, seed: int, simulation: SimulationConfig) -> str:
         simulate(path, seed=seed, config=simulation, force=path.exists(), workers=workers,
                  progress=False)  # fmt: skip
     return str(path)
+
+
+#: Tasks a sweep simulates a recording in (`recording_tasks`).
+RECORDING_PARTS = 4
+
+
+def part_path(out: str | Path, seed: int, part: int, parts: int) -> Path:
+    return Path(out) / "recordings" / f".seed{seed}.part{part}of{parts}"
+
+
+def simulate_part_task(out: str, seed: int, simulation: SimulationConfig, part: int,
+                       parts: int) -> list:  # fmt: skip
+    """Part `part` of `parts` of seed's recording, rendered in this process
+    -> its trials' rows, for `assemble_task`."""
+    return simulate_part(part_path(out, seed, part, parts), seed, simulation, part, parts)
+
+
+def assemble_task(out: str, seed: int, simulation: SimulationConfig, *parts: list) -> str:
+    """Seed's recording in OUT from its parts (`simulate_part_task`'s
+    results, in order) -> its path."""
+    path = recording_path(out, seed)
+    made = [(part_path(out, seed, k, len(parts)), rows) for k, rows in enumerate(parts)]
+    assemble(path, seed, simulation, made, force=path.exists())
+    return str(path)
+
+
+def recording_tasks(out: str | Path, seed: int, simulation: SimulationConfig, name: str,
+                    priority: int = 0, cost: float = 1.0) -> tuple[list[Task], Ref]:  # fmt: skip
+    """The tasks that simulate seed's recording in OUT, named after `name`
+    (`RECORDING_PARTS` parts, then their assembly), and the reference to
+    its path for the tasks that read it; `cost` is the whole recording's."""
+    n = RECORDING_PARTS
+    parts = [
+        Task(
+            f"{name} recording part {k + 1}/{n}",
+            simulate_part_task,
+            (str(out), seed, simulation, k, n),
+            priority,
+            cost / n,
+        )  # fmt: skip
+        for k in range(n)
+    ]
+    refs = tuple(Ref(t.key) for t in parts)
+    whole = Task(f"{name} recording", assemble_task, (str(out), seed, simulation, *refs),
+                 priority, 0.0)  # fmt: skip
+    return [*parts, whole], Ref(whole.key)
 
 
 def open_recording(recording: str | tuple[str, ...]) -> Recording:

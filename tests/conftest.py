@@ -17,8 +17,9 @@ import pytest  # noqa: E402
 
 from mirror_neurons.data.simulate import SimulationConfig, simulate  # noqa: E402
 
-#: A tiny design that still covers every object, grasp and viewpoint.
-TINY = SimulationConfig.tiny()
+#: A tiny design that still covers every object, grasp and viewpoint, with
+#: the hand masks the segmentation is scored against.
+TINY = SimulationConfig.tiny(write_masks=True)
 
 
 @pytest.fixture(scope="session")

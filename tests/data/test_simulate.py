@@ -23,7 +23,13 @@ from mirror_neurons.data.recording import (
     read_motor_table,
     summarize,
 )
-from mirror_neurons.data.simulate import SimulationConfig, simulate
+from mirror_neurons.data.simulate import (
+    SimulationConfig,
+    _design,
+    assemble,
+    simulate,
+    simulate_part,
+)
 
 SMALL = SimulationConfig(trials=(("box", 2),), n_babble=2, demo_frames=4, babble_frames=4)
 
@@ -47,6 +53,41 @@ def test_same_seed_gives_byte_identical_recordings_across_worker_counts(tmp_path
     a = simulate(tmp_path / "a", seed=11, config=SMALL, workers=1, progress=False)
     b = simulate(tmp_path / "b", seed=11, config=SMALL, workers=2, progress=False)
     assert _same_tree(a, b)
+
+
+@pytest.mark.parametrize("parts", [1, 2, 5])
+def test_a_recording_split_into_parts_is_byte_identical(tmp_path, parts):
+    whole = simulate(tmp_path / "whole", seed=11, config=SMALL, workers=1, progress=False)
+    made = [
+        (tmp_path / f"part{k}", simulate_part(tmp_path / f"part{k}", 11, SMALL, k, parts))
+        for k in range(parts)
+    ]
+    # Each part holds every parts-th trial, and no part is empty on this design.
+    n = len(_design(11, SMALL)[1])
+    assert n >= 5 and [sorted(i for i, *_ in rs) for _, rs in made] == [
+        list(range(k, n, parts)) for k in range(parts)
+    ]
+    split = assemble(tmp_path / "split", 11, SMALL, made)
+    assert _same_tree(whole, split)
+    assert not any((tmp_path / f"part{k}").exists() for k in range(parts))
+
+
+def test_a_recording_is_not_assembled_from_parts_that_miss_or_repeat_a_trial(tmp_path):
+    # SMALL's 14 trials in three parts: 0, 3, ..., 12 and 1, 4, ..., 13; the third is missing.
+    made = [(tmp_path / f"p{k}", simulate_part(tmp_path / f"p{k}", 11, SMALL, k, 3))
+            for k in (0, 1)]  # fmt: skip
+    rec = tmp_path / "rec"
+    with pytest.raises(ValueError) as err:
+        assemble(rec, 11, SMALL, made)
+    assert str(err.value) == (
+        f"{rec}: the parts must hold each of the recording's 14 trials once; missing 2, 5, 8, 11"
+    )
+    with pytest.raises(ValueError) as err:
+        assemble(rec, 11, SMALL, made + made[:1])
+    assert str(err.value).endswith("once; missing 2, 5, 8, 11; repeated 0, 3, 6, 9, 12")
+    assert not rec.exists()
+    with pytest.raises(ValueError, match=r"^part must be in \[0, 3\), not 3$"):
+        simulate_part(tmp_path / "p3", 11, SMALL, 3, 3)
 
 
 def test_different_seeds_differ(tmp_path):

@@ -20,9 +20,11 @@ import pytest
 from mirror_neurons.reports import reproduce as rp
 from mirror_neurons.reports.cli import main
 from mirror_neurons.reports.experiments import TINY
+from mirror_neurons.reports.tasks import RECORDING_PARTS
 
 pytestmark = pytest.mark.slow
-TASKS = 7  # the recording, five experiments, the affordance study
+#: The recording's parts and their assembly, five experiments, the affordance study.
+TASKS = RECORDING_PARTS + 1 + 6
 BIN = Path(sys.executable).parent
 
 
@@ -123,7 +125,7 @@ def test_a_sweep_stopped_by_ctrl_c_resumes_where_it_stopped(in_process, tmp_path
     proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         for line in proc.stderr:
-            if "[2/7]" in line:  # two tasks finished: the recording and one more
+            if f"[{RECORDING_PARTS + 2}/{TASKS}]" in line:  # the recording and one more
                 # Ctrl-C as the command sees it (a terminal's would reach
                 # the workers of its process group too: not tested here)
                 proc.send_signal(signal.SIGINT)
@@ -140,10 +142,13 @@ def test_a_sweep_stopped_by_ctrl_c_resumes_where_it_stopped(in_process, tmp_path
     assert 1 <= len(finished) < TASKS - 1
     assert not (out / "results.json").exists()
     results, sweep = _reproduce(out, "--workers", "0")
-    assert sweep["tasks_run"] == TASKS - 1 - len(finished)  # neither the recording nor those
-    kept = {"seed 0 recording"} | {
-        "seed 0 affordance" if n == "affordance" else f"seed 0 experiment {n}" for n in finished
-    }
+    # neither the recording nor those
+    assert sweep["tasks_run"] == TASKS - RECORDING_PARTS - 1 - len(finished)
+    kept = (
+        {"seed 0 recording"}
+        | {f"seed 0 recording part {k}/{RECORDING_PARTS}" for k in range(1, RECORDING_PARTS + 1)}
+        | {"seed 0 affordance" if n == "affordance" else f"seed 0 experiment {n}" for n in finished}
+    )
     assert not kept & set(sweep["tasks_run_by_key"])
     assert results == in_process
 
