@@ -171,12 +171,13 @@ def _render_sequence(
     """Renders every frame for every eye -> {eye: (images (T,H,W,3) BGR uint8, masks)}."""
     lighting = lights.draw(rng)
     yaw = float(rng.uniform(0.0, 90.0))
+    # The scene of each frame, shared by the eyes (it draws nothing at random).
+    scenes = [world.hand_scene(traj, t, subject, obj, yaw) for t in range(len(traj.angles))]
     out = {}
     for eye, cam in cameras.items():
         bg = _background(cam, rng)
         images, masks = [], []
-        for t in range(len(traj.angles)):
-            scene = world.hand_scene(traj, t, subject, obj, yaw)
+        for scene in scenes:
             img, labels = render(scene, cam, bg, lighting, object_occludes)
             noisy = rng.normal(0.0, noise_sd, img.shape)
             noisy += img  # in place: the same sums as img + noise
