@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -94,16 +95,13 @@ class AffordancePosterior(NamedTuple):
 
     def draw(self, key, shape: tuple) -> tuple[np.ndarray | None, np.ndarray]:
         """Draws of alpha `shape` (None when it is fixed) and of pi `shape + (O, G)`."""
+        counts = jnp.asarray(self.counts, jnp.float32)
         if len(self.alpha) == 1:
             conc = jnp.asarray(self.counts + self.alpha[0], jnp.float32)
-            return None, np.asarray(jax.random.dirichlet(key, conc, shape + conc.shape[:1]))
-        key_alpha, key_pi = jax.random.split(key)
-        which = jax.random.choice(
-            key_alpha, len(self.alpha), shape, p=jnp.asarray(self.weight, jnp.float32)
-        )
-        alpha = jnp.asarray(self.alpha, jnp.float32)[which]
-        conc = alpha[..., None, None] + jnp.asarray(self.counts, jnp.float32)
-        return np.asarray(alpha), np.asarray(jax.random.dirichlet(key_pi, conc))
+            return None, np.asarray(_dirichlet(key, conc, tuple(shape) + conc.shape[:1]))
+        weight, alpha = (jnp.asarray(x, jnp.float32) for x in (self.weight, self.alpha))
+        alpha, pi = _mixed_dirichlet(key, weight, alpha, counts, tuple(shape))
+        return np.asarray(alpha), np.asarray(pi)
 
 
 def affordance_posterior(
@@ -133,6 +131,21 @@ def affordance_posterior(
     log_post = loglik + log_density + LOG_ALPHA_GRID
     weight = np.exp(log_post - log_post.max())
     return AffordancePosterior(counts, alpha[:, 0], weight / weight.sum())
+
+
+@partial(jax.jit, static_argnums=(2,))
+def _dirichlet(key, conc, shape: tuple):
+    return jax.random.dirichlet(key, conc, shape)
+
+
+@partial(jax.jit, static_argnums=(4,))
+def _mixed_dirichlet(key, weight, alpha, counts, shape: tuple):
+    """alpha from its grid by `weight`, then pi ~ Dirichlet(alpha + counts):
+    `shape` and `shape + (O, G)`."""
+    key_alpha, key_pi = jax.random.split(key)
+    which = jax.random.choice(key_alpha, len(alpha), shape, p=weight)
+    a = alpha[which]
+    return a, jax.random.dirichlet(key_pi, a[..., None, None] + counts)
 
 
 def conjugate_posterior(

@@ -99,8 +99,13 @@ def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = No
     draws = fitted.flat_draws()
     if max_draws is not None:
         draws = {k: d[:max_draws] for k, d in draws.items()}
-    y = motor_estimates(draws, jnp.asarray(v))
+    y = _motor_estimates(draws, jnp.asarray(v))
     return np.asarray(fitted.motor.invert(np.asarray(y)))
+
+
+# One compiled program per shape of the draws and frames, not one per operation.
+_motor_estimates = jax.jit(motor_estimates)
+_frame_noise_per_draw = jax.jit(jax.vmap(frame_noise, in_axes=(0, 0, None)))
 
 
 def noise_draws(
@@ -114,8 +119,7 @@ def noise_draws(
     noise = np.asarray((reading_noise(draws) if demos else draws["noise"])[:max_draws])
     if "noise_w" not in draws:
         return noise[:, None, :]
-    per_draw = jax.vmap(frame_noise, in_axes=(0, 0, None))
-    return np.asarray(per_draw(noise, draws["noise_w"][:max_draws], jnp.asarray(v)))
+    return np.asarray(_frame_noise_per_draw(noise, draws["noise_w"][:max_draws], jnp.asarray(v)))
 
 
 def map_noise(fitted: FittedModel, v: np.ndarray, max_draws: int = 50) -> np.ndarray:

@@ -102,31 +102,35 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
     # (SVI then moves them with everything else): from the uniform point, a few
     # hundred Adam steps do not reach an affordance near 0 or 1.
     pi, rho = conjugate_posterior(config, data)
+    # Constants are made in numpy and handed over as float32 (the values
+    # jnp.full gives), so that no program is compiled for each shape.
     values = {
         "pi": lambda: jnp.asarray(pi.mean()),
         "rho": lambda: jnp.asarray(rho / rho.sum()),
-        "weights": lambda: jnp.full((c, k), 1.0 / k),
+        "weights": lambda: _const((c, k), 1.0 / k),
         "loc": lambda: jnp.asarray(np.array(locs)),
-        "scale": lambda: jnp.full((c, k, d), 0.5),
-        "noise": lambda: jnp.full(config.n_dims, 0.5),
-        "demo_noise": lambda: jnp.full(config.n_dims, 0.5),
+        "scale": lambda: _const((c, k, d), 0.5),
+        "noise": lambda: _const(config.n_dims, 0.5),
+        "demo_noise": lambda: _const(config.n_dims, 0.5),
         # a small error shared by joints j = r mod R (at zero its gradient vanishes)
-        "error_factor": lambda: 0.1 * _one_hot_rows(config.n_dims, config.map_error_rank),
-        "offset": lambda: jnp.full(config.n_dims, 0.2),
+        "error_factor": lambda: jnp.asarray(
+            np.float32(0.1) * _one_hot_rows(config.n_dims, config.map_error_rank)
+        ),
+        "offset": lambda: _const(config.n_dims, 0.2),
         # the same noise everywhere
-        "noise_w": lambda: jnp.zeros((config.n_inputs, config.n_dims)),
+        "noise_w": lambda: _const((config.n_inputs, config.n_dims), 0.0),
     }
     if config.features == "motor" and config.map_layers:
         keys = jax.random.split(k_w1, len(config.map_layers) + 1)
         for i, ((fan_in, fan_out), kk) in enumerate(zip(map_shapes(config), keys, strict=True)):
             values[f"map{i}_w"] = partial(_glorot, kk, (fan_in, fan_out), fan_in)
-            values[f"map{i}_b"] = partial(jnp.zeros, fan_out)
+            values[f"map{i}_b"] = partial(_const, fan_out, 0.0)
     elif config.features == "motor":
         j, h, din = config.n_dims, config.n_hidden, config.n_inputs
         values["w1"] = partial(_glorot, k_w1, (din, h, j), din)
-        values["b1"] = partial(jnp.zeros, (h, j))
+        values["b1"] = partial(_const, (h, j), 0.0)
         values["w2"] = partial(_glorot, k_w2, (h, j), h)
-        values["b2"] = partial(jnp.zeros, j)
+        values["b2"] = partial(_const, j, 0.0)
     sites = latent_sites(config)
     unknown = [name for name in sites if name not in values]
     if unknown:
@@ -134,9 +138,13 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
     return {name: values[name]() for name in sites}
 
 
-def _one_hot_rows(n: int, r: int):
+def _const(shape, value: float):
+    return jnp.asarray(np.full(shape, value, np.float32))
+
+
+def _one_hot_rows(n: int, r: int) -> np.ndarray:
     """`(n, r)`: row j is 1 in column j mod r."""
-    return (jnp.arange(n)[:, None] % r == jnp.arange(r)[None, :]).astype(jnp.float32)
+    return (np.arange(n)[:, None] % r == np.arange(r)[None, :]).astype(np.float32)
 
 
 def _glorot(key, shape: tuple, fan_in: int):

@@ -97,6 +97,13 @@ def _svi_program(
     return init, run_chunk, draw
 
 
+@partial(jax.jit, static_argnums=(1,))
+def _fold_in_starts(key, starts: int):
+    """`key`, then `fold_in(key, i)` for i = 1, ..., starts - 1, `(starts, 2)`."""
+    rest = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(1, starts))
+    return jnp.concatenate([key[None], rest])
+
+
 def fit_svi(
     key, config: ModelConfig, data: ModelData, run: InferenceSettings, progress: bool = True
 ):
@@ -116,7 +123,7 @@ def fit_svi(
 
     def per_start(k):
         # Start 0 keeps the fit's own keys: it is the fit that one start makes.
-        return jnp.stack([k] + [jax.random.fold_in(k, i) for i in range(1, r)])
+        return _fold_in_starts(k, r)
 
     key_init, key_svi, key_draw = map(per_start, (key_init, key_svi, key_draw))
     starts = [initial_values(k, config, data) for k in key_init]
