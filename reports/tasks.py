@@ -128,14 +128,20 @@ def part_path(out: str | Path, seed: int, part: int, parts: int) -> Path:
 def simulate_part_task(out: str, seed: int, simulation: SimulationConfig, part: int,
                        parts: int) -> list:  # fmt: skip
     """Part `part` of `parts` of seed's recording, rendered in this process
-    -> its trials' rows, for `assemble_task`."""
+    -> its trials' rows, for `assemble_task`; nothing once the recording is
+    made (a cluster runs a task again when the worker that held its result
+    is lost)."""
+    if recording_state(out, seed, simulation) == "ready":
+        return []
     return simulate_part(part_path(out, seed, part, parts), seed, simulation, part, parts)
 
 
 def assemble_task(out: str, seed: int, simulation: SimulationConfig, *parts: list) -> str:
     """Seed's recording in OUT from its parts (`simulate_part_task`'s
-    results, in order) -> its path."""
+    results, in order) -> its path; the recording as it is once made."""
     path = recording_path(out, seed)
+    if recording_state(out, seed, simulation) == "ready":
+        return str(path)
     made = [(part_path(out, seed, k, len(parts)), rows) for k, rows in enumerate(parts)]
     assemble(path, seed, simulation, made, force=path.exists())
     return str(path)

@@ -2,6 +2,7 @@
 
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -236,3 +237,29 @@ def test_ppc_reading_names_the_misses_and_their_side():
         "the mean misses in power/box, precision/box (replicates higher/lower than the data); "
         "the spread misses in precision/box (replicates wider than the data)."
     )
+
+
+def test_a_recordings_tasks_run_again_once_it_is_made_change_nothing(tmp_path):
+    """A cluster runs a task again when the worker holding its result is
+    lost: the parts and the assembly of a recording already made leave it
+    as it is."""
+    from mirror_neurons.reports.experiments import TINY
+    from mirror_neurons.reports.tasks import (
+        RECORDING_PARTS,
+        assemble_task,
+        part_path,
+        recording_path,
+        simulate_part_task,
+    )
+
+    sim = TINY.simulation
+    n = RECORDING_PARTS
+    parts = [simulate_part_task(str(tmp_path), 0, sim, k, n) for k in range(n)]
+    path = assemble_task(str(tmp_path), 0, sim, *parts)
+    assert path == str(recording_path(tmp_path, 0))
+    made = {p: p.stat().st_mtime_ns for p in Path(path).rglob("*")}
+    again = [simulate_part_task(str(tmp_path), 0, sim, k, n) for k in range(n)]
+    assert again == [[]] * n
+    assert assemble_task(str(tmp_path), 0, sim, *parts) == path
+    assert {p: p.stat().st_mtime_ns for p in Path(path).rglob("*")} == made
+    assert not any(part_path(tmp_path, 0, k, n).exists() for k in range(n))
