@@ -118,18 +118,18 @@ def test_an_external_scheduler_with_two_workers_gives_the_same_results(in_proces
     assert results == in_process
 
 
-def _default_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def test_a_sweep_stopped_by_ctrl_c_resumes_where_it_stopped(in_process, tmp_path):
     out = tmp_path / "out"
     argv = [str(BIN / "mirror"), "reproduce", "--out", str(out), "--tiny", "--repeats", "1",
             "--workers", "2"]  # fmt: skip
-    # SIGINT as Python's default handles it, whatever this process inherited
-    # (a shell's background job ignores it, and so would the command).
-    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            preexec_fn=_default_sigint)  # fmt: skip
+    # SIGINT as Python handles it by default, whatever this process inherited
+    # (a shell's background job ignores it, and an ignored signal stays
+    # ignored across exec; a handled one is reset).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     try:
         for line in proc.stderr:
             if f"[{RECORDING_PARTS + 2}/{TASKS}]" in line:  # the recording and one more
