@@ -80,117 +80,78 @@ def _claim(configs: str, value, op: str, unit: float) -> Claim:
     return Claim(value, op, unit, tuple(configs.split()))
 
 
+def at(config: str, *path) -> Callable[[dict], float]:
+    """The median over `config`'s seeds of the score at `path`."""
+    return lambda f: median(f[config], *path)
+
+
+def minus(a: Callable, b: Callable) -> Callable[[dict], float]:
+    return lambda f: a(f) - b(f)
+
+
+NEW_ACC, NEW_ECE, BOX_ACC = ("new", "accuracy"), ("new", "ece"), ("new_box", "accuracy")
+FINGERS, INCLINATION = (
+    ("new", "map_error", "rmse_deg"),
+    ("new", "map_error", "inclination_rmse_deg"),
+)
+
 _CLAIMS: dict[str, Claim] = {
     # Appearance only works on its viewpoint (the study: 100 %) ...
-    "appearance-v0-box": _claim(
-        "visual", lambda f: median(f["visual"], "v0_box", "accuracy"), ">=", 1 / N_V0_BOX
-    ),
+    "appearance-v0-box": _claim("visual", at("visual", "v0_box", "accuracy"), ">=", 1 / N_V0_BOX),
     # ... and loses on new ones (the study: 30 %).
-    "appearance-new-box": _claim(
-        "visual", lambda f: median(f["visual"], "new_box", "accuracy"), "<=", 1 / N_NEW_BOX
-    ),
-    "appearance-new": _claim(
-        "visual", lambda f: median(f["visual"], "new", "accuracy"), "<=", 1 / N_NEW
-    ),
+    "appearance-new-box": _claim("visual", at("visual", *BOX_ACC), "<=", 1 / N_NEW_BOX),
+    "appearance-new": _claim("visual", at("visual", *NEW_ACC), "<=", 1 / N_NEW),
     # The motor route fits its training viewpoint.
-    "motor-v0": _claim("study", lambda f: median(f["study"], "v0", "accuracy"), ">=", 1 / N_V0),
-    # Weighing evidence by its dependence calibrates the new viewpoints.
-    "weighed-ece": _claim("study", lambda f: median(f["study"], "new", "ece"), "<=", 1 / N_NEW),
+    "motor-v0": _claim("study", at("study", "v0", "accuracy"), ">=", 1 / N_V0),
+    # Weighing evidence by its dependence calibrates the new viewpoints; evidence
+    # no longer shouts the affordance prior down on the spheres.
+    "weighed-ece": _claim("study", at("study", *NEW_ECE), "<=", 1 / N_NEW),
     "weighed-ece-against-naive": _claim(
-        "study",
-        lambda f: median(f["study"], "new_naive", "ece") - median(f["study"], "new", "ece"),
-        ">=",
-        1 / N_NEW,
-    ),  # fmt: skip
+        "study", minus(at("study", "new_naive", "ece"), at("study", *NEW_ECE)), ">=", 1 / N_NEW
+    ),
     "weighed-log-loss-ratio": _claim(
         "study",
-        lambda f: (
-            median(f["study"], "new_naive", "log_loss") / median(f["study"], "new", "log_loss")
-        ),
+        lambda f: at("study", "new_naive", "log_loss")(f) / at("study", "new", "log_loss")(f),
         ">=",
         0.1,
-    ),  # fmt: skip
+    ),
     "weighed-accuracy-gain": _claim(
-        "study",
-        lambda f: (
-            median(f["study"], "new", "accuracy") - median(f["study"], "new_naive", "accuracy")
-        ),
-        ">=",
-        1 / N_NEW,
-    ),  # fmt: skip
-    # The hand's inclination decides the box from new viewpoints.
-    "inclination-box": _claim(
-        "inclination",
-        lambda f: median(f["inclination"], "new_box", "accuracy"),
-        ">=",
-        1 / N_NEW_BOX,
-    ),  # fmt: skip
+        "study", minus(at("study", *NEW_ACC), at("study", "new_naive", "accuracy")), ">=", 1 / N_NEW
+    ),
+    # The hand's inclination decides the box from new viewpoints ...
+    "inclination-box": _claim("inclination", at("inclination", *BOX_ACC), ">=", 1 / N_NEW_BOX),
     "inclination-box-gain": _claim(
         "inclination study",
-        lambda f: (
-            median(f["inclination"], "new_box", "accuracy")
-            - median(f["study"], "new_box", "accuracy")
-        ),
+        minus(at("inclination", *BOX_ACC), at("study", *BOX_ACC)),
         ">=",
         1 / N_NEW_BOX,
-    ),  # fmt: skip
-    "inclination-new": _claim(
-        "inclination",
-        lambda f: median(f["inclination"], "new", "accuracy"),
-        ">=",
-        1 / N_NEW,
-    ),  # fmt: skip
-    "inclination-ece": _claim(
-        "inclination", lambda f: median(f["inclination"], "new", "ece"), "<=", 1 / N_NEW
     ),
+    "inclination-new": _claim("inclination", at("inclination", *NEW_ACC), ">=", 1 / N_NEW),
+    "inclination-ece": _claim("inclination", at("inclination", *NEW_ECE), "<=", 1 / N_NEW),
     # ... and the fingers are read no better: the gain is the inclination's.
     "inclination-reads-fingers-alike": _claim(
-        "inclination study",
-        lambda f: (
-            median(f["study"], "new", "map_error", "rmse_deg")
-            - median(f["inclination"], "new", "map_error", "rmse_deg")
-        ),
-        "<=",
-        0.1,
-    ),  # fmt: skip
+        "inclination study", minus(at("study", *FINGERS), at("inclination", *FINGERS)), "<=", 0.1
+    ),
     # Our motor model (best-pca, Exp IV+) transfers; appearance falls far lower.
     "best-pca-starts": _claim("best-pca", lambda f: starts(f["best-pca"]), ">=", 1 / N_NEW),
-    "best-pca-new": _claim(
-        "best-pca", lambda f: median(f["best-pca"], "new", "accuracy"), ">=", 1 / N_NEW
-    ),
-    "best-pca-ece": _claim(
-        "best-pca", lambda f: median(f["best-pca"], "new", "ece"), "<=", 1 / N_NEW
-    ),
+    "best-pca-new": _claim("best-pca", at("best-pca", *NEW_ACC), ">=", 1 / N_NEW),
+    "best-pca-ece": _claim("best-pca", at("best-pca", *NEW_ECE), "<=", 1 / N_NEW),
     "best-pca-worst-object": _claim(
         "best-pca", lambda f: worst_object(f["best-pca"]), ">=", 1 / N_NEW_OBJECT
     ),
     "best-pca-over-appearance": _claim(
-        "best-pca visual",
-        lambda f: median(f["best-pca"], "new", "accuracy") - median(f["visual"], "new", "accuracy"),
-        ">=",
-        1 / N_NEW,
-    ),  # fmt: skip
+        "best-pca visual", minus(at("best-pca", *NEW_ACC), at("visual", *NEW_ACC)), ">=", 1 / N_NEW
+    ),
     # The default preset (learned features, own grasps' likelihoods).
     "best-starts": _claim("best", lambda f: starts(f["best"]), ">=", 1 / N_NEW),
-    "best-new": _claim("best", lambda f: median(f["best"], "new", "accuracy"), ">=", 1 / N_NEW),
-    "best-ece": _claim("best", lambda f: median(f["best"], "new", "ece"), "<=", 1 / N_NEW),
+    "best-new": _claim("best", at("best", *NEW_ACC), ">=", 1 / N_NEW),
+    "best-ece": _claim("best", at("best", *NEW_ECE), "<=", 1 / N_NEW),
     "best-worst-object": _claim("best", lambda f: worst_object(f["best"]), ">=", 1 / N_NEW_OBJECT),
     # Its learned features read the hand's inclination better than best-pca's components.
     "best-reads-inclination-better": _claim(
-        "best best-pca",
-        lambda f: (
-            median(f["best-pca"], "new", "map_error", "inclination_rmse_deg")
-            - median(f["best"], "new", "map_error", "inclination_rmse_deg")
-        ),
-        ">=",
-        0.1,
-    ),  # fmt: skip
-    "best-inclination-rmse": _claim(
-        "best",
-        lambda f: median(f["best"], "new", "map_error", "inclination_rmse_deg"),
-        "<=",
-        0.1,
-    ),  # fmt: skip
+        "best best-pca", minus(at("best-pca", *INCLINATION), at("best", *INCLINATION)), ">=", 0.1
+    ),
+    "best-inclination-rmse": _claim("best", at("best", *INCLINATION), "<=", 0.1),
 }
 
 
