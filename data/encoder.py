@@ -67,7 +67,7 @@ class EncoderConfig:
       by an angle uniform in +-`rotation` degrees and scaled by a factor
       uniform in 1 +- `zoom` (bilinear, `warp`): what a camera rolled or set
       nearer or farther than the learner's own would change in the crop,
-      for features that carry a grasp to new viewpoints (issue 24). Off (0)
+      for features that carry a grasp to new viewpoints. Off (0)
       by default; the amounts of the `best-augment` lever (15 degrees, 0.1)
       are assumptions, not measurements of any camera. Measured there (five
       seeds a world): the same accuracy as without, 1.000 and 0.975.

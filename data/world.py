@@ -534,11 +534,11 @@ class LightingPool:
 
 
 #: The named worlds: a design's changes from the default. `shifted` is a
-#: test bed we did not tune on (issue 24): another lab's cameras, people and
-#: room, each change one a real recording could make, fixed (commit of 18
-#: December 2026) before any model was fitted to it. Its values are
-#: assumptions, chosen to differ from the default's where labs differ, not
-#: measurements; the default's own sources are beside its parameters above.
+#: test bed we did not tune on: another lab's cameras, people and room,
+#: each change one a real recording could make, fixed before any model was
+#: fitted to it. Its values are assumptions, chosen to differ from the
+#: default's where labs differ, not measurements; the default's own sources
+#: are beside its parameters above.
 #: Each entry is a set of `data.simulate.SimulationConfig` fields.
 WORLDS: dict[str, dict] = {
     "default": {},

@@ -1,5 +1,5 @@
 """`mirror study conditions`: where the study's claim holds, as a map over
-the world's conditions (issue 23).
+the world's conditions.
 
 Exp II (appearance only), Exp IV (the study's motor route) and our `best`
 preset, each on the box design of Table 2 (trained on v0's
@@ -44,7 +44,7 @@ OCCLUSIONS = ("rendered", "behind")
 STUDY_EXPERIMENTS = (EXPERIMENTS[1], EXPERIMENTS[3], BEST)
 #: The study's numbers the report reads the map against.
 STUDY_TARGETS = {"IV": 0.97, "II": 0.30}
-#: The accuracy our best route is to reach (issue 23's goal, from anticipation 0.5 up).
+#: The accuracy our best route is to reach, from anticipation 0.5 up.
 BEST_TARGET = 0.99
 
 

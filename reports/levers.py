@@ -1,5 +1,5 @@
 """`mirror study levers`: each lever of the mirror route measured on more
-than one world (issue 24), kept only where it helps on all.
+than one world, kept only where it helps on all.
 
 A lever is a named variant of a row of Table 2: the row's preset with a
 few settings changed (`LEVERS`), fitted on that row's design (Exp IV's:

@@ -1,4 +1,4 @@
-"""The map study (issue 24): what the visuo-motor map carries from the
+"""The map study: what the visuo-motor map carries from the
 viewpoint it learned on to new ones, measured by what decides a grasp.
 
 For each recording (one seed of a world) and each feature route, the

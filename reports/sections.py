@@ -214,7 +214,7 @@ def _affordance(a: dict | None) -> list[str]:
         "grasp of an object that affords one would keep 1/(n + 2) after n trials (the two eyes "
         "of a trial saw one grasp and count once): "
         + ", ".join(f"{o} n={n}: {1 / (n + 2):.3f}" for o, n in a["n_train_by_object"].items())
-        # 1 / (n + 2) <= 0.05, the tolerance: derived here, not typed in.
+        # 1 / (n + 2) <= 0.05, the tolerance asked for: derived here, not typed in.
         + f" (within 0.05 would take n ≥ {math.ceil(1 / 0.05 - 2)}).",
         "",
         "| object | p(power) learned | 94 % interval | true | p(precision) learned | true |",
