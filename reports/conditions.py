@@ -307,7 +307,7 @@ def report(results: dict) -> str:
         f"- Exp II falls to the study's {ii:.2f}: {where('II', lambda v: v <= ii)}",
     ]
     if any(r["experiment"] == "best" for r in rows):
-        lines.append(f"- `best` at or above {BEST_TARGET:.2f} (issue 23's goal from anticipation "
+        lines.append(f"- `best` at or above {BEST_TARGET:.2f} (the goal from anticipation "
                      f"0.5 up): {where('best', lambda v: v >= BEST_TARGET)}")  # fmt: skip
     if results.get("effects"):
         lines += [

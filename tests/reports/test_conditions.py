@@ -189,7 +189,4 @@ def test_the_report_counts_a_cells_seeds_and_reads_best_against_its_goal():
     text = report({"summary": summary, "seeds": [0, 1, 2, 3, 4], "experiments": ["IV", "best"],
                    "occlusions": ["rendered"], "anticipations": [0.0, 1.0]})  # fmt: skip
     assert "| rendered | 0 | 0.500 [0.500, 0.500] | 0.980 [0.980, 0.980] (2 seeds) | – |" in text
-    assert (
-        "- `best` at or above 0.99 (issue 23's goal from anticipation 0.5 up): rendered at 1\n"
-        in text
-    )
+    assert "- `best` at or above 0.99 (the goal from anticipation 0.5 up): rendered at 1\n" in text

@@ -175,7 +175,7 @@ BEATEN = ("study", "binocular", "smooth", "best-pca", "best-pca-binocular", "bes
        for n in BEATEN],
 )  # fmt: skip
 def test_each_route_against_the_plain_rule_on_both_worlds(lever):
-    """Issue 24's Must, route by route: on both worlds the joint model's
+    """The plain-rule requirement, route by route: on both worlds the joint model's
     decisions on the new viewpoints are at least as accurate, over five
     seeds, as a nearest class mean (pooled spread) on its own map readings.
     A route listed as beaten is a strict expected failure: it turns red the
