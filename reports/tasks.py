@@ -4,13 +4,13 @@ top-level functions of primitives and frozen dataclasses, which pickle.
 Each task writes what it makes atomically, under its content key, and
 returns a small summary:
 
-- `simulate_task`: one seed's recording, `OUT/recordings/seed<S>/`. Its
-  key is its design (the simulation's settings, the simulator's version,
-  the seed), kept in the recording's `truth/truth.json`. A sweep makes it
-  of `RECORDING_PARTS` tasks of its trials (`simulate_part_task`, each in
+- `recording_tasks`: one seed's recording, `OUT/recordings/seed<S>/`, as
+  `RECORDING_PARTS` tasks of its trials (`simulate_part_task`, each in
   `OUT/recordings/.seed<S>.part<K>of<N>/`) and one that assembles them
   (`assemble_task`), so that the cluster's workers render one recording
   together; it is the same bytes however it is split (`data.simulate`).
+  Its key is its design (the simulation's settings, the simulator's
+  version, the seed), kept in the recording's `truth/truth.json`.
 - `experiment_task`: one (seed, experiment) fit, scored,
   `OUT/runs/seed<S>/<E>.json` and its `.npz` of log scores and predictive
   draws, both holding the key; the `.npz` is written first, so that the
@@ -31,7 +31,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import multiprocessing
 from dataclasses import asdict
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -44,7 +43,6 @@ from mirror_neurons.data.simulate import (
     SIMULATOR_VERSION,
     SimulationConfig,
     assemble,
-    simulate,
     simulate_part,
 )
 from mirror_neurons.inference.presets import configure
@@ -102,19 +100,6 @@ def recording_state(out: str | Path, seed: int, simulation: SimulationConfig) ->
     wanted = json.loads(json.dumps(asdict(simulation)))
     same = made.get("simulator") == SIMULATOR_VERSION and made.get("config") == wanted
     return "ready" if same and made.get("seed") == seed else "other"
-
-
-def simulate_task(out: str, seed: int, simulation: SimulationConfig) -> str:
-    """Seed's recording in OUT, simulated unless kept -> its path. It does
-    not depend on how many processes made it (`data.simulate`): as many as
-    `simulate` starts by default where this process may start processes,
-    and itself alone in a Dask worker, whose processes are daemons and may not."""
-    path = recording_path(out, seed)
-    if recording_state(out, seed, simulation) != "ready":
-        workers = 1 if multiprocessing.current_process().daemon else None
-        simulate(path, seed=seed, config=simulation, force=path.exists(), workers=workers,
-                 progress=False)  # fmt: skip
-    return str(path)
 
 
 #: Tasks a sweep simulates a recording in (`recording_tasks`).

@@ -161,10 +161,11 @@ def test_a_sweep_stopped_by_ctrl_c_resumes_where_it_stopped(in_process, tmp_path
 
 
 def test_bad_input_in_a_task_stops_the_sweep_naming_the_file(tmp_path, capsys):
-    from mirror_neurons.reports.tasks import recording_path, simulate_task
+    from mirror_neurons.data.simulate import simulate
+    from mirror_neurons.reports.tasks import recording_path
 
     out = tmp_path / "out"
-    simulate_task(str(out), 0, TINY.simulation)
+    simulate(recording_path(out, 0), seed=0, config=TINY.simulation, progress=False)
     manifest = recording_path(out, 0) / "manifest.csv"
     lines = manifest.read_text().splitlines()
     head, row = lines[0].split(","), lines[1].split(",")
