@@ -95,11 +95,12 @@ class AffordancePosterior(NamedTuple):
 
     def draw(self, key, shape: tuple) -> tuple[np.ndarray | None, np.ndarray]:
         """Draws of alpha `shape` (None when it is fixed) and of pi `shape + (O, G)`."""
-        counts = jnp.asarray(self.counts, jnp.float32)
         if len(self.alpha) == 1:
             conc = jnp.asarray(self.counts + self.alpha[0], jnp.float32)
             return None, np.asarray(_dirichlet(key, conc, tuple(shape) + conc.shape[:1]))
-        weight, alpha = (jnp.asarray(x, jnp.float32) for x in (self.weight, self.alpha))
+        weight, alpha, counts = (
+            jnp.asarray(x, jnp.float32) for x in (self.weight, self.alpha, self.counts)
+        )
         alpha, pi = _mixed_dirichlet(key, weight, alpha, counts, tuple(shape))
         return np.asarray(alpha), np.asarray(pi)
 

@@ -93,6 +93,11 @@ def map_error(fitted: FittedModel, v: np.ndarray, m_deg: np.ndarray, max_draws: 
     return out
 
 
+# One compiled program per shape of the draws and frames, not one per operation.
+_motor_estimates = jax.jit(motor_estimates)
+_frame_noise_per_draw = jax.jit(jax.vmap(frame_noise, in_axes=(0, 0, None)))
+
+
 def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = None) -> np.ndarray:
     """The map's output `(S, N, J)` in degrees for each draw (the first
     `max_draws` of them if given)."""
@@ -101,11 +106,6 @@ def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = No
         draws = {k: d[:max_draws] for k, d in draws.items()}
     y = _motor_estimates(draws, jnp.asarray(v))
     return np.asarray(fitted.motor.invert(np.asarray(y)))
-
-
-# One compiled program per shape of the draws and frames, not one per operation.
-_motor_estimates = jax.jit(motor_estimates)
-_frame_noise_per_draw = jax.jit(jax.vmap(frame_noise, in_axes=(0, 0, None)))
 
 
 def noise_draws(

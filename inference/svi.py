@@ -121,11 +121,8 @@ def fit_svi(
     n_frames = int(np.asarray(data.self_v).shape[0] + np.asarray(data.demo_v).shape[0])
     r = run.svi_starts
 
-    def per_start(k):
-        # Start 0 keeps the fit's own keys: it is the fit that one start makes.
-        return _fold_in_starts(k, r)
-
-    key_init, key_svi, key_draw = map(per_start, (key_init, key_svi, key_draw))
+    # Start 0 keeps the fit's own keys: it is the fit that one start makes.
+    key_init, key_svi, key_draw = (_fold_in_starts(k, r) for k in (key_init, key_svi, key_draw))
     starts = [initial_values(k, config, data) for k in key_init]
     init_values = jax.tree.map(lambda *x: jnp.stack(x), *starts)
     data = to_arrays(pad_self_observation(config, data))

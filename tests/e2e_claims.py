@@ -18,8 +18,10 @@ reference measured again without its bounds, fails the fast suite.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -200,9 +202,6 @@ def check(fits: dict, *names: str) -> None:
 
 def reference(path) -> dict:
     """The spread file tests/e2e.py writes (reports/reference/e2e_spread.json)."""
-    import json
-    from pathlib import Path
-
     return json.loads(Path(path).read_text())
 
 
