@@ -30,7 +30,7 @@ import jax.scipy.ndimage
 import numpy as np
 from jaxtyping import Array, Float
 
-from mirror_neurons.data.validate import at_least
+from mirror_neurons.data.support.validate import at_least
 from mirror_neurons.model.config import LATE
 
 #: Parameter names: convolution kernels `conv{k}` `(3, 3, C_in, C_out)` and

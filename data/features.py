@@ -30,7 +30,7 @@ import numpy as np
 from jaxtyping import Bool, Float, UInt8
 
 from mirror_neurons.data.encoder import ConvEncoder
-from mirror_neurons.data.machine import cores
+from mirror_neurons.data.support.machine import cores
 
 FORMAT_VERSION = 1
 

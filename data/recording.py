@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from mirror_neurons.data.hand import FLEXION_JOINTS
-from mirror_neurons.data.validate import folder_with
+from mirror_neurons.data.support.validate import folder_with
 
 REQUIRED_COLUMNS = ("sequence", "frames", "viewpoint")
 KNOWN_COLUMNS = REQUIRED_COLUMNS + ("motor", "grasp", "object", "camera", "subject", "actor")

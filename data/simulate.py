@@ -25,16 +25,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from mirror_neurons.data import atomic, reach, world
+from mirror_neurons.data import reach, world
 from mirror_neurons.data.hand import (
     GLOVE_CHANNELS,
     INCLINATION_CHANNELS,
     clip_to_range,
     inclination,
 )
-from mirror_neurons.data.machine import cores
 from mirror_neurons.data.render import HAND, render, table_background
-from mirror_neurons.data.validate import SettingError
+from mirror_neurons.data.support import atomic
+from mirror_neurons.data.support.machine import cores
+from mirror_neurons.data.support.validate import SettingError
 
 MANIFEST_COLUMNS = (
     "sequence",

@@ -27,7 +27,6 @@ from mirror_neurons.data.features import (
     fit_pca,
 )
 from mirror_neurons.data.hand import FLEXION_JOINTS
-from mirror_neurons.data.machine import cores
 from mirror_neurons.data.recording import (
     SELF_OBSERVATION,
     Recording,
@@ -36,6 +35,7 @@ from mirror_neurons.data.recording import (
     read_frames,
     read_motor,
 )
+from mirror_neurons.data.support.machine import cores
 from mirror_neurons.model.joint import ModelData
 
 NO_OBJECT = "none"

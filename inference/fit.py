@@ -13,8 +13,8 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-from mirror_neurons.data.console import log
 from mirror_neurons.data.recording import Recording
+from mirror_neurons.data.support.console import log
 from mirror_neurons.inference.affordance import affordance_summary, conjugate_posterior
 from mirror_neurons.inference.calibrate import own_grasp_temper
 from mirror_neurons.inference.classical_fit import fit_classical

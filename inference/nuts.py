@@ -14,7 +14,7 @@ import jax
 import numpy as np
 from numpyro.infer import MCMC, NUTS, init_to_value
 
-from mirror_neurons.data.console import log
+from mirror_neurons.data.support.console import log
 from mirror_neurons.inference.init import initial_values, to_arrays
 from mirror_neurons.inference.settings import InferenceSettings
 from mirror_neurons.model.config import ModelConfig

@@ -10,10 +10,10 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from mirror_neurons.data.console import log
 from mirror_neurons.data.features import FeaturePipeline
 from mirror_neurons.data.hand import INCLINATION_CHANNELS
 from mirror_neurons.data.recording import Recording, RecordingError, SequenceInfo, read_motor
+from mirror_neurons.data.support.console import log
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.init import heldout_choice, lacks_glove, provisional_motor
 from mirror_neurons.inference.settings import OWN_GRASPS_IF_PRESENT, FitConfig

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from mirror_neurons.data.encoder import EncoderConfig
 from mirror_neurons.data.features import SegmentationConfig
 from mirror_neurons.data.hand import motor_channels
-from mirror_neurons.data.validate import at_least
+from mirror_neurons.data.support.validate import at_least
 from mirror_neurons.model.config import LATE, ModelSettings
 
 #: How recognition counts a sequence's frames (`inference.dependence`).

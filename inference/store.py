@@ -29,9 +29,9 @@ import arviz as az
 import numpy as np
 import xarray as xr
 
-from mirror_neurons.data import atomic
 from mirror_neurons.data.features import FeaturePipeline
-from mirror_neurons.data.validate import folder_with
+from mirror_neurons.data.support import atomic
+from mirror_neurons.data.support.validate import folder_with
 from mirror_neurons.inference.dataset import Labels, Standardiser
 from mirror_neurons.inference.fitted import FittedModel
 from mirror_neurons.inference.settings import FitConfig

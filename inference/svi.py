@@ -14,7 +14,7 @@ import numpy as np
 import numpyro
 from numpyro.infer import SVI, Trace_ELBO
 
-from mirror_neurons.data.console import log
+from mirror_neurons.data.support.console import log
 from mirror_neurons.inference.affordance import conjugate_draws
 from mirror_neurons.inference.guide import mean_field_guide, sample_guide
 from mirror_neurons.inference.init import initial_values, pad_self_observation, to_arrays

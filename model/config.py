@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from mirror_neurons.data.validate import at_least
+from mirror_neurons.data.support.validate import at_least
 
 #: Field metadata of a setting added after results were kept under keys made
 #: without it: at its default it is left out of a configuration's key

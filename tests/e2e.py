@@ -40,7 +40,7 @@ from mirror_neurons.data.simulate import SimulationConfig, simulate
 from mirror_neurons.inference.evaluate import evaluate
 from mirror_neurons.inference.fit import fit
 from mirror_neurons.inference.presets import configure
-from mirror_neurons.reports.engine import Engine, EngineSettings, Task
+from mirror_neurons.reports.sweep.engine import Engine, EngineSettings, Task
 
 NEW = ("v1", "v2", "v3", "v4")
 #: The worlds a spread is measured in: the shipped default, and the reach of
@@ -121,7 +121,11 @@ def repertoire_task(folder: str, both: bool) -> dict:
     """test_repertoire's world (seed 1; with `both`, a learner whose own
     precision grips go both ways) and its Exp IV fit on learned features ->
     the experiment's result and the subjects' tucks."""
-    from mirror_neurons.reports.experiments import EXPERIMENTS, ReproduceConfig, run_experiment
+    from mirror_neurons.reports.studies.experiments import (
+        EXPERIMENTS,
+        ReproduceConfig,
+        run_experiment,
+    )
 
     config = SimulationConfig(write_masks=False, self_both_grips=both, **REPERTOIRE_WORLD)
     rec = simulate(Path(folder) / "rec", seed=1, config=config, progress=False)

@@ -22,7 +22,7 @@ from mirror_neurons.inference.evaluate import (
 from mirror_neurons.inference.recognize import grasp_log_posterior
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.model.joint import ModelConfig
-from mirror_neurons.reports.experiments import fingerprint
+from mirror_neurons.reports.studies.experiments import fingerprint
 
 
 def _visual_model():

@@ -105,7 +105,7 @@ def test_bench_small_runs(capsys):
 
 
 def test_map_transfer_table(tiny_recording, capsys):
-    from mirror_neurons.reports.map_transfer import main as transfer_main
+    from mirror_neurons.reports.studies.map_transfer import main as transfer_main
 
     assert transfer_main([str(tiny_recording), "--window", "4"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
@@ -127,7 +127,7 @@ def test_map_transfer_table(tiny_recording, capsys):
 
 
 def test_map_transfer_classifier_decides_by_the_nearer_grasp():
-    from mirror_neurons.reports.map_transfer import Frames, grasp_accuracy
+    from mirror_neurons.reports.studies.map_transfer import Frames, grasp_accuracy
 
     rng = np.random.default_rng(0)
 

@@ -93,7 +93,7 @@ def test_kept_on_a_folder_without_the_map_is_refused(tmp_path, capsys):
 
 
 def test_the_maps_error_is_its_last_four_frames():
-    from mirror_neurons.reports.conditions import STUDY_EXPERIMENTS, _entry
+    from mirror_neurons.reports.studies.conditions import STUDY_EXPERIMENTS, _entry
 
     per_frame = {str(t): float(t) for t in range(15)}  # 0, 1, 2, 3 degrees at the end
     result = {"test_accuracy": 0.5, "test": {"ece": 0.1}, "n_test": 96,
@@ -124,8 +124,8 @@ def test_every_experiment_of_the_map_splits_as_its_row(tiny_recording):
     # Every row of the map must be one the experiments know how to split
     # (the `best` row once was not, and failed only in the full map): best
     # trains and tests on Exp IV's sequences, from a random stream of its own.
-    from mirror_neurons.reports.conditions import STUDY_EXPERIMENTS
-    from mirror_neurons.reports.experiments import TINY, split_rng, training_rows
+    from mirror_neurons.reports.studies.conditions import STUDY_EXPERIMENTS
+    from mirror_neurons.reports.studies.experiments import TINY, split_rng, training_rows
 
     rec = load_recording(tiny_recording, check_frames=False)
     rows = {e.name: training_rows(rec, e, TINY, 0) for e in STUDY_EXPERIMENTS}
@@ -141,7 +141,7 @@ def test_the_effects_are_paired_seed_by_seed():
     (seed s), anticipation 1 adds 0.3 as rendered and 0.1 behind (one cell
     left out); each
     effect is that arithmetic, over the seeds both cells have."""
-    from mirror_neurons.reports.conditions import effects, report
+    from mirror_neurons.reports.studies.conditions import effects, report
 
     def acc(occ, a, s):
         return 0.5 + (0.2 + 0.1 * s) * (occ == "behind") + a * (0.3 if occ == "rendered" else 0.1)
@@ -178,7 +178,7 @@ def test_the_effects_are_paired_seed_by_seed():
 def test_the_report_counts_a_cells_seeds_and_reads_best_against_its_goal():
     """A map partway done (`best` on 2 of 5 seeds): its cells say so, and
     the report names where `best` is at or above 0.99 and where not."""
-    from mirror_neurons.reports.conditions import report
+    from mirror_neurons.reports.studies.conditions import report
 
     def row(a, exp, acc, seeds):
         return {"occlusion": "rendered", "anticipation": a, "experiment": exp, "seeds": seeds,

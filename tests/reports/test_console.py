@@ -11,6 +11,7 @@ import pytest
 
 from mirror_neurons.inference.presets import PRESETS
 from mirror_neurons.reports import cli
+from mirror_neurons.reports.cli import models
 
 SCRIPT = Path(sys.executable).with_name("mirror")
 
@@ -41,7 +42,7 @@ def broken_presets(monkeypatch):
     def boom(args):
         raise RuntimeError("something inside broke")
 
-    monkeypatch.setattr(cli, "cmd_presets", boom)
+    monkeypatch.setattr(models, "cmd_presets", boom)
     return cli
 
 

@@ -12,8 +12,15 @@ from pathlib import Path
 
 import pytest
 
-from mirror_neurons.reports.headline import BEGIN, BLOCKS, END, RENDER, markers, table2_markdown
-from mirror_neurons.reports.headline import DOCUMENTS as HEADLINE_DOCUMENTS
+from mirror_neurons.reports.render.headline import (
+    BEGIN,
+    BLOCKS,
+    END,
+    RENDER,
+    markers,
+    table2_markdown,
+)
+from mirror_neurons.reports.render.headline import DOCUMENTS as HEADLINE_DOCUMENTS
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCUMENTS = (
@@ -44,7 +51,7 @@ def test_table2_is_the_reference_run(doc):
         block = text[text.index(begin) + len(begin) : text.index(end)].strip("\n")
         results = json.loads((ROOT / path).read_text(encoding="utf-8"))
         assert block == RENDER.get(name, table2_markdown)(results), (
-            f"{doc}'s {name} is stale: run python -m mirror_neurons.reports.headline"
+            f"{doc}'s {name} is stale: run python -m mirror_neurons.reports.render.headline"
         )
 
 
@@ -94,10 +101,10 @@ def test_no_tracked_file_points_outside_the_repository():
 
 def test_cli_reference_is_current():
     """reports/CLI.md is what the parser itself says (no hand-kept copy)."""
-    from mirror_neurons.reports.cli_reference import PATH, reference
+    from mirror_neurons.reports.cli.reference import PATH, reference
 
     assert PATH.read_text(encoding="utf-8") == reference(), (
-        "reports/CLI.md is stale: run python -m mirror_neurons.reports.cli_reference"
+        "reports/CLI.md is stale: run python -m mirror_neurons.reports.cli.reference"
     )
 
 
@@ -128,8 +135,8 @@ def test_readme_slurm_snippet_hands_the_clusters_scheduler_to_reproduce(monkeypa
     import sys
     import types
 
-    from mirror_neurons.reports import reproduce as rp
-    from mirror_neurons.reports.engine import EngineSettings
+    from mirror_neurons.reports.studies import reproduce as rp
+    from mirror_neurons.reports.sweep.engine import EngineSettings
 
     block = _code_blocks("README.md", "python")[1]
     made, ran = [], []

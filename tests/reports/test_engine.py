@@ -9,9 +9,16 @@ import jax.numpy as jnp
 import pytest
 
 from mirror_neurons.data.recording import RecordingError
-from mirror_neurons.reports import engine as eng
 from mirror_neurons.reports.cli import main
-from mirror_neurons.reports.engine import Engine, EngineError, EngineSettings, PinCores, Ref, Task
+from mirror_neurons.reports.sweep import engine as eng
+from mirror_neurons.reports.sweep.engine import (
+    Engine,
+    EngineError,
+    EngineSettings,
+    PinCores,
+    Ref,
+    Task,
+)
 
 HERE = EngineSettings(workers=0, progress=False)
 
@@ -115,7 +122,7 @@ def test_an_unreachable_scheduler_stops_reproduce_before_any_work(tmp_path, caps
     def forbidden(*args, **kwargs):
         raise AssertionError("the sweep was started before the refusal")
 
-    monkeypatch.setattr("mirror_neurons.reports.reproduce.run_sweep", forbidden)
+    monkeypatch.setattr("mirror_neurons.reports.studies.reproduce.run_sweep", forbidden)
     monkeypatch.setenv(eng.SCHEDULER_ENV, "tcp://127.0.0.1:9")  # nothing listens on port 9
     out = tmp_path / "run"
     assert main(["reproduce", "--out", str(out), "--tiny"]) == 2
@@ -153,7 +160,7 @@ def test_the_persistent_cache_gives_a_second_process_what_the_first_compiled(tmp
 
     script = (
         "import json, sys\n"
-        "from mirror_neurons.reports.engine import call\n"
+        "from mirror_neurons.reports.sweep.engine import call\n"
         "import test_engine\n"
         "ran = call(test_engine._scaled_sum, sys.argv[1], 5.0)\n"
         "print(json.dumps(ran.compiled._asdict()))\n"
@@ -271,7 +278,7 @@ def test_cpu_seconds_count_an_ended_child_process():
 def test_task_seconds_are_summed_by_kind_whatever_the_label():
     """A sweep's account sums its tasks' seconds by what they are, the part
     of the key after the seed, also under a conditions map's label."""
-    from mirror_neurons.reports.reproduce import seconds_by_kind
+    from mirror_neurons.reports.studies.reproduce import seconds_by_kind
 
     seconds = {
         "seed 0 recording": 50.0,

@@ -1,4 +1,4 @@
-"""`mirror study levers` (`reports/levers.py`): tiny, in this process, on
+"""`mirror study levers` (`reports/studies/levers.py`): tiny, in this process, on
 the default world: a lever and its baseline are paired on the same test
 sequences, the report reads the grid, a rerun resumes; and its refusals."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from mirror_neurons.reports.cli import main
-from mirror_neurons.reports.levers import LEVERS, summarise
+from mirror_neurons.reports.studies.levers import LEVERS, summarise
 
 ARGV = ["study", "levers", "--tiny", "--seeds", "1", "--workers", "0", "--worlds", "default"]
 

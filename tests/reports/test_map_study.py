@@ -1,4 +1,4 @@
-"""The map study (`reports/map_study.py`): its measures held to planted
+"""The map study (`reports/studies/map_study.py`): its measures held to planted
 truth on synthetic readings, and `mirror study map` end to end on the tiny
 recording (slow)."""
 
@@ -10,8 +10,8 @@ import pytest
 
 from mirror_neurons.inference.dataset import SequenceFeatures
 from mirror_neurons.inference.evaluate import nearest_class_mean
-from mirror_neurons.reports import map_study as ms
 from mirror_neurons.reports.cli import main
+from mirror_neurons.reports.studies import map_study as ms
 
 J = 15
 

@@ -15,7 +15,7 @@ from mirror_neurons.inference.presets import DEFAULT, PRESETS, PresetError, conf
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.inference.store import load_model
 from mirror_neurons.reports.cli import main
-from mirror_neurons.reports.experiments import (
+from mirror_neurons.reports.studies.experiments import (
     BEYOND,
     EXPERIMENTS,
     TINY,

@@ -26,7 +26,7 @@ def no_work(monkeypatch):
 
     monkeypatch.setattr(dataset, "raw_features", forbidden)
     monkeypatch.setattr("mirror_neurons.inference.fit.fit", forbidden)
-    monkeypatch.setattr("mirror_neurons.reports.reproduce.reproduce", forbidden)
+    monkeypatch.setattr("mirror_neurons.reports.studies.reproduce.reproduce", forbidden)
     monkeypatch.setattr("mirror_neurons.data.simulate.simulate", forbidden)
 
 
@@ -151,6 +151,18 @@ def test_simulate_refuses_an_empty_or_frozen_design(tmp_path, capsys, no_work, a
     _refused(capsys, ["simulate", out, *argv], message, out)
 
 
-def test_reproduce_refuses_no_repeats(tmp_path, capsys, no_work):
+def test_reproduce_refuses_no_seeds(tmp_path, capsys, no_work):
     out = tmp_path / "run"
-    _refused(capsys, ["reproduce", "--out", out, "--repeats", "0"], "--repeats must be >= 1", out)
+    _refused(
+        capsys, ["reproduce", "--out", out, "--seeds", "0"], "--seeds must be >= 1, not 0", out
+    )
+
+
+def test_reproduce_takes_repeats_as_the_old_spelling_of_seeds(tmp_path, capsys, no_work):
+    out = tmp_path / "run"
+    assert main(["reproduce", "--out", str(out), "--repeats", "0"]) == 2
+    assert capsys.readouterr().err == (
+        "mirror reproduce: --repeats is deprecated: use --seeds\n"
+        "mirror reproduce: --seeds must be >= 1, not 0\n"
+    )
+    assert not out.exists()

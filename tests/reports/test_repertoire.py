@@ -15,7 +15,7 @@ was measured) are simulated and fitted side by side, on the sweep engine.
 import pytest
 from e2e import repertoire_task, run_tasks
 
-from mirror_neurons.reports.engine import Task
+from mirror_neurons.reports.sweep.engine import Task
 
 #: Not in CI: about 20 minutes on 2 cores (1,201 s in the slow suite of 18
 #: December 2026, which then took 50 min, over CI's 45 with the rest).

@@ -9,14 +9,14 @@ import pytest
 
 from mirror_neurons.inference.affordance import affordance_posterior
 from mirror_neurons.reports.cli import main
-from mirror_neurons.reports.report import validate_results
+from mirror_neurons.reports.render.report import validate_results
 
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce") / "out"
     # In this process: the embedded cluster's runs, equal to it, are the slow suite's.
-    assert main(["reproduce", "--out", str(out), "--tiny", "--repeats", "1", "--workers", "0"]) == 0
+    assert main(["reproduce", "--out", str(out), "--tiny", "--seeds", "1", "--workers", "0"]) == 0
     return out
 
 
@@ -118,7 +118,7 @@ HERE = ["--workers", "0"]
 def test_resume_keeps_finished_experiments(tiny_run, capsys):
     before = json.loads((tiny_run / "results.json").read_text())
     (tiny_run / "runs" / "seed0" / "III.json").unlink()
-    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1", *HERE]) == 0
+    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--seeds", "1", *HERE]) == 0
     err = capsys.readouterr().err
     assert err.count("done before, kept") == 4  # I, II, IV and IV+
     assert "experiment III: train" in err
@@ -130,7 +130,7 @@ def test_resume_keeps_finished_experiments(tiny_run, capsys):
     # A result made under another configuration is not reused.
     path = tiny_run / "runs" / "seed0" / "II.json"
     path.write_text(path.read_text().replace(json.loads(path.read_text())["fingerprint"], "old"))
-    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1", *HERE]) == 0
+    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--seeds", "1", *HERE]) == 0
     err = capsys.readouterr().err
     assert "experiment II: kept result is stale (another configuration); running it again" in err
     assert err.count("done before, kept") == 4  # I, III, IV and IV+
@@ -138,7 +138,7 @@ def test_resume_keeps_finished_experiments(tiny_run, capsys):
     # The affordance study, lost, is made again after the first seed's
     # experiments (all kept here), the same as before.
     (tiny_run / "runs" / "seed0" / "affordance.json").unlink()
-    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--repeats", "1", *HERE]) == 0
+    assert main(["reproduce", "--out", str(tiny_run), "--tiny", "--seeds", "1", *HERE]) == 0
     err = capsys.readouterr().err
     assert err.index("experiment IV+: done before, kept") < err.index(
         "seed 0: the affordance prior on all objects"
@@ -148,8 +148,8 @@ def test_resume_keeps_finished_experiments(tiny_run, capsys):
 
 
 def test_a_recording_of_another_simulator_version_is_stale(tiny_run):
-    from mirror_neurons.reports.experiments import TINY
-    from mirror_neurons.reports.tasks import recording_state
+    from mirror_neurons.reports.studies.experiments import TINY
+    from mirror_neurons.reports.sweep.tasks import recording_state
 
     assert recording_state(tiny_run, 0, TINY.simulation) == "ready"
     truth = tiny_run / "recordings" / "seed0" / "truth" / "truth.json"
@@ -181,7 +181,7 @@ def test_results_schema_is_checked(tiny_run, mutate, message):
 
 def test_a_variant_of_a_row_splits_as_the_row_does(tiny_recording):
     from mirror_neurons.data.recording import load_recording
-    from mirror_neurons.reports.experiments import BEYOND, EXPERIMENTS, split, split_rng
+    from mirror_neurons.reports.studies.experiments import BEYOND, EXPERIMENTS, split, split_rng
 
     recording = load_recording(tiny_recording)
     row = EXPERIMENTS[3]  # Exp IV
@@ -204,7 +204,7 @@ def test_a_variant_of_a_row_splits_as_the_row_does(tiny_recording):
 
 
 def test_sure_decisions_are_counted_apart_from_the_uncertain_ones():
-    from mirror_neurons.reports.sections import _sure
+    from mirror_neurons.reports.render.sections import _sure
 
     def run(name, *seqs):
         keys = ("uncertain", "truth", "decision")
@@ -224,7 +224,7 @@ def test_sure_decisions_are_counted_apart_from_the_uncertain_ones():
 
 
 def test_ppc_reading_names_the_misses_and_their_side():
-    from mirror_neurons.reports.sections import _ppc_reading
+    from mirror_neurons.reports.render.sections import _ppc_reading
 
     motor = {"power__box": {"mean": 0.71, "sd": 0.0}, "precision__box": {"mean": 0.6, "sd": 0.04}}
     text = _ppc_reading(motor, "motor")
@@ -243,12 +243,11 @@ def test_a_recordings_tasks_run_again_once_it_is_made_change_nothing(tmp_path):
     """A cluster runs a task again when the worker holding its result is
     lost: the parts and the assembly of a recording already made leave it
     as it is."""
-    from mirror_neurons.reports.experiments import TINY
-    from mirror_neurons.reports.tasks import (
+    from mirror_neurons.reports.studies.experiments import TINY
+    from mirror_neurons.reports.sweep.layout import OutLayout
+    from mirror_neurons.reports.sweep.tasks import (
         RECORDING_PARTS,
         assemble_task,
-        part_path,
-        recording_path,
         simulate_part_task,
     )
 
@@ -256,10 +255,10 @@ def test_a_recordings_tasks_run_again_once_it_is_made_change_nothing(tmp_path):
     n = RECORDING_PARTS
     parts = [simulate_part_task(str(tmp_path), 0, sim, k, n) for k in range(n)]
     path = assemble_task(str(tmp_path), 0, sim, *parts)
-    assert path == str(recording_path(tmp_path, 0))
+    assert path == str(OutLayout(tmp_path).recording(0))
     made = {p: p.stat().st_mtime_ns for p in Path(path).rglob("*")}
     again = [simulate_part_task(str(tmp_path), 0, sim, k, n) for k in range(n)]
     assert again == [[]] * n
     assert assemble_task(str(tmp_path), 0, sim, *parts) == path
     assert {p: p.stat().st_mtime_ns for p in Path(path).rglob("*")} == made
-    assert not any(part_path(tmp_path, 0, k, n).exists() for k in range(n))
+    assert not any(OutLayout(tmp_path).part(0, k, n).exists() for k in range(n))

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import pytest
 
-from mirror_neurons.reports import reproduce as rp
 from mirror_neurons.reports.cli import main
-from mirror_neurons.reports.experiments import TINY
-from mirror_neurons.reports.tasks import RECORDING_PARTS
+from mirror_neurons.reports.studies import reproduce as rp
+from mirror_neurons.reports.studies.experiments import TINY
+from mirror_neurons.reports.sweep.tasks import RECORDING_PARTS
 
 pytestmark = pytest.mark.slow
 #: The recording's parts and their assembly, five experiments, the affordance study.
@@ -29,7 +29,7 @@ BIN = Path(sys.executable).parent
 
 
 def _reproduce(out: Path, *flags: str) -> tuple[str, dict]:
-    assert main(["reproduce", "--out", str(out), "--tiny", "--repeats", "1", *flags]) == 0
+    assert main(["reproduce", "--out", str(out), "--tiny", "--seeds", "1", *flags]) == 0
     return (out / "results.json").read_text(), json.loads((out / "sweep.json").read_text())
 
 
@@ -120,7 +120,7 @@ def test_an_external_scheduler_with_two_workers_gives_the_same_results(in_proces
 
 def test_a_sweep_stopped_by_ctrl_c_resumes_where_it_stopped(in_process, tmp_path):
     out = tmp_path / "out"
-    argv = [str(BIN / "mirror"), "reproduce", "--out", str(out), "--tiny", "--repeats", "1",
+    argv = [str(BIN / "mirror"), "reproduce", "--out", str(out), "--tiny", "--seeds", "1",
             "--workers", "2"]  # fmt: skip
     # SIGINT as Python handles it by default, whatever this process inherited
     # (a shell's background job ignores it, and an ignored signal stays
@@ -162,16 +162,16 @@ def test_a_sweep_stopped_by_ctrl_c_resumes_where_it_stopped(in_process, tmp_path
 
 def test_bad_input_in_a_task_stops_the_sweep_naming_the_file(tmp_path, capsys):
     from mirror_neurons.data.simulate import simulate
-    from mirror_neurons.reports.tasks import recording_path
+    from mirror_neurons.reports.sweep.layout import OutLayout
 
     out = tmp_path / "out"
-    simulate(recording_path(out, 0), seed=0, config=TINY.simulation, progress=False)
-    manifest = recording_path(out, 0) / "manifest.csv"
+    simulate(OutLayout(out).recording(0), seed=0, config=TINY.simulation, progress=False)
+    manifest = OutLayout(out).recording(0) / "manifest.csv"
     lines = manifest.read_text().splitlines()
     head, row = lines[0].split(","), lines[1].split(",")
     row[head.index("frames")] = "frames/gone"
     manifest.write_text("\n".join([lines[0], ",".join(row), *lines[2:]]) + "\n")
-    assert main(["reproduce", "--out", str(out), "--tiny", "--repeats", "1", "--workers", "2"]) == 2
+    assert main(["reproduce", "--out", str(out), "--tiny", "--seeds", "1", "--workers", "2"]) == 2
     err = capsys.readouterr().err.splitlines()[-1]
     assert err == f"mirror reproduce: {manifest}: row 1: frames path 'frames/gone' does not exist"
     assert not (out / "runs").exists() or not list((out / "runs").rglob("*.json"))

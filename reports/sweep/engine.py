@@ -45,8 +45,8 @@ import dask
 import jax
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
-from mirror_neurons.data.machine import cores
-from mirror_neurons.data.validate import SettingError
+from mirror_neurons.data.support.machine import cores
+from mirror_neurons.data.support.validate import SettingError
 
 #: The environment variable that names an existing cluster's scheduler.
 SCHEDULER_ENV = "MIRROR_SCHEDULER"

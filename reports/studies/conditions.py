@@ -27,14 +27,22 @@ from pathlib import Path
 
 import numpy as np
 
-from mirror_neurons.data import atomic
-from mirror_neurons.data.console import log
 from mirror_neurons.data.simulate import SimulationConfig
-from mirror_neurons.reports.engine import Engine, EngineSettings
-from mirror_neurons.reports.experiments import BEST, EXPERIMENTS, TINY, Experiment, ReproduceConfig
-from mirror_neurons.reports.headline import accuracy_cell
-from mirror_neurons.reports.reproduce import _read_back, plan, run_sweep
-from mirror_neurons.reports.tasks import experiment_key, kept, run_path
+from mirror_neurons.data.support import atomic
+from mirror_neurons.data.support.console import log
+from mirror_neurons.reports.render.headline import accuracy_cell
+from mirror_neurons.reports.studies.experiments import (
+    BEST,
+    EXPERIMENTS,
+    TINY,
+    Experiment,
+    ReproduceConfig,
+)
+from mirror_neurons.reports.studies.reproduce import plan, run_sweep
+from mirror_neurons.reports.studies.study import Study
+from mirror_neurons.reports.sweep.engine import Engine, EngineSettings
+from mirror_neurons.reports.sweep.layout import OutLayout
+from mirror_neurons.reports.sweep.tasks import experiment_key, kept_result, read_result
 
 ANTICIPATIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: Occlusion settings: the world as rendered, and the object drawn behind the hand.
@@ -136,11 +144,13 @@ def study_conditions(
                               label=f"{name} ", say=_log)  # fmt: skip
             cost = run_sweep(out, config.base, running, tasks)
     # What OUT holds of each cell: with `kept_only` what is there, else what
-    # this run made (`_read_back` refuses a result of another run).
-    read = kept if kept_only else _read_back
+    # this run made (`read_result` refuses a result of another run).
+    read = kept_result if kept_only else read_result
     grid = []
     for a, occlusion, name, cond, seed, exp in cells:
-        result = read(run_path(out / name, seed, exp.name), experiment_key(exp, cond, seed), True)
+        result = read(
+            OutLayout(out / name).run(seed, exp.name), experiment_key(exp, cond, seed), True
+        )
         if result is not None:
             grid.append(_entry(a, occlusion, exp, seed, result))
     if kept_only and not grid:
@@ -324,3 +334,52 @@ def report(results: dict) -> str:
                 f"[{e['range'][0]:+.3f}, {e['range'][1]:+.3f}] | {e['up']} of {e['seeds']} |"
             )
     return "\n".join(lines) + "\n"
+
+
+def _add_arguments(s) -> None:
+    from mirror_neurons.reports.cli.common import add_sweep_arguments
+
+    add_sweep_arguments(s, "seeds per condition")
+    s.add_argument(
+        "--experiments",
+        default=None,
+        metavar="E,...",
+        help="only these of the map's experiments (default all: II,IV,best; --tiny: II,IV)",
+    )
+    s.add_argument(
+        "--kept",
+        action="store_true",
+        help="run nothing: report the map as far as OUT holds it (each cell's seeds counted)",
+    )
+
+
+def _run(args) -> dict:
+    from mirror_neurons.reports.cli.common import UsageError, names, on_engine, seeds
+
+    chosen = seeds(args)
+    config = tiny(chosen) if args.tiny else ConditionsConfig()
+    config = replace(config, base=replace(config.base, seeds=chosen))
+    if args.experiments is not None:
+        known = {e.name: e for e in config.experiments}
+        picked = names("--experiments", args.experiments, known)
+        config = replace(config, experiments=tuple(known[n] for n in picked))
+
+    def run(engine):
+        try:
+            return study_conditions(args.out, config, engine, kept_only=args.kept)
+        except FileNotFoundError as err:  # --kept on a folder that holds nothing of the map
+            raise UsageError(f"--kept: {err}") from None
+
+    return on_engine(args, run)
+
+
+STUDY = Study(
+    name="conditions",
+    help="Exp II, Exp IV and best across the reach's anticipation and occlusion "
+    "(reports/studies/conditions.py)",
+    add_arguments=_add_arguments,
+    run=_run,
+    summary=lambda args, r: (
+        f"wrote {args.out}/report.md, results.json and figures/ ({len(r['grid'])} fits)"
+    ),
+)

@@ -5,7 +5,7 @@
 `<!-- NAME:end -->` of a Markdown file, so the table is generated, never
 typed in: `table2` from the reference run (`RESULTS`, the default world),
 and each of `BLOCKS` from its own (the conditions map by
-`conditions_markdown`). `python -m mirror_neurons.reports.headline`
+`conditions_markdown`). `python -m mirror_neurons.reports.render.headline`
 rewrites every block of README.md and reports/findings.md.
 """
 
@@ -17,7 +17,7 @@ from pathlib import Path
 BEGIN = "<!-- table2:begin -->"
 END = "<!-- table2:end -->"
 STUDY_ROWS = ("I", "II", "III", "IV")
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DOCUMENTS = ("README.md", "reports/findings.md")
 RESULTS = "reports/reference/results.json"
 #: Each generated block: its marker's name -> the results.json it shows.

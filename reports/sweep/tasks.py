@@ -37,7 +37,6 @@ from pathlib import Path
 
 import numpy as np
 
-from mirror_neurons.data import atomic
 from mirror_neurons.data.recording import Recording, join_recordings, load_recording
 from mirror_neurons.data.simulate import (
     SIMULATOR_VERSION,
@@ -45,9 +44,9 @@ from mirror_neurons.data.simulate import (
     assemble,
     simulate_part,
 )
+from mirror_neurons.data.support import atomic
 from mirror_neurons.inference.presets import configure
-from mirror_neurons.reports.engine import Ref, Task
-from mirror_neurons.reports.experiments import (
+from mirror_neurons.reports.studies.experiments import (
     AFFORDANCE_VERSION,
     Experiment,
     ReproduceConfig,
@@ -56,6 +55,8 @@ from mirror_neurons.reports.experiments import (
     fingerprint,
     run_experiment,
 )
+from mirror_neurons.reports.sweep.engine import Ref, Task
+from mirror_neurons.reports.sweep.layout import OutLayout
 
 #: The version of what an experiment's result holds and how it is computed
 #: (the splits, the scores, the checks): raise it when they change, so that
@@ -86,14 +87,10 @@ def _read_json(path: Path) -> dict | None:
 # ------------------------------------------------------------- recordings
 
 
-def recording_path(out: str | Path, seed: int) -> Path:
-    return Path(out) / "recordings" / f"seed{seed}"
-
-
 def recording_state(out: str | Path, seed: int, simulation: SimulationConfig) -> str:
     """State of seed's recording in OUT: "ready" (kept, of this design),
     "other" (kept, of another design) or "missing"."""
-    path = recording_path(out, seed)
+    path = OutLayout(out).recording(seed)
     made = _read_json(path / "truth" / "truth.json")
     if not (path / "manifest.csv").exists() or made is None:
         return "missing"
@@ -106,10 +103,6 @@ def recording_state(out: str | Path, seed: int, simulation: SimulationConfig) ->
 RECORDING_PARTS = 4
 
 
-def part_path(out: str | Path, seed: int, part: int, parts: int) -> Path:
-    return Path(out) / "recordings" / f".seed{seed}.part{part}of{parts}"
-
-
 def simulate_part_task(out: str, seed: int, simulation: SimulationConfig, part: int,
                        parts: int) -> list:  # fmt: skip
     """Part `part` of `parts` of seed's recording, rendered in this process
@@ -118,16 +111,16 @@ def simulate_part_task(out: str, seed: int, simulation: SimulationConfig, part: 
     is lost)."""
     if recording_state(out, seed, simulation) == "ready":
         return []
-    return simulate_part(part_path(out, seed, part, parts), seed, simulation, part, parts)
+    return simulate_part(OutLayout(out).part(seed, part, parts), seed, simulation, part, parts)
 
 
 def assemble_task(out: str, seed: int, simulation: SimulationConfig, *parts: list) -> str:
     """Seed's recording in OUT from its parts (`simulate_part_task`'s
     results, in order) -> its path; the recording as it is once made."""
-    path = recording_path(out, seed)
+    path = OutLayout(out).recording(seed)
     if recording_state(out, seed, simulation) == "ready":
         return str(path)
-    made = [(part_path(out, seed, k, len(parts)), rows) for k, rows in enumerate(parts)]
+    made = [(OutLayout(out).part(seed, k, len(parts)), rows) for k, rows in enumerate(parts)]
     assemble(path, seed, simulation, made, force=path.exists())
     return str(path)
 
@@ -189,12 +182,8 @@ def experiment_key(
     )
 
 
-def run_path(out: str | Path, seed: int, name: str) -> Path:
-    return Path(out) / "runs" / f"seed{seed}" / f"{name}.json"
-
-
-def kept(path: Path, key: str, with_draws: bool = False) -> dict | None:
-    """The result at `path`, if it was made under `key` (and, `with_draws`,
+def kept_result(path: Path, key: str, with_draws: bool = False) -> dict | None:
+    """The result kept at `path`, if it was made under `key` (and, `with_draws`,
     its `.npz` too: a run killed between the two files leaves another
     run's `.npz` beside this JSON)."""
     result = _read_json(path)
@@ -207,6 +196,16 @@ def kept(path: Path, key: str, with_draws: bool = False) -> dict | None:
                     return None
         except (OSError, ValueError, KeyError):
             return None
+    return result
+
+
+def read_result(path: Path, key: str, with_draws: bool) -> dict:
+    """A result the sweep made, checked against its key: a task of another
+    run (one cancelled but still running on an external cluster, say) may
+    have written over it."""
+    result = kept_result(path, key, with_draws)
+    if result is None:
+        raise RuntimeError(f"{path}: not the result of this run (its key differs); run again")
     return result
 
 
@@ -224,7 +223,7 @@ def experiment_task(
     the log shows."""
     res, log_score, ppc = run_experiment(open_recording(recording), exp, config, seed)
     res["fingerprint"] = key
-    path = run_path(out, seed, exp.name)
+    path = OutLayout(out).run(seed, exp.name)
     buf = io.BytesIO()
     sequences = np.array([r["sequence"] for r in res["test_sequences"]])
     np.savez(buf, log_score=log_score, sequences=sequences, fingerprint=np.array(key), **ppc)
@@ -254,7 +253,7 @@ def affordance_task(out: str, recording: str, config: ReproduceConfig, seed: int
     res = affordance_study(load_recording(recording, check_frames=False), config, seed)
     res["fingerprint"] = key
     atomic.write_text(
-        run_path(out, seed, "affordance"), json.dumps(res, indent=1, sort_keys=True) + "\n"
+        OutLayout(out).run(seed, "affordance"), json.dumps(res, indent=1, sort_keys=True) + "\n"
     )
     return {
         "with_prior": res["with_prior"]["accuracy"],

@@ -19,23 +19,23 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from mirror_neurons.data import atomic
-from mirror_neurons.data.console import log
-from mirror_neurons.reports.checks import compare_models
-from mirror_neurons.reports.engine import Compiled, Engine, EngineSettings, Ran, Ref, Task
-from mirror_neurons.reports.experiments import ALL_EXPERIMENTS, ReproduceConfig, summarise
-from mirror_neurons.reports.report import write_report
-from mirror_neurons.reports.tasks import (
+from mirror_neurons.data.support import atomic
+from mirror_neurons.data.support.console import log
+from mirror_neurons.reports.render.report import write_report
+from mirror_neurons.reports.studies.checks import compare_models
+from mirror_neurons.reports.studies.experiments import ALL_EXPERIMENTS, ReproduceConfig, summarise
+from mirror_neurons.reports.sweep.engine import Compiled, Engine, EngineSettings, Ran, Ref, Task
+from mirror_neurons.reports.sweep.layout import OutLayout
+from mirror_neurons.reports.sweep.tasks import (
     affordance_key,
     affordance_task,
     experiment_key,
     experiment_task,
-    kept,
+    kept_result,
+    read_result,
     recording_id,
-    recording_path,
     recording_state,
     recording_tasks,
-    run_path,
 )
 
 #: Each kind of task's expected share of a sweep's work, for the progress
@@ -75,12 +75,12 @@ def plan(
         priority = -i
         todo: list[Task] = []
         given = recorded[seed] if recorded else None
-        recording: str | tuple[str, ...] | Ref = given or str(recording_path(out, seed))
+        recording: str | tuple[str, ...] | Ref = given or str(OutLayout(out).recording(seed))
         made = recording_id(given) if given else None
         name = f"{label}seed {seed}"
         for exp in experiments:
-            path, key = run_path(out, seed, exp.name), experiment_key(exp, config, seed, made)
-            if kept(path, key, with_draws=True) is not None:
+            path, key = OutLayout(out).run(seed, exp.name), experiment_key(exp, config, seed, made)
+            if kept_result(path, key, with_draws=True) is not None:
                 say(f"{name} experiment {exp.name}: done before, kept")
                 continue
             if path.exists():
@@ -90,7 +90,11 @@ def plan(
             todo.append(Task(f"{name} experiment {exp.name}", experiment_task, args, priority,
                              COST.get(exp.name, COST_OTHER)))  # fmt: skip
         key = affordance_key(config, seed)
-        if affordance and i == 0 and kept(run_path(out, seed, "affordance"), key) is None:
+        if (
+            affordance
+            and i == 0
+            and kept_result(OutLayout(out).run(seed, "affordance"), key) is None
+        ):
             args = (str(out), recording, config, seed, key)
             todo.append(Task(f"{name} affordance", affordance_task, args, priority,
                              COST["affordance"]))  # fmt: skip
@@ -159,16 +163,6 @@ def run_sweep(out: Path, config: ReproduceConfig, engine: Engine, tasks=None) ->
     return cost
 
 
-def _read_back(path: Path, key: str, with_draws: bool) -> dict:
-    """A result the sweep made, checked against its key: a task of another
-    run (one cancelled but still running on an external cluster, say) may
-    have written over it."""
-    result = kept(path, key, with_draws)
-    if result is None:
-        raise RuntimeError(f"{path}: not the result of this run (its key differs); run again")
-    return result
-
-
 def reproduce(
     out: str | Path,
     config: ReproduceConfig = ReproduceConfig(),
@@ -184,17 +178,17 @@ def reproduce(
     with Engine(engine) as running:
         out.mkdir(parents=True, exist_ok=True)
         cost = run_sweep(out, config, running)
-    atomic.write_text(out / "sweep.json", json.dumps(cost, indent=1) + "\n")
+    atomic.write_text(OutLayout(out).sweep, json.dumps(cost, indent=1) + "\n")
     results = [
-        _read_back(run_path(out, seed, exp.name), experiment_key(exp, config, seed), True)
+        read_result(OutLayout(out).run(seed, exp.name), experiment_key(exp, config, seed), True)
         for seed in config.seeds
         for exp in ALL_EXPERIMENTS
     ]
     summary = summarise(results, config)
     summary["comparison"] = compare_models(out, config.seeds)
     first = config.seeds[0]
-    summary["affordance"] = _read_back(
-        run_path(out, first, "affordance"), affordance_key(config, first), False
+    summary["affordance"] = read_result(
+        OutLayout(out).run(first, "affordance"), affordance_key(config, first), False
     )
     write_report(out, summary, results)
     return summary

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mirror_neurons.data import atomic
+from mirror_neurons.data.support import atomic
+from mirror_neurons.reports.sweep.layout import OutLayout
 
 FIGURE2_JOINT = "index_pip"
 
@@ -213,7 +214,7 @@ def _figure_ppc(out: Path, seed: int, experiment: str, path: Path) -> bool:
 
     matplotlib.use("Agg")
 
-    f = out / "runs" / f"seed{seed}" / f"{experiment}.npz"
+    f = OutLayout(out).draws(seed, experiment)
     if not f.exists():
         return False
     with np.load(f, allow_pickle=False) as z:
@@ -282,7 +283,7 @@ def _figure_uncertain(out: Path, results: list[dict], path: Path, most: int = 12
         for q in (r or {}).get("test_sequences", []):
             if q["uncertain"] and len(picks) < most:
                 picks.append((e, q))
-    root = out / "recordings" / f"seed{first}"
+    root = OutLayout(out).recording(first)
     if not picks or not (root / "manifest.csv").exists():
         return 0
     rec = load_recording(root, check_frames=False)

@@ -40,7 +40,7 @@ from mirror_neurons.inference.fit import fit
 from mirror_neurons.inference.presets import configure
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.model.config import keyed
-from mirror_neurons.reports.checks import (
+from mirror_neurons.reports.studies.checks import (
     _ppc_pvalues,
     predictive_check,
     reconstruction,

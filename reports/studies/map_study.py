@@ -39,7 +39,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -47,7 +46,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mirror_neurons.data import atomic
 from mirror_neurons.data.encoder import EncoderConfig
 from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.data.recording import (
@@ -57,11 +55,15 @@ from mirror_neurons.data.recording import (
     load_recording,
     read_motor,
 )
+from mirror_neurons.data.support import atomic
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.classical import train_vmm_backprop
 from mirror_neurons.inference.evaluate import BIAS_LAST, _bias, nearest_class_mean
 from mirror_neurons.inference.settings import VisionSettings
 from mirror_neurons.model.vmm import vmm_forward
+from mirror_neurons.reports.studies.study import Study
+from mirror_neurons.reports.sweep.engine import Engine, EngineSettings, Task
+from mirror_neurons.reports.sweep.layout import OutLayout
 
 RESULT_VERSION = 2  # 2: every classifier scored on the same object's sequences
 #: The separation's floor on a joint's within-grasp sd (degrees): a joint
@@ -361,43 +363,47 @@ def _curve_point(res: dict) -> dict:
     }
 
 
-def _stamp(recording: tuple[Path, ...], config: MapStudyConfig, seed: int) -> str:
+def recording_key(recording: tuple[Path, ...], config: MapStudyConfig, seed: int) -> str:
+    """The key a recording's study is kept under in OUT: its manifests' paths,
+    times and sizes, the configuration, the seed and `RESULT_VERSION`."""
     files = []
     for folder in recording:
         st = (folder / "manifest.csv").stat()
         files.append([str(folder.resolve()), st.st_mtime_ns, st.st_size])
-    files = files[0] if len(files) == 1 else files  # one recording's stamp as it always was
+    files = files[0] if len(files) == 1 else files  # one recording's key as it always was
     text = json.dumps([*files, dataclasses.asdict(config), seed, RESULT_VERSION])
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def study_map(out: str | Path, recordings: list, config: MapStudyConfig,
-              seed: int = 0, progress: bool = True) -> dict:  # fmt: skip
-    """Study each recording (resuming from OUT), then write OUT's
-    results.json, report.md and figures -> the results. A recording may be
-    a tuple of folders, read as one (`data.recording.join_recordings`: a
-    learner's and its test recording)."""
+def _study_task(recording: tuple[str, ...], config: MapStudyConfig, seed: int, i: int,
+                path: str) -> dict:  # fmt: skip
+    """One recording's study (the i-th), kept at `path`: a task of the engine."""
+    rec = join_recordings([load_recording(p) for p in recording])
+    res = study_recording(rec, config, key=jax.random.fold_in(jax.random.PRNGKey(seed), i))
+    atomic.write_text(Path(path), json.dumps(res, indent=1))
+    return res
+
+
+def study_map(out: str | Path, recordings: list, config: MapStudyConfig, seed: int = 0,
+              engine: EngineSettings = EngineSettings(workers=0)) -> dict:  # fmt: skip
+    """Study each recording on `engine` (those OUT keeps are read back),
+    then write OUT's results.json, report.md and figures -> the results. A
+    recording may be a tuple of folders, read as one
+    (`data.recording.join_recordings`: a learner's and its test recording)."""
     out = Path(out)
     recordings = [tuple(map(Path, r)) if isinstance(r, (tuple, list)) else (Path(r),)
                   for r in recordings]  # fmt: skip
-    # (each refused, if bad, before any work)
-    recs = [join_recordings([load_recording(p) for p in r]) for r in recordings]
-    per = []
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(recs), desc="map study", unit="recording", file=sys.stderr,
-               disable=not progress)  # fmt: skip
-    for i, (path, rec) in enumerate(zip(recordings, recs, strict=True)):
-        stamp = _stamp(path, config, seed)
-        cached = out / "recordings" / f"{i}-{stamp}.json"
-        if cached.exists():
-            per.append(json.loads(cached.read_text()))
-        else:
-            res = study_recording(rec, config, key=jax.random.fold_in(jax.random.PRNGKey(seed), i))
-            atomic.write_text(cached, json.dumps(res, indent=1))
-            per.append(res)
-        bar.update(1)
-    bar.close()
+    for r in recordings:  # each refused, if bad, before any work
+        join_recordings([load_recording(p) for p in r])
+    paths = [OutLayout(out).studied(i, recording_key(r, config, seed))
+             for i, r in enumerate(recordings)]  # fmt: skip
+    tasks = [Task(f"map study recording {i}", _study_task,
+                  (tuple(map(str, r)), config, seed, i, str(path)))
+             for i, (r, path) in enumerate(zip(recordings, paths, strict=True))
+             if not path.exists()]  # fmt: skip
+    with Engine(engine) as running:
+        running.run(tasks)
+    per = [json.loads(path.read_text()) for path in paths]
     results = {"version": RESULT_VERSION, "config": dataclasses.asdict(config), "seed": seed,
                "recordings": per, "summary": summarise(per)}  # fmt: skip
     figures(results, out / "figures")
@@ -483,7 +489,7 @@ def report(results: dict) -> str:
         f"(viewpoint, grasp) over the last {BIAS_LAST} frames, its length averaged over the new "
         "viewpoints' cells, beside the true angles' between-grasp distance. Classifier: the plain "
         "rule (nearest class mean, pooled spread) on sequence readings of the object with both "
-        "grasps. (`reports/map_study.py`)",
+        "grasps. (`reports/studies/map_study.py`)",
         "",
         f"| | study's {results['config']['n_pca']} PCA | learned features |",
         "|---|---|---|",
@@ -578,7 +584,7 @@ def figures(results: dict, folder: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mirror_neurons.reports.figures import _save
+    from mirror_neurons.reports.render.figures import _save
 
     s = results["summary"]
     fig, axes = plt.subplots(2, 3, figsize=(11, 6), dpi=110)
@@ -634,13 +640,53 @@ def figures(results: dict, folder: Path) -> None:
     _save(fig, folder / "map_bias.png")
 
 
-def main(
-    argv=None,
-) -> int:  # python -m mirror_neurons.reports.map_study (the CLI is mirror study map)
-    from mirror_neurons.reports.cli import main as cli
+def _add_arguments(s) -> None:
+    from mirror_neurons.reports.cli.common import add_engine_arguments, add_json
 
-    return cli(["study", "map", *(argv if argv is not None else sys.argv[1:])])
+    s.add_argument(
+        "recordings",
+        nargs="+",
+        metavar="RECORDING",
+        help="one per seed or world; REC+REC reads recordings as one (a learner's and its test)",
+    )
+    s.add_argument(
+        "--out", required=True, help="folder to write (a recording studied there is read back)"
+    )
+    s.add_argument("--seed", type=int, default=0, help="seed of the maps' and encoders' keys")
+    s.add_argument(
+        "--pca-only",
+        action="store_true",
+        help="the study's features alone: no encoder trained, no learned route",
+    )
+    s.add_argument("--tiny", action="store_true", help="a tiny configuration (for tests)")
+    add_engine_arguments(s)
+    add_json(s)
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def _run(args) -> dict:
+    from mirror_neurons.reports.cli.common import on_engine
+
+    config = tiny() if args.tiny else MapStudyConfig()
+    config = pca_only(config) if args.pca_only else config
+    recordings = [tuple(r.split("+")) if "+" in r else r for r in args.recordings]
+    return on_engine(
+        args, lambda engine: study_map(args.out, recordings, config, args.seed, engine)
+    )
+
+
+def _summary(args, results: dict) -> str:
+    s = results["summary"]["pca"]
+    return (f"wrote {args.out}/report.md, results.json and figures/ ({len(args.recordings)} "
+            f"recordings); cross-view classifier on the map's readings "
+            f"{s['cross_view_readings']['mean']:.3f}, on the true angles "
+            f"{s['cross_view_glove']['mean']:.3f}")  # fmt: skip
+
+
+STUDY = Study(
+    name="map",
+    help="what the visuo-motor map carries to new viewpoints: bias, separation, "
+    "the cross-view classifier, an oracle, learning curves (reports/studies/map_study.py)",
+    add_arguments=_add_arguments,
+    run=_run,
+    summary=_summary,
+)

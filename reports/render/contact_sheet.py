@@ -10,9 +10,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from mirror_neurons.data import atomic, world
+from mirror_neurons.data import world
 from mirror_neurons.data.render import render
 from mirror_neurons.data.simulate import _background
+from mirror_neurons.data.support import atomic
 
 
 def _label(tile: np.ndarray, text: str) -> np.ndarray:

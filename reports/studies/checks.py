@@ -18,6 +18,7 @@ from mirror_neurons.inference.dataset import trial_of
 from mirror_neurons.inference.evaluate import project_sequences
 from mirror_neurons.inference.fitted import noise_draws, predict_motor
 from mirror_neurons.model.likelihood import replicate_frames
+from mirror_neurons.reports.sweep.layout import OutLayout
 
 PPC_DRAWS = 100
 
@@ -145,7 +146,7 @@ def compare_models(out: Path, seeds) -> dict:
     compare the models, which explain different data)."""
     per_seed = []
     for seed in seeds:
-        files = {e: out / "runs" / f"seed{seed}" / f"{e}.npz" for e in ("II", "IV")}
+        files = {e: OutLayout(out).draws(seed, e) for e in ("II", "IV")}
         if not all(f.exists() for f in files.values()):
             continue
         data = {}

@@ -12,8 +12,8 @@ error on its own training frames, naive Bayes over the window's frames and
 the grasps' relative frequency as the prior. It is scored on the test
 sequences of the box, the object of Table 2 (both grasps occur on it).
 
-    python -m mirror_neurons.reports.map_transfer RECORDING [--window 8] [--upright] [--descriptors]
-        [--inclination]
+    python -m mirror_neurons.reports.studies.map_transfer RECORDING [--window 8]
+        [--upright] [--descriptors] [--inclination]
 
 With `--inclination` the maps also read the hand's inclination (3 more
 outputs), the classifier decides on all 18 channels, and a column gives the

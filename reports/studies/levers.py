@@ -29,12 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mirror_neurons.data import atomic
-from mirror_neurons.data.console import log
+from mirror_neurons.data.support import atomic
+from mirror_neurons.data.support.console import log
 from mirror_neurons.data.world import WORLDS
-from mirror_neurons.reports.conditions import map_error_last4
-from mirror_neurons.reports.engine import Engine, EngineSettings, Task
-from mirror_neurons.reports.experiments import (
+from mirror_neurons.reports.studies.conditions import map_error_last4
+from mirror_neurons.reports.studies.experiments import (
     ALL_OBJECTS,
     BEST,
     BEYOND,
@@ -43,13 +42,16 @@ from mirror_neurons.reports.experiments import (
     Experiment,
     ReproduceConfig,
 )
-from mirror_neurons.reports.reproduce import _read_back, plan, run_sweep
-from mirror_neurons.reports.tasks import (
+from mirror_neurons.reports.studies.reproduce import plan, run_sweep
+from mirror_neurons.reports.studies.study import Study
+from mirror_neurons.reports.sweep.engine import Engine, EngineSettings, Task
+from mirror_neurons.reports.sweep.layout import OutLayout
+from mirror_neurons.reports.sweep.tasks import (
     experiment_key,
+    read_result,
     recording_id,
     recording_state,
     recording_tasks,
-    run_path,
 )
 
 EXP_IV = EXPERIMENTS[3]
@@ -430,7 +432,7 @@ def study_levers(
         for name in config.levers:
             exp = LEVERS[name].experiment
             for seed in cfg.seeds:
-                r = _read_back(run_path(out / world / name, seed, exp.name),
+                r = read_result(OutLayout(out / world / name).run(seed, exp.name),
                                experiment_key(exp, cfg, seed, ids.get(seed)), True)  # fmt: skip
                 grid.append(_entry(world, name, seed, r))
     results = {
@@ -623,3 +625,95 @@ def diagnosis_table(results: dict) -> list[str]:
             values = [f"{r[k]:.1f}" if r.get(k) is not None else "–" for k in keys]
             lines.append(f"| {world} | `{lever}` | " + " | ".join(values) + " |")
     return lines
+
+
+def _add_arguments(s) -> None:
+    from mirror_neurons.reports.cli.common import add_sweep_arguments
+
+    add_sweep_arguments(s, "seeds per world")
+    s.add_argument(
+        "--levers",
+        default=None,
+        metavar="L,...",
+        help="only these levers (default: all but those on the best preset; see "
+        "reports/studies/levers.py)",
+    )
+    s.add_argument(
+        "--worlds",
+        default=None,
+        metavar="W,...",
+        help="only these simulated worlds (default: default,shifted; data/world.py), or none",
+    )
+    s.add_argument(
+        "--object",
+        default=None,
+        metavar="OBJECT",
+        help="the object trained and tested on (default: box), or all (scored on each)",
+    )
+    s.add_argument(
+        "--recorded",
+        action="append",
+        metavar="NAME=REC[+REC...]",
+        help="a world made by other code, one seed per use: the recordings read as one (a "
+        "learner's and its test recording), trained on v0 and tested on v1-v4 as the others",
+    )
+    s.add_argument(
+        "--recordings",
+        action="append",
+        metavar="WORLD=DIR",
+        help="use the recordings of a mirror reproduce output of that world",
+    )
+
+
+def _run(args) -> dict:
+    from mirror_neurons.data.recording import load_recording
+    from mirror_neurons.reports.cli.common import UsageError, names, on_engine, seeds
+
+    chosen = seeds(args)
+    config = tiny(chosen) if args.tiny else LeversConfig()
+    config = replace(config, base=replace(config.base, seeds=chosen))
+    if args.object is not None:
+        config = replace(config, base=replace(config.base, object=args.object))
+    if args.worlds == "none":
+        config = replace(config, worlds=())
+    for flag, known, value in (
+        ("--levers", LEVERS, args.levers),
+        ("--worlds", WORLDS, None if args.worlds == "none" else args.worlds),
+    ):
+        if value is not None:
+            config = replace(config, **{flag[2:]: names(flag, value, known)})
+    recorded: dict[str, list[tuple[str, ...]]] = {}
+    for item in args.recorded or []:
+        world, _, paths = item.partition("=")
+        folders = tuple(p for p in paths.split("+") if p)
+        if not world or not folders or world in WORLDS:
+            raise UsageError(f"--recorded takes NAME=REC[+REC...] with NAME not one of the "
+                             f"simulated worlds ({', '.join(WORLDS)}), not {item!r}")  # fmt: skip
+        for folder in folders:
+            load_recording(folder, check_frames=False)  # refused here, before any work
+        recorded.setdefault(world, []).append(folders)
+    if not config.worlds and not recorded:
+        raise UsageError("--worlds none leaves no world: give one with --recorded")
+    recordings = {}
+    for item in args.recordings or []:
+        world, _, folder = item.partition("=")
+        if world not in config.worlds or not folder:
+            raise UsageError(f"--recordings takes WORLD=DIR with WORLD one of "
+                             f"{', '.join(config.worlds)}, not {item!r}")  # fmt: skip
+        if not (Path(folder) / "recordings").is_dir():
+            raise UsageError(f"--recordings {item}: {folder} holds no recordings/ folder "
+                             "(a mirror reproduce output)")  # fmt: skip
+        recordings[world] = Path(folder)
+    return on_engine(
+        args, lambda engine: study_levers(args.out, config, engine, recordings, recorded)
+    )
+
+
+STUDY = Study(
+    name="levers",
+    help="levers of the mirror route on Exp IV's design, on each world, paired with "
+    "the study's route (reports/studies/levers.py)",
+    add_arguments=_add_arguments,
+    run=_run,
+    summary=lambda args, r: f"wrote {args.out}/report.md and results.json ({len(r['grid'])} fits)",
+)

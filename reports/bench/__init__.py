@@ -44,13 +44,13 @@ from mirror_neurons.data.features import (
     fit_pca,
     frame_features,
 )
-from mirror_neurons.data.machine import cores
 from mirror_neurons.data.recording import frame_files, load_recording
 from mirror_neurons.data.simulate import SimulationConfig, simulate
+from mirror_neurons.data.support.machine import cores
 from mirror_neurons.inference.init import mixture_targets
-from mirror_neurons.reports.engine import Compiled, EngineSettings
-from mirror_neurons.reports.experiments import TINY, ReproduceConfig
-from mirror_neurons.reports.reproduce import reproduce
+from mirror_neurons.reports.studies.experiments import TINY, ReproduceConfig
+from mirror_neurons.reports.studies.reproduce import reproduce
+from mirror_neurons.reports.sweep.engine import Compiled, EngineSettings
 
 
 def _best_of(fn, repeats: int = 3) -> float:

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mirror_neurons.data import atomic
-from mirror_neurons.reports.figures import (
+from mirror_neurons.data.support import atomic
+from mirror_neurons.reports.render.figures import (
     FIGURE2_JOINT,
     _figure_calibration,
     _figure_imitation,
@@ -24,7 +24,7 @@ from mirror_neurons.reports.figures import (
     _figure_temporal,
     _figure_uncertain,
 )
-from mirror_neurons.reports.sections import (
+from mirror_neurons.reports.render.sections import (
     _affordance,
     _comparison,
     _ece_noise,

@@ -1,0 +1,1 @@
+"""mirror_neurons.reports.studies"""
