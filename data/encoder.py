@@ -30,8 +30,8 @@ import jax.scipy.ndimage
 import numpy as np
 from jaxtyping import Array, Float
 
+from mirror_neurons.data.support.keys import KEYED_WHEN_SET
 from mirror_neurons.data.support.validate import at_least
-from mirror_neurons.model.config import LATE
 
 #: Parameter names: convolution kernels `conv{k}` `(3, 3, C_in, C_out)` and
 #: biases `bias{k}`, the hidden layer `dense` `(F, H)` / `dense_bias`, the
@@ -69,8 +69,8 @@ class EncoderConfig:
       nearer or farther than the learner's own would change in the crop,
       for features that carry a grasp to new viewpoints. Off (0)
       by default; the amounts of the `best-augment` lever (15 degrees, 0.1)
-      are assumptions, not measurements of any camera. Measured there (five
-      seeds a world): the same accuracy as without, 1.000 and 0.975.
+      are assumptions, not measurements of any camera (what they do:
+      `reports/findings.md`, "Features learned from self-observation").
     """
 
     channels: tuple[int, int, int] = (32, 64, 128)
@@ -83,8 +83,8 @@ class EncoderConfig:
     shift: int = 2
     gain: tuple[float, float] = (0.8, 1.25)
     pixel_noise: float = 0.05
-    rotation: float = field(default=0.0, metadata=LATE)
-    zoom: float = field(default=0.0, metadata=LATE)
+    rotation: float = field(default=0.0, metadata=KEYED_WHEN_SET)
+    zoom: float = field(default=0.0, metadata=KEYED_WHEN_SET)
 
     def __post_init__(self):
         if len(self.channels) != CONV_LAYERS or min(self.channels) < 1 or self.hidden < 1:

@@ -169,12 +169,10 @@ def human_reach(
     So the 15 flexion angles differ between two grasps of one object by
     exactly `s(tau)` of their difference at contact (up to the trials'
     noise): the opening that makes the MGA is the object's, not the grasp's.
-    What that costs, measured on the default design (seed 0, the box): the
-    thumb alone cannot make the grasps' MGAs differ as people's do (power
-    6.5 cm at 54 % of the reach, precision 14.6 cm at 71 %, where people's
-    palm opposition opens wider and later than their pad opposition); an
-    opening in the flexion joints that could would put the flexion's
-    between-grasp share at 0.26 instead of the measured 0.38 at 50 %."""
+    The thumb alone cannot then make the grasps' MGAs differ as people's do
+    (palm opposition opens wider and later than pad opposition); what that
+    costs is measured in `reports/findings.md` ("Our world") and by
+    `tests/data/test_reach.py`."""
     lo, hi = ANTICIPATION_RANGE
     if not lo <= anticipation <= hi:
         raise ValueError(f"anticipation must be in [{lo:g}, {hi:g}], not {anticipation!r}")

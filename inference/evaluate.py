@@ -19,7 +19,7 @@ from mirror_neurons.data.recording import Recording, RecordingError, SequenceInf
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import INDEPENDENT, Dependence
 from mirror_neurons.inference.fitted import FittedModel, map_noise, predict_motor
-from mirror_neurons.inference.recognize import Recognition, grasp_log_posterior, summarise
+from mirror_neurons.inference.recognize import Recognition, grasp_log_posterior, recognition_of
 from mirror_neurons.inference.settings import RecognitionSettings
 
 ECE_BINS = 10
@@ -164,7 +164,7 @@ def recognize_inputs(
     sequences are decided together, weighed as one trial of all their frames."""
     weight = evidence_weight(fitted, mask, evidence, group)
     logp = log_evidence(fitted, v, mask, objs, weight, prior_per_frame, max_draws, group)
-    return summarise(logp)
+    return recognition_of(logp)
 
 
 def evidence_weight(

@@ -263,7 +263,7 @@ def _argmax_first(x: np.ndarray) -> np.ndarray:
     return idx
 
 
-def summarise(log_probs: np.ndarray) -> Recognition:
+def recognition_of(log_probs: np.ndarray) -> Recognition:
     """Posterior summary of `(S, N, G)` grasp log probabilities (normalised
     here, in float64, if they are not yet).
 

@@ -26,8 +26,9 @@ from dataclasses import dataclass, field
 from mirror_neurons.data.encoder import EncoderConfig
 from mirror_neurons.data.features import SegmentationConfig
 from mirror_neurons.data.hand import motor_channels
+from mirror_neurons.data.support.keys import KEYED_WHEN_SET
 from mirror_neurons.data.support.validate import at_least
-from mirror_neurons.model.config import LATE, ModelSettings
+from mirror_neurons.model.config import ModelSettings
 
 #: How recognition counts a sequence's frames (`inference.dependence`).
 EVIDENCE = ("dependent", "naive")
@@ -215,9 +216,8 @@ class RecognitionSettings:
       frames' correlation is then modelled, and `evidence` weighs only the
       dimensions. Recognition only: the fit's mixtures stay frame by frame,
       whose marginal is the trajectory's stationary one.
-      Measured (the `binocular` levers, five seeds a world): it changes
-      Exp IV by -0.004 and -0.002, Exp IV+ by +0.013 and -0.006 (default,
-      shifted world); the two eyes see almost the same error, so it is off.
+      Off by default: the two eyes see almost the same error (the
+      `binocular` levers, `reports/findings.md`).
     - `temper`: one of `TEMPERS`. `"off"`: the evidence weighed as
       `evidence` says. `"own"`: every weight also multiplied by one factor
       learned after the fit from the learner's own grasps, recognised
@@ -226,9 +226,9 @@ class RecognitionSettings:
     """
 
     evidence: str = "dependent"
-    binocular: bool = field(default=False, metadata=LATE)
-    trajectory: str = field(default="frames", metadata=LATE)
-    temper: str = field(default="off", metadata=LATE)
+    binocular: bool = field(default=False, metadata=KEYED_WHEN_SET)
+    trajectory: str = field(default="frames", metadata=KEYED_WHEN_SET)
+    temper: str = field(default="off", metadata=KEYED_WHEN_SET)
 
     def __post_init__(self):
         if self.evidence not in EVIDENCE:

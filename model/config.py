@@ -15,39 +15,6 @@ from dataclasses import dataclass
 
 from mirror_neurons.data.support.validate import at_least
 
-#: Field metadata of a setting added after results were kept under keys made
-#: without it: at its default it is left out of a configuration's key
-#: (`keyed`), so adding it stales no kept result; set, it enters the key.
-LATE = {"late": True}
-
-
-def keyed(obj):
-    """What a configuration's key is made of: `dataclasses.asdict(obj)`,
-    recursively, without the fields declared `LATE` that hold their defaults
-    (other values as they are)."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        out = {}
-        for f in dataclasses.fields(obj):
-            value = getattr(obj, f.name)
-            if f.metadata.get("late") and value == _default(f):
-                continue
-            out[f.name] = keyed(value)
-        return out
-    if isinstance(obj, (list, tuple)):
-        return [keyed(x) for x in obj]
-    if isinstance(obj, dict):
-        return {k: keyed(v) for k, v in obj.items()}
-    return obj
-
-
-def _default(f: dataclasses.Field):
-    if f.default is not dataclasses.MISSING:
-        return f.default
-    if f.default_factory is not dataclasses.MISSING:
-        return f.default_factory()
-    return dataclasses.MISSING
-
-
 #: The routes: classify in motor space through the map, or on appearance alone.
 ROUTES = ("motor", "visual")
 #: What measures the map's readings of others' demonstrations: a noise of their
@@ -80,8 +47,8 @@ class ModelSettings:
       `noise_w (D_in, J)` have prior `N(0, noise_w_scale / sqrt(D_in))`.
       Ignored on the visual route (there is no map).
     - `shared_offset`: model a per-sequence offset of the map's error, shared
-      by the sequence's frames (off by default: it measured worse, see
-      `reports/findings.md`); `offset_scale` its half-normal prior scale.
+      by the sequence's frames (off by default: `reports/findings.md`,
+      "Calibration"); `offset_scale` its half-normal prior scale.
     - `loc_scale`: prior scale of mixture means (data are standardised).
     - `scale_loc`, `scale_sd`: log-normal prior of mixture standard deviations.
     - `weight_scale`: prior scale of the map's weights (times 1/sqrt(fan-in)).
@@ -92,34 +59,25 @@ class ModelSettings:
       `demo_noise`, learned from those readings (and their glove where worn)
       with the map's noise's prior; the self-observation noise then weighs
       only self-observation. It weighs the joints as the readings' own spread
-      does (`tests/inference/test_demo_noise.py`), but learned on one
-      viewpoint's readings (which the map, free to move, clusters) it is
-      narrower than a new viewpoint's error: Exp IV fell from 0.833 to 0.600
-      in the default world, ECE 0.30 -> 0.58 in the shifted one, so it is not
-      the default (`reports/findings.md`, "Recognition against a plain rule").
+      does, but learns that spread on the training viewpoint's readings,
+      which the map, free to move, clusters; why it is not the default is
+      measured in `reports/findings.md` ("The routes on both worlds").
     - `cut_feedback`: the map and its noise learn from self-observation (and
       any glove) alone; the readings of demonstrations without a glove train
       the mixtures (and `demo_noise`) but do not move the map, as in the
       study, where the map was trained before the classifier. A cut model
       (Plummer 2015, Statistics and Computing 25:37), written as a stop of the
-      gradient in the density, so only for SVI. Measured with
-      `demo_noise="learned"`, it undoes that option's pull of the map towards
-      clustering one viewpoint's readings, but beats neither the default nor
-      the plain rule on either world (`reports/findings.md`).
+      gradient in the density, so only for SVI (measured in
+      `reports/findings.md`, "The routes on both worlds").
     - `map_error_rank`: R > 0 gives the map's error a part shared across
       joints, covariance `error_factor error_factor'` (J x R, prior
       N(0, noise_scale / sqrt(R)) per entry) on top of each joint's noise,
       wherever the map is measured or read (self-observation, gloves, the
       demonstrations' readings, recognition, the predictive checks): the
       map errs on many joints at once, which Exp IV's predictive check of
-      the closure shows. 0 (the default): diagonal. Measured at R = 1 and 2
-      (the `error-rank-*` levers, `reports/findings.md`): the one lever under
-      which recognition beats the plain rule on both worlds, the shifted one
-      lifted from 0.331 to 0.581 (R = 1; ECE 0.30 -> 0.14), but the default
-      world lowered from 0.833 to 0.781, so it is not the default. With
-      `heteroscedastic`, the diagonal is each frame's own noise: on Exp IV+
-      (R = 1) it helps both worlds (0.925 -> 0.975, 0.940 -> 0.944), on
-      `best` neither (-0.004, -0.006).
+      the closure shows. 0 (the default): diagonal. With `heteroscedastic`,
+      the diagonal is each frame's own noise. Measured as the `error-rank-*`
+      levers (`reports/findings.md`, "The routes on both worlds").
     """
 
     features: str = "motor"

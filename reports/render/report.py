@@ -38,6 +38,7 @@ from mirror_neurons.reports.render.sections import (
     _sure,
     _table2_row,
 )
+from mirror_neurons.reports.sweep.layout import OutLayout
 
 #: The experiments whose decisions get a PAV calibration diagram.
 PAVA_EXPERIMENTS = ("II", "IV", "IV+")
@@ -201,7 +202,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
 def write_report(out: Path, summary: dict, results: list[dict]) -> None:
     """Writes `results.json`, `report.md` and `figures/` under `out`."""
     validate_results(summary)
-    figures = out / "figures"
+    figures = OutLayout(out).figures
     _figure_table2(summary, figures / "table2.png")
     _figure_map_error(results, figures / "map_error.png")
     _figure_calibration(results, figures / "calibration.png")
@@ -213,5 +214,5 @@ def write_report(out: Path, summary: dict, results: list[dict]) -> None:
     for e in PAVA_EXPERIMENTS:
         _figure_pava(results, e, figures / f"pava_{e}.png")
     _figure_uncertain(out, results, figures / "uncertain.png")
-    atomic.write_text(out / "results.json", json.dumps(summary, indent=1, sort_keys=True) + "\n")
-    atomic.write_text(out / "report.md", markdown(summary, results))
+    atomic.write_text(OutLayout(out).results, json.dumps(summary, indent=1, sort_keys=True) + "\n")
+    atomic.write_text(OutLayout(out).report, markdown(summary, results))

@@ -161,18 +161,18 @@ def study_conditions(
         "occlusions": list(config.occlusions),
         "experiments": [e.name for e in config.experiments],
         "seeds": list(config.base.seeds),
-        "summary": summarise(grid),
+        "summary": conditions_summary(grid),
         "effects": effects(grid),
     }
     if cost is not None:
-        atomic.write_text(out / "sweep.json", json.dumps(cost, indent=1) + "\n")
-    atomic.write_text(out / "results.json", json.dumps(results, indent=1) + "\n")
-    figures(results, out / "figures")
-    atomic.write_text(out / "report.md", report(results))
+        atomic.write_text(OutLayout(out).sweep, json.dumps(cost, indent=1) + "\n")
+    atomic.write_text(OutLayout(out).results, json.dumps(results, indent=1) + "\n")
+    write_figures(results, OutLayout(out).figures)
+    atomic.write_text(OutLayout(out).report, report(results))
     return results
 
 
-def summarise(grid: list[dict]) -> list[dict]:
+def conditions_summary(grid: list[dict]) -> list[dict]:
     """Mean, min and max over seeds per (occlusion, anticipation, experiment)."""
     cells: dict[tuple, list[dict]] = {}
     for e in grid:
@@ -226,7 +226,7 @@ def effects(grid: list[dict]) -> list[dict]:
     return out
 
 
-def figures(results: dict, folder: Path) -> None:
+def write_figures(results: dict, folder: Path) -> None:
     """Accuracy and the map's error against anticipation (PNG, atomically)."""
     import matplotlib
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from mirror_neurons.data.recording import SELF_OBSERVATION, Recording, SequenceInfo
 from mirror_neurons.data.simulate import SimulationConfig
+from mirror_neurons.data.support.keys import keyed
 from mirror_neurons.data.world import AFFORDANCES, GRASPS
 from mirror_neurons.inference.affordance import affordance_from_labels
 from mirror_neurons.inference.calibrate import own_grasp_cells, own_grasp_temper
@@ -39,7 +40,6 @@ from mirror_neurons.inference.evaluate import (
 from mirror_neurons.inference.fit import fit
 from mirror_neurons.inference.presets import configure
 from mirror_neurons.inference.settings import FitConfig
-from mirror_neurons.model.config import keyed
 from mirror_neurons.reports.studies.checks import (
     _ppc_pvalues,
     predictive_check,
@@ -479,7 +479,7 @@ def _plain_rule_summary(rs: list[dict]) -> dict:
     }
 
 
-def summarise(results: list[dict], config: ReproduceConfig) -> dict:
+def table2_summary(results: list[dict], config: ReproduceConfig) -> dict:
     """Mean and spread over seeds of every experiment (results.json)."""
     experiments, beyond = {}, {}
     for exp in ALL_EXPERIMENTS:

@@ -403,13 +403,13 @@ def study_levers(
             home.mkdir(parents=True, exist_ok=True)
             if recordings and world in recordings:
                 given = Path(recordings[world]).resolve()
-                if not (home / "recordings").exists():
-                    (home / "recordings").symlink_to(given / "recordings")
+                if not OutLayout(home).recordings.exists():
+                    OutLayout(home).recordings.symlink_to(OutLayout(given).recordings)
                 # The baseline is that run's Exp IV: its results are kept under the same keys.
                 base = home / BASELINE
                 if LEVERS[BASELINE].experiment == EXP_IV and not base.exists():
                     base.mkdir()
-                    (base / "runs").symlink_to(given / "runs")
+                    OutLayout(base).runs.symlink_to(OutLayout(given).runs)
             for seed in cfg.seeds:
                 if recording_state(home, seed, cfg.simulation) != "ready":
                     sims += recording_tasks(home, seed, cfg.simulation, f"{world} seed {seed}")[0]
@@ -419,8 +419,8 @@ def study_levers(
             for name in config.levers:
                 folder = out / world / name
                 folder.mkdir(parents=True, exist_ok=True)
-                if world not in recorded and not (folder / "recordings").exists():
-                    (folder / "recordings").symlink_to(Path("..") / "recordings")
+                if world not in recorded and not OutLayout(folder).recordings.exists():
+                    OutLayout(folder).recordings.symlink_to(Path("..") / "recordings")
                 tasks += plan(folder, world_config(world), (LEVERS[name].experiment,),
                               affordance=False, label=f"{world} {name} ", say=_log,
                               recorded=given(world))  # fmt: skip
@@ -442,11 +442,11 @@ def study_levers(
         "object": config.base.object,
         "levers": {n: LEVERS[n].doc for n in config.levers},
         "seeds": list(config.base.seeds),
-        "summary": summarise(grid),
+        "summary": levers_summary(grid),
     }
-    atomic.write_text(out / "sweep.json", json.dumps(cost, indent=1) + "\n")
-    atomic.write_text(out / "results.json", json.dumps(results, indent=1) + "\n")
-    atomic.write_text(out / "report.md", report(results))
+    atomic.write_text(OutLayout(out).sweep, json.dumps(cost, indent=1) + "\n")
+    atomic.write_text(OutLayout(out).results, json.dumps(results, indent=1) + "\n")
+    atomic.write_text(OutLayout(out).report, report(results))
     return results
 
 
@@ -458,7 +458,7 @@ KEYS = ("test_accuracy", "box_accuracy", "worst_box_viewpoint_accuracy", "ece",
         "tempered_ece")  # fmt: skip
 
 
-def summarise(grid: list[dict]) -> list[dict]:
+def levers_summary(grid: list[dict]) -> list[dict]:
     """Per (world, lever): the mean, min and max over seeds of each score,
     and the mean paired difference of test accuracy from the baseline."""
     cells: dict[tuple, list[dict]] = {}
@@ -700,7 +700,7 @@ def _run(args) -> dict:
         if world not in config.worlds or not folder:
             raise UsageError(f"--recordings takes WORLD=DIR with WORLD one of "
                              f"{', '.join(config.worlds)}, not {item!r}")  # fmt: skip
-        if not (Path(folder) / "recordings").is_dir():
+        if not OutLayout(folder).recordings.is_dir():
             raise UsageError(f"--recordings {item}: {folder} holds no recordings/ folder "
                              "(a mirror reproduce output)")  # fmt: skip
         recordings[world] = Path(folder)

@@ -405,10 +405,10 @@ def study_map(out: str | Path, recordings: list, config: MapStudyConfig, seed: i
         running.run(tasks)
     per = [json.loads(path.read_text()) for path in paths]
     results = {"version": RESULT_VERSION, "config": dataclasses.asdict(config), "seed": seed,
-               "recordings": per, "summary": summarise(per)}  # fmt: skip
-    figures(results, out / "figures")
-    atomic.write_text(out / "results.json", json.dumps(results, indent=1))
-    atomic.write_text(out / "report.md", report(results))
+               "recordings": per, "summary": map_study_summary(per)}  # fmt: skip
+    write_figures(results, OutLayout(out).figures)
+    atomic.write_text(OutLayout(out).results, json.dumps(results, indent=1))
+    atomic.write_text(OutLayout(out).report, report(results))
     return results
 
 
@@ -442,7 +442,7 @@ SUMMARY = {
 }
 
 
-def summarise(per: list[dict]) -> dict:
+def map_study_summary(per: list[dict]) -> dict:
     """Mean and spread over recordings of each route's headline numbers,
     the separations, the oracle's and the curves'."""
     out: dict = {"n_recordings": len(per)}
@@ -575,7 +575,7 @@ def report(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def figures(results: dict, folder: Path) -> None:
+def write_figures(results: dict, folder: Path) -> None:
     """map_curves.png: RMSE, bias and the cross-view classifier against the
     share of self-observation and the encoder's size (mean ± sd);
     map_bias.png: the bias's length by frame from the end, per new viewpoint."""

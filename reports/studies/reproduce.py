@@ -23,7 +23,11 @@ from mirror_neurons.data.support import atomic
 from mirror_neurons.data.support.console import log
 from mirror_neurons.reports.render.report import write_report
 from mirror_neurons.reports.studies.checks import compare_models
-from mirror_neurons.reports.studies.experiments import ALL_EXPERIMENTS, ReproduceConfig, summarise
+from mirror_neurons.reports.studies.experiments import (
+    ALL_EXPERIMENTS,
+    ReproduceConfig,
+    table2_summary,
+)
 from mirror_neurons.reports.sweep.engine import Compiled, Engine, EngineSettings, Ran, Ref, Task
 from mirror_neurons.reports.sweep.layout import OutLayout
 from mirror_neurons.reports.sweep.tasks import (
@@ -184,7 +188,7 @@ def reproduce(
         for seed in config.seeds
         for exp in ALL_EXPERIMENTS
     ]
-    summary = summarise(results, config)
+    summary = table2_summary(results, config)
     summary["comparison"] = compare_models(out, config.seeds)
     first = config.seeds[0]
     summary["affordance"] = read_result(

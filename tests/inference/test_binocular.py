@@ -122,7 +122,7 @@ def test_binocular_recognition_gives_each_eye_its_trials_posterior(fitted_motor,
         assert rule["decisions"][p[0]] == rule["decisions"][p[1]]
 
 
-def test_a_setting_added_late_leaves_kept_keys_as_they_were():
+def test_a_setting_keyed_only_when_set_leaves_kept_keys_as_they_were():
     config = FitConfig()
     old = dataclasses.asdict(config)
     # The configuration as keyed before these settings existed:

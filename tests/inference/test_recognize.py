@@ -16,7 +16,7 @@ from mirror_neurons.inference.recognize import (
     grasp_log_posterior,
     offset_nodes,
     pooling,
-    summarise,
+    recognition_of,
 )
 from mirror_neurons.model.joint import (
     ModelConfig,
@@ -47,7 +47,7 @@ def test_recognition_summary_against_scipy_and_numpy(n_draws, n_grasps):
     log_probs = (rng.normal(size=(n_draws, 40, n_grasps)) * 30).astype(np.float32)
     log_probs[:, :3] = log_probs[:1, :3]  # sequences on which every draw agrees
     log_probs[:, 3] = 0.0  # exact ties between grasps: argmax takes the first
-    r = summarise(log_probs)
+    r = recognition_of(log_probs)
     ref = special.log_softmax(log_probs.astype(np.float64), axis=2)
     np.testing.assert_allclose(r.log_draws, ref, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(r.draws, np.exp(ref), rtol=1e-12, atol=1e-300)
@@ -95,7 +95,7 @@ def test_recognition_uses_prior_once_and_marginalises_unknown_objects():
     joint = np.array([[0.5 * 0.3, 0.5 * 0.7], [0.5 * 1e-9, 0.5 * (1 - 1e-9)]]) * np.exp(ll)
     ref3 = np.log(joint.sum(0) / joint.sum())
     np.testing.assert_allclose(unk, ref3, atol=1e-4)
-    r = summarise(np.stack([lp, lp])[:, None, :])
+    r = recognition_of(np.stack([lp, lp])[:, None, :])
     assert r.decision.tolist() == [int(np.argmax(lp))]
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from mirror_neurons.reports.cli import main
-from mirror_neurons.reports.studies.levers import LEVERS, summarise
+from mirror_neurons.reports.studies.levers import LEVERS, levers_summary
 
 ARGV = ["study", "levers", "--tiny", "--seeds", "1", "--workers", "0", "--worlds", "default"]
 
@@ -56,7 +56,7 @@ def test_the_summary_pairs_each_seed_with_its_baseline():
         for lever, s, a in (("best-pca", 0, 0.9), ("best-pca", 1, 0.45),
                             ("best-pca-own", 0, 0.95), ("best-pca-own", 1, 1.0))
     ]  # fmt: skip
-    rows = {r["lever"]: r for r in summarise(grid)}
+    rows = {r["lever"]: r for r in levers_summary(grid)}
     # Exp IV+'s levers against Exp IV+ itself, not the study's route.
     assert rows["best-pca-own"]["baseline"] == "best-pca"
     assert rows["best-pca-own"]["vs_baseline"] == pytest.approx(0.3)  # (0.05 + 0.55) / 2
