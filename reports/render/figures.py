@@ -1,10 +1,13 @@
-"""The reproduction report's figures (PNG, matplotlib and arviz-plots), one
-function per figure, each drawn from the run's own results."""
+"""The reproduction report's figures (PNG, matplotlib and arviz-plots), each
+drawn from the run's own results: one function per figure and one entry in
+`FIGURES`, which the report draws them from."""
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -12,9 +15,20 @@ from mirror_neurons.data.support import atomic
 from mirror_neurons.reports.sweep.layout import OutLayout
 
 FIGURE2_JOINT = "index_pip"
+#: The experiments whose decisions get a PAV calibration diagram.
+PAVA_EXPERIMENTS = ("II", "IV", "IV+")
 
 
-def _figure_table2(summary: dict, path: Path) -> None:
+class Inputs(NamedTuple):
+    """What a figure is drawn from: the run's folder, its summary
+    (`results.json`) and its per-(seed, experiment) results."""
+
+    out: Path
+    summary: dict
+    results: list[dict]
+
+
+def table2(summary: dict, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -45,10 +59,10 @@ def _figure_table2(summary: dict, path: Path) -> None:
     ax.set_ylabel("test accuracy (box)")
     ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
 
 
-def _figure_map_error(results: list[dict], path: Path) -> None:
+def map_error(results: list[dict], path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -69,12 +83,12 @@ def _figure_map_error(results: list[dict], path: Path) -> None:
     axes[1].set_xlabel("frame, counted back from the completed grasp (0)")
     axes[1].set_title("by frame (closed, occluded hand at 0)", fontsize=9)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
 
 
-def _figure_calibration(results: list[dict], path: Path) -> None:
+def calibration(results: list[dict], path: Path) -> None:
     """The histogram of decision probabilities, pooled over seeds (the
-    calibration itself is arviz-plots' PAV diagram, `_figure_pava`)."""
+    calibration itself is arviz-plots' PAV diagram, `pava`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -98,10 +112,10 @@ def _figure_calibration(results: list[dict], path: Path) -> None:
     ax.set_title("decision uncertainty (test sequences, all seeds)", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
 
 
-def _figure_temporal(summary: dict, path: Path) -> None:
+def temporal(summary: dict, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -116,10 +130,10 @@ def _figure_temporal(summary: dict, path: Path) -> None:
     ax.set_ylim(0, 1.05)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
 
 
-def _figure_reconstruction(results: list[dict], path: Path) -> bool:
+def reconstruction(results: list[dict], path: Path) -> bool:
     """The study's Figure 2: one joint over several test trials, the glove
     against the map's estimate with its 90 % band."""
     import matplotlib
@@ -152,11 +166,11 @@ def _figure_reconstruction(results: list[dict], path: Path) -> bool:
     ax.set_ylabel(f"{FIGURE2_JOINT} (deg)")
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path)
     return True
 
 
-def _figure_imitation(results: list[dict], path: Path) -> bool:
+def imitation(results: list[dict], path: Path) -> bool:
     """The study's Figure 5: the observed final frame beside the hand rendered
     from the glove and from the map's estimate (same canonical view)."""
     import cv2
@@ -206,7 +220,7 @@ def _figure_imitation(results: list[dict], path: Path) -> bool:
     return ok
 
 
-def _figure_ppc(out: Path, seed: int, experiment: str, path: Path) -> bool:
+def ppc(out: Path, seed: int, experiment: str, path: Path) -> bool:
     """Posterior predictive check (arviz-plots `plot_ppc_dist`) of the
     experiment's training features, one panel per (grasp, object) cell."""
     import arviz as az
@@ -229,7 +243,7 @@ def _figure_ppc(out: Path, seed: int, experiment: str, path: Path) -> bool:
     return True
 
 
-def _figure_pava(results: list[dict], experiment: str, path: Path, draws: int = 200) -> bool:
+def pava(results: list[dict], experiment: str, path: Path, draws: int = 200) -> bool:
     """PAV-adjusted calibration diagram (arviz-plots `plot_ppc_pava`) of the
     experiment's test decisions pooled over seeds: the observed event is the
     second grasp, its predictive draws Bernoulli with each sequence's
@@ -269,7 +283,7 @@ def _save_collection(pc, path: Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _figure_uncertain(out: Path, results: list[dict], path: Path, most: int = 12) -> int:
+def uncertain(out: Path, results: list[dict], path: Path, most: int = 12) -> int:
     """The final frames of the test sequences whose decision is uncertain
     (first seed, Exp IV then Exp II), labelled with truth and probability."""
     import cv2
@@ -323,7 +337,7 @@ def _figure_uncertain(out: Path, results: list[dict], path: Path, most: int = 12
     return len(picks)
 
 
-def _save(fig, path: Path) -> None:
+def save_png(fig, path: Path) -> None:
     import io
 
     import matplotlib.pyplot as plt
@@ -332,3 +346,23 @@ def _save(fig, path: Path) -> None:
     fig.savefig(buf, format="png")
     plt.close(fig)
     atomic.write_bytes(path, buf.getvalue())
+
+
+#: The report's figures, by file name under `figures/`, each drawn from the
+#: run's `Inputs`: a new figure is its function and one entry here.
+FIGURES: dict[str, Callable[[Inputs, Path], object]] = {
+    "table2.png": lambda run, path: table2(run.summary, path),
+    "map_error.png": lambda run, path: map_error(run.results, path),
+    "calibration.png": lambda run, path: calibration(run.results, path),
+    "temporal.png": lambda run, path: temporal(run.summary, path),
+    "reconstruction.png": lambda run, path: reconstruction(run.results, path),
+    "imitation.png": lambda run, path: imitation(run.results, path),
+    **{
+        f"ppc_{e}.png": lambda run, path, e=e: ppc(run.out, run.summary["seeds"][0], e, path)
+        for e in ("II", "IV")
+    },
+    **{
+        f"pava_{e}.png": lambda run, path, e=e: pava(run.results, e, path) for e in PAVA_EXPERIMENTS
+    },
+    "uncertain.png": lambda run, path: uncertain(run.out, run.results, path),
+}

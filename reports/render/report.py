@@ -12,36 +12,15 @@ from pathlib import Path
 import numpy as np
 
 from mirror_neurons.data.support import atomic
+from mirror_neurons.reports.render import sections
 from mirror_neurons.reports.render.figures import (
     FIGURE2_JOINT,
-    _figure_calibration,
-    _figure_imitation,
-    _figure_map_error,
-    _figure_pava,
-    _figure_ppc,
-    _figure_reconstruction,
-    _figure_table2,
-    _figure_temporal,
-    _figure_uncertain,
-)
-from mirror_neurons.reports.render.sections import (
-    _affordance,
-    _comparison,
-    _ece_noise,
-    _evidence,
-    _grasps,
-    _map_bias,
-    _ours,
-    _plain,
-    _ppc,
-    _reading,
-    _sure,
-    _table2_row,
+    FIGURES,
+    PAVA_EXPERIMENTS,
+    Inputs,
 )
 from mirror_neurons.reports.sweep.layout import OutLayout
 
-#: The experiments whose decisions get a PAV calibration diagram.
-PAVA_EXPERIMENTS = ("II", "IV", "IV+")
 REQUIRED_KEYS = ("train_accuracy", "test_accuracy", "n_train", "n_test", "modes")
 
 
@@ -82,13 +61,13 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, e in exps.items():
-        lines.append(_table2_row(f"Exp {name}", e, f"{e['study']['test_accuracy']:.2f}"))
+        lines.append(sections.table2_row(f"Exp {name}", e, f"{e['study']['test_accuracy']:.2f}"))
     for name, e in summary.get("beyond", {}).items():
-        lines.append(_table2_row(f"Exp {name} (ours: {_ours(e)})", e, "–"))
+        lines.append(sections.table2_row(f"Exp {name} (ours: {sections.ours(e)})", e, "–"))
     lines += ["", "![Table 2](figures/table2.png)", ""]
     lines += [
         "Scores of the test decisions (mean over seeds) and confusion matrices summed over "
-        "seeds (rows: truth, columns: decision; " + " / ".join(_grasps(results)) + "):",
+        "seeds (rows: truth, columns: decision; " + " / ".join(sections.grasps(results)) + "):",
         "",
         "| | Brier | log loss | ECE | confusion |",
         "|---|---|---|---|---|",
@@ -100,13 +79,13 @@ def markdown(summary: dict, results: list[dict]) -> str:
             f"| Exp {name} | {e['brier']:.3f} | {e['log_loss']:.3f} | {e['ece']:.3f} | {rows} |"
         )
     lines.append("")
-    lines += _evidence(
+    lines += sections.evidence(
         exps | summary.get("beyond", {}),
         summary.get("affordance"),
         summary["config"]["window"] or 8,
     )
-    lines += _plain(exps | summary.get("beyond", {}))
-    lines += _reading(exps, summary.get("beyond", {}))
+    lines += sections.plain(exps | summary.get("beyond", {}))
+    lines += sections.reading(exps, summary.get("beyond", {}))
     if any(r["experiment"] == "IV" and r.get("map_error") for r in results):
 
         def rmse(name: str) -> str:
@@ -121,7 +100,9 @@ def markdown(summary: dict, results: list[dict]) -> str:
             )
 
         plus = [n for n in summary.get("beyond", {}) if any(r["experiment"] == n for r in results)]
-        others = "".join(f"; Exp {n}, {_ours(summary['beyond'][n])}: {rmse(n)}" for n in plus)
+        others = "".join(
+            f"; Exp {n}, {sections.ours(summary['beyond'][n])}: {rmse(n)}" for n in plus
+        )
         lines += [
             "## The visuo-motor map",
             "",
@@ -142,7 +123,7 @@ def markdown(summary: dict, results: list[dict]) -> str:
             "",
             "![imitation](figures/imitation.png)",
             "",
-            *_map_bias(results, ["IV", *plus]),
+            *sections.map_bias(results, ["IV", *plus]),
         ]
     lines += [
         "## Calibration and decision uncertainty",
@@ -164,8 +145,8 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "",
         "![uncertain sequences](figures/uncertain.png)",
         "",
-        *_sure(results),
-        *_ece_noise(results),
+        *sections.sure(results),
+        *sections.ece_noise(results),
         "## Temporal integration",
         "",
         "Accuracy against the number of final frames integrated (the fit used the last "
@@ -181,9 +162,9 @@ def markdown(summary: dict, results: list[dict]) -> str:
         "![temporal integration](figures/temporal.png)",
         "",
     ]
-    lines += _ppc(summary, results)
-    lines += _comparison(summary.get("comparison", {}))
-    lines += _affordance(summary.get("affordance"))
+    lines += sections.ppc(summary, results)
+    lines += sections.comparison(summary.get("comparison", {}))
+    lines += sections.affordance(summary.get("affordance"))
     lines += [
         "## How to read this report",
         "",
@@ -202,17 +183,8 @@ def markdown(summary: dict, results: list[dict]) -> str:
 def write_report(out: Path, summary: dict, results: list[dict]) -> None:
     """Writes `results.json`, `report.md` and `figures/` under `out`."""
     validate_results(summary)
-    figures = OutLayout(out).figures
-    _figure_table2(summary, figures / "table2.png")
-    _figure_map_error(results, figures / "map_error.png")
-    _figure_calibration(results, figures / "calibration.png")
-    _figure_temporal(summary, figures / "temporal.png")
-    _figure_reconstruction(results, figures / "reconstruction.png")
-    _figure_imitation(results, figures / "imitation.png")
-    for e in ("II", "IV"):
-        _figure_ppc(out, summary["seeds"][0], e, figures / f"ppc_{e}.png")
-    for e in PAVA_EXPERIMENTS:
-        _figure_pava(results, e, figures / f"pava_{e}.png")
-    _figure_uncertain(out, results, figures / "uncertain.png")
+    run = Inputs(out, summary, results)
+    for name, draw in FIGURES.items():
+        draw(run, OutLayout(out).figures / name)
     atomic.write_text(OutLayout(out).results, json.dumps(summary, indent=1, sort_keys=True) + "\n")
     atomic.write_text(OutLayout(out).report, markdown(summary, results))

@@ -14,7 +14,7 @@ def _fmt(x: float) -> str:
     return f"{x:.3f}"
 
 
-def _ours(e: dict) -> str:
+def ours(e: dict) -> str:
     """What an experiment beyond the study changes: its features and its map."""
     options = {
         "upright": "the crop turned upright",
@@ -38,7 +38,7 @@ def _motor_state(e: dict) -> str:
     return "15 flexion angles"
 
 
-def _table2_row(label: str, e: dict, study: str) -> str:
+def table2_row(label: str, e: dict, study: str) -> str:
     lo, hi = e["test_rate_interval_94_by_seed"][0]
     modes = ", ".join(f"{c} {m:.1f}" for c, m in e["modes"].items())
     read = (
@@ -60,7 +60,7 @@ def _table2_row(label: str, e: dict, study: str) -> str:
     )
 
 
-def _comparison(comp: dict) -> list[str]:
+def comparison(comp: dict) -> list[str]:
     rows = comp.get("per_seed", [])
     if not rows:
         return []
@@ -97,7 +97,7 @@ def _comparison(comp: dict) -> list[str]:
     return out + [""]
 
 
-def _ppc(summary: dict, results: list[dict]) -> list[str]:
+def ppc(summary: dict, results: list[dict]) -> list[str]:
     first = summary["seeds"][0]
     rows = {r["experiment"]: r for r in results if r["seed"] == first and r.get("ppc_pvalues")}
     if not rows:
@@ -121,12 +121,12 @@ def _ppc(summary: dict, results: list[dict]) -> list[str]:
             out.append(f"| {e} | {cell.replace('__', '/')} | {p['mean']:.2f} | {p['sd']:.2f} |")
     out += ["", "Reading:", ""]
     for e, r in rows.items():
-        out.append(f"- Exp {e}: " + _ppc_reading(r["ppc_pvalues"], r["features"]))
+        out.append(f"- Exp {e}: " + ppc_reading(r["ppc_pvalues"], r["features"]))
     out += ["", "![PPC, Exp IV](figures/ppc_IV.png)", "", "![PPC, Exp II](figures/ppc_II.png)", ""]
     return out
 
 
-def _ppc_reading(pvalues: dict, features: str, tail: float = 0.05) -> str:
+def ppc_reading(pvalues: dict, features: str, tail: float = 0.05) -> str:
     """Which features of the data the mixtures reproduce, from the p-values
     (p = share of replicates at or above the data's value)."""
     parts = []
@@ -198,7 +198,7 @@ def _concentration(a: dict, short: bool = False) -> str:
     )
 
 
-def _affordance(a: dict | None) -> list[str]:
+def affordance(a: dict | None) -> list[str]:
     if not a:
         return []
     out = [
@@ -265,7 +265,7 @@ def _affordance(a: dict | None) -> list[str]:
     return out + [""]
 
 
-def _evidence(exps: dict, a: dict | None, n: int) -> list[str]:
+def evidence(exps: dict, a: dict | None, n: int) -> list[str]:
     """Naive-Bayes evidence against evidence weighed by its dependence."""
     rows = [(f"Exp {n}", e["evidence"], e["naive_evidence"], e) for n, e in exps.items()
             if "naive_evidence" in e]  # fmt: skip
@@ -302,7 +302,7 @@ def _evidence(exps: dict, a: dict | None, n: int) -> list[str]:
     return out + [""]
 
 
-def _plain(exps: dict) -> list[str]:
+def plain(exps: dict) -> list[str]:
     """The joint model's decisions against a plain rule on its own readings."""
     rows = [(n, e) for n, e in exps.items() if "plain_rule_accuracy" in e]
     if not rows:
@@ -330,7 +330,7 @@ def _plain(exps: dict) -> list[str]:
     return out + [""]
 
 
-def _map_bias(results: list[dict], names: list[str]) -> list[str]:
+def map_bias(results: list[dict], names: list[str]) -> list[str]:
     """The map's bias on the test viewpoints against the distance it must
     stay inside: per experiment, by seed, the mean length of the (viewpoint,
     grasp) cells' mean signed error over the last frames, and the true
@@ -363,7 +363,7 @@ def _map_bias(results: list[dict], names: list[str]) -> list[str]:
     ]
 
 
-def _sure(results: list[dict]) -> list[str]:
+def sure(results: list[dict]) -> list[str]:
     """How often each experiment's decisions are flagged uncertain, and how
     right the others are: test sequences pooled over seeds."""
     pooled: dict[str, list[tuple[bool, bool]]] = {}
@@ -392,7 +392,7 @@ def _sure(results: list[dict]) -> list[str]:
 ECE_REPLICATES = 1000
 
 
-def _ece_noise(results: list[dict]) -> list[str]:
+def ece_noise(results: list[dict]) -> list[str]:
     """Each experiment's ECE (mean over seeds) beside the ECE a perfectly
     calibrated model would score with the same decisions' probabilities on
     as many test sequences: what sampling alone puts into the measurement."""
@@ -429,11 +429,11 @@ def _ece_noise(results: list[dict]) -> list[str]:
     return [*lines, ""]
 
 
-def _grasps(results: list[dict]) -> list[str]:
+def grasps(results: list[dict]) -> list[str]:
     return next((r["test"]["grasps"] for r in results if r.get("test")), [])
 
 
-def _reading(exps: dict, beyond: dict) -> list[str]:
+def reading(exps: dict, beyond: dict) -> list[str]:
     """A few sentences computed from the numbers (no verdict typed in)."""
     out = ["## What the numbers say", ""]
     if "I" in exps and "II" in exps:
@@ -464,7 +464,7 @@ def _reading(exps: dict, beyond: dict) -> list[str]:
             else ""
         )
         out.append(
-            f"- Exp {name}, the same design with {_ours(e)}: {e['test_accuracy']:.2f} ± "
+            f"- Exp {name}, the same design with {ours(e)}: {e['test_accuracy']:.2f} ± "
             f"{e['test_accuracy_sd']:.2f}, ECE {e['ece']:.3f}{against}."
         )
     out.append("")

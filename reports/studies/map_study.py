@@ -584,7 +584,7 @@ def write_figures(results: dict, folder: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mirror_neurons.reports.render.figures import _save
+    from mirror_neurons.reports.render.figures import save_png
 
     s = results["summary"]
     fig, axes = plt.subplots(2, 3, figsize=(11, 6), dpi=110)
@@ -610,7 +610,7 @@ def write_figures(results: dict, folder: Path) -> None:
             ax.set_xlabel(xlabel, fontsize=8)
             ax.set_ylabel(label, fontsize=8)
     fig.tight_layout()
-    _save(fig, folder / "map_curves.png")
+    save_png(fig, folder / "map_curves.png")
 
     fig, ax = plt.subplots(figsize=(6, 3.6), dpi=110)
     tv = results["config"]["training_view"]
@@ -637,7 +637,7 @@ def write_figures(results: dict, folder: Path) -> None:
     ax.set_title("the map's bias per viewpoint/grasp (first recording, 15 PCA)", fontsize=9)
     ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
-    _save(fig, folder / "map_bias.png")
+    save_png(fig, folder / "map_bias.png")
 
 
 def _add_arguments(s) -> None:

@@ -204,7 +204,7 @@ def test_a_variant_of_a_row_splits_as_the_row_does(tiny_recording):
 
 
 def test_sure_decisions_are_counted_apart_from_the_uncertain_ones():
-    from mirror_neurons.reports.render.sections import _sure
+    from mirror_neurons.reports.render.sections import sure
 
     def run(name, *seqs):
         keys = ("uncertain", "truth", "decision")
@@ -218,22 +218,22 @@ def test_sure_decisions_are_counted_apart_from_the_uncertain_ones():
         run("IV", (False, "precision", "power"), (False, "power", "power")),
         run("I", (False, "power", "power")),
     ]
-    lines = _sure(results)
+    lines = sure(results)
     assert "| Exp IV | 3 | 0.667 | 1 | 0.000 |" in lines
     assert "| Exp I | 1 | 1.000 | 0 | – |" in lines
 
 
 def test_ppc_reading_names_the_misses_and_their_side():
-    from mirror_neurons.reports.render.sections import _ppc_reading
+    from mirror_neurons.reports.render.sections import ppc_reading
 
     motor = {"power__box": {"mean": 0.71, "sd": 0.0}, "precision__box": {"mean": 0.6, "sd": 0.04}}
-    text = _ppc_reading(motor, "motor")
+    text = ppc_reading(motor, "motor")
     assert text.startswith(
         "the mean fits in every cell; the spread misses in power/box, precision/box "
         "(replicates narrower than the data). The mixtures and the map's noise are diagonal"
     )
     visual = {"power__box": {"mean": 0.99, "sd": 0.5}, "precision__box": {"mean": 0.02, "sd": 0.97}}
-    assert _ppc_reading(visual, "visual") == (
+    assert ppc_reading(visual, "visual") == (
         "the mean misses in power/box, precision/box (replicates higher/lower than the data); "
         "the spread misses in precision/box (replicates wider than the data)."
     )
