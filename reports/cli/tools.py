@@ -13,10 +13,13 @@ def cmd_contact_sheet(args) -> None:
 
 
 def cmd_bench(args) -> None:
-    from mirror_neurons.reports.bench import MissingPeer, run_benchmarks
+    from dataclasses import fields
 
+    from mirror_neurons.reports.bench import BenchOptions, MissingPeer, run_benchmarks
+
+    options = BenchOptions(**{f.name: getattr(args, f.name) for f in fields(BenchOptions)})
     try:
-        results, text = run_benchmarks(args)
+        results, text = run_benchmarks(options)
     except MissingPeer as err:
         raise UsageError(str(err)) from None
     emit(args, results, lambda _: text)

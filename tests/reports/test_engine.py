@@ -185,7 +185,8 @@ def test_the_sweep_benchmark_reads_each_runs_own_account(monkeypatch, capsys):
     arithmetic, each run had an empty cache of its own."""
     import json
 
-    from mirror_neurons.reports import bench
+    from mirror_neurons.reports.bench import sweep as bench
+    from mirror_neurons.reports.studies.experiments import TINY
 
     seen = []
 
@@ -206,12 +207,12 @@ def test_the_sweep_benchmark_reads_each_runs_own_account(monkeypatch, capsys):
     cpu = iter([10.0, 550.0, 600.0, 850.0])
     monkeypatch.setattr(bench, "reproduce", fake_reproduce)
     monkeypatch.setattr(bench.time, "perf_counter", lambda: next(clock))
-    monkeypatch.setattr(bench, "_cpu_seconds", lambda: next(cpu))
+    monkeypatch.setattr(bench, "cpu_seconds", lambda: next(cpu))
     median = {"capacity": 1.25, "alone_seconds": 10.0, "side_by_side_seconds": [15.0, 16.0]}
     rounds = [dict(median, capacity=1.5), median, dict(median, capacity=1.0)]
     machine = {**median, "rounds": rounds}
     monkeypatch.setattr(bench, "machine_capacity", lambda n: machine)
-    results, lines = bench.bench_sweep(bench.TINY, 2)
+    results, lines = bench.bench_sweep(TINY, 2)
     assert [s.workers for s in seen] == [0, 2] and len({s.cache for s in seen}) == 2
     sweep = results["sweep"]
     assert sweep["speedup"] == 2.0  # 300 s against 150 s
@@ -235,7 +236,8 @@ def test_the_warm_run_reuses_the_clusters_cache_and_nothing_is_left(monkeypatch,
     cluster's run wrote (and finds it there); every folder is removed."""
     import json
 
-    from mirror_neurons.reports import bench
+    from mirror_neurons.reports.bench import sweep as bench
+    from mirror_neurons.reports.studies.experiments import TINY
 
     seen = []
 
@@ -254,7 +256,7 @@ def test_the_warm_run_reuses_the_clusters_cache_and_nothing_is_left(monkeypatch,
     monkeypatch.setattr(bench, "reproduce", fake_reproduce)
     one = {"capacity": 2.0, "alone_seconds": 1.0, "side_by_side_seconds": [1.0, 1.0]}
     monkeypatch.setattr(bench, "machine_capacity", lambda n: {**one, "rounds": [one]})
-    results, _ = bench.bench_sweep(bench.TINY, 2, warm=True)
+    results, _ = bench.bench_sweep(TINY, 2, warm=True)
     assert list(results["sweep"]["runs"]) == ["in-process", "2 workers", "2 workers, warm cache"]
     (_, here, _), (_, cold, found_cold), (n, warm, found_warm) = seen
     assert n == 2 and warm == cold != here and not found_cold and found_warm
@@ -267,12 +269,12 @@ def test_cpu_seconds_count_an_ended_child_process():
     import subprocess
     import sys
 
-    from mirror_neurons.reports import bench
+    from mirror_neurons.reports.bench.timing import cpu_seconds
 
-    before = bench._cpu_seconds()
+    before = cpu_seconds()
     spin = "import time\nt = time.process_time()\nwhile time.process_time() - t < 0.3: pass"
     subprocess.run([sys.executable, "-c", spin], check=True)
-    assert bench._cpu_seconds() - before >= 0.25
+    assert cpu_seconds() - before >= 0.25
 
 
 def test_task_seconds_are_summed_by_kind_whatever_the_label():
