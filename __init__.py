@@ -28,11 +28,11 @@ from mirror_neurons.data.recording import Recording, RecordingError, load_record
 from mirror_neurons.data.simulate import SimulationConfig
 from mirror_neurons.data.simulate import simulate as _simulate
 from mirror_neurons.inference.evaluate import evaluate
-from mirror_neurons.inference.evaluate import recognize_sequences as _recognize_sequences
 from mirror_neurons.inference.fit import fit
 from mirror_neurons.inference.fitted import FittedModel
 from mirror_neurons.inference.presets import PRESETS, Preset, configure
 from mirror_neurons.inference.recognize import Recognition
+from mirror_neurons.inference.sequences import recognize_sequences as _recognize_sequences
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.inference.store import ModelFileError, load_model, save_model
 

@@ -23,13 +23,13 @@ from __future__ import annotations
 import numpy as np
 
 from mirror_neurons.data.recording import SequenceInfo
-from mirror_neurons.inference.evaluate import (
+from mirror_neurons.inference.fitted import FittedModel
+from mirror_neurons.inference.sequences import (
     evidence_weight,
     groups_of,
     log_evidence,
     sequence_inputs,
 )
-from mirror_neurons.inference.fitted import FittedModel
 
 #: The factors tried, from a fiftieth of the fitted weight to fifty times it.
 GRID = np.geomspace(0.02, 50.0, 121)

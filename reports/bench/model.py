@@ -62,10 +62,10 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     import numpy as np
 
     from mirror_neurons.inference.classical_fit import fit_classical
-    from mirror_neurons.inference.evaluate import recognize_inputs, sequence_inputs
     from mirror_neurons.inference.fitted import FittedModel
     from mirror_neurons.inference.prepare import prepare
     from mirror_neurons.inference.presets import configure
+    from mirror_neurons.inference.sequences import recognize_inputs, sequence_inputs
     from mirror_neurons.inference.svi import SVI_CHUNK, fit_svi
 
     config = configure("study", {"viewpoints": ("v0",)})
@@ -206,9 +206,9 @@ def bench_best(rec, workers: int) -> tuple[dict, list[str]]:
     from mirror_neurons.data.encoder import fit_encoder
     from mirror_neurons.data.recording import SELF_OBSERVATION
     from mirror_neurons.inference import dataset as ds
-    from mirror_neurons.inference.evaluate import recognize_sequences
     from mirror_neurons.inference.fit import fit
     from mirror_neurons.inference.presets import configure
+    from mirror_neurons.inference.sequences import recognize_sequences
 
     config = configure("best", BENCH_BEST)
     vision = config.vision

@@ -156,7 +156,7 @@ def _model_and_recording(args):
 
 
 def cmd_recognize(args) -> None:
-    from mirror_neurons.inference.evaluate import recognize_sequences
+    from mirror_neurons.inference.sequences import recognize_sequences
 
     fitted, rec = _model_and_recording(args)
     with bad_input(args.recording):

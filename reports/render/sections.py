@@ -313,7 +313,7 @@ def plain(exps: dict) -> list[str]:
         "Each motor-route fit's map readings of the test sequences (the posterior-mean "
         "estimate, averaged over the window's frames with a hand), decided by a nearest class "
         "mean with a pooled spread, the class means from the same training demonstrations' "
-        "readings (`inference.evaluate.plain_rule`): no prior, no mixture, no evidence "
+        "readings (`inference.plain_rule.plain_rule`): no prior, no mixture, no evidence "
         "weighting. Recognition that loses to it throws away what its own readings carry.",
         "",
         "| | joint model, by seed | mean | plain rule, by seed | mean | seeds the rule wins |",
@@ -334,7 +334,7 @@ def map_bias(results: list[dict], names: list[str]) -> list[str]:
     """The map's bias on the test viewpoints against the distance it must
     stay inside: per experiment, by seed, the mean length of the (viewpoint,
     grasp) cells' mean signed error over the last frames, and the true
-    angles' between-grasp distance on the same frames (`evaluate._bias`)."""
+    angles' between-grasp distance on the same frames (`inference.map_diagnostics.map_bias`)."""
     rows = []
     for name in names:
         bs = [r["map_error"]["bias"] for r in results
@@ -396,7 +396,7 @@ def ece_noise(results: list[dict]) -> list[str]:
     """Each experiment's ECE (mean over seeds) beside the ECE a perfectly
     calibrated model would score with the same decisions' probabilities on
     as many test sequences: what sampling alone puts into the measurement."""
-    from mirror_neurons.inference.evaluate import calibrated_ece
+    from mirror_neurons.inference.metrics import calibrated_ece
 
     rng = np.random.default_rng(0)
     per_exp: dict[str, list[tuple[float, np.ndarray]]] = {}

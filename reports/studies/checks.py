@@ -15,8 +15,8 @@ from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.data.recording import SequenceInfo, read_motor
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dataset import trial_of
-from mirror_neurons.inference.evaluate import project_sequences
 from mirror_neurons.inference.fitted import noise_draws, predict_motor
+from mirror_neurons.inference.sequences import project_sequences
 from mirror_neurons.model.likelihood import replicate_frames
 from mirror_neurons.reports.sweep.layout import OutLayout
 

@@ -26,19 +26,18 @@ from mirror_neurons.data.world import AFFORDANCES, GRASPS
 from mirror_neurons.inference.affordance import affordance_from_labels
 from mirror_neurons.inference.calibrate import own_grasp_cells, own_grasp_temper
 from mirror_neurons.inference.dataset import trial_key, trial_of
-from mirror_neurons.inference.evaluate import (
-    evaluate_sequences,
-    glove_readings,
+from mirror_neurons.inference.evaluate import evaluate_sequences
+from mirror_neurons.inference.fit import fit
+from mirror_neurons.inference.map_diagnostics import map_error_by_view
+from mirror_neurons.inference.metrics import scores
+from mirror_neurons.inference.plain_rule import glove_readings, plain_rule
+from mirror_neurons.inference.presets import configure
+from mirror_neurons.inference.sequences import (
     groups_of,
-    map_error_by_view,
-    plain_rule,
     project_sequences,
     recognize_inputs,
-    scores,
     sequence_inputs,
 )
-from mirror_neurons.inference.fit import fit
-from mirror_neurons.inference.presets import configure
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.reports.studies.checks import (
     _ppc_pvalues,
@@ -299,7 +298,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         "test_sequences": test_scores.sequences,
         "reconstruction": reconstruction(fitted, test) if motor else [],
         # The baseline recognition must beat: the same map readings decided
-        # by a nearest class mean (inference.evaluate.plain_rule).
+        # by a nearest class mean (inference.plain_rule.plain_rule).
         "plain_rule": plain_rule(fitted, train, test, proj_train, proj) if motor else None,
         # Like for like where the likelihoods learn from the learner's own
         # grasps: the rule's class means from their readings too.

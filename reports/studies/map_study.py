@@ -10,11 +10,11 @@ their glove -- reads every demonstration, and is measured by
 - **spread and bias**: RMSE per viewpoint; per (viewpoint, grasp) the mean
   signed error per joint over the last frames, its length by frame from
   the end, and the true angles' between-grasp distance beside it
-  (`inference.evaluate`'s `_bias`, the one the joint model reports);
+  (`inference.map_diagnostics.map_bias`, the one the joint model reports);
 - **separation**: per viewpoint, how far apart the two grasps' mean
   readings of an object are in units of their pooled within-grasp spread
   (a d'), against the same on the true angles;
-- **the cross-view classifier**: the plain rule of `inference.evaluate`
+- **the cross-view classifier**: the plain rule of `inference.plain_rule`
   (`nearest_class_mean`) on sequence readings -- classes from the training
   viewpoint's readings, scored on the new viewpoints' readings; the same on
   the true angles (what the map had to carry); classes from the learner's
@@ -58,7 +58,8 @@ from mirror_neurons.data.recording import (
 from mirror_neurons.data.support import atomic
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.classical import train_vmm_backprop
-from mirror_neurons.inference.evaluate import BIAS_LAST, _bias, nearest_class_mean
+from mirror_neurons.inference.map_diagnostics import BIAS_LAST, map_bias
+from mirror_neurons.inference.plain_rule import nearest_class_mean
 from mirror_neurons.inference.settings import VisionSettings
 from mirror_neurons.model.vmm import vmm_forward
 from mirror_neurons.reports.studies.study import Study
@@ -245,8 +246,8 @@ def _measure(predict, demos: _Rows, own: _Rows, config: MapStudyConfig, test=Non
     sq = (err**2).mean(axis=1)
     obj = np.array([demos.seqs[i].object for i in seq])
     box = _two_grasp_object(demos)
-    bias = _bias(err[chosen & (obj == box)], m[chosen & (obj == box)], views[chosen & (obj == box)],
-                 grasps[chosen & (obj == box)], back[chosen & (obj == box)])  # fmt: skip
+    on_box = chosen & (obj == box)
+    bias = map_bias(err[on_box], m[on_box], views[on_box], grasps[on_box], back[on_box])
     per_view = {w: float(np.sqrt(sq[chosen & (views == w)].mean()))
                 for w in sorted(set(views[chosen]))}  # fmt: skip
     new_lengths = [c["length_deg"] for k, c in bias["per_viewpoint_grasp"].items()

@@ -13,8 +13,8 @@ import pytest
 from mirror_neurons.data.encoder import ConvEncoder, EncoderConfig, fit_encoder, warp
 from mirror_neurons.data.features import FeaturePipeline, SegmentationConfig
 from mirror_neurons.data.recording import load_recording
-from mirror_neurons.inference.evaluate import recognize_sequences
 from mirror_neurons.inference.fit import fit
+from mirror_neurons.inference.sequences import recognize_sequences
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.inference.store import ModelFileError, load_model, save_model
 from mirror_neurons.reports.cli import main

@@ -12,14 +12,10 @@ import numpy as np
 import pytest
 
 from mirror_neurons.inference.dependence import Dependence, residual_dependence
-from mirror_neurons.inference.evaluate import (
-    evaluate_sequences,
-    groups_of,
-    plain_rule,
-    recognize_inputs,
-    sequence_inputs,
-)
+from mirror_neurons.inference.evaluate import evaluate_sequences
+from mirror_neurons.inference.plain_rule import plain_rule
 from mirror_neurons.inference.recognize import grasp_log_posterior
+from mirror_neurons.inference.sequences import groups_of, recognize_inputs, sequence_inputs
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.model.joint import ModelConfig
 from mirror_neurons.reports.studies.experiments import fingerprint

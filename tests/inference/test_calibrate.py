@@ -17,8 +17,8 @@ from mirror_neurons.inference.calibrate import (
     own_grasp_temper,
     tempered_log_score,
 )
-from mirror_neurons.inference.evaluate import recognize_sequences
 from mirror_neurons.inference.fit import fit
+from mirror_neurons.inference.sequences import recognize_sequences
 from mirror_neurons.inference.settings import FitConfig
 
 

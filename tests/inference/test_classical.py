@@ -16,9 +16,7 @@ from mirror_neurons.inference.classical import (
     init_gmm,
     train_vmm_backprop,
 )
-from mirror_neurons.inference.evaluate import (
-    evaluate,
-)
+from mirror_neurons.inference.evaluate import evaluate
 from mirror_neurons.inference.fit import fit
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.model.vmm import VMMWeights, vmm_forward

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from synthetic import two_grasp_fit
 
-from mirror_neurons.inference.evaluate import nearest_class_mean
+from mirror_neurons.inference.plain_rule import nearest_class_mean
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.model.joint import ModelData
 

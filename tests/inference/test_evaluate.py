@@ -3,11 +3,7 @@
 import numpy as np
 import pytest
 
-from mirror_neurons.inference.evaluate import (
-    calibrated_ece,
-    calibration_error,
-    scores,
-)
+from mirror_neurons.inference.metrics import calibrated_ece, calibration_error, scores
 
 
 def test_scores_against_hand_computed_values():
@@ -52,7 +48,7 @@ def test_the_plain_rule_is_scikit_learns_nearest_centroid_in_pooled_units(
     from sklearn.neighbors import NearestCentroid
 
     from mirror_neurons.data.recording import load_recording
-    from mirror_neurons.inference.evaluate import plain_rule, sequence_readings
+    from mirror_neurons.inference.plain_rule import plain_rule, sequence_readings
 
     rec = load_recording(tiny_recording)
     demos = rec.select(role="demonstration")
@@ -84,8 +80,9 @@ def test_the_maps_bias_is_its_mean_signed_error_by_viewpoint_and_grasp(
     # Against a direct computation: the posterior-mean map (the first 50
     # draws) on each box sequence's frames with a hand, minus the glove.
     from mirror_neurons.data.recording import load_recording, read_motor
-    from mirror_neurons.inference.evaluate import BIAS_LAST, map_error_by_view, project_sequences
     from mirror_neurons.inference.fitted import predict_motor
+    from mirror_neurons.inference.map_diagnostics import BIAS_LAST, map_error_by_view
+    from mirror_neurons.inference.sequences import project_sequences
 
     rec = load_recording(tiny_recording)
     seqs = [

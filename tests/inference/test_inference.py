@@ -14,16 +14,16 @@ from fits import QUICK
 
 from mirror_neurons.data.recording import load_recording
 from mirror_neurons.inference.dependence import INDEPENDENT, Dependence
-from mirror_neurons.inference.evaluate import (
+from mirror_neurons.inference.fit import fit
+from mirror_neurons.inference.init import mixture_targets
+from mirror_neurons.inference.nuts import RHAT_MAX, convergence, warn_on_diagnostics
+from mirror_neurons.inference.prepare import prepare
+from mirror_neurons.inference.sequences import (
     dependence_of,
     recognize_inputs,
     recognize_sequences,
     sequence_inputs,
 )
-from mirror_neurons.inference.fit import fit
-from mirror_neurons.inference.init import mixture_targets
-from mirror_neurons.inference.nuts import RHAT_MAX, convergence, warn_on_diagnostics
-from mirror_neurons.inference.prepare import prepare
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.inference.store import ModelFileError, _canonical, load_model, save_model
 from mirror_neurons.inference.svi import step_size_schedule

@@ -12,8 +12,8 @@ from scipy import stats
 from scipy.special import logsumexp
 
 from mirror_neurons.inference.dependence import residual_dependence
-from mirror_neurons.inference.evaluate import recognize_inputs, sequence_inputs, smoothness
 from mirror_neurons.inference.recognize import grasp_log_posterior
+from mirror_neurons.inference.sequences import recognize_inputs, sequence_inputs, smoothness
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.model.joint import ModelConfig
 from mirror_neurons.model.likelihood import (

@@ -11,13 +11,10 @@ from fits import recount_evaluation
 from mirror_neurons.data.hand import FLEXION_JOINTS, INCLINATION_CHANNELS
 from mirror_neurons.data.recording import load_recording
 from mirror_neurons.inference.dependence import INDEPENDENT
-from mirror_neurons.inference.evaluate import (
-    calibrated_ece,
-    dependence_of,
-    evaluate,
-    recognize_sequences,
-)
+from mirror_neurons.inference.evaluate import evaluate
 from mirror_neurons.inference.fitted import map_noise
+from mirror_neurons.inference.metrics import calibrated_ece
+from mirror_neurons.inference.sequences import dependence_of, recognize_sequences
 from mirror_neurons.inference.store import load_model
 from mirror_neurons.reports.cli import main
 

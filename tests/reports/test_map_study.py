@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mirror_neurons.inference.dataset import SequenceFeatures
-from mirror_neurons.inference.evaluate import nearest_class_mean
+from mirror_neurons.inference.plain_rule import nearest_class_mean
 from mirror_neurons.reports.cli import main
 from mirror_neurons.reports.studies import map_study as ms
 
