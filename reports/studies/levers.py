@@ -605,7 +605,8 @@ def diagnosis_table(results: dict) -> list[str]:
         "## The map's readings of the box",
         "",
         "Degrees, means over seeds, over the last frames of each sequence "
-        "(`inference.map_diagnostics`' bias): the length of the map's mean error on others' test demonstrations and on the "
+        "(`inference.map_diagnostics`' bias): the length of the map's mean error on others' "
+        "test demonstrations and on the "
         "learner's own grasps (per viewpoint and grasp, then averaged), the distance between "
         "the two at the same viewpoint and grasp (what classes learned from the one are off by "
         "on the other; – where the own grasps were seen from other viewpoints), and the "
