@@ -8,6 +8,7 @@ Bayesian routes; its algorithms live in `inference.classical`.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 
@@ -26,9 +27,11 @@ from mirror_neurons.model.vmm import vmm_forward
 
 
 def fit_classical(
-    recording: Recording, config: FitConfig, *, key, progress: bool = True
-) -> FittedModel:
-    """The study's route end to end (see the module docstring)."""
+    recording: Recording, config: FitConfig, *, key, origin: dict | None = None,
+    progress: bool = True,
+) -> FittedModel:  # fmt: skip
+    """The study's route end to end (see the module docstring); `origin` as
+    `inference.fit.fit` records it."""
     t0 = time.perf_counter()
     key_prep, key = jax.random.split(key)
     prep = prepare(recording, config, key=key_prep, progress=progress)
@@ -110,15 +113,23 @@ def fit_classical(
     draws = {"pi": pi, "rho": rho, "weights": weights, "loc": loc, "scale": scale} | vmm
     diag["bic"] = chosen
     draws = {k: np.asarray(v, np.float32)[None, None] for k, v in draws.items()}
-    fitted = FittedModel(
-        config, model_config, labels, prep.pipeline, prep.whiten, motor, draws, diag
-    )
+    draft = FittedModel(
+        config=config,
+        model_config=model_config,
+        labels=labels,
+        pipeline=prep.pipeline,
+        whiten=prep.whiten,
+        motor=motor,
+        draws=draws,
+        diagnostics={},
+        origin=origin or {"preset": None, "overrides": {}},
+    )  # what the diagnostics below read; the model is built with them
     diag["seconds"] = time.perf_counter() - t0
     diag["modes"] = {k: float(v["components"]) for k, v in chosen.items()}
-    diag["evidence"] = evidence_dependence(fitted, data, prep.demo_trial)
+    diag["evidence"] = evidence_dependence(draft, data, prep.demo_trial)
     diag["pi_mean"] = by_object_and_grasp(labels, pi)
     if config.features == "motor":
         diag["map_train"] = map_error(
-            fitted, np.asarray(data.self_v), motor.invert(np.asarray(data.self_m))
+            draft, np.asarray(data.self_v), motor.invert(np.asarray(data.self_m))
         )
-    return fitted
+    return dataclasses.replace(draft, diagnostics=diag)

@@ -137,7 +137,7 @@ def evaluate_sequences(
             k: {"accuracy": float((rec.decision[ix] == truth[ix]).mean()), "n_sequences": len(ix)}
             for k, ix in sorted(groups.items())
         }
-    if fitted.fit.features == "motor":
+    if fitted.config.features == "motor":
         out["map_error"] = map_error_by_view(fitted, seqs, proj)
     out["sequences"] = [
         {

@@ -27,14 +27,18 @@ from mirror_neurons.model.vmm import frame_noise
 class FittedModel:
     """A fitted model: everything recognition needs, and what the fit saw.
 
+    - `config`: the fit's configuration (`FitConfig`, resolved against the
+      recording); `model_config`: the joint model's, sized by the recording.
+    - `labels`, `pipeline`, `whiten`, `motor`: what reads new frames the way
+      the fit read its own (`motor` None on the visual route).
     - `draws`: posterior draws by site, leading axes `(chain, draw)`.
     - `diagnostics`: convergence and fit summaries (JSON-able).
     - `origin`: the preset the configuration came from (None: a
       configuration given directly) and the overrides applied to it.
     """
 
-    fit: FitConfig
-    model: ModelConfig
+    config: FitConfig
+    model_config: ModelConfig
     labels: ds.Labels
     pipeline: FeaturePipeline
     whiten: ds.Standardiser
@@ -135,7 +139,9 @@ def evidence_dependence(fitted: FittedModel, data: ModelData, trial=None) -> dic
     """The training demonstrations' frame dependence (JSON-able), which
     recognition weighs evidence by when `recognition.evidence == "dependent"`;
     `trial`, each demonstration sequence's trial, adds the eyes' together."""
-    return estimate_dependence(fitted.model, fitted.flat_draws(), data, trial=trial)._asdict()
+    return estimate_dependence(
+        fitted.model_config, fitted.flat_draws(), data, trial=trial
+    )._asdict()
 
 
 def modes(fitted: FittedModel, threshold: float = 0.05) -> dict[str, float]:

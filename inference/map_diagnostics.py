@@ -26,7 +26,7 @@ def map_error_by_view(
     pairs = [(s, p) for s, p in zip(sequences, proj, strict=True) if s.motor is not None]
     if not pairs:
         return {}
-    channels = fitted.fit.motor_channels
+    channels = fitted.config.motor_channels
     flex = len(FLEXION_JOINTS)
     sq_err, sq_incl, views, back, sq_noise = [], [], [], [], []
     signed, true_flex, grasps = [], [], []

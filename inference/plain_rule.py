@@ -67,12 +67,12 @@ def glove_readings(fitted: FittedModel, sequences: list[SequenceInfo]) -> np.nda
     """What the glove felt in each sequence: its angles (the model's motor
     channels, degrees) averaged over the fit's window of last frames ->
     `(N, J)`; the sequences must have a motor file."""
-    channels = fitted.fit.motor_channels
+    channels = fitted.config.motor_channels
     out = np.full((len(sequences), len(channels)), np.nan)
     for i, s in enumerate(sequences):
         m = read_motor(s, channels)
         if len(m):
-            out[i] = m[ds.window(len(m), fitted.fit.data.window)].mean(axis=0)
+            out[i] = m[ds.window(len(m), fitted.config.data.window)].mean(axis=0)
     return out
 
 

@@ -132,6 +132,14 @@ def configure(name: str = DEFAULT, overrides: dict | None = None) -> FitConfig:
     return preset(name).config.replace(**checked)
 
 
+def resolve(name: str | None = None, overrides: dict | None = None) -> tuple[FitConfig, dict]:
+    """The configuration of preset `name` (None: `DEFAULT`) with `overrides`
+    (`configure`), and its origin as a fitted model records it:
+    `{"preset": name, "overrides": {...}}`."""
+    name = DEFAULT if name is None else name
+    return configure(name, overrides), {"preset": name, "overrides": dict(overrides or {})}
+
+
 def parse_assignment(text: str) -> tuple[str, object]:
     """`KEY=VALUE` (from `--set`) -> (key, value of the setting's type).
 

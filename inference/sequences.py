@@ -37,7 +37,7 @@ def sequence_inputs(
     `window="fit"` uses the window the model was fitted with; an int or None
     overrides it (the temporal-integration study). `proj`, from
     `project_sequences`, saves extracting the features again."""
-    w = fitted.fit.data.window if window == "fit" else window
+    w = fitted.config.data.window if window == "fit" else window
     if proj is None:
         proj = project_sequences(fitted, sequences, progress)
     t_max = max((len(range(len(v))[ds.window(len(v), w)]) for v, _ in proj), default=1)
@@ -62,7 +62,7 @@ def dependence_of(fitted: FittedModel, evidence: str | None = None) -> Dependenc
     A model without an estimate counts naively."""
     # (RecognitionSettings checks the name)
     evidence = (
-        RecognitionSettings(evidence).evidence if evidence else fitted.fit.recognition.evidence
+        RecognitionSettings(evidence).evidence if evidence else fitted.config.recognition.evidence
     )
     est = fitted.diagnostics.get("evidence")
     return Dependence(**est) if evidence == "dependent" and est else INDEPENDENT
@@ -72,7 +72,7 @@ def groups_of(fitted: FittedModel, sequences: list[SequenceInfo]) -> np.ndarray 
     """Which `sequences` recognition decides together: with
     `recognition.binocular`, the eyes of one trial (`dataset.trial_ids`);
     otherwise None, each alone."""
-    if not fitted.fit.recognition.binocular:
+    if not fitted.config.recognition.binocular:
         return None
     return ds.trial_ids(sequences)
 
@@ -81,7 +81,7 @@ def smoothness(fitted: FittedModel) -> float | None:
     """The lag-one correlation of a sequence's latent trajectory where
     recognition reads one (`recognition.trajectory="smooth"`): the training
     demonstrations' (`Dependence.lag_correlation`); None reads frames."""
-    if fitted.fit.recognition.trajectory != "smooth":
+    if fitted.config.recognition.trajectory != "smooth":
         return None
     lag = (fitted.diagnostics.get("evidence") or {}).get("lag_correlation")
     if lag is None:
@@ -132,7 +132,7 @@ def log_evidence(
     up to a constant per sequence, with the frames' evidence weighed by
     `weight (N,)` (`model`'s `grasp_log_posterior`, unnormalised)."""
     logp = grasp_log_posterior(
-        fitted.model,
+        fitted.model_config,
         fitted.device_draws(max_draws),
         # numpy in, so that the arguments are not each converted by a dispatch.
         np.asarray(v, np.float32),

@@ -119,14 +119,14 @@ def save_model(fitted: FittedModel, folder: str | os.PathLike, force: bool = Fal
             "package_version": package_version(),
             "preset": fitted.origin.get("preset"),
             "overrides": _jsonable(fitted.origin.get("overrides", {})),
-            "fit": _jsonable(fitted.fit),
-            "model": _jsonable(fitted.model),
+            "fit": _jsonable(fitted.config),
+            "model": _jsonable(fitted.model_config),
             "labels": _jsonable(fitted.labels),
             "whiten": _jsonable(fitted.whiten),
             "motor": _jsonable(fitted.motor),
             "diagnostics": _jsonable(fitted.diagnostics),
             "sha256": {
-                name: _sha256(tmp / name) for name in _files(fitted.fit.vision.learned_features)
+                name: _sha256(tmp / name) for name in _files(fitted.config.vision.learned_features)
             },
         }
         meta["digest"] = hashlib.sha256(_canonical(meta)).hexdigest()
@@ -195,7 +195,15 @@ def load_model(folder: str | os.PathLike) -> FittedModel:
                 )
         origin = {"preset": meta.get("preset"), "overrides": meta.get("overrides") or {}}
         return FittedModel(
-            fit_cfg, model_cfg, labels, pipeline, whiten, motor, draws, meta["diagnostics"], origin
+            config=fit_cfg,
+            model_config=model_cfg,
+            labels=labels,
+            pipeline=pipeline,
+            whiten=whiten,
+            motor=motor,
+            draws=draws,
+            diagnostics=meta["diagnostics"],
+            origin=origin,
         )
     except (KeyError, TypeError, ValueError) as err:
         raise ModelFileError(f"{folder}: corrupt model ({type(err).__name__}: {err})") from None

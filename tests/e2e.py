@@ -91,7 +91,7 @@ def score(fitted, recording) -> dict:
         "new_box": _compact(evaluate(fitted, recording, viewpoints=NEW, objects=("box",))),
         "pi_mean": fitted.diagnostics["pi_mean"],
     }
-    if fitted.fit.features == "motor":
+    if fitted.config.features == "motor":
         out["new_naive"] = _compact(evaluate(fitted, recording, viewpoints=NEW, evidence="naive"))
     starts = next(iter(fitted.draws.values())).shape[0]
     if starts > 1:

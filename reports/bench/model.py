@@ -91,7 +91,8 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     classical = config.replace(inference="classical")
     fit_classical(rec, classical, key=jax.random.PRNGKey(0), progress=False)
     t_ours = time.perf_counter() - t0  # includes its own feature extraction
-    fitted = FittedModel(config, model_config, labels, pipe, whiten, motor, draws, {})
+    parts = dict(config=config, labels=labels, pipeline=pipe, whiten=whiten, motor=motor)
+    fitted = FittedModel(model_config=model_config, draws=draws, diagnostics={}, **parts)
 
     seqs = rec.select(role="demonstration")
     v, mask, objs = sequence_inputs(fitted, seqs)
@@ -114,7 +115,7 @@ def bench_model(rec, workers: int) -> tuple[dict, list[str]]:
     zeros = np.zeros((*draws["noise"].shape[:2], model_config.n_inputs, model_config.n_dims))
     het_config = replace(model_config, heteroscedastic=True)
     het_draws = draws | {"noise_w": zeros.astype(np.float32)}
-    het = FittedModel(config, het_config, labels, pipe, whiten, motor, het_draws, {})
+    het = FittedModel(model_config=het_config, draws=het_draws, diagnostics={}, **parts)
     recognize_inputs(het, v, mask, objs)  # compile
     t_het = per_call(lambda: recognize_inputs(het, v, mask, objs))
     # Peer: scikit-learn scores the same frames under per-cell mixtures.

@@ -23,9 +23,9 @@ def _load_model(path):
 
 
 def fit_config(args):
-    """The preset and overrides `mirror fit`'s options name -> (name, overrides,
-    FitConfig), refused (exit 2) before any work when invalid."""
-    from mirror_neurons.inference.presets import PresetError, configure, parse_assignment
+    """The configuration `mirror fit`'s options name -> (FitConfig, origin),
+    refused (exit 2) before any work when invalid."""
+    from mirror_neurons.inference.presets import PresetError, parse_assignment, resolve
 
     name = args.preset
     overrides: dict = {}
@@ -42,7 +42,7 @@ def fit_config(args):
             key, value = parse_assignment(text)
             overrides[key] = value
         name = name or "best"
-        return name, overrides, configure(name, overrides)
+        return resolve(name, overrides)
     except PresetError as err:
         raise UsageError(str(err)) from None
     except ValueError as err:
@@ -67,19 +67,18 @@ def cmd_fit(args) -> None:
 
     from mirror_neurons.data.recording import load_recording
     from mirror_neurons.inference.fit import fit
-    from mirror_neurons.inference.prepare import check_inputs
     from mirror_neurons.inference.store import save_model
 
-    name, overrides, config = fit_config(args)
+    config, origin = fit_config(args)
     refuse_existing(args.out, args.force)
     rec = load_recording(args.recording)
-    with bad_input(args.recording):
-        check_inputs(rec, config, progress=False)  # refused here, before any work
-        fitted = fit(rec, key=jax.random.PRNGKey(args.seed), preset=name, overrides=overrides)
+    with bad_input(args.recording):  # (the fit refuses what it cannot use before any work)
+        fitted = fit(rec, config, key=jax.random.PRNGKey(args.seed), origin=origin)
     save_model(fitted, args.out, force=args.force)
+    overrides = origin["overrides"]
     payload = {
         "model": args.out,
-        "preset": name,
+        "preset": origin["preset"],
         "overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in overrides.items()},
         "labels": {"grasps": list(fitted.labels.grasps), "objects": list(fitted.labels.objects)},
         "diagnostics": fitted.diagnostics,

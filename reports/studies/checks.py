@@ -32,11 +32,11 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
     draw plus the map's noise; with the demonstrators' glove in the fit
     (`use_demo_glove`) it is the glove, and a replicate is a mixture draw.
     Returns `obs_<cell> (n,)` and `rep_<cell> (draws, n)`."""
-    w = fitted.fit.data.window
-    glove = fitted.fit.features == "motor" and fitted.fit.data.use_demo_glove
-    through_map = fitted.fit.features == "motor" and not glove
+    w = fitted.config.data.window
+    glove = fitted.config.features == "motor" and fitted.config.data.use_demo_glove
+    through_map = fitted.config.features == "motor" and not glove
     if glove:
-        gloves = [read_motor(s, fitted.fit.motor_channels) for s in train]
+        gloves = [read_motor(s, fitted.config.motor_channels) for s in train]
         feats = [fitted.motor(m[ds.window(len(m), w)]) for m in gloves]
     else:
         feats = [
@@ -50,7 +50,7 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
     flex = len(FLEXION_JOINTS)  # the closure: the flexion angles, not the inclination
     stat = (
         (lambda x: x[:, :flex].mean(axis=1))
-        if fitted.fit.features == "motor"
+        if fitted.config.features == "motor"
         else (lambda x: x[:, 0])
     )
     d = {k: np.asarray(v) for k, v in fitted.flat_draws().items()}
@@ -119,7 +119,9 @@ def reconstruction(fitted, test: list[SequenceInfo], per_grasp: int = 2) -> list
         chosen += picks
     out = []
     for seq, (v, found) in zip(chosen, project_sequences(fitted, chosen), strict=True):
-        pred = np.full((fitted.flat_draws()["pi"].shape[0], len(v), fitted.model.n_dims), np.nan)
+        pred = np.full(
+            (fitted.flat_draws()["pi"].shape[0], len(v), fitted.model_config.n_dims), np.nan
+        )
         if found.any():
             pred[:, found] = predict_motor(fitted, v[found])
         out.append(
@@ -128,7 +130,7 @@ def reconstruction(fitted, test: list[SequenceInfo], per_grasp: int = 2) -> list
                 "grasp": seq.grasp,
                 "viewpoint": seq.viewpoint,
                 "frames": str(seq.frames),
-                "glove": read_motor(seq, fitted.fit.motor_channels).tolist(),
+                "glove": read_motor(seq, fitted.config.motor_channels).tolist(),
                 "mean": np.nanmean(pred, axis=0).tolist() if found.any() else [],
                 "lower": np.nanquantile(pred, 0.05, axis=0).tolist() if found.any() else [],
                 "upper": np.nanquantile(pred, 0.95, axis=0).tolist() if found.any() else [],

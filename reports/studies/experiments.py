@@ -235,7 +235,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     # The learner's own grasps of the object, and whether the fit's likelihoods learned from them.
     own_all = [s for s in recording.select(role="own") if config.object in (s.object, ALL_OBJECTS)]
     own_all = own_all if motor else []
-    learned_own = motor and fitted.fit.data.own_grasps != "map"
+    learned_own = motor and fitted.config.data.own_grasps != "map"
     own = own_all if learned_own else []
     # Each sequence's features once, for every score, window and the plain rule.
     proj_train = project_sequences(fitted, train)
@@ -335,7 +335,10 @@ def tempered(fitted, own: list[SequenceInfo], test: list[SequenceInfo], proj) ->
     (`inference.calibrate`), and the scores with it (the same fit's draws:
     the factor is learned after the fit and changes recognition only).
     None on a fit tempered already, or without own grasps of a cell it knows."""
-    if fitted.fit.recognition.temper != "off" or fitted.fit.inference.inference == "classical":
+    if (
+        fitted.config.recognition.temper != "off"
+        or fitted.config.inference.inference == "classical"
+    ):
         return None
     if not own_grasp_cells(fitted, own):
         return None

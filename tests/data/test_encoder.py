@@ -152,7 +152,12 @@ def test_a_fit_on_learned_features_reads_one_feature_per_motor_channel(
 ):
     fitted = fitted_learned
     assert fitted.pipeline.pca is None
-    assert fitted.pipeline.n_features == fitted.model.n_inputs == fitted.model.n_dims == 15
+    assert (
+        fitted.pipeline.n_features
+        == fitted.model_config.n_inputs
+        == fitted.model_config.n_dims
+        == 15
+    )
     # The map's inputs are whitened over the self-observation frames.
     assert fitted.whiten.mean.shape == (15,) and (fitted.whiten.sd > 0).all()
     path = save_model(fitted, tmp_path / "m")

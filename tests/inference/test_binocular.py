@@ -82,8 +82,8 @@ def test_two_eyes_that_see_the_same_carry_one_eyes_worth():
 
 
 def _binocular(fitted):
-    fit = fitted.fit.replace(binocular=True)
-    return dataclasses.replace(fitted, fit=fit)
+    fit = fitted.config.replace(binocular=True)
+    return dataclasses.replace(fitted, config=fit)
 
 
 def test_binocular_recognition_gives_each_eye_its_trials_posterior(fitted_motor, tiny_recording):

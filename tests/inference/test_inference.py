@@ -261,7 +261,7 @@ def test_without_the_demonstrators_glove_mixtures_live_in_the_maps_space(tiny_re
         assert ("demo_noise" in d) == (demo_noise == "learned")
         if demo_noise == "learned":
             np.testing.assert_array_equal(d["demo_noise"], 0.0)
-        for c in range(fitted.model.n_cells):
+        for c in range(fitted.model_config.n_cells):
             x = out[(np.asarray(data.demo_cell) == c) & np.asarray(data.demo_seen)]
             mean = (d["weights"][c][:, None] * d["loc"][c]).sum(0)
             np.testing.assert_allclose(mean, x.mean(0), atol=2e-3)

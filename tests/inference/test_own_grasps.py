@@ -96,7 +96,7 @@ def test_the_purest_mirror_model_learns_its_likelihoods_from_what_it_felt(prepar
     glove = np.asarray(data.demo_glove)
     loc = fitted.draws["loc"].reshape(-1, *fitted.draws["loc"].shape[-3:]).mean(0)[:, 0]
     checked = 0
-    for c in range(fitted.model.n_cells):
+    for c in range(fitted.model_config.n_cells):
         frames = np.asarray(data.demo_m)[glove & (np.asarray(data.demo_cell) == c)]
         if len(frames):
             # One own grasp's last 4 frames a cell, 300 SVI steps (tests/fits.py):

@@ -72,7 +72,7 @@ def _truncated(path):
 @pytest.mark.parametrize("edit", ["changed value", "truncated", "from another model"])
 def test_every_file_against_every_edit_is_refused_naming_it(folders, kind, edit, tmp_path):
     original = folders[(kind, 0)]
-    assert load_model(original).fit.vision.learned_features == (kind == "learned")
+    assert load_model(original).config.vision.learned_features == (kind == "learned")
     for name in FILES[kind]:
         folder = shutil.copytree(original, tmp_path / name.replace("/", "_"))
         target = folder / name

@@ -67,11 +67,12 @@ def test_svi_starts_run_at_once_and_the_first_is_the_single_start_fit():
     # Merged, the chains interleave: the first three draws come from every start.
     from mirror_neurons.inference.fitted import FittedModel
 
-    flat = FittedModel(None, cfg, None, None, None, None, draws, many).flat_draws()
+    nothing = dict(config=None, labels=None, pipeline=None, whiten=None, motor=None)
+    flat = FittedModel(model_config=cfg, draws=draws, diagnostics=many, **nothing).flat_draws()
     np.testing.assert_array_equal(flat["loc"][:3], draws["loc"][:, 0])
     np.testing.assert_array_equal(flat["loc"][3:], draws["loc"][:, 1])
     # Kept on the device, the first k of the same order; made again when replaced.
-    fitted = FittedModel(None, cfg, None, None, None, None, draws, many)
+    fitted = FittedModel(model_config=cfg, draws=draws, diagnostics=many, **nothing)
     on_device = fitted.device_draws(4)
     assert isinstance(on_device["loc"], jax.Array)
     np.testing.assert_array_equal(on_device["loc"], flat["loc"][:4])

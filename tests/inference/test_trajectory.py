@@ -134,7 +134,9 @@ def test_a_fit_read_as_smooth_trajectories(fitted_motor, tiny_recording):
     from mirror_neurons.data.recording import load_recording
 
     seqs = [s for s in load_recording(tiny_recording).sequences if s.grasp and s.actor == "other"]
-    smooth = dataclasses.replace(fitted_motor, fit=fitted_motor.fit.replace(trajectory="smooth"))
+    smooth = dataclasses.replace(
+        fitted_motor, config=fitted_motor.config.replace(trajectory="smooth")
+    )
     phi = smoothness(smooth)
     assert phi == pytest.approx(fitted_motor.diagnostics["evidence"]["lag_correlation"])
     assert smoothness(fitted_motor) is None

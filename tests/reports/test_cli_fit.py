@@ -37,7 +37,7 @@ def test_cli_fit_recognize_evaluate(tiny_recording, tmp_path, capsys):
     assert main(args) == 0
     fitted = json.loads(capsys.readouterr().out)
     assert fitted["labels"]["grasps"] == ["power", "precision"]
-    assert load_model(model).fit.use_demo_glove
+    assert load_model(model).config.use_demo_glove
     assert main(["recognize", str(model), str(tiny_recording), "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
     seqs = list(load_recording(tiny_recording).sequences)
@@ -79,12 +79,12 @@ def test_cli_fits_the_shared_map_on_our_features_and_reloads_it(tiny_recording, 
     assert main(args) == 0
     capsys.readouterr()
     loaded = load_model(model)
-    assert loaded.fit.map_layers == (8, 4) and loaded.model.map_layers == (8, 4)
+    assert loaded.config.map_layers == (8, 4) and loaded.model_config.map_layers == (8, 4)
     # Our features come back with the model: recognition sees what the fit saw.
     seg = loaded.pipeline.segmentation
-    assert seg.upright and seg.descriptors and loaded.fit.segmentation == seg
+    assert seg.upright and seg.descriptors and loaded.config.segmentation == seg
     assert loaded.pipeline.pca.scale.shape == (32 * 32 + 17,)
-    assert loaded.fit.evidence == "naive" and dependence_of(loaded) == INDEPENDENT
+    assert loaded.config.evidence == "naive" and dependence_of(loaded) == INDEPENDENT
     kept = {"frame_correlation", "effective_dims", "dims", "trial_correlation", "lag_correlation",
             "temper"}  # fmt: skip
     assert set(loaded.diagnostics["evidence"]) == kept
@@ -146,12 +146,12 @@ def test_cli_fits_the_hands_inclination_with_its_fingers(tiny_recording, tmp_pat
     assert len(map_train["per_joint_rmse_deg"]) == 18
     assert {"rmse_deg", "inclination_rmse_deg", "inclination_sd_deg"} <= set(map_train)
     loaded = load_model(model)
-    assert loaded.fit.motor_channels == FLEXION_JOINTS + INCLINATION_CHANNELS
-    assert loaded.fit.lr_decay == 0.1
-    assert loaded.model.n_dims == 18 and loaded.motor.mean.shape == (18,)
+    assert loaded.config.motor_channels == FLEXION_JOINTS + INCLINATION_CHANNELS
+    assert loaded.config.lr_decay == 0.1
+    assert loaded.model_config.n_dims == 18 and loaded.motor.mean.shape == (18,)
     assert loaded.draws["noise"].shape[-1] == 18 and loaded.draws["loc"].shape[-1] == 18
     # The map's noise depends on the frame: one weight per visual feature and channel.
-    assert loaded.model.heteroscedastic and loaded.draws["noise_w"].shape[-2:] == (5, 18)
+    assert loaded.model_config.heteroscedastic and loaded.draws["noise_w"].shape[-2:] == (5, 18)
     assert main(["evaluate", str(model), str(tiny_recording), "--viewpoints", "v1", "--json"]) == 0
     map_error = json.loads(capsys.readouterr().out)["map_error"]
     assert "inclination_rmse_deg" in map_error

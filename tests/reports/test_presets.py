@@ -46,7 +46,7 @@ def test_mirror_fit_with_the_study_preset_is_exp_iv_fit(tiny_recording, tmp_path
     assert loaded.draws.keys() == fitted.draws.keys()
     for name, x in fitted.draws.items():
         np.testing.assert_array_equal(loaded.draws[name], x, err_msg=name)
-    assert loaded.fit == fitted.fit
+    assert loaded.config == fitted.config
     assert loaded.origin == {"preset": "study", "overrides": dict(TINY.overrides)}
 
 
