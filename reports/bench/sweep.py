@@ -29,7 +29,7 @@ PROBE_TRIALS = 48
 PROBE_ROUNDS = 3
 
 
-def _probe(core: int | None, trials: int) -> float:
+def probe(core: int | None, trials: int) -> float:
     """Simulates the first `trials` trials of seed 0's default design into
     a temporary folder, on `core` alone if given -> its wall seconds."""
     from mirror_neurons.data import simulate as sim
@@ -58,7 +58,7 @@ def median_round(rounds: list[dict]) -> dict:
 
 def machine_capacity(n: int, trials: int = PROBE_TRIALS, rounds: int = PROBE_ROUNDS) -> dict:
     """The parallel capacity of this machine's `n` cores, measured: one
-    copy of a probe (`_probe`) alone on a core, then `n` copies side by
+    copy of a probe (`probe`) alone on a core, then `n` copies side by
     side, one per core, each in its own spawned process; `rounds` times,
     and the round of median capacity is the answer (every round is kept in
     `rounds`). A schedule of independent tasks on these cores cannot beat
@@ -71,10 +71,10 @@ def machine_capacity(n: int, trials: int = PROBE_TRIALS, rounds: int = PROBE_ROU
     pick = [cores_[k % len(cores_)] for k in range(n)] if cores_ else [None] * n
     done = []
     with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
-        list(pool.map(_probe, pick, [1] * n))  # imports and first calls, untimed
+        list(pool.map(probe, pick, [1] * n))  # imports and first calls, untimed
         for _ in range(rounds):
-            alone = pool.submit(_probe, pick[0], trials).result()
-            together = list(pool.map(_probe, pick, [trials] * n))
+            alone = pool.submit(probe, pick[0], trials).result()
+            together = list(pool.map(probe, pick, [trials] * n))
             done.append({"alone_seconds": alone, "side_by_side_seconds": together,
                          "capacity": capacity(alone, together)})  # fmt: skip
     return {"cores": n, "trials": trials, **median_round(done), "rounds": done}

@@ -302,7 +302,7 @@ def test_task_seconds_are_summed_by_kind_whatever_the_label():
 def test_capacity_is_the_work_done_side_by_side_over_the_slowest_copy():
     """Two copies of 10 s of work finishing in 12.5 and 16 s did 20 s of
     work in 16: 1.25 times one alone; cores that share nothing give 2."""
-    from mirror_neurons.reports.bench import capacity
+    from mirror_neurons.reports.bench.sweep import capacity
 
     assert capacity(10.0, [12.5, 16.0]) == pytest.approx(1.25)
     assert capacity(10.0, [10.0, 10.0]) == pytest.approx(2.0)
@@ -310,7 +310,7 @@ def test_capacity_is_the_work_done_side_by_side_over_the_slowest_copy():
 
 
 def test_the_median_round_is_the_middle_capacity_the_lower_of_two():
-    from mirror_neurons.reports.bench import median_round
+    from mirror_neurons.reports.bench.sweep import median_round
 
     rounds = [{"capacity": c} for c in (1.93, 1.55, 1.89)]
     assert median_round(rounds) == {"capacity": 1.89}
@@ -322,9 +322,9 @@ def test_the_machine_probe_simulates_trials_on_a_core():
     """The probe simulates its trials (a file per frame, timed) and the
     capacity of one core is one copy's work by construction, in each
     round; the answer is one of the rounds it keeps."""
-    from mirror_neurons.reports.bench import _probe, machine_capacity
+    from mirror_neurons.reports.bench.sweep import probe, machine_capacity
 
-    assert _probe(None, 1) > 0.0
+    assert probe(None, 1) > 0.0
     one = machine_capacity(1, trials=1, rounds=2)
     assert one["cores"] == 1 and len(one["rounds"]) == 2
     for r in one["rounds"]:
