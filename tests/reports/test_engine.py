@@ -322,7 +322,7 @@ def test_the_machine_probe_simulates_trials_on_a_core():
     """The probe simulates its trials (a file per frame, timed) and the
     capacity of one core is one copy's work by construction, in each
     round; the answer is one of the rounds it keeps."""
-    from mirror_neurons.reports.bench.sweep import probe, machine_capacity
+    from mirror_neurons.reports.bench.sweep import machine_capacity, probe
 
     assert probe(None, 1) > 0.0
     one = machine_capacity(1, trials=1, rounds=2)

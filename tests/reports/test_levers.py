@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from mirror_neurons.reports.cli import main
-from mirror_neurons.reports.studies.levers import LEVERS, levers_summary
+from mirror_neurons.reports.studies.lever_table import LEVERS
+from mirror_neurons.reports.studies.levers_report import levers_summary
 
 ARGV = ["study", "levers", "--tiny", "--seeds", "1", "--workers", "0", "--worlds", "default"]
 

@@ -3,6 +3,7 @@ subcommands and their reference are made from it."""
 
 import json
 import re
+from pathlib import Path
 
 import pytest
 
@@ -57,3 +58,34 @@ def test_a_registered_study_runs_and_prints_its_results(toy, capsys):
 def test_the_registry_names_each_study_once_by_its_subcommand():
     assert list(registry.STUDIES) == ["conditions", "levers", "map"]
     assert all(name == s.name for name, s in registry.STUDIES.items())
+
+
+REFERENCE = Path(__file__).resolve().parents[2] / "reports" / "reference"
+#: Each committed study report and the study whose report it is.
+STUDY_REPORTS = {
+    "conditions": "conditions",
+    "levers": "levers",
+    "levers-map-error": "levers",
+    "levers-routes": "levers",
+    "three-worlds": "levers",
+    "map-study/default": "map",
+    "map-study/shifted": "map",
+    "map-study/foreign": "map",
+}
+
+
+@pytest.mark.parametrize("folder", sorted(STUDY_REPORTS))
+def test_a_reference_study_report_is_what_its_results_make(folder):
+    """The study's report of its committed results.json is its committed
+    report.md, to the byte: the report's code and the reference agree."""
+    from mirror_neurons.reports.studies import conditions, levers_report, map_study
+
+    report = {"conditions": conditions.report, "levers": levers_report.report,
+              "map": map_study.report}[STUDY_REPORTS[folder]]  # fmt: skip
+    results = json.loads((REFERENCE / folder / "results.json").read_text())
+    assert report(results) == (REFERENCE / folder / "report.md").read_text()
+
+
+def test_every_reference_study_report_is_checked():
+    made = {str(p.parent.relative_to(REFERENCE)) for p in REFERENCE.rglob("report.md")}
+    assert made - {".", "shifted", "late-closure"} == set(STUDY_REPORTS)
