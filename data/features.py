@@ -1,3 +1,5 @@
+# Longer than 400 lines: the study's visual pipeline end to end (segmentation, box, crop,
+# descriptors, PCA), each step beside the next.
 """The source study's visual features: skin segmentation in YCrCb, a bounding
 box from row and column projections, a scale-normalised crop, and PCA.
 (Longer than 400 lines: the pipeline from frame to feature vector, whose

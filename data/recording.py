@@ -1,3 +1,4 @@
+# Longer than 400 lines: the recording format's every rule, each refused with the file and the rule.
 """Reads and validates recordings in the format of `data/FORMAT.md`.
 
 `load_recording` checks the whole recording up front and raises

@@ -1,3 +1,5 @@
+# Longer than 400 lines: a recording's design, its parts and their assembly share one seed stream,
+# kept together so a split recording stays the same bytes.
 """Writes a synthetic recording (see `data/FORMAT.md`) with its ground truth.
 
 The default design mirrors the source study: two grasps on three objects,
@@ -160,7 +162,8 @@ class SimulationConfig:
             raise SettingError("{0} applies to {1} human only", "anticipation", "reach")
 
 
-def _background(camera, rng):
+def scene_background(camera, rng):
+    """The table and wall behind a scene, their colours drawn from `rng`."""
     table = np.array([128.0, 130.0, 126.0]) * rng.uniform(0.9, 1.1)
     wall = np.array([168.0, 178.0, 196.0]) * rng.uniform(0.9, 1.08)
     return table_background(camera, table, wall)
@@ -176,7 +179,7 @@ def _render_sequence(
     scenes = [world.hand_scene(traj, t, subject, obj, yaw) for t in range(len(traj.angles))]
     out = {}
     for eye, cam in cameras.items():
-        bg = _background(cam, rng)
+        bg = scene_background(cam, rng)
         images, masks = [], []
         for scene in scenes:
             img, labels = render(scene, cam, bg, lighting, object_occludes)

@@ -1,3 +1,5 @@
+# Longer than 400 lines: every parameter of the world beside its source, so each is read where it is
+# declared.
 """The simulated grasping world: objects, grasps, people, movements, cameras.
 
 (Longer than 400 lines on purpose: every parameter that shapes hands,

@@ -1,3 +1,5 @@
+# Longer than 400 lines: the joint model's density is one function, with the data and shapes it
+# reads.
 """The joint generative model of canonical and mirror neurons, in numpyro.
 
 Indices: objects o, grasps g, cells c = (g, o) pairs seen in training,

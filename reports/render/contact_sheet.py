@@ -12,7 +12,7 @@ import numpy as np
 
 from mirror_neurons.data import world
 from mirror_neurons.data.render import render
-from mirror_neurons.data.simulate import _background
+from mirror_neurons.data.simulate import scene_background
 from mirror_neurons.data.support import atomic
 
 
@@ -43,7 +43,7 @@ def contact_sheet(seed: int = 0, rig: world.RigConfig = world.RigConfig()) -> np
             img, _ = render(
                 world.hand_scene(traj, len(traj.angles) - 1, subject, obj, 20.0),
                 cam,
-                _background(cam, rng),
+                scene_background(cam, rng),
                 lighting,
             )
             tile = np.clip(img, 0, 255).astype(np.uint8)[..., ::-1]
@@ -54,7 +54,7 @@ def contact_sheet(seed: int = 0, rig: world.RigConfig = world.RigConfig()) -> np
     for k in range(len(rig.viewpoints)):
         traj = world.babble_trajectory(learner, rng)
         cam = world.rig_cameras(rig, rng.uniform(0, 360), rng.uniform(12, 65), rng)["left"]
-        img, _ = render(world.hand_scene(traj, 10, learner, None), cam, _background(cam, rng))
+        img, _ = render(world.hand_scene(traj, 10, learner, None), cam, scene_background(cam, rng))
         tiles.append(_label(np.clip(img, 0, 255).astype(np.uint8)[..., ::-1], f"babbling {k}"))
     rows.append(np.concatenate(tiles, axis=1))
     return np.concatenate(rows, axis=0)

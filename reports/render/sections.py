@@ -1,3 +1,4 @@
+# Longer than 400 lines: one function per section of the report, in the order the report reads.
 """The reproduction report's sections in Markdown, one function per section
 (and the small formatters they share), each from the run's own results."""
 

@@ -1,3 +1,5 @@
+# Longer than 400 lines: the study's experiments and ours, their split, fit and scoring, one design
+# every study reads.
 """The source study's four experiments (its Table 2) and ours beyond them:
 their splits, one experiment's fit and scores, the affordance study, and
 the summary over seeds. `reports.tasks` wraps them as a sweep's units of

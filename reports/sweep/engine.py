@@ -1,3 +1,5 @@
+# Longer than 400 lines: the engine's settings, its in-process and Dask runs and the compile
+# counters they share.
 """Where a sweep's tasks run: on an embedded Dask `LocalCluster` (the
 default), on an existing Dask cluster, or in this process.
 

@@ -78,10 +78,10 @@ STUDY_REPORTS = {
 def test_a_reference_study_report_is_what_its_results_make(folder):
     """The study's report of its committed results.json is its committed
     report.md, to the byte: the report's code and the reference agree."""
-    from mirror_neurons.reports.studies import conditions, levers_report, map_study
+    from mirror_neurons.reports.studies import conditions, levers_report, map_study_report
 
     report = {"conditions": conditions.report, "levers": levers_report.report,
-              "map": map_study.report}[STUDY_REPORTS[folder]]  # fmt: skip
+              "map": map_study_report.report}[STUDY_REPORTS[folder]]  # fmt: skip
     results = json.loads((REFERENCE / folder / "results.json").read_text())
     assert report(results) == (REFERENCE / folder / "report.md").read_text()
 
