@@ -13,6 +13,7 @@ test, so the two eyes of one trial never fall on both sides.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import time
@@ -161,9 +162,18 @@ TINY = ReproduceConfig(
 )
 
 
+@functools.cache
 def experiment_config(exp: Experiment, config: ReproduceConfig) -> FitConfig:
-    """`exp`'s fit: its preset with the run's overrides, then its own."""
+    """`exp`'s fit: its preset with the run's overrides, then its own
+    (resolved once per experiment and run; a `FitConfig` is frozen)."""
     return configure(exp.preset, dict(config.overrides) | dict(exp.overrides))
+
+
+@functools.cache
+def study_config(config: ReproduceConfig) -> FitConfig:
+    """The study's motor route with the run's overrides: the affordance
+    study's fit, and the window the report's temporal table starts from."""
+    return configure("study", dict(config.overrides))
 
 
 #: `ReproduceConfig.object` for a design on every object (scored on each).
@@ -384,7 +394,7 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
     rows = train + recording.select(role=SELF_OBSERVATION)
     fitted = fit(
         Recording(recording.root, tuple(rows)),
-        configure("study", dict(config.overrides)),
+        study_config(config),
         key=jax.random.PRNGKey(seed),
         progress=False,
     )
@@ -529,5 +539,5 @@ def table2_summary(results: list[dict], config: ReproduceConfig) -> dict:
         "object": config.object,
         # The run's own settings, and the frames each sequence's fit counts.
         "config": json.loads(json.dumps(asdict(config), default=str))
-        | {"window": configure("study", dict(config.overrides)).data.window},
+        | {"window": study_config(config).data.window},
     }

@@ -45,7 +45,6 @@ from mirror_neurons.data.simulate import (
     simulate_part,
 )
 from mirror_neurons.data.support import atomic
-from mirror_neurons.inference.presets import configure
 from mirror_neurons.reports.studies.experiments import (
     AFFORDANCE_VERSION,
     Experiment,
@@ -54,6 +53,7 @@ from mirror_neurons.reports.studies.experiments import (
     experiment_config,
     fingerprint,
     run_experiment,
+    study_config,
 )
 from mirror_neurons.reports.sweep.engine import Ref, Task
 from mirror_neurons.reports.sweep.layout import OutLayout
@@ -239,7 +239,7 @@ def affordance_key(config: ReproduceConfig, seed: int) -> str:
     return fingerprint(
         "affordance",
         AFFORDANCE_VERSION,
-        configure("study", dict(config.overrides)),
+        study_config(config),
         config.simulation,
         SIMULATOR_VERSION,
         seed,
