@@ -19,13 +19,15 @@ QUICK = ("--preset", "study", "--set", "svi_steps=50", "--set", "n_draws=4", "--
 
 @pytest.fixture
 def no_work(monkeypatch):
-    """Fails the test if a frame's features are extracted or a fit begins."""
+    """Fails the test if a frame's features are extracted or a fit's
+    inference begins (the fit itself refuses its inputs first)."""
 
     def forbidden(*args, **kwargs):
         raise AssertionError("work was started before the refusal")
 
     monkeypatch.setattr(dataset, "raw_features", forbidden)
-    monkeypatch.setattr("mirror_neurons.inference.fit.fit", forbidden)
+    for runner in ("fit_svi", "fit_nuts", "fit_classical"):
+        monkeypatch.setattr(f"mirror_neurons.inference.fit.{runner}", forbidden)
     monkeypatch.setattr("mirror_neurons.reports.studies.reproduce.reproduce", forbidden)
     monkeypatch.setattr("mirror_neurons.data.simulate.simulate", forbidden)
 
