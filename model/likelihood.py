@@ -23,7 +23,7 @@ responsible component (the dependence of the evidence), and
 `replicate_frames` draws frames from the same density (the predictive
 checks). The model (`model.joint.grasp_model`), recognition
 (`inference.recognize`), the dependence measure (`inference.dependence`)
-and the checks (`reports.checks`) all read it from here.
+and the checks (`reports.studies.checks`) all read it from here.
 """
 
 from __future__ import annotations

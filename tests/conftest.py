@@ -6,7 +6,7 @@ import warnings
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # JAX's persistent compilation cache for the tests (and the processes they
-# start), not the user's (`reports.engine.default_cache`).
+# start), not the user's (`reports.sweep.engine.default_cache`).
 os.environ.setdefault(
     "JAX_COMPILATION_CACHE_DIR",
     os.path.join(tempfile.gettempdir(), f"mirror-neurons-tests-{os.getuid()}", "jax"),

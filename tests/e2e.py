@@ -1,5 +1,5 @@
 """The slow suite's end-to-end fits, as tasks of the sweep engine
-(`reports.engine`): each fits one configuration (`CONFIGS`) to the default
+(`reports.sweep.engine`): each fits one configuration (`CONFIGS`) to the default
 recording's viewpoint v0 (its demonstrations, and all self-observation)
 with one seed, and returns the scores the tests read (`score`).
 

@@ -8,7 +8,7 @@ its grasp by `ANTICIPATIONS` of the human curve (1 is the default world,
 `data/reach.py`), with the object drawn as rendered or always behind the
 hand (`OCCLUSIONS`: a diagnostic, so that it never hides the fingers),
 over several seeds. Each (condition, seed) is a recording and each
-(condition, seed, experiment) a fit: tasks of `reports.engine`, kept in
+(condition, seed, experiment) a fit: tasks of `reports.sweep.engine`, kept in
 OUT under their keys like `mirror reproduce`'s, so a run resumes.
 
 OUT/results.json holds `grid` (one entry per condition, experiment and

@@ -2,9 +2,9 @@
 # every study reads.
 """The source study's four experiments (its Table 2) and ours beyond them:
 their splits, one experiment's fit and scores, the affordance study, and
-the summary over seeds. `reports.tasks` wraps them as a sweep's units of
-work, `reports.reproduce` runs the sweep; the checks of each fit live in
-`reports.checks`, the report in `reports.report`.
+the summary over seeds. `reports.sweep.tasks` wraps them as a sweep's units of
+work, `reports.studies.reproduce` runs the sweep; the checks of each fit live in
+`reports.studies.checks`, the report in `reports.render.report`.
 
 The experiments use the ambiguous object, the box, where both grasps occur
 (as the study did). Trials, not sequences, are split between training and
@@ -125,7 +125,7 @@ EXPERIMENTS = (
 BEYOND = (Experiment("IV+", "best-pca", ("v0",), 1.0, ("v1", "v2", "v3", "v4")),)
 ALL_EXPERIMENTS = EXPERIMENTS + BEYOND
 #: The default preset, `best`, on Exp IV's design: a row of the conditions
-#: map (`reports.conditions`), not of `mirror reproduce`.
+#: map (`reports.studies.conditions`), not of `mirror reproduce`.
 BEST = Experiment("best", "best", ("v0",), 1.0, ("v1", "v2", "v3", "v4"))
 #: Every row an experiment can be run as, in the order that names its
 #: random stream (`split_rng`): append, never reorder.

@@ -9,7 +9,7 @@ see the same sequences. Each world (`data.world.WORLDS`) gets its
 recordings once, in OUT/<world>/recordings (or those of a `mirror
 reproduce` run of that world, `--recordings`, whose Exp IV is then the
 baseline's fits), and each lever its own folder beside them,
-OUT/<world>/<lever>/, whose tasks (`reports.engine`) are kept under their
+OUT/<world>/<lever>/, whose tasks (`reports.sweep.engine`) are kept under their
 keys, so a run resumes.
 
 OUT/results.json holds `grid` (one entry per world, lever and seed:

@@ -1,6 +1,6 @@
-"""`mirror reproduce`: the study's experiments (`reports.experiments`) for
-every seed, as a sweep of tasks (`reports.tasks`) on Dask
-(`reports.engine`), then the report.
+"""`mirror reproduce`: the study's experiments (`reports.studies.experiments`) for
+every seed, as a sweep of tasks (`reports.sweep.tasks`) on Dask
+(`reports.sweep.engine`), then the report.
 
 The sweep is planned from what OUT already holds: a task whose result is
 kept under its key is not run again, so an interrupted run (Ctrl-C, a lost

@@ -9,7 +9,7 @@ functions or closures), where a `Ref` stands for another task's result.
 `Engine.run` runs them and hands each result back as it finishes, with one
 progress bar on stderr. What a task makes it writes to disk itself,
 atomically, so a sweep that is stopped (Ctrl-C, a lost worker, a lost
-cluster) keeps every finished task, and the caller (`reports.reproduce`)
+cluster) keeps every finished task, and the caller (`reports.studies.reproduce`)
 submits only the tasks whose results are missing.
 
 JAX in a worker: the embedded cluster's workers are spawned (JAX must not

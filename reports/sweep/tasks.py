@@ -1,4 +1,4 @@
-"""The units of work of a sweep, as `reports.engine` runs them: plain
+"""The units of work of a sweep, as `reports.sweep.engine` runs them: plain
 top-level functions of primitives and frozen dataclasses, which pickle.
 
 Each task writes what it makes atomically, under its content key, and

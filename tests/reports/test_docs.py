@@ -212,7 +212,7 @@ def test_each_route_against_the_plain_rule_on_both_worlds(lever):
 def test_recognition_is_not_beaten_by_the_plain_rule_in_the_reference_runs(path):
     """On both worlds, over the five seeds, the joint model decides the new
     viewpoints at least as accurately as a nearest class mean (pooled spread)
-    on the same map readings (`inference.evaluate.plain_rule`): Exp IV and
+    on the same map readings (`inference.plain_rule.plain_rule`): Exp IV and
     IV+, where recognition reads the map."""
     r = json.loads((ROOT / path).read_text(encoding="utf-8"))
     runs = {"IV": r["experiments"]["IV"], "IV+": r["beyond"]["IV+"]}
