@@ -116,6 +116,16 @@ def seeds(args) -> tuple[int, ...]:
     return tuple(range(args.seed, args.seed + args.seeds))
 
 
+def sweep_study_config(args, tiny, full):
+    """A sweep study's configuration: `tiny(seeds)` with `--tiny`, else
+    `full()`, its `base` run on the seeds the flags name."""
+    from dataclasses import replace
+
+    chosen = seeds(args)
+    config = tiny(chosen) if args.tiny else full()
+    return replace(config, base=replace(config.base, seeds=chosen))
+
+
 def add_engine_arguments(parser) -> None:
     """A sweep's engine (`reports.sweep.engine`): where its tasks run."""
     parser.add_argument("--workers", type=int, default=None,

@@ -354,11 +354,9 @@ def _add_arguments(s) -> None:
 
 
 def _run(args) -> dict:
-    from mirror_neurons.reports.cli.common import UsageError, names, on_engine, seeds
+    from mirror_neurons.reports.cli.common import UsageError, names, on_engine, sweep_study_config
 
-    chosen = seeds(args)
-    config = tiny(chosen) if args.tiny else ConditionsConfig()
-    config = replace(config, base=replace(config.base, seeds=chosen))
+    config = sweep_study_config(args, tiny, ConditionsConfig)
     if args.experiments is not None:
         known = {e.name: e for e in config.experiments}
         picked = names("--experiments", args.experiments, known)

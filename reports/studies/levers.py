@@ -295,11 +295,9 @@ def _add_arguments(s) -> None:
 
 def _run(args) -> dict:
     from mirror_neurons.data.recording import load_recording
-    from mirror_neurons.reports.cli.common import UsageError, names, on_engine, seeds
+    from mirror_neurons.reports.cli.common import UsageError, names, on_engine, sweep_study_config
 
-    chosen = seeds(args)
-    config = tiny(chosen) if args.tiny else LeversConfig()
-    config = replace(config, base=replace(config.base, seeds=chosen))
+    config = sweep_study_config(args, tiny, LeversConfig)
     if args.object is not None:
         config = replace(config, base=replace(config.base, object=args.object))
     if args.worlds == "none":
