@@ -89,7 +89,17 @@ def test_the_nearest_class_mean_refuses_to_guess_from_one_class():
 def test_mirror_study_map_writes_its_report_and_reads_a_rerun_back(tiny_recording, tmp_path, capsys,
                                                                    monkeypatch):  # fmt: skip
     out = tmp_path / "map"
-    argv = ["study", "map", "--tiny", "--out", str(out), str(tiny_recording), "--json"]
+    argv = [
+        "study",
+        "map",
+        "--tiny",
+        "--workers",
+        "0",
+        "--out",
+        str(out),
+        str(tiny_recording),
+        "--json",
+    ]
     assert main(argv) == 0
     printed = json.loads(capsys.readouterr().out)
     results = json.loads((out / "results.json").read_text())
