@@ -100,7 +100,7 @@ class ReachTiming:
 #: The hand at rest before a reach: loosely flexed, thumb and index pads
 #: close together (about 1 cm apart), as in the reach-to-grasp protocols
 #: cited, which start from a pinch (Jeannerod 1984; Ansuini et al. 2015).
-REST = world._posture(
+REST = world.posture_of(
     thumb_cmc=30,
     thumb_mcp=20,
     thumb_ip=20,
@@ -185,7 +185,7 @@ def human_reach(
     tau = np.clip(t / timing.contact, 0.0, 1.0)
     # Transport: a minimum-jerk approach that ends at contact.
     rotation, wrist = world.transport(
-        grasp, obj, subject, final, approach_deg, world._min_jerk(tau), rng
+        grasp, obj, subject, final, approach_deg, world.min_jerk(tau), rng
     )
 
     start = REST + subject.offsets * 0.5 + rng.normal(0.0, 3.0, n_ch)
@@ -206,7 +206,7 @@ def human_reach(
         )
 
     def common(x):  # the grasp-independent path at times x
-        return start + world._min_jerk(np.atleast_1d(x))[:, None] * (generic - start)
+        return start + world.min_jerk(np.atleast_1d(x))[:, None] * (generic - start)
 
     # The MGA, in two parts. The object's: the whole hand opens (toward
     # `open_`) by the amount that gives the grasp-independent path the mean
@@ -239,15 +239,15 @@ def human_reach(
         + (_bump(tau, when_o) * k)[:, None] * widen
         + (_bump(tau, when) * swing)[:, None] * thumb
     )
-    angles = angles + world._tremor(rng, n_frames, 0.8)
+    angles = angles + world.tremor(rng, n_frames, 0.8)
     return world.Trajectory(clip_to_range(angles), rotation, wrist)
 
 
 def _bump(tau, peak):
     """0 at onset and contact, 1 at `peak`, minimum-jerk on either side."""
     tau = np.asarray(tau, float)
-    rise = world._min_jerk(tau / peak)
-    fall = 1.0 - world._min_jerk((tau - peak) / (1.0 - peak))
+    rise = world.min_jerk(tau / peak)
+    fall = 1.0 - world.min_jerk((tau - peak) / (1.0 - peak))
     return np.where(tau <= peak, rise, fall)
 
 

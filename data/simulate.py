@@ -273,7 +273,7 @@ def _trajectory(job: _Job, rng: np.random.Generator, subjects, config):
     return subject, obj, traj
 
 
-def _design(seed: int, config: SimulationConfig):
+def recording_design(seed: int, config: SimulationConfig):
     """-> (subjects, jobs, each job's seed): everything but the rendering."""
     root_seq = np.random.SeedSequence(seed)
     plan_seq, subj_seq, job_seq = root_seq.spawn(3)
@@ -294,14 +294,15 @@ def movements(
     each trial of `kinds` ("demo", "handle", "babble") and `objects` (all
     by default), in the recording's order; the same angles its motor files
     hold (to their rounding)."""
-    subjects, jobs, seeds = _design(seed, config)
+    subjects, jobs, seeds = recording_design(seed, config)
     for job, s in zip(jobs, seeds, strict=True):
         if job.kind in kinds and (objects is None or job.object in objects):
             subject, _, traj = _trajectory(job, np.random.default_rng(s), subjects, config)
             yield job.kind, job.grasp, job.object, subject, traj
 
 
-def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str):
+def run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str):
+    """Renders one job of `recording_design` (a trial's sequences) under `root`."""
     rng = np.random.default_rng(seed)
     subject, obj, traj = _trajectory(job, rng, subjects, config)
     eyes = config.rig.cameras if job.kind == "demo" else config.rig.cameras[:1]
@@ -375,10 +376,10 @@ def _render(jobs, seeds, subjects, config, root: Path, workers: int, progress: b
     `(index, rows, truth)`, in the order of `jobs`."""
     args = [(j, s, subjects, config, str(root)) for j, s in zip(jobs, seeds, strict=True)]
     if workers == 1:
-        done, pool = map(lambda a: _run_job(*a), args), None
+        done, pool = map(lambda a: run_job(*a), args), None
     else:
         pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
-        done = (f.result() for f in [pool.submit(_run_job, *a) for a in args])
+        done = (f.result() for f in [pool.submit(run_job, *a) for a in args])
     results = []
     try:
         for k, result in enumerate(done):
@@ -422,7 +423,7 @@ def simulate(
     out = Path(out)
     if out.exists() and not force:  # refuse before any work
         raise FileExistsError(f"{out}: already exists (pass force=True to replace it)")
-    subjects, jobs, seeds = _design(seed, config)
+    subjects, jobs, seeds = recording_design(seed, config)
     # By default a process per core, but none for a small design: starting
     # one (spawn, imports) costs more than a hundred trials do.
     workers = workers or min(cores(), max(1, len(jobs) // JOBS_PER_PROCESS))
@@ -444,7 +445,7 @@ def simulate_part(
     `simulate`'s, however many parts it is split into."""
     if not 0 <= part < parts:
         raise ValueError(f"part must be in [0, {parts}), not {part}")
-    subjects, jobs, seeds = _design(seed, config)
+    subjects, jobs, seeds = recording_design(seed, config)
     mine = list(range(part, len(jobs), parts))
     with atomic.directory(out, force=True) as tmp:
         results = _render([jobs[i] for i in mine], [seeds[i] for i in mine], subjects, config,
@@ -463,7 +464,7 @@ def assemble(
     from its parts, each `(folder, results)` of `simulate_part`, which
     must hold every trial once; the parts' folders are moved into it."""
     out = Path(out)
-    subjects, jobs, _ = _design(seed, config)
+    subjects, jobs, _ = recording_design(seed, config)
     results = [r for _, rs in parts for r in rs]
     counts = Counter(r[0] for r in results)
     missing = [i for i in range(len(jobs)) if i not in counts]

@@ -148,7 +148,9 @@ def make_subject(rng: np.random.Generator, name: str, people: People = People())
     )
 
 
-def _posture(**kw) -> np.ndarray:
+def posture_of(**kw) -> np.ndarray:
+    """A glove posture `(23,)` from named angles (degrees; `fingers_mcp`,
+    `fingers_pip`, `fingers_dip` set the four fingers' joint at once), 0 elsewhere."""
     out = np.zeros(len(GLOVE_CHANNELS))
     for k, v in kw.items():
         if k in ("fingers_mcp", "fingers_pip", "fingers_dip"):
@@ -159,7 +161,7 @@ def _posture(**kw) -> np.ndarray:
     return out
 
 
-OPEN = _posture(
+OPEN = posture_of(
     thumb_cmc=5,
     thumb_mcp=5,
     thumb_ip=5,
@@ -173,7 +175,7 @@ OPEN = _posture(
     little_abduction=8,
     palm_arch=3,
 )
-PRESHAPE = _posture(
+PRESHAPE = posture_of(
     thumb_cmc=0,
     thumb_mcp=0,
     thumb_ip=0,
@@ -193,7 +195,7 @@ def grasp_posture(grasp: str, closure: float, subject: Subject) -> np.ndarray:
     """The final posture of `grasp` at `closure` in [0, 1], `(23,)` degrees."""
     c = closure
     if grasp == "power":
-        p = _posture(
+        p = posture_of(
             fingers_mcp=20 + 55 * c,
             fingers_pip=25 + 70 * c,
             fingers_dip=15 + 45 * c,
@@ -209,7 +211,7 @@ def grasp_posture(grasp: str, closure: float, subject: Subject) -> np.ndarray:
             wrist_flexion=10,
         )
     elif grasp == "precision":
-        p = _posture(
+        p = posture_of(
             index_mcp=20 + 35 * c,
             index_pip=15 + 45 * c,
             index_dip=8 + 20 * c,
@@ -289,7 +291,8 @@ def grasp_orientation(grasp: str, approach_deg: float, rng: np.random.Generator)
     return base @ tilt
 
 
-def _min_jerk(s: np.ndarray) -> np.ndarray:
+def min_jerk(s: np.ndarray) -> np.ndarray:
+    """The minimum-jerk profile of the normalised time `s` (clipped to [0, 1])."""
     s = np.clip(s, 0.0, 1.0)
     return s**3 * (10 - 15 * s + 6 * s**2)
 
@@ -370,19 +373,20 @@ def grasp_trajectory(
     t = np.linspace(0.0, 1.0, n_frames)
     # The hand arrives slightly before the fingers finish closing; the last
     # frames hold the completed grasp.
-    rotation, wrist = transport(grasp, obj, subject, final, approach_deg, _min_jerk(t / 0.85), rng)
+    rotation, wrist = transport(grasp, obj, subject, final, approach_deg, min_jerk(t / 0.85), rng)
 
     open_ = OPEN + subject.offsets * 0.5 + rng.normal(0.0, 3.0, len(GLOVE_CHANNELS))
     pre = PRESHAPE + subject.offsets * 0.5 + rng.normal(0.0, 3.0, len(GLOVE_CHANNELS))
     pre = pre + molding * (final - pre)
-    s1 = _min_jerk(t / 0.55)[:, None]
-    s2 = _min_jerk((t - 0.55) / 0.35)[:, None]
+    s1 = min_jerk(t / 0.55)[:, None]
+    s2 = min_jerk((t - 0.55) / 0.35)[:, None]
     angles = np.where(t[:, None] < 0.55, open_ + s1 * (pre - open_), pre + s2 * (final - pre))
-    angles = angles + _tremor(rng, n_frames, 0.8)
+    angles = angles + tremor(rng, n_frames, 0.8)
     return Trajectory(clip_to_range(angles), rotation, wrist)
 
 
-def _tremor(rng: np.random.Generator, n: int, sd: float) -> np.ndarray:
+def tremor(rng: np.random.Generator, n: int, sd: float) -> np.ndarray:
+    """Physiological tremor: `(n, 23)` degrees of smoothed Gaussian noise of sd `sd`."""
     x = rng.normal(0.0, sd, (n + 2, len(GLOVE_CHANNELS)))
     return (x[:-2] + x[1:-1] + x[2:]) / np.sqrt(3.0)
 
@@ -420,9 +424,9 @@ def babble_trajectory(subject: Subject, rng: np.random.Generator, n_frames: int 
         keys.append(clip_to_range(k))
     t = np.linspace(0.0, n_keys - 1, n_frames)
     seg = np.minimum(t.astype(int), n_keys - 2)
-    s = _min_jerk(t - seg)[:, None]
+    s = min_jerk(t - seg)[:, None]
     keys = np.array(keys)
-    angles = keys[seg] + s * (keys[seg + 1] - keys[seg]) + _tremor(rng, n_frames, 0.8)
+    angles = keys[seg] + s * (keys[seg + 1] - keys[seg]) + tremor(rng, n_frames, 0.8)
 
     g = GRASPS[rng.integers(2)]
     rot0 = grasp_orientation(g, rng.uniform(0.0, 360.0), rng) @ _axis_angle(rng.normal(0, 0.5, 3))

@@ -111,6 +111,11 @@ CACHE_FRAMES = 40_000
 _cache: OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] = OrderedDict()
 
 
+def forget_raw_features() -> None:
+    """Empties the cache of frames' raw features, so that the next read decodes again."""
+    _cache.clear()
+
+
 def _stamp(path: Path) -> tuple[int, int, int]:
     """(files, newest mtime, total bytes) of a frame folder or video: a changed
     file changes the stamp, so the cache never serves stale features."""

@@ -239,7 +239,7 @@ def bench_best(rec, workers: int) -> tuple[dict, list[str]]:
     recognize_sequences(fitted, seqs)  # compile
 
     def image_to_decision():
-        ds._cache.clear()  # decode and segment again: no frame is served from memory
+        ds.forget_raw_features()  # decode and segment again: no frame is served from memory
         recognize_sequences(fitted, seqs)
 
     def decode():

@@ -37,11 +37,11 @@ def probe(core: int | None, trials: int) -> float:
     if core is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, [core])
     config = SimulationConfig(write_masks=False)
-    subjects, jobs, seeds = sim._design(0, config)
+    subjects, jobs, seeds = sim.recording_design(0, config)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         for job, seed in list(zip(jobs, seeds, strict=True))[:trials]:
-            sim._run_job(job, seed, subjects, config, tmp)
+            sim.run_job(job, seed, subjects, config, tmp)
         return time.perf_counter() - t0
 
 

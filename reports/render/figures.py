@@ -189,7 +189,7 @@ def imitation(results: list[dict], path: Path) -> bool:
     cam = world.look_at(np.array([0.0, 0.0, 0.06]), 20.0, 35.0, 0.5, 175.0, 128)
     bg = table_background(cam, (128, 130, 126), (168, 178, 196))
     rot = world.grasp_orientation("power", 270.0, np.random.default_rng(1))
-    base = world._posture(thumb_abduction=45, thumb_rotation=55)
+    base = world.posture_of(thumb_abduction=45, thumb_rotation=55)
 
     def draw(flex):
         angles = base.copy()

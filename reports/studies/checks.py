@@ -86,7 +86,7 @@ def predictive_check(fitted, train: list[SequenceInfo], seed: int) -> dict[str, 
     return out
 
 
-def _ppc_pvalues(ppc: dict) -> dict:
+def ppc_pvalues(ppc: dict) -> dict:
     """Posterior predictive p-values of the mean and the sd of the statistic."""
     out = {}
     for key in ppc:

@@ -43,7 +43,7 @@ from mirror_neurons.inference.sequences import (
 )
 from mirror_neurons.inference.settings import FitConfig
 from mirror_neurons.reports.studies.checks import (
-    _ppc_pvalues,
+    ppc_pvalues,
     predictive_check,
     reconstruction,
 )
@@ -337,7 +337,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
         "seconds": time.perf_counter() - t0,
     }
     ppc = predictive_check(fitted, train, seed)
-    result["ppc_pvalues"] = {k[len("obs_") :]: v for k, v in _ppc_pvalues(ppc).items()}
+    result["ppc_pvalues"] = {k[len("obs_") :]: v for k, v in ppc_pvalues(ppc).items()}
     return result, log_score, ppc
 
 

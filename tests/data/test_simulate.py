@@ -25,8 +25,8 @@ from mirror_neurons.data.recording import (
 )
 from mirror_neurons.data.simulate import (
     SimulationConfig,
-    _design,
     assemble,
+    recording_design,
     simulate,
     simulate_part,
 )
@@ -63,7 +63,7 @@ def test_a_recording_split_into_parts_is_byte_identical(tmp_path, parts):
         for k in range(parts)
     ]
     # Each part holds every parts-th trial, and no part is empty on this design.
-    n = len(_design(11, SMALL)[1])
+    n = len(recording_design(11, SMALL)[1])
     assert n >= 5 and [sorted(i for i, *_ in rs) for _, rs in made] == [
         list(range(k, n, parts)) for k in range(parts)
     ]
