@@ -32,6 +32,7 @@ import numpy as np
 from jaxtyping import Bool, Float, UInt8
 
 from mirror_neurons.data.encoder import ConvEncoder
+from mirror_neurons.data.landmarks import LandmarkConfig, landmark_features
 from mirror_neurons.data.support.machine import cores
 
 FORMAT_VERSION = 1
@@ -390,28 +391,45 @@ def descriptor_scale(x: Float[np.ndarray, "N D"], config: SegmentationConfig) ->
 
 @dataclass(frozen=True)
 class FeaturePipeline:
-    """Segmentation settings plus what turns a frame's raw features into its
-    `(K,)` features: the fitted PCA (the study's), or an encoder learned from
-    self-observation (`data.encoder`), exactly one of them."""
+    """How a frame's raw features are read (`segmentation`: skin segmentation
+    and crop, or a `data.landmarks.LandmarkConfig`: the pretrained
+    estimator's flexion angles) plus what turns them into its `(K,)`
+    features: the fitted PCA (the study's) or an encoder learned from
+    self-observation (`data.encoder`), exactly one of them, for a crop; the
+    angles as they are for the estimator."""
 
-    segmentation: SegmentationConfig
+    segmentation: SegmentationConfig | LandmarkConfig
     pca: PCA | None = None
     encoder: ConvEncoder | None = None
 
     def __post_init__(self):
-        if (self.pca is None) == (self.encoder is None):
+        if self.landmarks:
+            if self.pca is not None or self.encoder is not None:
+                raise ValueError("FeaturePipeline: the estimator's angles take no PCA or encoder")
+        elif (self.pca is None) == (self.encoder is None):
             raise ValueError("FeaturePipeline: give a PCA or an encoder, exactly one")
 
     @property
+    def landmarks(self) -> bool:
+        """Whether the features are the pretrained estimator's angles."""
+        return isinstance(self.segmentation, LandmarkConfig)
+
+    @property
     def n_features(self) -> int:
+        if self.landmarks:
+            return self.segmentation.n_raw
         return self.pca.n_components if self.encoder is None else self.encoder.n_outputs
 
     def transform(self, raw: Float[np.ndarray, "N D"]) -> Float[np.ndarray, "N K"]:
         """Features of frames with a hand, from their raw features."""
+        if self.landmarks:
+            return np.asarray(raw, float)
         return self.pca.transform(raw) if self.encoder is None else self.encoder(raw)
 
     def __call__(self, frames, workers: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """-> `(features (N, K), found (N,))`; rows without a hand are NaN."""
+        if self.landmarks:
+            return landmark_features(np.asarray(frames), self.segmentation)
         raw = extract_raw(frames, self.segmentation, workers)
         z = np.full((len(raw.values), self.n_features), np.nan)
         if raw.found.any():
@@ -423,7 +441,9 @@ class FeaturePipeline:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         meta = {"format_version": FORMAT_VERSION, "segmentation": asdict(self.segmentation)}
-        if self.encoder is not None:
+        if self.landmarks:
+            meta["kind"] = "landmarks"
+        elif self.encoder is not None:
             meta["kind"] = "encoder"
             self.encoder.save(folder / "encoder.npz")
         else:
@@ -444,6 +464,8 @@ class FeaturePipeline:
         meta_path = folder / "features.json"
         try:
             meta = json.loads(meta_path.read_text())
+            if meta.get("kind") == "landmarks":
+                return cls(LandmarkConfig(**meta["segmentation"]))
             if meta.get("kind", "pca") == "encoder":
                 encoder, pca = ConvEncoder.load(folder / "encoder.npz"), None
             else:

@@ -27,6 +27,7 @@ from mirror_neurons.data.features import (
     fit_pca,
 )
 from mirror_neurons.data.hand import FLEXION_JOINTS
+from mirror_neurons.data.landmarks import LandmarkConfig, landmark_features
 from mirror_neurons.data.recording import (
     SELF_OBSERVATION,
     Recording,
@@ -127,11 +128,16 @@ def _raw_key(seq: SequenceInfo, config: SegmentationConfig) -> tuple:
     return (str(seq.frames), _stamp(seq.frames), config)
 
 
-def _extract(seq: SequenceInfo, config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
-    raw = extract_raw(read_frames(seq), config, workers=1)
+def _extract(seq: SequenceInfo, config) -> tuple[np.ndarray, np.ndarray]:
+    if isinstance(config, LandmarkConfig):  # the estimator's reading, kept on disk
+        raw = landmark_features(
+            read_frames(seq), config, source=seq.frames, stamp=_stamp(seq.frames)
+        )
+    else:
+        raw = extract_raw(read_frames(seq), config, workers=1)
     for arr in raw:
         arr.flags.writeable = False  # shared between callers
-    return raw.values, raw.found
+    return raw[0], raw[1]
 
 
 def raw_features(
@@ -141,7 +147,9 @@ def raw_features(
     workers: int | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Pre-PCA features of every sequence -> [(values (T, D), found (T,))],
-    read-only (recently computed ones come from an in-memory cache).
+    read-only (recently computed ones come from an in-memory cache). With a
+    `data.landmarks.LandmarkConfig` for `config`, the values are the
+    pretrained estimator's 15 flexion angles (missing where it finds no hand).
 
     Sequences not in the cache are decoded and segmented on `workers`
     threads (default: one per core), a sequence to a thread: OpenCV and
@@ -181,6 +189,19 @@ def fit_features(
     pca = fit_pca(values, n_components, descriptor_scale(values, config))
     whiten = Standardiser(np.zeros(n_components), np.sqrt(pca.explained_variance))
     return FeaturePipeline(config, pca), whiten
+
+
+def fit_landmark_features(
+    raws: list[tuple[np.ndarray, np.ndarray]], config: LandmarkConfig
+) -> tuple[FeaturePipeline, Standardiser]:
+    """The estimator's angles as features, standardised over the frames in
+    which it found a hand."""
+    values = np.concatenate([v[f] for v, f in raws])
+    if len(values) < 2:
+        raise ValueError(
+            f"the hand-pose estimator found a hand in only {len(values)} training frames"
+        )
+    return FeaturePipeline(config), Standardiser.fit(values)
 
 
 def fit_learned_features(

@@ -12,6 +12,7 @@ import numpy as np
 
 from mirror_neurons.data.features import FeaturePipeline
 from mirror_neurons.data.hand import INCLINATION_CHANNELS
+from mirror_neurons.data.landmarks import require_estimator
 from mirror_neurons.data.recording import Recording, RecordingError, SequenceInfo, read_motor
 from mirror_neurons.data.support.console import log
 from mirror_neurons.inference import dataset as ds
@@ -84,6 +85,8 @@ def check_inputs(
     the recording lacks. Returns `config` with `own_grasps` and `inclination` resolved
     (`resolve_inclination`), the self-observation rows the map learns from
     (none on the visual route) and the demonstration rows."""
+    if config.vision.landmarks:
+        require_estimator()
     selfs, demos = ds.select_training(recording, config.data.viewpoints)
     if config.features != "motor":
         selfs = []  # the appearance-only baseline has no map to learn
@@ -127,11 +130,13 @@ def prepare(
     # An own grasp is read once, among self-observation (`check_inputs`
     # appends it to the demonstrations too).
     unique = [s for s in demos if s.role != "own"]
-    raws = ds.raw_features(selfs + unique, vision.segmentation, progress)
+    raws = ds.raw_features(selfs + unique, vision.reader, progress)
     at = {s.sequence: i for i, s in enumerate(selfs + unique)}
     raws = raws + [raws[at[s.sequence]] for s in demos[len(unique) :]]
     channels = config.motor_channels
-    if vision.learned_features:
+    if vision.landmarks:
+        pipe, whiten = ds.fit_landmark_features(raws[: len(selfs) + len(unique)], vision.reader)
+    elif vision.learned_features:
         # A key of its own (folded in, not split off), so that the other
         # choices' keys are those of a fit on the study's features.
         pipe, whiten = ds.fit_learned_features(
@@ -182,7 +187,7 @@ def prepare(
         n_grasps=len(labels.grasps),
         n_objects=len(labels.objects),
         cells=labels.cells,
-        n_dims=len(channels) if motor_route else vision.n_pca,
+        n_dims=len(channels) if motor_route else pipe.n_features,
         n_inputs=pipe.n_features,
         n_components=n_components,
         map_layers=tuple(settings.map_layers),

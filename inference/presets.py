@@ -100,6 +100,37 @@ PRESETS: dict[str, Preset] = {
                 inference=_OURS_PCA.inference,
             ),
         ),
+        Preset(
+            "peer-landmarks",
+            "a pretrained hand-pose estimator's 15 angles, classified: no map, no self-observation",
+            """The peer a user would build: MediaPipe Hands reads each frame's 21
+            3-D landmarks (a network trained on real hands; `data.landmarks`), the
+            15 flexion angles between consecutive bones are the features, and
+            Gaussian mixtures classify them under the affordance prior, as the
+            study's appearance route does its PCA. No map, no glove, no
+            self-observation; a frame in which the estimator finds no hand carries
+            no evidence. Needs the `peers` extra (`make peers`).""",
+            _STUDY.replace(features="visual", landmarks=True),
+        ),
+        Preset(
+            "mirror-landmarks",
+            "the estimator's angles as the map's input: calibrated to one's own glove by "
+            "self-observation",
+            """The pretrained estimator (as `peer-landmarks`) calibrated to one's own
+            body by watching oneself: its 15 angles are the input of `best-pca`'s
+            Bayesian map (one 64-32 tanh network, frame noise), learned on
+            self-observation into the learner's own glove space, and grasp
+            likelihoods learned from the learner's own grasps where the recording
+            has them (as `best`). The motor state is the 15 flexion angles: the
+            angles carry no orientation, so the hand's inclination is not read.
+            Needs the `peers` extra (`make peers`).""",
+            FitConfig(
+                data=replace(_OURS_PCA.data, own_grasps="only-if-present", inclination="off"),
+                vision=VisionSettings(landmarks=True),
+                model=_OURS_PCA.model,
+                inference=_OURS_PCA.inference,
+            ),
+        ),
     )
 }
 #: The preset of `mirror fit` and `mirror_neurons.fit` when none is named.

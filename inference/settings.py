@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from mirror_neurons.data.encoder import EncoderConfig
 from mirror_neurons.data.features import SegmentationConfig
 from mirror_neurons.data.hand import motor_channels
+from mirror_neurons.data.landmarks import LandmarkConfig
 from mirror_neurons.data.support.keys import KEYED_WHEN_SET
 from mirror_neurons.data.support.validate import at_least
 from mirror_neurons.model.config import ModelSettings
@@ -125,17 +126,30 @@ class VisionSettings:
       `n_pca` principal components (`n_pca` is then unused); `encoder` says
       how it is built and trained. Off by default: the study's features are
       the PCA.
+    - `landmarks`: the features are a pretrained hand-pose estimator's
+      reading of the frame (`data.landmarks`: the 15 flexion angles between
+      consecutive bones of MediaPipe Hands' 21 world landmarks) instead of
+      the crop's; a frame in which it finds no hand carries no evidence.
+      Needs the `peers` extra (`make peers`).
     """
 
     n_pca: int = 15
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     learned_features: bool = False
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    landmarks: bool = field(default=False, metadata=KEYED_WHEN_SET)
 
     def __post_init__(self):
         at_least(1, unit=" component", n_pca=self.n_pca)
+        if self.landmarks and self.learned_features:
+            raise ValueError("landmarks and learned_features are two readings of a frame: pick one")
         if self.learned_features and self.segmentation.descriptors:
             raise ValueError("learned features read the crop alone: they take no shape descriptors")
+
+    @property
+    def reader(self) -> SegmentationConfig | LandmarkConfig:
+        """How a frame's raw features are read: the estimator, or skin segmentation."""
+        return LandmarkConfig() if self.landmarks else self.segmentation
 
 
 @dataclass(frozen=True)

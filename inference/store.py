@@ -42,9 +42,11 @@ FORMAT_VERSION = 2
 FILES = ("posterior.nc", "features/features.json")
 
 
-def _files(learned_features: bool) -> tuple[str, ...]:
-    """Every file of a model folder but `model.json`."""
-    return (*FILES, "features/encoder.npz" if learned_features else "features/pca.npz")
+def _files(vision) -> tuple[str, ...]:
+    """Every file of a model folder of `vision`'s features but `model.json`."""
+    if vision.landmarks:
+        return FILES  # the estimator's angles: no parameters of ours
+    return (*FILES, "features/encoder.npz" if vision.learned_features else "features/pca.npz")
 
 
 class ModelFileError(ValueError):
@@ -125,9 +127,7 @@ def save_model(fitted: FittedModel, folder: str | os.PathLike, force: bool = Fal
             "whiten": _jsonable(fitted.whiten),
             "motor": _jsonable(fitted.motor),
             "diagnostics": _jsonable(fitted.diagnostics),
-            "sha256": {
-                name: _sha256(tmp / name) for name in _files(fitted.config.vision.learned_features)
-            },
+            "sha256": {name: _sha256(tmp / name) for name in _files(fitted.config.vision)},
         }
         meta["digest"] = hashlib.sha256(_canonical(meta)).hexdigest()
         atomic.write_text(tmp / "model.json", json.dumps(meta, indent=1, sort_keys=True) + "\n")
@@ -169,7 +169,7 @@ def load_model(folder: str | os.PathLike) -> FittedModel:
         fit_cfg = _from_dict(FitConfig, meta["fit"])
     except (KeyError, TypeError, ValueError) as err:
         raise ModelFileError(f"{meta_path}: corrupt fit settings ({err})") from None
-    for name in _files(fit_cfg.vision.learned_features):
+    for name in _files(fit_cfg.vision):
         path = folder / name
         if not path.is_file():
             raise ModelFileError(f"{path}: missing from the model folder")

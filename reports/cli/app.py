@@ -1,6 +1,7 @@
 """The `mirror` parser, assembled from its command groups, and `main`, which
 runs a command and turns its failure into an exit status: 0 done, 2 bad
-input (one line naming the file and the rule broken), 1 anything else (one
+input (one line naming the file and the rule broken, or the optional
+package a route needs and lacks), 1 anything else (one
 line; the traceback with `--traceback` or `MIRROR_TRACEBACK=1`)."""
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import os
 import sys
 import traceback
 
+from mirror_neurons.data.landmarks import EstimatorMissing
 from mirror_neurons.data.recording import RecordingError
 from mirror_neurons.reports.cli import models, recordings, reproduce, study, tools
 from mirror_neurons.reports.cli.common import UsageError
@@ -39,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     command = " ".join(filter(None, (args.command, getattr(args, "study", None))))
     try:
         args.func(args)
-    except (RecordingError, UsageError) as err:
+    except (RecordingError, UsageError, EstimatorMissing) as err:
         print(f"mirror {command}: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -31,6 +31,11 @@ class Lever:
     doc: str
 
     @property
+    def needs_estimator(self) -> bool:
+        """Whether it reads the pretrained hand-pose estimator (`make peers`)."""
+        return ("landmarks", True) in self.overrides
+
+    @property
     def experiment(self) -> Experiment:
         return replace(self.row, overrides=self.row.overrides + self.overrides)
 
@@ -189,6 +194,20 @@ LEVERS = {
             (("encoder.rotation", 15.0), ("encoder.zoom", 0.1)),
             "the best preset whose encoder also learns from crops turned (+-15 degrees) and "
             "scaled (+-10 %)",
+        ),
+        Lever(
+            "peer-landmarks",
+            EXP_IV,
+            (("features", "visual"), ("landmarks", True)),
+            "the peer-landmarks preset on Exp IV's split: a pretrained hand-pose estimator's "
+            "angles classified, no map (needs make peers)",
+        ),
+        Lever(
+            "mirror-landmarks",
+            BEST,
+            (("learned_features", False), ("landmarks", True), ("inclination", "off")),
+            "the mirror-landmarks preset on best's split: the estimator's angles as the input "
+            "of best's map, learned by self-observation (needs make peers)",
         ),
     )  # fmt: skip
 }

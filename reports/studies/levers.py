@@ -60,7 +60,9 @@ class LeversConfig:
 
     base: ReproduceConfig = ReproduceConfig()
     worlds: tuple[str, ...] = ("default", "shifted")
-    levers: tuple[str, ...] = tuple(n for n, lever in LEVERS.items() if lever.row != BEST)
+    levers: tuple[str, ...] = tuple(
+        n for n, lever in LEVERS.items() if lever.row != BEST and not lever.needs_estimator
+    )
 
     def world_config(self, world: str) -> ReproduceConfig:
         return replace(self.base, simulation=replace(self.base.simulation, **WORLDS[world]))
@@ -263,8 +265,8 @@ def _add_arguments(s) -> None:
         "--levers",
         default=None,
         metavar="L,...",
-        help="only these levers (default: all but those on the best preset; see "
-        "reports/studies/levers.py)",
+        help="only these levers (default: all but those on the best preset and those that "
+        "read the hand-pose estimator; see reports/studies/lever_table.py)",
     )
     s.add_argument(
         "--worlds",

@@ -154,3 +154,12 @@ def test_a_recorded_world_that_is_no_recording_is_refused_naming_it(tmp_path, ca
         capsys.readouterr().err
     )
     assert not (tmp_path / "o").exists()
+
+
+def test_the_estimators_levers_are_its_presets():
+    """The peer routes measured as levers are the presets a user fits."""
+    from mirror_neurons.inference.presets import configure
+    from mirror_neurons.reports.studies.experiments import ReproduceConfig, experiment_config
+
+    for name in ("peer-landmarks", "mirror-landmarks"):
+        assert experiment_config(LEVERS[name].experiment, ReproduceConfig()) == configure(name)
