@@ -121,6 +121,14 @@ def run_benchmarks(args: BenchOptions) -> tuple[dict, str]:
             f"features (the network) {feat['learned_features_fps']:9.0f} frames/s "
             f"({feat['pca_projection_fps'] / feat['learned_features_fps']:.0f}x the cost)",
         ]
+        if "landmarks_fps" in feat:
+            lines.append(
+                f"  the pretrained hand-pose estimator (MediaPipe, one thread) "
+                f"{feat['landmarks_fps']:9.0f} frames/s ({feat['landmarks_cost_vs_decode']:.0f}x "
+                "decoding)"
+            )
+        else:
+            lines.append("  the pretrained hand-pose estimator: not installed (make peers)")
         if not args.skip_model:
             model_results, model_lines = bench_model(rec, workers)
             results |= model_results

@@ -1,8 +1,10 @@
 """Feature extraction against OpenCV merely decoding the same PNG frames
-(the floor), and the learned features against the PCA projection."""
+(the floor), the learned features against the PCA projection, and the
+pretrained hand-pose estimator against decoding."""
 
 from __future__ import annotations
 
+import importlib.util
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -16,6 +18,7 @@ from mirror_neurons.data.features import (
     fit_pca,
     frame_features,
 )
+from mirror_neurons.data.landmarks import landmark_features
 from mirror_neurons.reports.bench.timing import best_of
 
 
@@ -62,7 +65,7 @@ def bench_features(files: list[Path], workers: int) -> dict:
     encoder(crops[:1])  # compile once
     t_pca = best_of(lambda: pca.transform(crops))
     t_enc = best_of(lambda: encoder(crops))
-    return {
+    out = {
         "frames": n,
         "workers": workers,
         "decode_fps": n / t_dec,
@@ -74,6 +77,25 @@ def bench_features(files: list[Path], workers: int) -> dict:
         "pca_projection_fps": len(crops) / t_pca,
         "learned_features_fps": len(crops) / t_enc,
     }
+    return out | bench_landmarks(files)
+
+
+#: Frames the estimator reads in its benchmark (it costs some 20 ms a frame).
+LANDMARK_FRAMES = 200
+
+
+def bench_landmarks(files: list[Path]) -> dict:
+    """The pretrained hand-pose estimator's frames per second on one thread
+    (a fresh reading: no cache), against decoding the same files on one
+    thread; {} without the estimator (`make peers`)."""
+    if importlib.util.find_spec("mediapipe") is None:
+        return {}
+    files = files[:LANDMARK_FRAMES]
+    t_dec = best_of(lambda: [cv2.imread(str(f), cv2.IMREAD_COLOR) for f in files])
+    some = np.stack([cv2.imread(str(f), cv2.IMREAD_COLOR) for f in files])
+    landmark_features(some[:1])  # the estimator's graph is built once per thread
+    t = best_of(lambda: landmark_features(some), repeats=1)
+    return {"landmarks_fps": len(files) / t, "landmarks_cost_vs_decode": t / t_dec}
 
 
 def _untrained_params(crop_size: int) -> dict:
