@@ -209,14 +209,14 @@ def study_levers(
             home = out / world
             home.mkdir(parents=True, exist_ok=True)
             if recordings and world in recordings:
-                given = Path(recordings[world]).resolve()
+                run = Path(recordings[world]).resolve()
                 if not OutLayout(home).recordings.exists():
-                    OutLayout(home).recordings.symlink_to(OutLayout(given).recordings)
+                    OutLayout(home).recordings.symlink_to(OutLayout(run).recordings)
                 # The baseline is that run's Exp IV: its results are kept under the same keys.
                 base = home / BASELINE
                 if LEVERS[BASELINE].experiment == EXP_IV and not base.exists():
                     base.mkdir()
-                    OutLayout(base).runs.symlink_to(OutLayout(given).runs)
+                    OutLayout(base).runs.symlink_to(OutLayout(run).runs)
             for seed in cfg.seeds:
                 if recording_state(home, seed, cfg.simulation) != "ready":
                     sims += recording_tasks(home, seed, cfg.simulation, f"{world} seed {seed}")[0]

@@ -163,3 +163,19 @@ def test_the_estimators_levers_are_its_presets():
 
     for name in ("peer-landmarks", "mirror-landmarks"):
         assert experiment_config(LEVERS[name].experiment, ReproduceConfig()) == configure(name)
+
+
+def test_a_levers_study_on_a_reproduce_runs_recordings_keeps_its_exp_iv(tmp_path, capsys):
+    """`--recordings WORLD=DIR` reads a `mirror reproduce` folder's recordings,
+    and its Exp IV is the baseline's result, kept: the study lever runs
+    nothing and reads what the reproduction decided."""
+    run = tmp_path / "run"
+    assert main(["reproduce", "--tiny", "--seeds", "1", "--workers", "0", "--out", str(run)]) == 0
+    capsys.readouterr()
+    out = tmp_path / "levers"
+    argv = [*ARGV, "--levers", "study", "--recordings", f"default={run}", "--out", str(out)]
+    assert main(argv) == 0
+    assert "running it again" not in capsys.readouterr().err
+    grid = json.loads((out / "results.json").read_text())["grid"]
+    iv = json.loads((run / "runs" / "seed0" / "IV.json").read_text())
+    assert [(e["lever"], e["test_accuracy"]) for e in grid] == [("study", iv["test_accuracy"])]
