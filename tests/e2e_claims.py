@@ -166,24 +166,24 @@ BOUNDS = {
     "motor-v0": 0.9687,  # [0.9792, 1.0000] over 5 seeds
     "weighed-ece": 0.0714,  # [0.0355, 0.0687] over 5 seeds
     "weighed-ece-against-naive": 0.0554,  # [0.0580, 0.1059] over 5 seeds
-    "weighed-log-loss-ratio": 5.364,  # [5.4140, 6.6516] over 5 seeds
+    "weighed-log-loss-ratio": 5.3638,  # [5.4138, 6.6508] over 5 seeds
     "weighed-accuracy-gain": 0.0494,  # [0.0521, 0.0729] over 5 seeds
-    "inclination-box": 0.901,  # [0.9062, 0.9688] over 5 seeds
-    "inclination-box-gain": 0.1197,  # [0.1250, 0.1875] over 5 seeds
+    "inclination-box": 0.8906,  # [0.8958, 0.9688] over 5 seeds
+    "inclination-box-gain": 0.0989,  # [0.1042, 0.1875] over 5 seeds
     "inclination-new": 0.9401,  # [0.9427, 0.9635] over 5 seeds
-    "inclination-ece": 0.0443,  # [0.0147, 0.0417] over 5 seeds
-    "inclination-reads-fingers-alike": -0.4726,  # [-0.7757, -0.5227] over 5 seeds
-    "best-pca-starts": 0.9375,  # [0.9401, 0.9609] over 3 seeds
-    "best-pca-new": 0.9453,  # [0.9479, 0.9740] over 3 seeds
-    "best-pca-ece": 0.0307,  # [0.0169, 0.0280] over 3 seeds
-    "best-pca-worst-object": 0.9062,  # [0.9167, 0.9479] over 3 seeds
-    "best-pca-over-appearance": 0.3723,  # [0.3750, 0.4323] over 3 seeds
+    "inclination-ece": 0.0388,  # [0.0136, 0.0361] over 5 seeds
+    "inclination-reads-fingers-alike": -0.5097,  # [-0.9244, -0.5597] over 5 seeds
+    "best-pca-starts": 0.9453,  # [0.9479, 0.9609] over 3 seeds
+    "best-pca-new": 0.9609,  # [0.9635, 0.9740] over 3 seeds
+    "best-pca-ece": 0.039,  # [0.0186, 0.0364] over 3 seeds
+    "best-pca-worst-object": 0.927,  # [0.9375, 0.9479] over 3 seeds
+    "best-pca-over-appearance": 0.388,  # [0.3906, 0.4323] over 3 seeds
     "best-starts": 0.9973,  # [1.0000, 1.0000] over 3 seeds
     "best-new": 0.9973,  # [1.0000, 1.0000] over 3 seeds
-    "best-ece": 0.006,  # [0.0014, 0.0033] over 3 seeds
+    "best-ece": 0.0061,  # [0.0010, 0.0034] over 3 seeds
     "best-worst-object": 0.9895,  # [1.0000, 1.0000] over 3 seeds
-    "best-reads-inclination-better": 2.4685,  # [2.5186, 3.8132] over 3 seeds
-    "best-inclination-rmse": 18.6115,  # [17.7050, 18.5615] over 3 seeds
+    "best-reads-inclination-better": 2.7782,  # [2.8283, 3.8688] over 3 seeds
+    "best-inclination-rmse": 18.5754,  # [17.6532, 18.5253] over 3 seeds
 }
 
 CLAIMS = {name: replace(c, bound=BOUNDS.get(name, float("nan"))) for name, c in _CLAIMS.items()}
