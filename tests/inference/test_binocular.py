@@ -125,8 +125,10 @@ def test_a_setting_keyed_only_when_set_leaves_kept_keys_as_they_were():
     del old["recognition"]["binocular"], old["recognition"]["trajectory"]
     del old["recognition"]["temper"]
     del old["vision"]["encoder"]["rotation"], old["vision"]["encoder"]["zoom"]
+    del old["vision"]["landmarks"]
     text = json.dumps([old], sort_keys=True, default=str)
     assert fingerprint(config) == hashlib.sha256(text.encode()).hexdigest()[:16]
     assert fingerprint(config.replace(binocular=True)) != fingerprint(config)
     assert fingerprint(config.replace(temper="own")) != fingerprint(config)
     assert fingerprint(config.replace(**{"encoder.zoom": 0.1})) != fingerprint(config)
+    assert fingerprint(config.replace(landmarks=True)) != fingerprint(config)

@@ -58,7 +58,8 @@ def test_every_row_of_the_reproduction_is_a_preset():
 
 
 def test_the_presets_are_complete_and_the_default_reads_any_glove():
-    assert DEFAULT == "best" and set(PRESETS) == {"study", "study-visual", "best-pca", "best"}
+    assert DEFAULT == "best" and set(PRESETS) == {"study", "study-visual", "best-pca", "best",
+                                                  "peer-landmarks", "mirror-landmarks"}  # fmt: skip
     study, visual = PRESETS["study"].config, PRESETS["study-visual"].config
     # The study's routes: 15 PCA into per-joint 15-5-1 maps; 5 PCA, no map.
     assert (study.features, study.n_pca, study.map_layers, study.n_hidden) == ("motor", 15, (), 5)
@@ -68,13 +69,19 @@ def test_the_presets_are_complete_and_the_default_reads_any_glove():
     assert best.inclination == "if-present"  # falls back on a glove of 15 flexion columns
     for p in PRESETS.values():
         assert p.summary and "\n" not in p.summary and p.doc.strip()
+    # The peer routes read the pretrained estimator: one without a map, one into it.
+    peer, mirror = PRESETS["peer-landmarks"].config, PRESETS["mirror-landmarks"].config
+    assert (peer.features, peer.landmarks, mirror.features, mirror.landmarks) == (
+        "visual", True, "motor", True)  # fmt: skip
+    assert mirror.inclination == "off" and not mirror.learned_features
 
 
 def test_mirror_presets_lists_one_line_each(capsys):
     assert main(["presets"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert [line.split()[0] for line in lines] == list(PRESETS)
-    assert lines[-1].endswith("(default)") and lines[-1].startswith("best ")
+    default = [line for line in lines if line.endswith("(default)")]
+    assert len(default) == 1 and default[0].startswith("best ")
     assert main(["presets", "--json"]) == 0
     listed = json.loads(capsys.readouterr().out)
     assert listed["default"] == "best" and set(listed["presets"]) == set(PRESETS)

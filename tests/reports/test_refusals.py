@@ -88,7 +88,8 @@ def test_fit_refuses_bad_settings_in_the_command_lines_words(
              "preset 'best' with --set map_layers=0: map_layers must be positive widths, "
              "not (0,)", out)  # fmt: skip
     _refused(capsys, ["fit", rec, "--out", out, "--preset", "nope"],
-             "unknown preset 'nope'; the presets are study, study-visual, best-pca, best",
+             "unknown preset 'nope'; the presets are study, study-visual, best-pca, best, "
+             "peer-landmarks, mirror-landmarks",
              out)  # fmt: skip
     _refused(capsys, ["fit", rec, "--out", out, "--set", "svi_steps=many"],
              "setting 'svi_steps' needs int, not 'many'", out)  # fmt: skip
