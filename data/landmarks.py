@@ -92,9 +92,14 @@ def flexion_angles(landmarks: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
+def estimator_installed() -> bool:
+    """Whether the estimator (MediaPipe, `make peers`) is installed."""
+    return importlib.util.find_spec("mediapipe") is not None
+
+
 def require_estimator() -> None:
     """Refuses (`EstimatorMissing`) when the estimator is not installed."""
-    if importlib.util.find_spec("mediapipe") is None:
+    if not estimator_installed():
         raise EstimatorMissing(MISSING)
 
 
@@ -111,7 +116,6 @@ class Estimator:
 
     def __init__(self, config: LandmarkConfig = LandmarkConfig()):
         try:
-            os.environ.setdefault("GLOG_minloglevel", "2")  # its C++ logs: warnings and up
             import mediapipe as mp  # noqa: PLC0415 - optional, imported when used
         except ImportError:
             raise EstimatorMissing(MISSING) from None
@@ -135,9 +139,6 @@ class Estimator:
         points = found.multi_hand_world_landmarks[0].landmark
         score = found.multi_handedness[0].classification[0].score
         return np.array([[p.x, p.y, p.z] for p in points]), float(score)
-
-    def close(self) -> None:
-        self._hands.close()
 
 
 _local = threading.local()

@@ -4,7 +4,6 @@ pretrained hand-pose estimator against decoding."""
 
 from __future__ import annotations
 
-import importlib.util
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -18,7 +17,7 @@ from mirror_neurons.data.features import (
     fit_pca,
     frame_features,
 )
-from mirror_neurons.data.landmarks import landmark_features
+from mirror_neurons.data.landmarks import estimator_installed, landmark_features
 from mirror_neurons.reports.bench.timing import best_of
 
 
@@ -88,7 +87,7 @@ def bench_landmarks(files: list[Path]) -> dict:
     """The pretrained hand-pose estimator's frames per second on one thread
     (a fresh reading: no cache), against decoding the same files on one
     thread; {} without the estimator (`make peers`)."""
-    if importlib.util.find_spec("mediapipe") is None:
+    if not estimator_installed():
         return {}
     files = files[:LANDMARK_FRAMES]
     t_dec = best_of(lambda: [cv2.imread(str(f), cv2.IMREAD_COLOR) for f in files])

@@ -14,6 +14,7 @@ from mirror_neurons.data.landmarks import (
     MISSING,
     EstimatorMissing,
     LandmarkConfig,
+    estimator_installed,
     flexion_angles,
     landmark_features,
     read_landmarks,
@@ -22,7 +23,7 @@ from mirror_neurons.data.landmarks import (
 from mirror_neurons.data.recording import load_recording, read_frames
 from mirror_neurons.reports.cli import main
 
-HAVE_ESTIMATOR = importlib.util.find_spec("mediapipe") is not None
+HAVE_ESTIMATOR = estimator_installed()
 needs_estimator = pytest.mark.skipif(
     not HAVE_ESTIMATOR, reason="the hand-pose estimator is not installed (make peers installs it)"
 )
