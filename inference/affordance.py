@@ -23,6 +23,7 @@ from jax.scipy.special import betainc
 
 from mirror_neurons.data.recording import SequenceInfo
 from mirror_neurons.inference import dataset as ds
+from mirror_neurons.inference.shapes import bucket, pad_rows
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import LOG_ALPHA_GRID, ModelData
 
@@ -86,8 +87,8 @@ class AffordancePosterior(NamedTuple):
         a = alpha[:, None, None] + self.counts  # (A, O, G)
         b = a.sum(-1, keepdims=True) - a
         x = np.linspace(0.0, 1.0, 2_001)
-        each = betainc(jnp.asarray(a)[..., None], jnp.asarray(b)[..., None], jnp.asarray(x))
-        cdf = np.einsum("a,aogx->ogx", weight / weight.sum(), np.asarray(each, float))
+        each = _cdf_rows(a.reshape(-1), b.reshape(-1), x).reshape(a.shape + x.shape)
+        cdf = np.einsum("a,aogx->ogx", weight / weight.sum(), each)
         out = np.empty(self.counts.shape + (2,))
         for o, g in np.ndindex(self.counts.shape):
             out[o, g] = shortest_interval(x, cdf[o, g], prob)
@@ -96,10 +97,10 @@ class AffordancePosterior(NamedTuple):
     def draw(self, key, shape: tuple) -> tuple[np.ndarray | None, np.ndarray]:
         """Draws of alpha `shape` (None when it is fixed) and of pi `shape + (O, G)`."""
         if len(self.alpha) == 1:
-            conc = jnp.asarray(self.counts + self.alpha[0], jnp.float32)
+            conc = np.asarray(self.counts + self.alpha[0], np.float32)
             return None, np.asarray(_dirichlet(key, conc, tuple(shape) + conc.shape[:1]))
         weight, alpha, counts = (
-            jnp.asarray(x, jnp.float32) for x in (self.weight, self.alpha, self.counts)
+            np.asarray(x, np.float32) for x in (self.weight, self.alpha, self.counts)
         )
         alpha, pi = _mixed_dirichlet(key, weight, alpha, counts, tuple(shape))
         return np.asarray(alpha), np.asarray(pi)
@@ -132,6 +133,19 @@ def affordance_posterior(
     log_post = loglik + log_density + LOG_ALPHA_GRID
     weight = np.exp(log_post - log_post.max())
     return AffordancePosterior(counts, alpha[:, 0], weight / weight.sum())
+
+
+@jax.jit
+def _betainc_rows(a, b, x):
+    return betainc(a[:, None], b[:, None], x[None, :])
+
+
+def _cdf_rows(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Beta(a[i], b[i])'s CDF at the points `x` `(N, X)`, float64, for
+    `a`, `b` `(N,)` padded to the ladder's size (`inference.shapes`)."""
+    n = len(a)
+    a, b = (pad_rows(np.asarray(y, np.float32), bucket(n), 1.0) for y in (a, b))
+    return np.asarray(_betainc_rows(a, b, np.asarray(x, np.float32)), float)[:n]
 
 
 @partial(jax.jit, static_argnums=(2,))
@@ -230,8 +244,8 @@ def conjugate_draws(key, config: ModelConfig, data: ModelData, shape: tuple) -> 
     key_pi, key_rho = jax.random.split(key)
     pi_post, rho = conjugate_posterior(config, data)
     alpha, pi = pi_post.draw(key_pi, shape)
-    rho = jnp.asarray(rho, jnp.float32)
-    draws = {"pi": pi, "rho": np.asarray(jax.random.dirichlet(key_rho, rho, shape))}
+    rho = np.asarray(rho, np.float32)
+    draws = {"pi": pi, "rho": np.asarray(_dirichlet(key_rho, rho, tuple(shape)))}
     if alpha is not None:
         draws["alpha"] = alpha
     return draws

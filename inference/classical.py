@@ -16,15 +16,27 @@ are shared with the Bayesian fits.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mirror_neurons.inference.shapes import bucket, pad_rows
 from mirror_neurons.model.vmm import VMMWeights, vmm_forward
 
 LOG_2PI = np.log(2 * np.pi)
+
+_vmm_forward = jax.jit(vmm_forward)
+
+
+def forward_rows(weights: VMMWeights, v) -> np.ndarray:
+    """`vmm_forward` of the rows of `v` `(N, D)` -> `(N, J)` numpy, compiled
+    once per size of the ladder (`inference.shapes`) rather than per N."""
+    n = len(v)
+    padded = pad_rows(np.asarray(v, np.float32), bucket(n))
+    return np.asarray(_vmm_forward(weights, padded))[:n]
 
 
 def kmeans_pp(key, x: np.ndarray, k: int, iters: int = 20) -> np.ndarray:
@@ -147,22 +159,40 @@ def train_vmm_backprop(
     momentum: float = 0.9,
 ) -> BackpropResult:
     """Full-batch backprop with momentum and a bold-driver learning rate,
-    for all joints at once (their networks share nothing but the loop)."""
+    for all joints at once (their networks share nothing but the loop).
+    The frames are padded to the ladder's size (`inference.shapes`) and the
+    padding left out of the error, so that one program serves similar sizes."""
     n, d = v.shape
     j = m.shape[1]
     k1, k2 = jax.random.split(key)
+    # Divisions in numpy float32: the same rounding as jax's, no program per shape.
     w = VMMWeights(
-        jax.random.normal(k1, (j, n_hidden, d)) / jnp.sqrt(d),
-        jnp.zeros((j, n_hidden)),
-        jax.random.normal(k2, (j, n_hidden)) / jnp.sqrt(n_hidden),
-        jnp.zeros(j),
+        np.asarray(jax.random.normal(k1, (j, n_hidden, d))) / np.sqrt(np.float32(d)),
+        np.zeros((j, n_hidden), np.float32),
+        np.asarray(jax.random.normal(k2, (j, n_hidden))) / np.sqrt(np.float32(n_hidden)),
+        np.zeros(j, np.float32),
     )
-    v, m = jnp.asarray(v), jnp.asarray(m)
+    size = bucket(n)
+    v, m = (pad_rows(np.asarray(x, np.float32), size) for x in (v, m))
+    valid = np.arange(size) < n
+    weights, history = _backprop(w, v, m, valid, np.float32(rate), np.float32(momentum),
+                                 max_epochs)  # fmt: skip
+    history = np.asarray(history)
+    hit = np.flatnonzero(history <= target_mse)
+    epochs = int(hit[0]) + 1 if hit.size else max_epochs
+    return BackpropResult(weights, history, epochs)
+
+
+@partial(jax.jit, static_argnames=("max_epochs",))
+def _backprop(w, v, m, valid, rate, momentum, max_epochs: int):
+    """`train_vmm_backprop`'s loop: the weights after `max_epochs` epochs on
+    the `valid` rows of `v`, `m`, and the mean squared error of each epoch."""
+    count = jnp.sum(valid) * m.shape[1]
 
     def loss(w):
-        return jnp.mean((vmm_forward(w, v) - m) ** 2)
+        err = (vmm_forward(w, v) - m) ** 2
+        return jnp.sum(jnp.where(valid[:, None], err, 0.0)) / count
 
-    @jax.jit
     def epoch(carry, _):
         w, vel, lr, prev = carry
         value, grad = jax.value_and_grad(loss)(w)
@@ -174,12 +204,9 @@ def train_vmm_backprop(
         return (w_new, vel, lr, jnp.minimum(value, prev)), value
 
     vel = jax.tree.map(jnp.zeros_like, w)
-    carry = (w, vel, jnp.asarray(rate), jnp.asarray(jnp.inf))
+    carry = (w, vel, rate, jnp.asarray(jnp.inf, jnp.float32))
     carry, history = jax.lax.scan(epoch, carry, None, length=max_epochs)
-    history = np.asarray(history)
-    hit = np.flatnonzero(history <= target_mse)
-    epochs = int(hit[0]) + 1 if hit.size else max_epochs
-    return BackpropResult(carry[0], history, epochs)
+    return carry[0], history
 
 
 def heldout_components(

@@ -13,17 +13,15 @@ import sys
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mirror_neurons.data.recording import Recording
 from mirror_neurons.inference.affordance import by_object_and_grasp, label_counts
-from mirror_neurons.inference.classical import fit_gmm_bic, train_vmm_backprop
+from mirror_neurons.inference.classical import fit_gmm_bic, forward_rows, train_vmm_backprop
 from mirror_neurons.inference.fitted import FittedModel, evidence_dependence, map_error
 from mirror_neurons.inference.init import lacks_glove, mixture_targets
 from mirror_neurons.inference.prepare import prepare
 from mirror_neurons.inference.settings import FitConfig
-from mirror_neurons.model.vmm import vmm_forward
 
 
 def fit_classical(
@@ -55,7 +53,7 @@ def fit_classical(
         )
         res = train_vmm_backprop(key_vmm, sv, sm, model_config.n_hidden)
         w = res.weights
-        resid = np.asarray(vmm_forward(w, jnp.asarray(sv))) - sm
+        resid = forward_rows(w, sv) - sm
         vmm = {
             "w1": np.transpose(np.asarray(w.w1), (2, 1, 0)),
             "b1": np.asarray(w.b1).T,
@@ -75,7 +73,7 @@ def fit_classical(
             )
         if lacks_glove(config.features, data):
             # The study's order: EM on what its trained map makes of the frames.
-            guess = np.asarray(vmm_forward(w, jnp.asarray(data.demo_v)))
+            guess = forward_rows(w, data.demo_v)
             data = data._replace(demo_guess=guess)
     k_max = model_config.n_components
     c, d = model_config.n_cells, model_config.n_dims

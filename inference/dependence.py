@@ -48,6 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from mirror_neurons.inference.shapes import bucket, pad_rows
 from mirror_neurons.model.joint import ModelConfig, ModelData, motor_estimate
 from mirror_neurons.model.likelihood import Mixture, draw_observation, nearest_component
 
@@ -151,12 +152,14 @@ def estimate_dependence(
     `trial`, each demonstration sequence's trial (an id per sequence of
     `data.demo_seq`), gives `trial_correlation` too."""
     seen = np.asarray(data.demo_seen)
-    v = jnp.asarray(np.asarray(data.demo_v)[seen], jnp.float32)
-    cell = jnp.asarray(np.asarray(data.demo_cell)[seen])
+    frames = int(seen.sum())
+    # Frames padded to the ladder's size (`inference.shapes`), then dropped.
+    v = pad_rows(np.asarray(data.demo_v, np.float32)[seen], bucket(frames))
+    cell = pad_rows(np.asarray(data.demo_cell, np.int32)[seen], bucket(frames))
     seq = np.asarray(data.demo_seq)[seen]
     n = min(max_draws, len(next(iter(draws.values()))))
     residuals = [
-        np.asarray(cell_residuals(config, {k: x[i] for k, x in draws.items()}, v, cell))
+        np.asarray(cell_residuals(config, {k: x[i] for k, x in draws.items()}, v, cell))[:frames]
         for i in range(n)
     ]
     deps = [residual_dependence(r, seq) for r in residuals]

@@ -8,7 +8,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mirror_neurons.data.features import FeaturePipeline
@@ -16,6 +15,7 @@ from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import estimate_dependence
 from mirror_neurons.inference.settings import FitConfig
+from mirror_neurons.inference.shapes import bucket, pad_rows
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import ModelData, motor_estimates
 from mirror_neurons.model.likelihood import reading_noise
@@ -108,8 +108,9 @@ def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = No
     draws = fitted.flat_draws()
     if max_draws is not None:
         draws = {k: d[:max_draws] for k, d in draws.items()}
-    y = _motor_estimates(draws, jnp.asarray(v))
-    return np.asarray(fitted.motor.invert(np.asarray(y)))
+    n = len(v)
+    y = _motor_estimates(draws, pad_rows(np.asarray(v, np.float32), bucket(n)))
+    return np.asarray(fitted.motor.invert(np.asarray(y)[:, :n]))
 
 
 def noise_draws(
@@ -123,7 +124,9 @@ def noise_draws(
     noise = np.asarray((reading_noise(draws) if demos else draws["noise"])[:max_draws])
     if "noise_w" not in draws:
         return noise[:, None, :]
-    return np.asarray(_frame_noise_per_draw(noise, draws["noise_w"][:max_draws], jnp.asarray(v)))
+    n = len(v)
+    padded = pad_rows(np.asarray(v, np.float32), bucket(n))
+    return np.asarray(_frame_noise_per_draw(noise, draws["noise_w"][:max_draws], padded))[:, :n]
 
 
 def map_noise(fitted: FittedModel, v: np.ndarray, max_draws: int = 50) -> np.ndarray:

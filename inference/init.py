@@ -9,16 +9,20 @@ from __future__ import annotations
 from functools import partial
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.affordance import conjugate_posterior
-from mirror_neurons.inference.classical import heldout_components, kmeans_pp, train_vmm_backprop
+from mirror_neurons.inference.classical import (
+    forward_rows,
+    heldout_components,
+    kmeans_pp,
+    train_vmm_backprop,
+)
+from mirror_neurons.inference.shapes import bucket, pad_rows
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import ModelData, map_shapes
 from mirror_neurons.model.sites import latent_sites
-from mirror_neurons.model.vmm import vmm_forward
 
 #: SVI pads subsampled self-observation rows up to a multiple of this.
 SELF_BUCKET = 1024
@@ -49,7 +53,7 @@ def provisional_motor(key, data: ModelData, n_hidden: int = 5) -> np.ndarray:
         n_hidden,
         max_epochs=PROVISIONAL_EPOCHS,
     )
-    guess = np.asarray(vmm_forward(res.weights, jnp.asarray(data.demo_v)))
+    guess = forward_rows(res.weights, data.demo_v)
     if not np.isfinite(guess).all():
         raise ValueError("the provisional map diverged: its motor guesses hold NaN or infinity")
     return guess
@@ -102,18 +106,19 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
     # (SVI then moves them with everything else): from the uniform point, a few
     # hundred Adam steps do not reach an affordance near 0 or 1.
     pi, rho = conjugate_posterior(config, data)
-    # Constants are made in numpy and handed over as float32 (the values
-    # jnp.full gives), so that no program is compiled for each shape.
+    # Starting values are numpy float32 (the values jnp.asarray gives), handed
+    # to the compiled SVI program as they are: no program is compiled to
+    # convert each shape.
     values = {
-        "pi": lambda: jnp.asarray(pi.mean()),
-        "rho": lambda: jnp.asarray(rho / rho.sum()),
+        "pi": lambda: _f32(pi.mean()),
+        "rho": lambda: _f32(rho / rho.sum()),
         "weights": lambda: _const((c, k), 1.0 / k),
-        "loc": lambda: jnp.asarray(np.array(locs)),
+        "loc": lambda: _f32(np.array(locs)),
         "scale": lambda: _const((c, k, d), 0.5),
         "noise": lambda: _const(config.n_dims, 0.5),
         "demo_noise": lambda: _const(config.n_dims, 0.5),
         # a small error shared by joints j = r mod R (at zero its gradient vanishes)
-        "error_factor": lambda: jnp.asarray(
+        "error_factor": lambda: (
             np.float32(0.1) * _one_hot_rows(config.n_dims, config.map_error_rank)
         ),
         "offset": lambda: _const(config.n_dims, 0.2),
@@ -138,8 +143,12 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
     return {name: values[name]() for name in sites}
 
 
-def _const(shape, value: float):
-    return jnp.asarray(np.full(shape, value, np.float32))
+def _f32(x) -> np.ndarray:
+    return np.asarray(x, np.float32)
+
+
+def _const(shape, value: float) -> np.ndarray:
+    return np.full(shape, value, np.float32)
 
 
 def _one_hot_rows(n: int, r: int) -> np.ndarray:
@@ -147,8 +156,9 @@ def _one_hot_rows(n: int, r: int) -> np.ndarray:
     return (np.arange(n)[:, None] % r == np.arange(r)[None, :]).astype(np.float32)
 
 
-def _glorot(key, shape: tuple, fan_in: int):
-    return jax.random.normal(key, shape) / jnp.sqrt(fan_in)
+def _glorot(key, shape: tuple, fan_in: int) -> np.ndarray:
+    # The division in numpy float32: the same rounding as jax's, no program.
+    return np.asarray(jax.random.normal(key, shape)) / np.sqrt(np.float32(fan_in))
 
 
 def pad_self_observation(config: ModelConfig, data: ModelData, bucket: int = SELF_BUCKET):
@@ -171,5 +181,50 @@ def pad_self_observation(config: ModelConfig, data: ModelData, bucket: int = SEL
     )
 
 
+def pad_to_ladder(config: ModelConfig, data: ModelData) -> ModelData:
+    """The fit's rows padded to the ladder's sizes (`inference.shapes`), so
+    that fits of one design on different recordings share their compiled
+    programs; every padded row counts zero in the model's density:
+
+    - demonstration frames: neither seen nor gloved, in sequence 0;
+    - demonstration sequences: weight 0 (`seq_weight`);
+    - self-observation frames, where SVI does not subsample them (a
+      subsample's stream depends on their number, `pad_self_observation`
+      pads those): not valid (`self_valid`), in no sequence.
+
+    The padded model's density is the unpadded one's, summed in another
+    order (float32 rounding)."""
+    f, s = len(data.demo_cell), len(data.seq_object)
+    rows_f, rows_s = bucket(f), bucket(s)
+    out = data._replace(
+        demo_v=pad_rows(data.demo_v, rows_f),
+        demo_m=pad_rows(data.demo_m, rows_f),
+        demo_cell=pad_rows(data.demo_cell, rows_f),
+        demo_glove=pad_rows(data.demo_glove, rows_f, False),
+        demo_seen=pad_rows(data.demo_seen, rows_f, False),
+        demo_seq=None if data.demo_seq is None else pad_rows(data.demo_seq, rows_f),
+        demo_guess=None if data.demo_guess is None else pad_rows(data.demo_guess, rows_f),
+        demo_own=None if data.demo_own is None else pad_rows(data.demo_own, rows_f, False),
+        seq_object=pad_rows(data.seq_object, rows_s),
+        seq_grasp=None if data.seq_grasp is None else pad_rows(data.seq_grasp, rows_s),
+        seq_weight=pad_rows(
+            np.ones(s) if data.seq_weight is None else data.seq_weight, rows_s, 0.0
+        ),
+    )
+    nb = len(data.self_v)
+    subsampled = nb and config.self_batch and config.self_batch < nb and not config.shared_offset
+    if config.features != "motor" or subsampled or not nb:
+        return out
+    rows = bucket(nb)
+    valid = np.ones(nb, bool) if data.self_valid is None else np.asarray(data.self_valid)
+    return out._replace(
+        self_v=pad_rows(data.self_v, rows),
+        self_m=pad_rows(data.self_m, rows),
+        self_seq=None if data.self_seq is None else pad_rows(data.self_seq, rows, -1),
+        self_valid=pad_rows(valid, rows, False),
+    )
+
+
 def to_arrays(data: ModelData) -> ModelData:
-    return ModelData(*(None if x is None else jnp.asarray(x) for x in data))
+    """`data` on the device, as jax arrays (a transfer, not a compiled program)."""
+    return ModelData(*(None if x is None else jax.device_put(x) for x in data))

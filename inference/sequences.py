@@ -14,6 +14,7 @@ from mirror_neurons.inference.dependence import INDEPENDENT, Dependence
 from mirror_neurons.inference.fitted import FittedModel
 from mirror_neurons.inference.recognize import Recognition, grasp_log_posterior, recognition_of
 from mirror_neurons.inference.settings import RecognitionSettings
+from mirror_neurons.inference.shapes import bucket, pad_rows
 
 
 def project_sequences(
@@ -131,20 +132,28 @@ def log_evidence(
     """log p(g, frames | object) per draw, sequence and grasp, `(S, N, G)`,
     up to a constant per sequence, with the frames' evidence weighed by
     `weight (N,)` (`model`'s `grasp_log_posterior`, unnormalised)."""
+    # Sequences and frames padded to the ladder's sizes (`inference.shapes`):
+    # padded frames are masked, padded sequences see no frame, decide alone
+    # (a group of their own) and are dropped.
+    n, t = np.shape(mask)
+    size, frames = bucket(n), bucket(t)
+    if group is not None:
+        group = np.concatenate([np.asarray(group, np.int32), np.arange(n, size, dtype=np.int32)])
+    v = np.pad(np.asarray(v, np.float32), ((0, size - n), (0, frames - t), (0, 0)))
     logp = grasp_log_posterior(
         fitted.model_config,
         fitted.device_draws(max_draws),
         # numpy in, so that the arguments are not each converted by a dispatch.
-        np.asarray(v, np.float32),
-        np.asarray(mask),
-        np.asarray(objs),
+        v,
+        np.pad(np.asarray(mask, bool), ((0, size - n), (0, frames - t))),
+        pad_rows(np.asarray(objs), size),
         prior_per_frame,
         normalise=False,
-        weight=np.asarray(weight, np.float32),
-        group=None if group is None else np.asarray(group, np.int32),
+        weight=pad_rows(np.asarray(weight, np.float32), size),
+        group=group,
         smooth=smoothness(fitted),
     )
-    return np.asarray(logp)
+    return np.asarray(logp)[:, :n]
 
 
 def recognize_sequences(

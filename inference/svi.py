@@ -17,7 +17,12 @@ from numpyro.infer import SVI, Trace_ELBO
 from mirror_neurons.data.support.console import log
 from mirror_neurons.inference.affordance import conjugate_draws
 from mirror_neurons.inference.guide import mean_field_guide, sample_guide
-from mirror_neurons.inference.init import initial_values, pad_self_observation, to_arrays
+from mirror_neurons.inference.init import (
+    initial_values,
+    pad_self_observation,
+    pad_to_ladder,
+    to_arrays,
+)
 from mirror_neurons.inference.settings import InferenceSettings
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import ModelData, grasp_model
@@ -124,8 +129,8 @@ def fit_svi(
     # Start 0 keeps the fit's own keys: it is the fit that one start makes.
     key_init, key_svi, key_draw = (_fold_in_starts(k, r) for k in (key_init, key_svi, key_draw))
     starts = [initial_values(k, config, data) for k in key_init]
-    init_values = jax.tree.map(lambda *x: jnp.stack(x), *starts)
-    data = to_arrays(pad_self_observation(config, data))
+    init_values = jax.tree.map(lambda *x: np.stack(x), *starts)  # numpy: no program per shape
+    data = to_arrays(pad_to_ladder(config, pad_self_observation(config, data)))
     # A fixed chunk length lets every fit of these shapes reuse one compiled loop.
     chunk = math.gcd(run.svi_steps, SVI_CHUNK)
     n_chunks = run.svi_steps // chunk

@@ -45,7 +45,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mirror_neurons.data.encoder import EncoderConfig
@@ -59,11 +58,10 @@ from mirror_neurons.data.recording import (
 )
 from mirror_neurons.data.support import atomic
 from mirror_neurons.inference import dataset as ds
-from mirror_neurons.inference.classical import train_vmm_backprop
+from mirror_neurons.inference.classical import forward_rows, train_vmm_backprop
 from mirror_neurons.inference.map_diagnostics import map_bias
 from mirror_neurons.inference.plain_rule import nearest_class_mean
 from mirror_neurons.inference.settings import VisionSettings
-from mirror_neurons.model.vmm import vmm_forward
 from mirror_neurons.reports.studies.map_study_report import map_study_summary, report, write_figures
 from mirror_neurons.reports.studies.study import Study
 from mirror_neurons.reports.sweep.engine import Engine, EngineSettings, Task
@@ -181,7 +179,7 @@ def _train_map(key, train: list[_Rows], config: MapStudyConfig):
     res = train_vmm_backprop(key, v, motor(m), config.n_hidden, max_epochs=config.max_epochs)
 
     def predict(x: np.ndarray) -> np.ndarray:
-        return motor.invert(np.asarray(vmm_forward(res.weights, jnp.asarray(x))))
+        return motor.invert(forward_rows(res.weights, x))
 
     return predict
 

@@ -1,0 +1,43 @@
+"""The few array sizes compiled programs see.
+
+XLA compiles one program per shape of its inputs. Recordings of one design
+differ a little in how many frames and sequences each fit, recognition or
+check reads, so without care every fit compiles its own programs. Rows
+padded up to the next size of one ladder (`bucket`), and masked, make the
+shapes of fits of similar sizes repeat. The ladder has four sizes per
+octave, so a padded array is at most a quarter larger than the rows it
+holds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: The smallest padded size.
+SMALLEST = 8
+#: Sizes per doubling (the ladder's rungs are `m * 2**e` for m in 8, 10, 12, 14).
+RUNGS = 4
+
+
+def bucket(n: int) -> int:
+    """The smallest size of the ladder that holds `n` rows (`n` itself when
+    it is 0)."""
+    if n <= 0:
+        return 0
+    if n <= SMALLEST:
+        return SMALLEST
+    octave = 1 << (int(n - 1).bit_length() - 1)  # the power of two below n
+    step = max(octave // RUNGS, 1)
+    return -(-n // step) * step
+
+
+def pad_rows(x, size: int, fill=0):
+    """`x` with rows of `fill` appended up to `size` along its first axis
+    (numpy; `x` itself when it has `size` rows already)."""
+    x = np.asarray(x)
+    extra = size - x.shape[0]
+    if extra < 0:
+        raise ValueError(f"{x.shape[0]} rows do not fit in {size}")
+    if extra == 0:
+        return x
+    return np.concatenate([x, np.full((extra,) + x.shape[1:], fill, x.dtype)])

@@ -1,0 +1,166 @@
+"""The ladder of padded sizes, and the programs it lets calls of nearby sizes share."""
+
+import numpy as np
+import pytest
+
+from mirror_neurons.data.recording import load_recording
+from mirror_neurons.inference.fitted import predict_motor
+from mirror_neurons.inference.recognize import grasp_log_posterior
+from mirror_neurons.inference.sequences import log_evidence, sequence_inputs
+from mirror_neurons.inference.shapes import SMALLEST, bucket, pad_rows
+
+
+def test_bucket_holds_n_within_a_quarter_with_four_sizes_per_octave():
+    sizes = [bucket(n) for n in range(1, 5000)]
+    n = np.arange(1, 5000)
+    assert (np.array(sizes) >= n).all()
+    assert bucket(0) == 0
+    assert all(s == SMALLEST for s in sizes[:SMALLEST])
+    big = n > SMALLEST
+    assert (np.array(sizes)[big] <= 1.25 * n[big]).all()
+    assert np.all(np.diff(sizes) >= 0)
+    for lo in (64, 512, 2048):  # four sizes per doubling
+        assert len({bucket(k) for k in range(lo + 1, 2 * lo + 1)}) == 4
+    assert [bucket(k) for k in (9, 17, 100, 1025)] == [10, 20, 112, 1280]
+
+
+def test_pad_rows_appends_fill_and_refuses_too_many_rows():
+    x = np.arange(6.0).reshape(3, 2)
+    out = pad_rows(x, 5, -1.0)
+    assert out.shape == (5, 2) and out.dtype == x.dtype
+    np.testing.assert_array_equal(out[:3], x)
+    np.testing.assert_array_equal(out[3:], -1.0)
+    assert pad_rows(x, 3) is x
+    with pytest.raises(ValueError, match="^3 rows do not fit in 2$"):
+        pad_rows(x, 2)
+
+
+def _inputs(fitted, recording, n):
+    rec = load_recording(recording)
+    seqs = [s for s in rec.sequences if s.role != "self_observation"][:n]
+    v, mask, objs = sequence_inputs(fitted, seqs)
+    return v, mask, objs
+
+
+def test_padded_recognition_is_the_unpadded_one_to_the_bit(fitted_motor, tiny_recording):
+    fitted = fitted_motor
+    v, mask, objs = _inputs(fitted, tiny_recording, 11)
+    assert bucket(len(objs)) > len(objs)  # the call pads
+    weight = np.full(len(objs), 0.7, np.float32)
+    padded = log_evidence(fitted, v, mask, objs, weight)
+    direct = grasp_log_posterior(
+        fitted.model_config, fitted.device_draws(None), np.asarray(v, np.float32),
+        np.asarray(mask), np.asarray(objs), normalise=False, weight=weight,
+    )  # fmt: skip
+    np.testing.assert_array_equal(padded, np.asarray(direct))
+    group = np.array([0, 0, 2, 2, 4, 5, 6, 6, 8, 9, 10])
+    together = log_evidence(fitted, v, mask, objs, weight, group=group)
+    direct = grasp_log_posterior(
+        fitted.model_config, fitted.device_draws(None), np.asarray(v, np.float32),
+        np.asarray(mask), np.asarray(objs), normalise=False, weight=weight, group=group,
+    )  # fmt: skip
+    np.testing.assert_array_equal(together, np.asarray(direct))
+
+
+def test_nearby_sizes_share_one_compiled_program(fitted_motor, tiny_recording):
+    fitted = fitted_motor
+    v, mask, objs = _inputs(fitted, tiny_recording, 19)
+    assert bucket(17) == bucket(19) == 20
+    log_evidence(fitted, v[:17], mask[:17], objs[:17], np.ones(17, np.float32))
+    before = grasp_log_posterior._cache_size()
+    log_evidence(fitted, v[:19], mask[:19], objs[:19], np.ones(19, np.float32))
+    log_evidence(fitted, v[:18], mask[:18], objs[:18], np.ones(18, np.float32))
+    assert grasp_log_posterior._cache_size() == before
+    frames = v[mask]
+    predict_motor(fitted, frames[:33])
+    from mirror_neurons.inference.fitted import _motor_estimates
+
+    before = _motor_estimates._cache_size()
+    out = predict_motor(fitted, frames[:35])
+    assert _motor_estimates._cache_size() == before
+    assert out.shape[1] == 35
+
+
+def _traces_during(fn):
+    """How many programs JAX traced (a compiled program it did not hold in
+    memory) while `fn()` ran, and its result."""
+    import jax
+
+    count = []
+
+    def on(event, duration, **_):
+        if event == "/jax/core/compile/jaxpr_trace_duration":
+            count.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(on)
+    try:
+        out = fn()
+    finally:
+        jax.monitoring.unregister_event_duration_listener(on)
+    return len(count), out
+
+
+@pytest.fixture(scope="module")
+def second_recording(tmp_path_factory):
+    """A recording of the tiny recording's design from another seed."""
+    from conftest import TINY
+
+    from mirror_neurons.data.simulate import simulate
+
+    out = tmp_path_factory.mktemp("rec") / "other"
+    simulate(out, seed=4, config=TINY, workers=1, progress=False)
+    return out
+
+
+def test_one_design_on_two_recordings_compiles_once(fitted_motor, tiny_recording, second_recording):
+    """The second recording's fit and recognition reuse every program the
+    first one's compiled (the fixture `fitted_motor`, the same settings)."""
+    import jax
+    from fits import QUICK
+
+    from mirror_neurons.inference.fit import fit
+    from mirror_neurons.inference.sequences import recognize_sequences
+    from mirror_neurons.inference.settings import FitConfig
+
+    config = FitConfig().replace(**QUICK, viewpoints=("v0", "v1"))
+    first = load_recording(tiny_recording)
+    recognize_sequences(fitted_motor, [s for s in first.sequences if s.viewpoint == "v2"])
+    other = load_recording(second_recording)
+
+    def second():
+        fitted = fit(other, config, key=jax.random.PRNGKey(0), progress=False)
+        return recognize_sequences(fitted, [s for s in other.sequences if s.viewpoint == "v2"])
+
+    traced, rec = _traces_during(second)
+    assert len(rec.decision) > 0
+    assert traced == 0
+
+
+@pytest.mark.parametrize("features", ["motor", "visual"])
+def test_a_padded_fit_is_the_unpadded_one(features, monkeypatch):
+    """SVI on rows padded to the ladder (the default) and on the rows as they
+    are: the same draws but for float32 rounding, every padded row counting
+    zero. The design pads: 13 sequences of 3 frames (39 -> 40 frames, 13 ->
+    14 sequences) and 9 self-observation frames (-> 10), half of them gloved."""
+    import jax
+    from synthetic import tiny_config, tiny_data
+
+    from mirror_neurons.inference import svi
+    from mirror_neurons.inference.init import pad_to_ladder
+    from mirror_neurons.inference.settings import InferenceSettings
+
+    config = tiny_config(features)
+    data = tiny_data(np.random.default_rng(5), config, nb=9, s=13, t=3)
+    data = data._replace(demo_glove=np.arange(39) % 2 == 0, demo_seq=np.repeat(np.arange(13), 3))
+    padded = pad_to_ladder(config, data)
+    assert len(padded.demo_cell) == 40 and len(padded.seq_object) == 14
+    assert len(padded.self_v) == (10 if features == "motor" else 9)
+    run = InferenceSettings(svi_steps=300, n_draws=8, learning_rate=0.01)
+    key = jax.random.PRNGKey(1)
+    draws, _ = svi.fit_svi(key, config, data, run, progress=False)
+    monkeypatch.setattr(svi, "pad_to_ladder", lambda config, data: data)
+    plain, _ = svi.fit_svi(key, config, data, run, progress=False)
+    assert draws.keys() == plain.keys()
+    for site in draws:
+        # Measured (2 cores of an AMD EPYC): at most 3.6e-7 apart (motor), 1.2e-7 (visual).
+        np.testing.assert_allclose(draws[site], plain[site], rtol=0, atol=2e-6, err_msg=site)
