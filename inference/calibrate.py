@@ -43,7 +43,11 @@ def log_score(fitted: FittedModel, sequences: list[SequenceInfo], factors=GRID) 
     group = groups_of(fitted, sequences)
     weight = evidence_weight(fitted, mask, group=group)
     prior = log_evidence(fitted, v, mask, objs, np.zeros_like(weight), group=group)
-    evidence = log_evidence(fitted, v, mask, objs, weight, group=group) - prior
+    full = log_evidence(fitted, v, mask, objs, weight, group=group)
+    # A grasp a draw's affordance rules out (pi exactly 0) stays ruled out at
+    # every factor: no evidence there, rather than -inf - -inf.
+    ruled_out = np.isneginf(prior)
+    evidence = np.where(ruled_out, 0.0, full - np.where(ruled_out, 0.0, prior))
     truth = np.array([fitted.labels.grasp_index(s.grasp, s.sequence) for s in sequences])
     return tempered_log_score(prior, evidence, truth, factors)
 

@@ -41,6 +41,28 @@ def test_each_factor_scores_what_recognition_with_that_factor_gives(fitted_motor
         assert score == pytest.approx(_recognition_log_score(tempered, seqs), abs=1e-5)
 
 
+def test_a_grasp_the_prior_rules_out_scores_as_recognition_does(fitted_motor, tiny_recording):
+    """Draws whose affordance gives a grasp exactly 0 (a float32 Dirichlet
+    draw for a grasp never seen on an object, under a small concentration):
+    the grasp is impossible under those draws with or without evidence, and
+    the grid's scores stay recognition's own, finite."""
+    seqs = load_recording(tiny_recording).select(role="demonstration", viewpoints={"v2", "v3"})
+    ruled_out = copy.copy(fitted_motor)
+    pi = np.array(fitted_motor.draws["pi"])  # (chain, draw, O, G)
+    pi[:, ::2, :, 0] = 0.0
+    pi[:, ::2, :, 1] = 1.0
+    ruled_out.draws = dict(fitted_motor.draws, pi=pi)
+    factors = np.array([0.1, 1.0, 3.0])
+    with np.errstate(invalid="raise"):
+        got = log_score(ruled_out, seqs, factors)
+    assert np.isfinite(got).all()
+    for t, score in zip(factors, got, strict=True):
+        tempered = copy.copy(ruled_out)
+        tempered.diagnostics = copy.deepcopy(ruled_out.diagnostics)
+        tempered.diagnostics["evidence"]["temper"] = float(t)
+        assert score == pytest.approx(_recognition_log_score(tempered, seqs), abs=1e-5)
+
+
 @pytest.mark.parametrize("planted", [0.3, 2.5])
 def test_a_planted_temperature_is_recovered(planted):
     # Two classes, no prior, one draw: class 1's log odds are planted * E,
