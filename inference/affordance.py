@@ -95,15 +95,20 @@ class AffordancePosterior(NamedTuple):
         return out
 
     def draw(self, key, shape: tuple) -> tuple[np.ndarray | None, np.ndarray]:
-        """Draws of alpha `shape` (None when it is fixed) and of pi `shape + (O, G)`."""
+        """Draws of alpha `shape` (None when it is fixed) and of pi `shape + (O, G)`.
+        They are drawn as one flat batch and shaped after (the same numbers:
+        jax's samplers lay a batch out flat), so that one program serves
+        every shape of as many draws."""
+        shape, n = tuple(shape), math.prod(shape)
         if len(self.alpha) == 1:
             conc = np.asarray(self.counts + self.alpha[0], np.float32)
-            return None, np.asarray(_dirichlet(key, conc, tuple(shape) + conc.shape[:1]))
+            pi = _dirichlet(key, conc, (n,) + conc.shape[:1])
+            return None, np.asarray(pi).reshape(shape + conc.shape)
         weight, alpha, counts = (
             np.asarray(x, np.float32) for x in (self.weight, self.alpha, self.counts)
         )
-        alpha, pi = _mixed_dirichlet(key, weight, alpha, counts, tuple(shape))
-        return np.asarray(alpha), np.asarray(pi)
+        alpha, pi = _mixed_dirichlet(key, weight, alpha, counts, (n,))
+        return np.asarray(alpha).reshape(shape), np.asarray(pi).reshape(shape + counts.shape)
 
 
 def affordance_posterior(
@@ -245,7 +250,12 @@ def conjugate_draws(key, config: ModelConfig, data: ModelData, shape: tuple) -> 
     pi_post, rho = conjugate_posterior(config, data)
     alpha, pi = pi_post.draw(key_pi, shape)
     rho = np.asarray(rho, np.float32)
-    draws = {"pi": pi, "rho": np.asarray(_dirichlet(key_rho, rho, tuple(shape)))}
+    if len(rho) == 1:  # one object: rho is 1 (what the sampler gives, to the bit)
+        rho_draws = np.ones(tuple(shape) + (1,), np.float32)
+    else:
+        rho_draws = np.asarray(_dirichlet(key_rho, rho, (math.prod(shape),)))
+        rho_draws = rho_draws.reshape(tuple(shape) + rho.shape)
+    draws = {"pi": pi, "rho": rho_draws}
     if alpha is not None:
         draws["alpha"] = alpha
     return draws

@@ -48,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from mirror_neurons.inference.shapes import bucket, pad_rows
+from mirror_neurons.inference.shapes import FRAME_BLOCK, pad_rows, row_blocks
 from mirror_neurons.model.joint import ModelConfig, ModelData, motor_estimate
 from mirror_neurons.model.likelihood import Mixture, draw_observation, nearest_component
 
@@ -152,16 +152,20 @@ def estimate_dependence(
     `trial`, each demonstration sequence's trial (an id per sequence of
     `data.demo_seq`), gives `trial_correlation` too."""
     seen = np.asarray(data.demo_seen)
-    frames = int(seen.sum())
-    # Frames padded to the ladder's size (`inference.shapes`), then dropped.
-    v = pad_rows(np.asarray(data.demo_v, np.float32)[seen], bucket(frames))
-    cell = pad_rows(np.asarray(data.demo_cell, np.int32)[seen], bucket(frames))
+    v = np.asarray(data.demo_v, np.float32)[seen]
+    cell = np.asarray(data.demo_cell, np.int32)[seen]
     seq = np.asarray(data.demo_seq)[seen]
     n = min(max_draws, len(next(iter(draws.values()))))
-    residuals = [
-        np.asarray(cell_residuals(config, {k: x[i] for k, x in draws.items()}, v, cell))[:frames]
-        for i in range(n)
-    ]
+
+    def residuals_of(params):
+        # In blocks of a fixed number of frames (`inference.shapes`): one program.
+        return np.concatenate([
+            np.asarray(cell_residuals(config, params, pad_rows(v[rows], FRAME_BLOCK),
+                                      pad_rows(cell[rows], FRAME_BLOCK)))[: rows.stop - rows.start]
+            for rows in row_blocks(len(v), FRAME_BLOCK)
+        ] or [np.asarray(cell_residuals(config, params, v, cell))])  # fmt: skip
+
+    residuals = [residuals_of({k: x[i] for k, x in draws.items()}) for i in range(n)]
     deps = [residual_dependence(r, seq) for r in residuals]
     rho_trial = None
     if trial is not None:

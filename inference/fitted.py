@@ -15,7 +15,7 @@ from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import estimate_dependence
 from mirror_neurons.inference.settings import FitConfig
-from mirror_neurons.inference.shapes import bucket, pad_rows
+from mirror_neurons.inference.shapes import FRAME_BLOCK, pad_rows, row_blocks
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import ModelData, motor_estimates
 from mirror_neurons.model.likelihood import reading_noise
@@ -108,9 +108,20 @@ def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = No
     draws = fitted.flat_draws()
     if max_draws is not None:
         draws = {k: d[:max_draws] for k, d in draws.items()}
-    n = len(v)
-    y = _motor_estimates(draws, pad_rows(np.asarray(v, np.float32), bucket(n)))
-    return np.asarray(fitted.motor.invert(np.asarray(y)[:, :n]))
+    y = _in_frame_blocks(lambda x: _motor_estimates(draws, x), v)
+    return np.asarray(fitted.motor.invert(y))
+
+
+def _in_frame_blocks(fn, v) -> np.ndarray:
+    """`fn` of the frames `v (N, D)`, an `(S, N, ...)` array, computed in
+    blocks of `FRAME_BLOCK` frames (`inference.shapes`): one program for
+    any number of frames."""
+    v = np.asarray(v, np.float32)
+    parts = [
+        np.asarray(fn(pad_rows(v[rows], FRAME_BLOCK)))[:, : rows.stop - rows.start]
+        for rows in row_blocks(len(v), FRAME_BLOCK)
+    ]
+    return np.concatenate(parts, axis=1) if parts else np.asarray(fn(v))
 
 
 def noise_draws(
@@ -124,9 +135,8 @@ def noise_draws(
     noise = np.asarray((reading_noise(draws) if demos else draws["noise"])[:max_draws])
     if "noise_w" not in draws:
         return noise[:, None, :]
-    n = len(v)
-    padded = pad_rows(np.asarray(v, np.float32), bucket(n))
-    return np.asarray(_frame_noise_per_draw(noise, draws["noise_w"][:max_draws], padded))[:, :n]
+    noise_w = draws["noise_w"][:max_draws]
+    return _in_frame_blocks(lambda x: _frame_noise_per_draw(noise, noise_w, x), v)
 
 
 def map_noise(fitted: FittedModel, v: np.ndarray, max_draws: int = 50) -> np.ndarray:

@@ -14,7 +14,7 @@ from mirror_neurons.inference.dependence import INDEPENDENT, Dependence
 from mirror_neurons.inference.fitted import FittedModel
 from mirror_neurons.inference.recognize import Recognition, grasp_log_posterior, recognition_of
 from mirror_neurons.inference.settings import RecognitionSettings
-from mirror_neurons.inference.shapes import bucket, pad_rows
+from mirror_neurons.inference.shapes import SEQUENCE_BLOCK, bucket, pad_rows, row_blocks
 
 
 def project_sequences(
@@ -132,28 +132,65 @@ def log_evidence(
     """log p(g, frames | object) per draw, sequence and grasp, `(S, N, G)`,
     up to a constant per sequence, with the frames' evidence weighed by
     `weight (N,)` (`model`'s `grasp_log_posterior`, unnormalised)."""
-    # Sequences and frames padded to the ladder's sizes (`inference.shapes`):
-    # padded frames are masked, padded sequences see no frame, decide alone
-    # (a group of their own) and are dropped.
+    # In blocks of a fixed number of sequences, their frames padded to the
+    # ladder's size (`inference.shapes`): one program for any number of
+    # sequences. Padded frames are masked; padded sequences see no frame,
+    # decide alone (a group of their own) and are dropped.
     n, t = np.shape(mask)
-    size, frames = bucket(n), bucket(t)
-    if group is not None:
-        group = np.concatenate([np.asarray(group, np.int32), np.arange(n, size, dtype=np.int32)])
-    v = np.pad(np.asarray(v, np.float32), ((0, size - n), (0, frames - t), (0, 0)))
-    logp = grasp_log_posterior(
-        fitted.model_config,
-        fitted.device_draws(max_draws),
-        # numpy in, so that the arguments are not each converted by a dispatch.
-        v,
-        np.pad(np.asarray(mask, bool), ((0, size - n), (0, frames - t))),
-        pad_rows(np.asarray(objs), size),
-        prior_per_frame,
-        normalise=False,
-        weight=pad_rows(np.asarray(weight, np.float32), size),
-        group=group,
-        smooth=smoothness(fitted),
-    )
-    return np.asarray(logp)[:, :n]
+    frames = bucket(t)
+    v = np.pad(np.asarray(v, np.float32), ((0, 0), (0, frames - t), (0, 0)))
+    mask = np.pad(np.asarray(mask, bool), ((0, 0), (0, frames - t)))
+    objs, weight = np.asarray(objs), np.asarray(weight, np.float32)
+    draws, smooth = fitted.device_draws(max_draws), smoothness(fitted)
+    out = None
+    for rows in sequence_blocks(n, group):
+        local = None
+        if group is not None:  # ids in [0, block): the block's groups, then the padding's
+            local = np.unique(np.asarray(group)[rows], return_inverse=True)[1].astype(np.int32)
+            first = int(local.max()) + 1
+            extra = np.arange(first, first + SEQUENCE_BLOCK - len(rows), dtype=np.int32)
+            local = np.concatenate([local, extra])
+        logp = grasp_log_posterior(
+            fitted.model_config,
+            draws,
+            # numpy in, so that the arguments are not each converted by a dispatch.
+            pad_rows(v[rows], SEQUENCE_BLOCK),
+            pad_rows(mask[rows], SEQUENCE_BLOCK),
+            pad_rows(objs[rows], SEQUENCE_BLOCK),
+            prior_per_frame,
+            normalise=False,
+            weight=pad_rows(weight[rows], SEQUENCE_BLOCK),
+            group=local,
+            smooth=smooth,
+        )
+        logp = np.asarray(logp)[:, : len(rows)]
+        if out is None:
+            out = np.empty((logp.shape[0], n, logp.shape[2]), logp.dtype)
+        out[:, rows] = logp
+    if out is None:  # no sequence
+        out = np.zeros((len(draws["pi"]), 0, fitted.model_config.n_grasps))
+    return out
+
+
+def sequence_blocks(n: int, group: np.ndarray | None = None) -> list[np.ndarray]:
+    """The sequences `[0, n)` in blocks of at most `SEQUENCE_BLOCK`, each
+    group of sequences decided together (`group`, ids) within one block,
+    as index arrays."""
+    if group is None:
+        return [np.arange(r.start, r.stop) for r in row_blocks(n, SEQUENCE_BLOCK)]
+    members: dict[int, list[int]] = {}
+    for i, g in enumerate(np.asarray(group).tolist()):
+        members.setdefault(g, []).append(i)
+    blocks: list[list[int]] = [[]]
+    for idx in members.values():
+        if len(idx) > SEQUENCE_BLOCK:
+            raise ValueError(
+                f"{len(idx)} sequences decided together exceed a block of {SEQUENCE_BLOCK}"
+            )
+        if len(blocks[-1]) + len(idx) > SEQUENCE_BLOCK:
+            blocks.append([])
+        blocks[-1] += idx
+    return [np.array(b) for b in blocks if b]
 
 
 def recognize_sequences(

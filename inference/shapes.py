@@ -2,11 +2,15 @@
 
 XLA compiles one program per shape of its inputs. Recordings of one design
 differ a little in how many frames and sequences each fit, recognition or
-check reads, so without care every fit compiles its own programs. Rows
-padded up to the next size of one ladder (`bucket`), and masked, make the
-shapes of fits of similar sizes repeat. The ladder has four sizes per
-octave, so a padded array is at most a quarter larger than the rows it
-holds.
+check reads, so without care every fit compiles its own programs. Two ways
+make shapes repeat, rows masked or dropped where padded:
+
+- a fit's data, which one program must see whole, are padded up to the
+  next size of one ladder (`bucket`): four sizes per octave, so a padded
+  array is at most a quarter larger than the rows it holds;
+- work done row by row (the map's readings, recognition, residuals) runs
+  in blocks of a fixed number of rows (`row_blocks`), one program for
+  every number of rows.
 """
 
 from __future__ import annotations
@@ -41,3 +45,15 @@ def pad_rows(x, size: int, fill=0):
     if extra == 0:
         return x
     return np.concatenate([x, np.full((extra,) + x.shape[1:], fill, x.dtype)])
+
+
+#: Rows per block of work done row by row: the map's readings and residuals
+#: of frames, and recognition's sequences.
+FRAME_BLOCK = 512
+SEQUENCE_BLOCK = 64
+
+
+def row_blocks(n: int, block: int) -> list[slice]:
+    """The rows `[0, n)` in consecutive slices of at most `block` rows, each
+    to be padded to `block` (`pad_rows`) and computed by one program."""
+    return [slice(i, min(i + block, n)) for i in range(0, n, block)]

@@ -27,6 +27,9 @@ PROBE_TRIALS = 48
 
 
 PROBE_ROUNDS = 3
+#: The most programs a reproduce from nothing should compile: a handful per
+#: experiment's configuration, shared by every seed.
+GOAL_PROGRAMS = 60
 
 
 def probe(core: int | None, trials: int) -> float:
@@ -159,6 +162,7 @@ def bench_sweep(
             "machine": machine,
             "goal_speedup": 1.6,
             "goal_seconds": 360.0,
+            "goal_programs": GOAL_PROGRAMS,
         }
     }
     lines = [f"reproduce from nothing ({len(config.seeds)} seeds, {here['tasks']} tasks):"]
@@ -166,7 +170,7 @@ def bench_sweep(
         c, before = r["compiled"], r["without_cache"]
         lines.append(
             f"  {name:<11} {r['wall_seconds']:7.0f} s ({r['task_seconds']:.0f} s in tasks); "
-            f"compiled {c['programs']} programs in "
+            f"compiled {c['programs']} programs (goal <= {GOAL_PROGRAMS}) in "
             f"{c['compile_seconds']:.0f} s, read {c['cache_hits']} from the cache in "
             f"{c['read_seconds']:.1f} s ({before['programs']} compiles, "
             f"{before['compile_seconds']:.0f} s, without it); compiling is "

@@ -7,7 +7,13 @@ from mirror_neurons.data.recording import load_recording
 from mirror_neurons.inference.fitted import predict_motor
 from mirror_neurons.inference.recognize import grasp_log_posterior
 from mirror_neurons.inference.sequences import log_evidence, sequence_inputs
-from mirror_neurons.inference.shapes import SMALLEST, bucket, pad_rows
+from mirror_neurons.inference.shapes import (
+    FRAME_BLOCK,
+    SEQUENCE_BLOCK,
+    SMALLEST,
+    bucket,
+    pad_rows,
+)
 
 
 def test_bucket_holds_n_within_a_quarter_with_four_sizes_per_octave():
@@ -45,7 +51,7 @@ def _inputs(fitted, recording, n):
 def test_padded_recognition_is_the_unpadded_one_to_the_bit(fitted_motor, tiny_recording):
     fitted = fitted_motor
     v, mask, objs = _inputs(fitted, tiny_recording, 11)
-    assert bucket(len(objs)) > len(objs)  # the call pads
+    assert bucket(mask.shape[1]) > mask.shape[1]  # the call pads frames and sequences
     weight = np.full(len(objs), 0.7, np.float32)
     padded = log_evidence(fitted, v, mask, objs, weight)
     direct = grasp_log_posterior(
@@ -62,23 +68,46 @@ def test_padded_recognition_is_the_unpadded_one_to_the_bit(fitted_motor, tiny_re
     np.testing.assert_array_equal(together, np.asarray(direct))
 
 
-def test_nearby_sizes_share_one_compiled_program(fitted_motor, tiny_recording):
-    fitted = fitted_motor
-    v, mask, objs = _inputs(fitted, tiny_recording, 19)
-    assert bucket(17) == bucket(19) == 20
-    log_evidence(fitted, v[:17], mask[:17], objs[:17], np.ones(17, np.float32))
-    before = grasp_log_posterior._cache_size()
-    log_evidence(fitted, v[:19], mask[:19], objs[:19], np.ones(19, np.float32))
-    log_evidence(fitted, v[:18], mask[:18], objs[:18], np.ones(18, np.float32))
-    assert grasp_log_posterior._cache_size() == before
-    frames = v[mask]
-    predict_motor(fitted, frames[:33])
+def test_any_number_of_rows_shares_one_compiled_program(fitted_motor, tiny_recording):
+    """Recognition in blocks of `SEQUENCE_BLOCK` sequences, the map's readings
+    in blocks of `FRAME_BLOCK` frames: one program each for every count."""
     from mirror_neurons.inference.fitted import _motor_estimates
 
+    fitted = fitted_motor
+    v, mask, objs = _inputs(fitted, tiny_recording, 40)
+    reps = -(-(SEQUENCE_BLOCK + 6) // len(objs))  # more sequences than a block
+    v, mask, objs = (np.concatenate([x] * reps) for x in (v, mask, objs))
+    whole = log_evidence(fitted, v, mask, objs, np.ones(len(objs), np.float32))
+    before = grasp_log_posterior._cache_size()
+    for n in (17, 19, SEQUENCE_BLOCK + 6):
+        part = log_evidence(fitted, v[:n], mask[:n], objs[:n], np.ones(n, np.float32))
+        np.testing.assert_array_equal(part, whole[:, :n])
+    assert grasp_log_posterior._cache_size() == before
+    frames = np.concatenate([v[mask]] * (-(-(FRAME_BLOCK + 50) // int(mask.sum()))))
+    predict_motor(fitted, frames[:33])
     before = _motor_estimates._cache_size()
-    out = predict_motor(fitted, frames[:35])
+    for n in (35, FRAME_BLOCK + 50):
+        assert predict_motor(fitted, frames[:n]).shape[1] == n
     assert _motor_estimates._cache_size() == before
-    assert out.shape[1] == 35
+
+
+def test_sequence_blocks_keep_each_group_in_one_block():
+    from mirror_neurons.inference.sequences import sequence_blocks
+
+    plain = sequence_blocks(SEQUENCE_BLOCK * 2 + 3)
+    assert [len(b) for b in plain] == [SEQUENCE_BLOCK, SEQUENCE_BLOCK, 3]
+    np.testing.assert_array_equal(np.concatenate(plain), np.arange(SEQUENCE_BLOCK * 2 + 3))
+    # Pairs (the eyes of a trial), not adjacent: trial i's eyes are i and i + n/2.
+    n = SEQUENCE_BLOCK + 10
+    group = np.concatenate([np.arange(n // 2), np.arange(n // 2)])
+    blocks = sequence_blocks(n, group)
+    assert sorted(np.concatenate(blocks).tolist()) == list(range(n))
+    assert all(len(b) <= SEQUENCE_BLOCK for b in blocks)
+    for g in range(n // 2):
+        assert sum(((group[b] == g).any()) for b in blocks) == 1
+    with pytest.raises(ValueError, match=f"^{SEQUENCE_BLOCK + 1} sequences decided together "
+                                         f"exceed a block of {SEQUENCE_BLOCK}$"):  # fmt: skip
+        sequence_blocks(SEQUENCE_BLOCK + 1, np.zeros(SEQUENCE_BLOCK + 1, int))
 
 
 def _traces_during(fn):
