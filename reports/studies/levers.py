@@ -171,6 +171,19 @@ def _entry(world: str, lever: str, seed: int, r: dict) -> dict:
     }
 
 
+def _link_results(run: OutLayout, base: OutLayout, seeds, exp) -> None:
+    """`exp`'s kept results of each seed in the reproduce folder `run`,
+    linked file by file into the baseline's folder `base`, so that its plan
+    finds them under their keys. A result run again there (another
+    configuration's key) is written over the link, never into `run`."""
+    for seed in seeds:
+        for src, dst in ((run.run(seed, exp.name), base.run(seed, exp.name)),
+                         (run.draws(seed, exp.name), base.draws(seed, exp.name))):  # fmt: skip
+            if src.exists() and not dst.exists() and not dst.is_symlink():
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                dst.symlink_to(src.resolve())
+
+
 def study_levers(
     out: str | Path,
     config: LeversConfig = LeversConfig(),
@@ -212,11 +225,8 @@ def study_levers(
                 run = Path(recordings[world]).resolve()
                 if not OutLayout(home).recordings.exists():
                     OutLayout(home).recordings.symlink_to(OutLayout(run).recordings)
-                # The baseline is that run's Exp IV: its results are kept under the same keys.
-                base = home / BASELINE
-                if LEVERS[BASELINE].experiment == EXP_IV and not base.exists():
-                    base.mkdir()
-                    OutLayout(base).runs.symlink_to(OutLayout(run).runs)
+                if LEVERS[BASELINE].experiment == EXP_IV:
+                    _link_results(OutLayout(run), OutLayout(home / BASELINE), cfg.seeds, EXP_IV)
             for seed in cfg.seeds:
                 if recording_state(home, seed, cfg.simulation) != "ready":
                     sims += recording_tasks(home, seed, cfg.simulation, f"{world} seed {seed}")[0]

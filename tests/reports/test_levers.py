@@ -179,3 +179,12 @@ def test_a_levers_study_on_a_reproduce_runs_recordings_keeps_its_exp_iv(tmp_path
     grid = json.loads((out / "results.json").read_text())["grid"]
     iv = json.loads((run / "runs" / "seed0" / "IV.json").read_text())
     assert [(e["lever"], e["test_accuracy"]) for e in grid] == [("study", iv["test_accuracy"])]
+    # Another design's Exp IV is run again in the study's folder, and the
+    # reproduction's own result is left as it was.
+    kept = (run / "runs" / "seed0" / "IV.json").read_bytes()
+    again = tmp_path / "levers-all"
+    assert main([*argv[:-1], str(again), "--object", "all"]) == 0
+    assert "running it again" in capsys.readouterr().err
+    assert (run / "runs" / "seed0" / "IV.json").read_bytes() == kept
+    mine = again / "default" / "study" / "runs" / "seed0" / "IV.json"
+    assert not mine.is_symlink() and mine.read_bytes() != kept
