@@ -68,6 +68,7 @@ STUDY_REPORTS = {
     "levers-map-error": "levers",
     "levers-routes": "levers",
     "three-worlds": "levers",
+    "peers": "levers",
     "map-study/default": "map",
     "map-study/shifted": "map",
     "map-study/foreign": "map",
