@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mirror_neurons.inference.shapes import FRAME_BLOCK, bucket, pad_rows, row_blocks
+from mirror_neurons.inference.shapes import FRAME_BLOCK, bucket, in_blocks, pad_rows
 from mirror_neurons.model.vmm import VMMWeights, vmm_forward
 
 LOG_2PI = np.log(2 * np.pi)
@@ -34,11 +34,7 @@ _vmm_forward = jax.jit(vmm_forward)
 def forward_rows(weights: VMMWeights, v) -> np.ndarray:
     """`vmm_forward` of the rows of `v` `(N, D)` -> `(N, J)` numpy, in blocks
     of `FRAME_BLOCK` rows (`inference.shapes`): one program for any N."""
-    v = np.asarray(v, np.float32)
-    return np.concatenate([
-        np.asarray(_vmm_forward(weights, pad_rows(v[rows], FRAME_BLOCK)))[: rows.stop - rows.start]
-        for rows in row_blocks(len(v), FRAME_BLOCK)
-    ] or [np.zeros((0, len(weights.b2)), np.float32)])  # fmt: skip
+    return in_blocks(lambda x: _vmm_forward(weights, x), (np.asarray(v, np.float32),), FRAME_BLOCK)
 
 
 def kmeans_pp(key, x: np.ndarray, k: int, iters: int = 20) -> np.ndarray:

@@ -48,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from mirror_neurons.inference.shapes import FRAME_BLOCK, pad_rows, row_blocks
+from mirror_neurons.inference.shapes import FRAME_BLOCK, in_blocks
 from mirror_neurons.model.joint import ModelConfig, ModelData, motor_estimate
 from mirror_neurons.model.likelihood import Mixture, draw_observation, nearest_component
 
@@ -159,11 +159,7 @@ def estimate_dependence(
 
     def residuals_of(params):
         # In blocks of a fixed number of frames (`inference.shapes`): one program.
-        return np.concatenate([
-            np.asarray(cell_residuals(config, params, pad_rows(v[rows], FRAME_BLOCK),
-                                      pad_rows(cell[rows], FRAME_BLOCK)))[: rows.stop - rows.start]
-            for rows in row_blocks(len(v), FRAME_BLOCK)
-        ] or [np.asarray(cell_residuals(config, params, v, cell))])  # fmt: skip
+        return in_blocks(lambda x, c: cell_residuals(config, params, x, c), (v, cell), FRAME_BLOCK)
 
     residuals = [residuals_of({k: x[i] for k, x in draws.items()}) for i in range(n)]
     deps = [residual_dependence(r, seq) for r in residuals]

@@ -15,7 +15,7 @@ from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import estimate_dependence
 from mirror_neurons.inference.settings import FitConfig
-from mirror_neurons.inference.shapes import FRAME_BLOCK, pad_rows, row_blocks
+from mirror_neurons.inference.shapes import FRAME_BLOCK, in_blocks
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import ModelData, motor_estimates
 from mirror_neurons.model.likelihood import reading_noise
@@ -108,20 +108,9 @@ def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = No
     draws = fitted.flat_draws()
     if max_draws is not None:
         draws = {k: d[:max_draws] for k, d in draws.items()}
-    y = _in_frame_blocks(lambda x: _motor_estimates(draws, x), v)
+    y = in_blocks(lambda x: _motor_estimates(draws, x), (np.asarray(v, np.float32),),
+                  FRAME_BLOCK, axis=1)  # fmt: skip
     return np.asarray(fitted.motor.invert(y))
-
-
-def _in_frame_blocks(fn, v) -> np.ndarray:
-    """`fn` of the frames `v (N, D)`, an `(S, N, ...)` array, computed in
-    blocks of `FRAME_BLOCK` frames (`inference.shapes`): one program for
-    any number of frames."""
-    v = np.asarray(v, np.float32)
-    parts = [
-        np.asarray(fn(pad_rows(v[rows], FRAME_BLOCK)))[:, : rows.stop - rows.start]
-        for rows in row_blocks(len(v), FRAME_BLOCK)
-    ]
-    return np.concatenate(parts, axis=1) if parts else np.asarray(fn(v))
 
 
 def noise_draws(
@@ -136,7 +125,8 @@ def noise_draws(
     if "noise_w" not in draws:
         return noise[:, None, :]
     noise_w = draws["noise_w"][:max_draws]
-    return _in_frame_blocks(lambda x: _frame_noise_per_draw(noise, noise_w, x), v)
+    return in_blocks(lambda x: _frame_noise_per_draw(noise, noise_w, x),
+                     (np.asarray(v, np.float32),), FRAME_BLOCK, axis=1)  # fmt: skip
 
 
 def map_noise(fitted: FittedModel, v: np.ndarray, max_draws: int = 50) -> np.ndarray:
