@@ -175,7 +175,10 @@ def _link_results(run: OutLayout, base: OutLayout, seeds, exp) -> None:
     """`exp`'s kept results of each seed in the reproduce folder `run`,
     linked file by file into the baseline's folder `base`, so that its plan
     finds them under their keys. A result run again there (another
-    configuration's key) is written over the link, never into `run`."""
+    configuration's key) is written over the link, never into `run`. A
+    baseline folder that links the whole runs folder is relinked so."""
+    if base.runs.is_symlink():
+        base.runs.unlink()
     for seed in seeds:
         for src, dst in ((run.run(seed, exp.name), base.run(seed, exp.name)),
                          (run.draws(seed, exp.name), base.draws(seed, exp.name))):  # fmt: skip

@@ -188,3 +188,26 @@ def test_a_levers_study_on_a_reproduce_runs_recordings_keeps_its_exp_iv(tmp_path
     assert (run / "runs" / "seed0" / "IV.json").read_bytes() == kept
     mine = again / "default" / "study" / "runs" / "seed0" / "IV.json"
     assert not mine.is_symlink() and mine.read_bytes() != kept
+
+
+def test_a_baseline_links_each_kept_result_so_a_rerun_never_writes_into_the_reproduce(tmp_path):
+    """`_link_results`: file by file, also where an older run linked the whole runs folder."""
+    from mirror_neurons.data.support import atomic
+    from mirror_neurons.reports.studies.lever_table import EXP_IV
+    from mirror_neurons.reports.studies.levers import _link_results
+    from mirror_neurons.reports.sweep.layout import OutLayout
+
+    run, base = OutLayout(tmp_path / "run"), OutLayout(tmp_path / "base")
+    for path in (run.run(0, EXP_IV.name), run.draws(0, EXP_IV.name)):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("kept")
+    base.runs.parent.mkdir(parents=True)
+    base.runs.symlink_to(run.runs)  # the older layout
+    _link_results(run, base, (0, 1), EXP_IV)
+    assert not base.runs.is_symlink()
+    mine = base.run(0, EXP_IV.name)
+    assert mine.is_symlink() and mine.read_text() == "kept"
+    assert not base.run(1, EXP_IV.name).exists()
+    atomic.write_text(mine, "run again")
+    assert run.run(0, EXP_IV.name).read_text() == "kept"
+    assert mine.read_text() == "run again" and not mine.is_symlink()
