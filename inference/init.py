@@ -166,18 +166,25 @@ def pad_self_observation(config: ModelConfig, data: ModelData, bucket: int = SEL
     `self_valid`) when SVI subsamples them, so that recordings of similar
     sizes (the seeds of a reproduction) reuse one compiled program; as is
     otherwise."""
-    nb = np.asarray(data.self_v).shape[0]
-    batch = config.self_batch
-    if not (nb and batch and batch < nb and not config.shared_offset) or nb % bucket == 0:
+    nb = len(data.self_v)
+    if not _subsampled(config, nb) or nb % bucket == 0:
         return data
-    pad = bucket - nb % bucket
+    return _pad_self_rows(data, nb + bucket - nb % bucket)
+
+
+def _subsampled(config: ModelConfig, nb: int) -> bool:
+    """Whether SVI subsamples the `nb` self-observation rows (`model.joint`)."""
+    return bool(nb and config.self_batch and config.self_batch < nb and not config.shared_offset)
+
+
+def _pad_self_rows(data: ModelData, rows: int) -> ModelData:
+    """Self-observation padded to `rows` rows: not valid (`self_valid`), in no sequence."""
+    valid = np.ones(len(data.self_v), bool) if data.self_valid is None else data.self_valid
     return data._replace(
-        self_v=np.concatenate([np.asarray(data.self_v), np.zeros((pad, data.self_v.shape[1]))]),
-        self_m=np.concatenate([np.asarray(data.self_m), np.zeros((pad, data.self_m.shape[1]))]),
-        self_seq=None
-        if data.self_seq is None
-        else np.concatenate([np.asarray(data.self_seq), np.full(pad, -1)]),
-        self_valid=np.arange(nb + pad) < nb,
+        self_v=pad_rows(data.self_v, rows),
+        self_m=pad_rows(data.self_m, rows),
+        self_seq=None if data.self_seq is None else pad_rows(data.self_seq, rows, -1),
+        self_valid=pad_rows(valid, rows, False),
     )
 
 
@@ -212,17 +219,9 @@ def pad_to_ladder(config: ModelConfig, data: ModelData) -> ModelData:
         ),
     )
     nb = len(data.self_v)
-    subsampled = nb and config.self_batch and config.self_batch < nb and not config.shared_offset
-    if config.features != "motor" or subsampled or not nb:
+    if config.features != "motor" or not nb or _subsampled(config, nb):
         return out
-    rows = bucket(nb)
-    valid = np.ones(nb, bool) if data.self_valid is None else np.asarray(data.self_valid)
-    return out._replace(
-        self_v=pad_rows(data.self_v, rows),
-        self_m=pad_rows(data.self_m, rows),
-        self_seq=None if data.self_seq is None else pad_rows(data.self_seq, rows, -1),
-        self_valid=pad_rows(valid, rows, False),
-    )
+    return _pad_self_rows(out, bucket(nb))
 
 
 def to_arrays(data: ModelData) -> ModelData:
