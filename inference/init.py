@@ -167,14 +167,9 @@ def pad_self_observation(config: ModelConfig, data: ModelData, bucket: int = SEL
     sizes (the seeds of a reproduction) reuse one compiled program; as is
     otherwise."""
     nb = len(data.self_v)
-    if not _subsampled(config, nb) or nb % bucket == 0:
+    if not config.subsamples_self(nb) or nb % bucket == 0:
         return data
     return _pad_self_rows(data, nb + bucket - nb % bucket)
-
-
-def _subsampled(config: ModelConfig, nb: int) -> bool:
-    """Whether SVI subsamples the `nb` self-observation rows (`model.joint`)."""
-    return bool(nb and config.self_batch and config.self_batch < nb and not config.shared_offset)
 
 
 def _pad_self_rows(data: ModelData, rows: int) -> ModelData:
@@ -219,7 +214,7 @@ def pad_to_ladder(config: ModelConfig, data: ModelData) -> ModelData:
         ),
     )
     nb = len(data.self_v)
-    if config.features != "motor" or not nb or _subsampled(config, nb):
+    if config.features != "motor" or not nb or config.subsamples_self(nb):
         return out
     return _pad_self_rows(out, bucket(nb))
 

@@ -150,6 +150,11 @@ class ModelConfig(ModelSettings):
     def n_cells(self) -> int:
         return len(self.cells)
 
+    def subsamples_self(self, nb: int) -> bool:
+        """Whether SVI subsamples `nb` self-observation rows (`self_batch`)."""
+        batch = self.self_batch
+        return bool(nb and batch and batch < nb and not self.shared_offset)
+
     @property
     def settings(self) -> ModelSettings:
         """The user's settings, without the sizes."""

@@ -298,7 +298,7 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
     # The map learns from watching one's own hand: f(v) measures m.
     nb = data.self_v.shape[0]
     batch = config.self_batch
-    if nb and batch and batch < nb and not config.shared_offset:
+    if config.subsamples_self(nb):
         # A random subsample per SVI step; the plate scales it up to all nb frames.
         # Padded rows count zero: drawn uniformly from all nb rows and scaled by
         # nb / batch, the real rows' sum stays unbiased.
