@@ -191,6 +191,10 @@ def _flex(deg):
     return rot_y(-np.asarray(deg, dtype=float))
 
 
+#: How far the palm arch cups each finger's knuckle (index, middle, ring, little).
+_ARCH_GAIN = np.array([0.0, 0.0, 0.4, 1.0])
+
+
 def clip_to_range(angles: np.ndarray) -> np.ndarray:
     """Clips `(..., 23)` glove angles to the anatomical ranges."""
     return np.clip(angles, RANGE_LOW, RANGE_HIGH)
@@ -198,6 +202,10 @@ def clip_to_range(angles: np.ndarray) -> np.ndarray:
 
 def pose_hand(angles: np.ndarray, shape: HandShape = HandShape()) -> HandGeometry:
     """Forward kinematics of the hand.
+
+    The five digits are posed together: each is a chain of three flexion
+    joints from a base frame (the thumb's set by abduction, opposition and
+    a palmar tilt; a finger's by its splay, abduction and the palm arch).
 
     **Arguments:**
 
@@ -209,62 +217,53 @@ def pose_hand(angles: np.ndarray, shape: HandShape = HandShape()) -> HandGeometr
     angles = np.asarray(angles, dtype=float)
     assert angles.shape[-1] == len(GLOVE_CHANNELS), angles.shape
     batch = angles.shape[:-1]
-    ch = {name: angles[..., i] for i, name in enumerate(GLOVE_CHANNELS)}
-    s = shape.scale
-    a_pts, b_pts, radii, tips = [], [], [], []
 
-    # Thumb: a base frame set by abduction (in the palm plane), opposition
-    # (rotation of the flexion plane towards the palm) and a palmar tilt.
-    base_t = (
-        rot_z(30.0 + 0.6 * ch["thumb_abduction"])
-        @ rot_y(-(10.0 + 0.45 * ch["thumb_rotation"]))
-        @ rot_x(20.0 + 0.8 * ch["thumb_rotation"])
+    def ch(name):
+        return angles[..., CHANNEL_INDEX[name]]
+
+    s = shape.scale
+    thumb_rotation = ch("thumb_rotation")
+    thumb_base = (
+        rot_z(30.0 + 0.6 * ch("thumb_abduction"))
+        @ rot_y(-(10.0 + 0.45 * thumb_rotation))
+        @ rot_x(20.0 + 0.8 * thumb_rotation)
     )
-    joints_t = (ch["thumb_cmc"], ch["thumb_mcp"], ch["thumb_ip"])
-    p = np.broadcast_to(np.array(shape.thumb_cmc) * s, batch + (3,))
-    frame = base_t
-    for seg, (length, theta) in enumerate(zip(shape.lengths["thumb"], joints_t, strict=True)):
-        frame = frame @ _flex(theta)
-        q = p + s * (length * shape.finger_scale) * frame[..., :, 0]
+    fingers = FINGERS[1:]
+    abduction = np.stack(
+        [ch("index_abduction"), np.zeros(batch), -ch("ring_abduction"), -ch("little_abduction")],
+        axis=-1,
+    )
+    # The palm arch cups the ulnar side of the palm towards the palm side.
+    arch = ch("palm_arch")[..., None] * _ARCH_GAIN
+    splay = np.array([shape.rest_splay_deg[f] for f in fingers])
+    base = np.concatenate(
+        [thumb_base[..., None, :, :], rot_z(splay + abduction) @ rot_x(-arch)], axis=-3
+    )
+    knuckles = np.array([shape.knuckles[f] for f in fingers]) * s + np.zeros(batch + (4, 3))
+    knuckles[..., 2] += s * 0.012 * np.sin(np.deg2rad(arch))
+    p = np.concatenate(
+        [np.broadcast_to(np.array(shape.thumb_cmc) * s, batch + (1, 3)), knuckles], axis=-2
+    )
+    flexion = _flex(angles[..., : len(FLEXION_JOINTS)].reshape(batch + (5, 3)))
+    reach = s * (np.array([shape.lengths[f] for f in FINGERS]) * shape.finger_scale)
+    frame, a_pts, b_pts = base, [], []
+    for seg in range(3):
+        frame = frame @ flexion[..., seg, :, :]
+        q = p + reach[:, seg, None] * frame[..., :, 0]
         a_pts.append(p)
         b_pts.append(q)
-        radii.append(shape.finger_radius * shape.radius_ratio["thumb"] * (1.0 - 0.1 * seg))
         p = q
-    tips.append(p)
-
-    for finger in FINGERS[1:]:
-        abd = {
-            "index": ch["index_abduction"],
-            "middle": np.zeros(batch),
-            "ring": -ch["ring_abduction"],
-            "little": -ch["little_abduction"],
-        }[finger]
-        knuckle = np.array(shape.knuckles[finger]) * s
-        # The palm arch cups the ulnar side of the palm towards the palm side.
-        arch_gain = {"index": 0.0, "middle": 0.0, "ring": 0.4, "little": 1.0}[finger]
-        arch = ch["palm_arch"] * arch_gain
-        p = knuckle + np.zeros(batch + (3,))
-        p[..., 2] += s * 0.012 * np.sin(np.deg2rad(arch))
-        frame = rot_z(shape.rest_splay_deg[finger] + abd) @ rot_x(-arch)
-        joints = (ch[f"{finger}_mcp"], ch[f"{finger}_pip"], ch[f"{finger}_dip"])
-        for seg, (length, theta) in enumerate(zip(shape.lengths[finger], joints, strict=True)):
-            frame = frame @ _flex(theta)
-            q = p + s * (length * shape.finger_scale) * frame[..., :, 0]
-            a_pts.append(p)
-            b_pts.append(q)
-            radii.append(shape.finger_radius * shape.radius_ratio[finger] * (1.0 - 0.09 * seg))
-            p = q
-        tips.append(p)
-
-    wrist = rot_y(-ch["wrist_flexion"]) @ rot_z(ch["wrist_abduction"])
+    taper = np.array([[1.0 - k * seg for seg in range(3)] for k in (0.1,) + (0.09,) * 4])
+    ratio = np.array([shape.radius_ratio[f] for f in FINGERS])[:, None]
+    wrist = rot_y(-ch("wrist_flexion")) @ rot_z(ch("wrist_abduction"))
     # The palm is fixed in the hand frame; wrist angles swing the forearm.
     forearm_dir = np.einsum("...ji,j->...i", wrist, np.array([-1.0, 0.0, 0.0]))
     return HandGeometry(
-        capsule_a=np.stack(a_pts, axis=-2),
-        capsule_b=np.stack(b_pts, axis=-2),
-        capsule_r=np.array(radii) * s,
+        capsule_a=np.stack(a_pts, axis=-2).reshape(batch + (15, 3)),
+        capsule_b=np.stack(b_pts, axis=-2).reshape(batch + (15, 3)),
+        capsule_r=(shape.finger_radius * ratio * taper).reshape(-1) * s,
         palm_center=np.array(shape.palm_center) * s,
         palm_radii=np.array(shape.palm_radii) * s,
         forearm_dir=forearm_dir,
-        fingertips=np.stack(tips, axis=-2),
+        fingertips=p,
     )

@@ -196,9 +196,14 @@ def _scan_frames(path: Path, rel: str, where: str) -> tuple[int, tuple[int, int]
 
 def read_frames(seq: SequenceInfo) -> np.ndarray:
     """All frames of a sequence, `(T, H, W, 3)` uint8, BGR (OpenCV order)."""
-    if seq.frames.is_dir():
-        return np.stack([cv2.imread(str(f), cv2.IMREAD_COLOR) for f in frame_files(seq.frames)])
-    return np.stack(_read_video(seq.frames, f"sequence '{seq.sequence}'"))
+    return frames_at(seq.frames, f"sequence '{seq.sequence}'")
+
+
+def frames_at(path: Path, where: str = "frames") -> np.ndarray:
+    """All frames of a folder of images or of a video, as `read_frames`."""
+    if path.is_dir():
+        return np.stack([cv2.imread(str(f), cv2.IMREAD_COLOR) for f in frame_files(path)])
+    return np.stack(_read_video(path, where))
 
 
 def _read_csv(path: Path, what: str) -> list[list[str]]:

@@ -36,7 +36,7 @@ class Camera:
 
     def to_camera(self, points: np.ndarray) -> np.ndarray:
         """World points `(..., 3)` -> camera coordinates `(..., 3)`."""
-        return (np.asarray(points) - self.position) @ self.rotation.T
+        return _from_axes(np.asarray(points) - self.position, self.rotation)
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """World points `(..., 3)` -> pixel coordinates `(..., 2)`."""
@@ -93,70 +93,97 @@ class Scene:
     boxes: list = field(default_factory=list)  # (center, axes(3x3 cols), half, rgb, label)
 
 
+def _dots(x, y):
+    """Dot products over the last axis of 3-vectors, broadcast, written out
+    so that each one's rounding is its own whatever the shape of the batch
+    (a matrix product's depends on the shape it is given)."""
+    return x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1] + x[..., 2] * y[..., 2]
+
+
+def _from_axes(v, axes):
+    """`axes @ v` for 3-vectors `v` `(..., 3)` and matrices `axes` `(..., 3, 3)`,
+    row by row as `_dots`."""
+    return np.stack([_dots(axes[..., k, :], v) for k in range(3)], axis=-1)
+
+
+def _in_axes(v, axes):
+    """`v @ axes`: the coordinates of `v` along the columns of `axes`, as `_from_axes`."""
+    return np.stack([_dots(v, axes[..., :, k]) for k in range(3)], axis=-1)
+
+
+def _rotated(rotation, axes):
+    """`rotation @ axes` for `(3, 3)` `rotation` and `(..., 3, 3)` `axes`, as `_from_axes`."""
+    return np.stack([_from_axes(axes[..., :, k], rotation) for k in range(3)], axis=-1)
+
+
 def _capsule_terms(a, b, r):
-    """What a ray / capsule intersection shares across rays: `(ba, oa, baba,
-    baoa, qc)` for the capsule `a`-`b` of radius `r`, origin at the eye."""
+    """What a ray / capsule intersection shares across rays, for capsules
+    `a`-`b` `(..., 3)` of radius `r`, origin at the eye: `(ba, oa, baba,
+    baoa, qc, end_a, end_b)`, with `end_a`, `end_b` the end balls' `|c|^2 - r^2`."""
     ba = b - a
     oa = -a
-    baba = ba @ ba
-    baoa = oa @ ba
-    oaoa = oa @ oa
-    return ba, oa, baba, baoa, baba * oaoa - baoa * baoa - r * r * baba
+    baba = _dots(ba, ba)
+    baoa = _dots(oa, ba)
+    oaoa = _dots(oa, oa)
+    rr = r * r
+    return ba, oa, baba, baoa, baba * oaoa - baoa * baoa - rr * baba, oaoa - rr, _dots(b, b) - rr
 
 
-def _hit_capsules(rd, bard, rdoa, oa, minus_b, baba, baoa, qc, rr):
-    """Rays (origin 0) / capsules, each ray against its own capsule: `rd`
-    `(n, 3)`, the ray's `rd @ (b - a)` and `rd @ -a` `(n,)`, and its capsule's
-    terms (`_capsule_terms`; `oa`, `minus_b` `(n, 3)`, the rest `(n,)`, `rr`
-    the squared radius) -> distances `(n,)`, inf on a miss. Elementwise, so
-    gathering rays from many capsules changes no rounding."""
+def _hit_capsules(bard, rdoa, baba, baoa, qc, end_a, end_b):
+    """Rays (origin 0, unit directions `rd`) / capsules, each ray against its
+    own capsule: the ray's `rd @ (b - a)` and `rd @ -a` `(n,)`, and its
+    capsule's terms (`_capsule_terms`, `(n,)` each) -> distances `(n,)`,
+    inf on a miss. Elementwise, so gathering rays from many capsules changes
+    no rounding."""
     qa = baba - bard * bard
     qb = baba * rdoa - baoa * bard
     h = qb * qb - qa * qc
-    t = np.full(len(rd), np.inf)
     with np.errstate(invalid="ignore", divide="ignore"):
         t_body = (-qb - np.sqrt(h)) / qa
         y = baoa + t_body * bard
         body = (h >= 0) & (y > 0) & (y < baba) & (t_body > 0)
-        t = np.where(body, t_body, t)
-        # End caps: spheres at a (y <= 0) or b.
-        oc = np.where((y <= 0)[:, None], oa, minus_b)
-        cb = np.einsum("...i,...i->...", rd, oc)
-        cc = np.einsum("...i,...i->...", oc, oc) - rr
-        hc = cb * cb - cc
+        # End caps: the ball at a (y <= 0) or at b, where rd @ -b = rdoa - bard.
+        at_a = y <= 0
+        cb = np.where(at_a, rdoa, rdoa - bard)
+        hc = cb * cb - np.where(at_a, end_a, end_b)
         t_cap = -cb - np.sqrt(hc)
         cap = ~body & (hc > 0) & (t_cap > 0)
-        t = np.where(cap, t_cap, t)
-    return t
+    return np.where(body, t_body, np.where(cap, t_cap, np.inf))
 
 
 def _capsule_normals(rd, t, a, ba, baba):
     """Unit normals where rays `rd` `(n, 3)` hit their capsules at distances
     `t`; `a`, `ba` `(n, 3)` and `baba` `(n,)` are each ray's capsule's."""
     p = t[:, None] * rd
-    w = np.clip(np.einsum("...i,...i->...", p - a, ba) / baba, 0.0, 1.0)
+    w = np.clip(_dots(p - a, ba) / baba, 0.0, 1.0)
     n = p - (a + w[:, None] * ba)
     return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
 
 
+def _squares(camera: Camera, centers: np.ndarray, radii: np.ndarray):
+    """The projected bounding squares `(n, 4)` `(v0, v1, u0, u1)` of spheres
+    (centres `(n, 3)` in the camera frame, radii `(n,)`), clipped to the
+    image, and which of them are kept `(n,)`: not empty, not reaching behind
+    the eye. A square is not quite conservative off the optical axis (the
+    projection of a sphere there is a little wider than `focal * radius /
+    (z - radius)`); what it clips is part of the world as it is rendered."""
+    h, w, f = camera.height, camera.width, camera.focal
+    cz = centers[:, 2]
+    kept = cz - radii > 1e-3
+    cz = np.where(kept, cz, 1.0)
+    u = f * centers[:, 0] / cz + w / 2.0
+    v = f * centers[:, 1] / cz + h / 2.0
+    rp = f * radii / np.where(kept, cz - radii, 1.0) + 1.0
+    u0, u1 = np.maximum(np.trunc(u - rp), 0), np.minimum(np.trunc(u + rp) + 1, w)
+    v0, v1 = np.maximum(np.trunc(v - rp), 0), np.minimum(np.trunc(v + rp) + 1, h)
+    kept &= (u0 < u1) & (v0 < v1)
+    return np.stack([v0, v1, u0, u1], axis=-1).astype(int), kept
+
+
 def _square(camera: Camera, center_cam: np.ndarray, radius: float):
-    """The projected bounding square `(v0, v1, u0, u1)` of a sphere (camera
-    frame), clipped to the image; None if empty or reaching behind the eye.
-    It is not quite conservative off the optical axis (the projection of a
-    sphere there is a little wider than `focal * radius / (z - radius)`);
-    what it clips is part of the world as it is rendered."""
-    h, w = camera.height, camera.width
-    cz = center_cam[2]
-    if cz - radius <= 1e-3:
-        return None
-    u = camera.focal * center_cam[0] / cz + w / 2.0
-    v = camera.focal * center_cam[1] / cz + h / 2.0
-    rp = camera.focal * radius / (cz - radius) + 1.0
-    u0, u1 = max(int(u - rp), 0), min(int(u + rp) + 1, w)
-    v0, v1 = max(int(v - rp), 0), min(int(v + rp) + 1, h)
-    if u0 >= u1 or v0 >= v1:
-        return None
-    return v0, v1, u0, u1
+    """One sphere's `_squares`: `(v0, v1, u0, u1)`, or None."""
+    square, kept = _squares(camera, np.asarray(center_cam)[None], np.array([radius]))
+    return tuple(int(x) for x in square[0]) if kept[0] else None
 
 
 def _runs(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -210,30 +237,34 @@ def _stadium_pixels(camera: Camera, a, b, r, squares):
 
 
 def _hit_ellipsoid(rd, center, axes, radii):
-    """Ray / ellipsoid intersection, as `_hit_capsule`: distance and normals."""
+    """Rays (origin 0) `rd` `(..., 3)` / ellipsoids (camera frame), each ray
+    against its own or all against one: centres `(..., 3)`, axes `(..., 3,
+    3)` (columns) and radii `(..., 3)`, broadcast -> distances `(...)`, inf
+    on a miss, and `normal(sel)`, the unit normals where the mask `sel` hits."""
     # In the ellipsoid's unit-sphere space the ray is o' + t d'.
-    o = (-center) @ axes / radii
-    d = rd @ axes / radii
-    qa = np.einsum("...i,...i->...", d, d)
-    qb = d @ o
-    qc = o @ o - 1.0
+    o = _in_axes(-center, axes) / radii
+    d = _in_axes(rd, axes) / radii
+    qa = _dots(d, d)
+    qb = _dots(d, o)
+    qc = _dots(o, o) - 1.0
     h = qb * qb - qa * qc
     with np.errstate(invalid="ignore"):
         t = (-qb - np.sqrt(h)) / qa
     t = np.where((h >= 0) & (t > 0), t, np.inf)
 
     def normal(sel):
-        local = o + t[sel][:, None] * d[sel]
-        n = (local / radii) @ axes.T
+        shape = d.shape
+        local = np.broadcast_to(o, shape)[sel] + t[sel][:, None] * d[sel]
+        n = _from_axes(local / np.broadcast_to(radii, shape)[sel], _rows(axes, shape, sel))
         return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
 
     return t, normal
 
 
 def _hit_box(rd, center, axes, half):
-    """Ray / box intersection, as `_hit_capsule`: distance and normals."""
-    o = (-center) @ axes
-    d = rd @ axes
+    """Ray / box intersection, as `_hit_ellipsoid` (`half`: half extents)."""
+    o = _in_axes(-center, axes)
+    d = _in_axes(rd, axes)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / d
         t1 = (-half - o) * inv
@@ -250,60 +281,60 @@ def _hit_box(rd, center, axes, half):
         sign = -np.sign(np.take_along_axis(d[sel], face[:, None], axis=-1))
         n = np.zeros((len(face), 3))
         np.put_along_axis(n, face[:, None], sign, axis=-1)
-        return n @ axes.T
+        return _from_axes(n, _rows(axes, d.shape, sel))
 
     return t, normal
 
 
-def _nearest_capsules(camera: Camera, capsules: list):
-    """The capsules' nearest hit per pixel, the earlier capsule on a tie (as
-    painting them in order with a strict depth test leaves it).
+def _rows(axes, shape, sel):
+    """The `(3, 3)` matrices `axes` of the rays `sel` of a batch of `shape + (3,)`."""
+    return np.broadcast_to(axes, shape[:-1] + (3, 3))[sel]
 
-    **Arguments:** `capsules`, the scene's `(a, b, r, rgb, label)` in world
-    coordinates.
 
-    **Returns:** `(pixels, t, normals, rgb, labels)` of the pixels hit: flat
-    indices `(n,)`, distances `(n,)`, unit normals `(n, 3)` (camera frame),
-    colours `(n, 3)` and labels `(n,)`.
-    """
-    kept = []
-    for a, b, r, rgb, label in capsules:
-        ac, bc = camera.to_camera(a), camera.to_camera(b)
-        square = _square(camera, 0.5 * (ac + bc), 0.5 * np.linalg.norm(bc - ac) + r)
-        if square is not None:
-            kept.append((ac, bc, r, square, rgb, label))
-    if not kept:
-        return (np.zeros(0, int), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), 0)
-    a, b, r, squares, rgb, label = (np.array(x) for x in zip(*kept, strict=True))
-    terms = [_capsule_terms(*c[:3]) for c in kept]
-    ba, oa = (np.array([x[i] for x in terms]) for i in (0, 1))
-    baba, baoa, qc = (np.array([x[i] for x in terms]) for i in (2, 3, 4))
-    rows, cols, which = _stadium_pixels(camera, a, b, r, squares)
-    pix = rows * camera.width + cols
-    rd = camera.rays().reshape(-1, 3)[pix]
-    # The ray products as each capsule's whole square computes them (a
-    # matrix product's rounding depends on the shape it is given), so that
-    # every distance is the one the capsule alone would give.
-    bard, rdoa = np.empty(len(pix)), np.empty(len(pix))
-    ends = np.cumsum(np.bincount(which, minlength=len(kept)))
-    for k, (v0, v1, u0, u1) in enumerate(squares):
-        at = slice(ends[k - 1] if k else 0, ends[k])
-        local = (rows[at] - v0) * (u1 - u0) + cols[at] - u0
-        square_rays = camera.rays()[v0:v1, u0:u1]
-        bard[at] = (square_rays @ ba[k]).reshape(-1)[local]
-        rdoa[at] = (square_rays @ oa[k]).reshape(-1)[local]
-    t = _hit_capsules(
-        rd, bard, rdoa, oa[which], -b[which], baba[which], baoa[which], qc[which], (r * r)[which]
-    )
-    depth = np.full(camera.width * camera.height, np.inf)
+def _nearest(pix, t, order, size):
+    """Which of the hits `(pix, t, order)` `(n,)` each pixel shows: the
+    nearest, the least `order` on a tie (as painting them in that order with
+    a strict depth test leaves it), on an image of `size` pixels."""
+    depth = np.full(size, np.inf)
     np.minimum.at(depth, pix, t)
     nearest = np.isfinite(t) & (t == depth[pix])
-    owner = np.full(len(depth), len(kept))
-    np.minimum.at(owner, pix[nearest], which[nearest])
-    win = nearest & (which == owner[pix])
+    owner = np.full(size, np.iinfo(np.int64).max)
+    np.minimum.at(owner, pix[nearest], order[nearest])
+    return nearest & (order == owner[pix])
+
+
+def _nearest_capsules(camera: Camera, a, b, r, frame, n_frames: int):
+    """The capsules' nearest hit per pixel of `n_frames` frames, the earlier
+    capsule on a tie.
+
+    **Arguments:** `a`, `b` `(k, 3)` ends (world), `r` `(k,)` radii and
+    `frame` `(k,)` the frame each capsule is in.
+
+    **Returns:** `(pixels, t, normals, capsule)` of the pixels hit: flat
+    indices into the frames laid end to end `(n,)`, distances `(n,)`, unit
+    normals `(n, 3)` (camera frame) and the capsule shown `(n,)`.
+    """
+    ac, bc = camera.to_camera(a), camera.to_camera(b)
+    squares, kept = _squares(camera, 0.5 * (ac + bc), 0.5 * np.linalg.norm(bc - ac, axis=-1) + r)
+    kept = np.flatnonzero(kept)
+    a, b, r, squares = ac[kept], bc[kept], r[kept], squares[kept]
+    ba, oa, baba, baoa, qc, end_a, end_b = _capsule_terms(a, b, r)
+    rows, cols, which = _stadium_pixels(camera, a, b, r, squares)
+    per = np.bincount(which, minlength=len(kept))
+    local = rows * camera.width + cols
+    pix = np.repeat(frame[kept], per) * (camera.width * camera.height) + local
+    rd = camera.rays().reshape(-1, 3)[local]
+
+    def each(x):  # the capsule's x for each of its pixels (`which` runs capsule by capsule)
+        return np.repeat(x, per, axis=0)
+
+    t = _hit_capsules(
+        _dots(rd, each(ba)), _dots(rd, each(oa)), *map(each, (baba, baoa, qc, end_a, end_b))
+    )
+    win = _nearest(pix, t, which, n_frames * camera.width * camera.height)
     k = which[win]
     normals = _capsule_normals(rd[win], t[win], a[k], ba[k], baba[k])
-    return pix[win], t[win], normals, rgb[k].astype(float), label[k]
+    return pix[win], t[win], normals, kept[k]
 
 
 @dataclass(frozen=True)
@@ -315,6 +346,22 @@ class Lighting:
     diffuse: float = 0.5
 
 
+def _columns(rows: list) -> list[np.ndarray]:
+    """Primitives' tuples -> one array per field."""
+    return [np.array(field) for field in zip(*rows, strict=True)]
+
+
+def _shading(lighting: Lighting):
+    light = lighting.direction / np.linalg.norm(lighting.direction)
+
+    def shade(normals, rgb):
+        return (lighting.ambient + lighting.diffuse * np.clip(_dots(normals, light), 0.0, 1.0))[
+            :, None
+        ] * np.asarray(rgb, dtype=float)
+
+    return shade
+
+
 def render(
     scene: Scene,
     camera: Camera,
@@ -322,7 +369,8 @@ def render(
     lighting: Lighting = Lighting(),
     object_occludes: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Renders `scene` over `background`.
+    """Renders `scene` over `background`, one primitive after another (the
+    reference `render_frames` is held to).
 
     Primitives are painted in order (capsules, ellipsoids, spheres, boxes),
     each over the rays of its projected bounding square and with a strict
@@ -346,17 +394,18 @@ def render(
     depth = np.full((h, w), np.inf)
     image = background.copy()
     labels = np.zeros((h, w), np.uint8)
-    light = lighting.direction / np.linalg.norm(lighting.direction)
+    shade = _shading(lighting)
     rot = camera.rotation
 
     def paint(pix, t, normals, rgb, label):
-        shade = lighting.ambient + lighting.diffuse * np.clip(normals @ light, 0.0, 1.0)
         depth.reshape(-1)[pix] = t
-        image.reshape(-1, 3)[pix] = shade[:, None] * np.asarray(rgb)
+        image.reshape(-1, 3)[pix] = shade(normals, rgb)
         labels.reshape(-1)[pix] = label
 
     if scene.capsules:
-        paint(*_nearest_capsules(camera, scene.capsules))
+        a, b, r, rgb, label = _columns(scene.capsules)
+        pix, t, normals, k = _nearest_capsules(camera, a, b, r, np.zeros(len(r), int), 1)
+        paint(pix, t, normals, rgb[k], label[k])
 
     def splat(center_cam, radius, rgb, label, hit_fn, *args):
         square = _square(camera, center_cam, radius)
@@ -372,15 +421,103 @@ def render(
             paint(pix[win], t[win], n(win), rgb, label)
 
     for center, axes, radii, rgb, label in scene.ellipsoids:
-        cc, ac = camera.to_camera(center), rot @ axes
+        cc, ac = camera.to_camera(center), _rotated(rot, axes)
         splat(cc, radii.max(), rgb, label, _hit_ellipsoid, cc, ac, radii)
     for center, r, rgb, label in scene.spheres:
         cc = camera.to_camera(center)
         splat(cc, r, rgb, label, _hit_ellipsoid, cc, np.eye(3), np.full(3, r))
     for center, axes, half, rgb, label in scene.boxes:
-        cc, ac = camera.to_camera(center), rot @ axes
+        cc, ac = camera.to_camera(center), _rotated(rot, axes)
         splat(cc, np.linalg.norm(half), rgb, label, _hit_box, cc, ac, half)
     return image, labels
+
+
+def render_frames(
+    scenes: list[Scene],
+    camera: Camera,
+    background: np.ndarray,
+    lighting: Lighting = Lighting(),
+    object_occludes: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Renders each of `scenes` over `background`, all at once: what `render`
+    gives for each of them, to the bit.
+
+    The frames are laid end to end: every capsule of every frame is
+    intersected in one batch, then each further kind of primitive
+    (ellipsoids, spheres, boxes) in one batch over the rays of its squares,
+    each pixel showing the nearest of a kind, the earlier on a tie, where
+    it is strictly nearer than what the kinds before left (painting them in
+    order). With `object_occludes` False, an `OBJECT` primitive is dropped
+    where the kinds before it left `HAND`, which is `render`'s rule when no
+    hand primitive shares a kind with the object's (as in the world's scenes).
+
+    **Returns:** `(images, labels)`: `(T, H, W, 3)` float RGB and `(T, H, W)`
+    uint8 labels, as `render`'s.
+    """
+    n, h, w = len(scenes), camera.height, camera.width
+    size = n * h * w
+    depth = np.full(size, np.inf)
+    labels = np.zeros(size, np.uint8)
+    image = np.tile(np.asarray(background, dtype=float).reshape(-1, 3), (n, 1))
+    shade = _shading(lighting)
+
+    def paint(pix, t, normals, rgb, label):
+        depth[pix] = t
+        image[pix] = shade(normals, rgb)
+        labels[pix] = label
+
+    def gathered(kind):
+        rows = [(k, *p) for k, scene in enumerate(scenes) for p in getattr(scene, kind)]
+        return _columns(rows) if rows else None
+
+    capsules = gathered("capsules")
+    if capsules is not None:
+        frame, a, b, r, rgb, label = capsules
+        pix, t, normals, k = _nearest_capsules(camera, a, b, r, frame, n)
+        paint(pix, t, normals, rgb[k], label[k])
+
+    flat_rays = camera.rays().reshape(-1, 3)
+    rot = camera.rotation
+
+    def solids(frame, center, axes, extent, bound, rgb, label, hit_fn):
+        squares, kept = _squares(camera, center, bound)
+        kept = np.flatnonzero(kept)
+        v0, v1, u0, u1 = squares[kept].T
+        at, k = _runs(v1 - v0)  # each pixel's square, row by row
+        row = v0[at] + k
+        run, j = _runs((u1 - u0)[at])
+        at, row = at[run], row[run]
+        local = row * w + u0[at] + j
+        prim = kept[at]
+        per = (v1 - v0) * (u1 - u0)
+
+        def each(x):  # the primitive's x for each pixel of its square
+            return np.repeat(x[kept], per, axis=0)
+
+        pix = each(frame) * (h * w) + local
+        t, normal = hit_fn(flat_rays[local], each(center), each(axes), each(extent))
+        if not object_occludes:
+            t = np.where((label[prim] == OBJECT) & (labels[pix] == HAND), np.inf, t)
+        win = _nearest(pix, t, prim, size) & (t < depth[pix])
+        if win.any():
+            paint(pix[win], t[win], normal(win), rgb[prim[win]], label[prim[win]])
+
+    ellipsoids = gathered("ellipsoids")
+    if ellipsoids is not None:
+        frame, center, axes, radii, rgb, label = ellipsoids
+        solids(frame, camera.to_camera(center), _rotated(rot, axes), radii, radii.max(axis=-1),
+               rgb, label, _hit_ellipsoid)  # fmt: skip
+    spheres = gathered("spheres")
+    if spheres is not None:
+        frame, center, r, rgb, label = spheres
+        solids(frame, camera.to_camera(center), np.broadcast_to(np.eye(3), (len(r), 3, 3)),
+               np.repeat(r[:, None], 3, axis=1), r, rgb, label, _hit_ellipsoid)  # fmt: skip
+    boxes = gathered("boxes")
+    if boxes is not None:
+        frame, center, axes, half, rgb, label = boxes
+        solids(frame, camera.to_camera(center), _rotated(rot, axes), half,
+               np.linalg.norm(half, axis=-1), rgb, label, _hit_box)  # fmt: skip
+    return image.reshape(n, h, w, 3), labels.reshape(n, h, w)
 
 
 def table_background(camera: Camera, table_rgb, wall_rgb, table_radius: float = 0.6) -> np.ndarray:

@@ -34,7 +34,7 @@ from mirror_neurons.data.hand import (
     clip_to_range,
     inclination,
 )
-from mirror_neurons.data.render import HAND, render, table_background
+from mirror_neurons.data.render import HAND, render_frames, table_background
 from mirror_neurons.data.support import atomic
 from mirror_neurons.data.support.machine import cores
 from mirror_neurons.data.support.validate import SettingError
@@ -60,9 +60,15 @@ MANIFEST_COLUMNS = (
 #: `reach`, `anticipation` and `object_occludes`, 5 the manifest's `actor`
 #: column (format 1.1: `self` on the learner's rows, whose handling of an
 #: object now names the grasp it made; frames and motor files of 4
-#: unchanged). A recording of another
+#: unchanged), 6 each sequence's frames as one lossless video by default
+#: (`SimulationConfig.frame_format`; the pixels and motor files of 5 unchanged).
+#: A recording of another
 #: version is stale as a kept result (it is still read, like any recording).
-SIMULATOR_VERSION = 5
+SIMULATOR_VERSION = 6
+#: Frames per second of the recordings (the motor files' clock, and the videos').
+FRAME_RATE = 15
+#: How a sequence's frames are written (`SimulationConfig.frame_format`), the default first.
+FRAME_FORMATS = ("video", "png")
 #: Trials a simulation process must have, by default, to be worth starting.
 JOBS_PER_PROCESS = 100
 
@@ -102,6 +108,10 @@ class SimulationConfig:
       gives a named world's (`world.WORLDS`).
     - `write_masks`: also write the renderer's hand mask of every frame
       (`truth/masks/`), the ground truth of skin segmentation.
+    - `frame_format`: how each sequence's frames are written: `video`, one
+      lossless video (HuffYUV in AVI: what is read back is what was
+      rendered, bit for bit) as a camera records, or `png`, a folder of
+      images. The pixels are the same either way.
     """
 
     trials: tuple = (("small_sphere", 6), ("large_sphere", 6), ("box", 12))
@@ -120,6 +130,7 @@ class SimulationConfig:
     anticipation: float = 1.0
     preshape_molding: float = 0.0
     object_occludes: bool = True
+    frame_format: str = FRAME_FORMATS[0]
 
     @classmethod
     def world(cls, name: str = "default", **changes) -> SimulationConfig:
@@ -158,6 +169,11 @@ class SimulationConfig:
             )
         if self.preshape_molding and self.reach != "late-closure":
             raise SettingError("{0} applies to {1} late-closure only", "preshape_molding", "reach")
+        if self.frame_format not in FRAME_FORMATS:
+            raise SettingError(
+                f"{{0}} must be one of {', '.join(FRAME_FORMATS)}, not {self.frame_format!r}",
+                "frame_format",
+            )
         if self.anticipation != 1.0 and self.reach != "human":
             raise SettingError("{0} applies to {1} human only", "anticipation", "reach")
 
@@ -176,20 +192,23 @@ def _render_sequence(
     lighting = lights.draw(rng)
     yaw = float(rng.uniform(0.0, 90.0))
     # The scene of each frame, shared by the eyes (it draws nothing at random).
-    scenes = [world.hand_scene(traj, t, subject, obj, yaw) for t in range(len(traj.angles))]
+    scenes = world.hand_scenes(traj, subject, obj, yaw)
     out = {}
     for eye, cam in cameras.items():
         bg = scene_background(cam, rng)
-        images, masks = [], []
-        for scene in scenes:
-            img, labels = render(scene, cam, bg, lighting, object_occludes)
-            noisy = rng.normal(0.0, noise_sd, img.shape)
-            noisy += img  # in place: the same sums as img + noise
-            np.clip(np.rint(noisy, out=noisy), 0, 255, out=noisy)
-            images.append(noisy.astype(np.uint8)[..., ::-1])
-            masks.append(labels == HAND)
-        out[eye] = (np.array(images), np.array(masks))
+        images, labels = render_frames(scenes, cam, bg, lighting, object_occludes)
+        out[eye] = (sensor(images, noise_sd, rng)[..., ::-1], labels == HAND)
     return out
+
+
+def sensor(images: np.ndarray, noise_sd: float, rng: np.random.Generator) -> np.ndarray:
+    """What a camera records of rendered `images` (float RGB): each value
+    plus independent Gaussian read noise of SD `noise_sd`, rounded and
+    clipped to 8 bits (uint8, the same shape)."""
+    noisy = rng.normal(0.0, noise_sd, images.shape)
+    noisy += images  # in place: the same sums as images + noise
+    np.clip(np.rint(noisy, out=noisy), 0, 255, out=noisy)
+    return noisy.astype(np.uint8)
 
 
 @dataclass(frozen=True)
@@ -318,17 +337,13 @@ def run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str
     rows = []
     for eye, (images, masks) in views.items():
         seq = f"{job.trial}-{eye}" if job.kind == "demo" else job.trial
-        frames_rel = f"frames/{seq}"
-        (root_p / frames_rel).mkdir(parents=True)
+        frames_rel = f"frames/{seq}" + (".avi" if config.frame_format == "video" else "")
+        _write_frames(root_p / frames_rel, images)
         if config.write_masks:
-            (root_p / "truth" / "masks" / seq).mkdir(parents=True)
-        for t, (img, mask) in enumerate(zip(images, masks, strict=True)):
-            cv2.imwrite(str(root_p / frames_rel / f"{t:03d}.png"), img)
-            if config.write_masks:
-                cv2.imwrite(
-                    str(root_p / "truth" / "masks" / seq / f"{t:03d}.png"),
-                    mask.astype(np.uint8) * 255,
-                )
+            masks_dir = root_p / "truth" / "masks" / seq
+            masks_dir.mkdir(parents=True)
+            for t, mask in enumerate(masks):
+                cv2.imwrite(str(masks_dir / f"{t:03d}.png"), mask.astype(np.uint8) * 255)
         rows.append(
             {
                 "sequence": seq,
@@ -356,13 +371,33 @@ def run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str
     return job.index, rows, truth
 
 
+def _write_frames(path: Path, images: np.ndarray) -> None:
+    """Writes BGR `images` `(T, H, W, 3)` as a lossless `.avi` video at
+    `path`, or as `NNN.png` images in the folder `path`."""
+    if path.suffix == ".avi":
+        path.parent.mkdir(parents=True, exist_ok=True)
+        h, w = images.shape[1:3]
+        video = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"HFYU"), FRAME_RATE, (w, h))
+        if not video.isOpened():
+            raise RuntimeError(f"{path}: OpenCV cannot write a HuffYUV video here")
+        try:
+            for img in images:
+                video.write(np.ascontiguousarray(img))
+        finally:
+            video.release()
+        return
+    path.mkdir(parents=True)
+    for t, img in enumerate(images):
+        cv2.imwrite(str(path / f"{t:03d}.png"), img)
+
+
 def _write_motor(path: Path, angles: np.ndarray, incline: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(("time",) + GLOVE_CHANNELS + INCLINATION_CHANNELS)
         for t, row in enumerate(np.concatenate([angles, incline], axis=1)):
-            w.writerow([f"{t / 15:.4f}"] + [f"{x:.3f}" for x in row])
+            w.writerow([f"{t / FRAME_RATE:.4f}"] + [f"{x:.3f}" for x in row])
 
 
 def _progress(done: int, total: int, label: str) -> None:

@@ -444,26 +444,54 @@ def hand_scene(
     traj: Trajectory, frame: int, subject: Subject, obj: ObjectSpec | None, object_yaw: float = 0.0
 ) -> Scene:
     """The scene of one frame: hand (skin), forearm (sleeve) and the object."""
-    geo = pose_hand(traj.angles[frame], subject.shape)
-    rot, wrist = traj.rotation[frame], traj.wrist[frame]
-    scene = Scene()
+    return hand_scenes(traj, subject, obj, object_yaw, frames=[frame])[0]
+
+
+def hand_scenes(
+    traj: Trajectory,
+    subject: Subject,
+    obj: ObjectSpec | None,
+    object_yaw: float = 0.0,
+    frames=None,
+) -> list[Scene]:
+    """The scenes of `frames` of `traj` (all by default), as `hand_scene`'s,
+    the hand posed once for them all."""
+    frames = np.arange(len(traj.angles)) if frames is None else np.asarray(frames)
+    geo = pose_hand(traj.angles[frames], subject.shape)
+    rot, wrist = traj.rotation[frames], traj.wrist[frames]
+
+    def placed(points):  # hand frame (T, ..., 3) -> world
+        return wrist.reshape(wrist.shape[:1] + (1,) * (points.ndim - 2) + (3,)) + np.einsum(
+            "tij,t...j->t...i", rot, points
+        )
+
+    a, b = placed(geo.capsule_a), placed(geo.capsule_b)
+    palm = placed(np.broadcast_to(geo.palm_center, (len(frames), 3)))
+    arm = np.einsum("tij,tj->ti", rot, geo.forearm_dir)
     skin = subject.skin_rgb
-    for a, b, r in zip(geo.capsule_a, geo.capsule_b, geo.capsule_r, strict=True):
-        scene.capsules.append((wrist + rot @ a, wrist + rot @ b, r, skin, HAND))
-    scene.ellipsoids.append((wrist + rot @ geo.palm_center, rot, geo.palm_radii, skin, HAND))
-    arm = rot @ geo.forearm_dir
     s = subject.shape.scale
-    # A short bare wrist, then the sleeve.
-    scene.capsules.append((wrist + 0.012 * s * arm, wrist - 0.01 * s * arm, 0.024 * s, skin, HAND))
-    scene.capsules.append(
-        (wrist + 0.035 * s * arm, wrist + 0.22 * arm, 0.034 * s, (45.0, 50.0, 78.0), SLEEVE)
-    )
-    if obj is not None:
-        if obj.kind == "sphere":
-            scene.spheres.append((obj.center, obj.size[0], obj.rgb, OBJECT))
-        else:
-            scene.boxes.append((obj.center, rot_z(object_yaw), np.array(obj.size), obj.rgb, OBJECT))
-    return scene
+    scenes = []
+    for k in range(len(frames)):
+        scene = Scene()
+        scene.capsules.extend(
+            (ak, bk, r, skin, HAND) for ak, bk, r in zip(a[k], b[k], geo.capsule_r, strict=True)
+        )
+        scene.ellipsoids.append((palm[k], rot[k], geo.palm_radii, skin, HAND))
+        w, d = wrist[k], arm[k]
+        # A short bare wrist, then the sleeve.
+        scene.capsules.append((w + 0.012 * s * d, w - 0.01 * s * d, 0.024 * s, skin, HAND))
+        scene.capsules.append(
+            (w + 0.035 * s * d, w + 0.22 * d, 0.034 * s, (45.0, 50.0, 78.0), SLEEVE)
+        )
+        if obj is not None:
+            if obj.kind == "sphere":
+                scene.spheres.append((obj.center, obj.size[0], obj.rgb, OBJECT))
+            else:
+                scene.boxes.append(
+                    (obj.center, rot_z(object_yaw), np.array(obj.size), obj.rgb, OBJECT)
+                )
+        scenes.append(scene)
+    return scenes
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,9 @@ import pytest  # noqa: E402
 from mirror_neurons.data.simulate import SimulationConfig, simulate  # noqa: E402
 
 #: A tiny design that still covers every object, grasp and viewpoint, with
-#: the hand masks the segmentation is scored against.
-TINY = SimulationConfig.tiny(write_masks=True)
+#: the hand masks the segmentation is scored against, its frames as images
+#: (tests edit single frames).
+TINY = SimulationConfig.tiny(write_masks=True, frame_format="png")
 
 
 @pytest.fixture(scope="session")

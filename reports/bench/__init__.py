@@ -37,6 +37,7 @@ from mirror_neurons.data.simulate import SimulationConfig, simulate
 from mirror_neurons.data.support.machine import cores
 from mirror_neurons.reports.bench.features import bench_features
 from mirror_neurons.reports.bench.model import bench_best, bench_model
+from mirror_neurons.reports.bench.simulator import bench_simulator, simulator_lines
 from mirror_neurons.reports.bench.sweep import bench_sweep
 from mirror_neurons.reports.studies.experiments import TINY, ReproduceConfig
 
@@ -82,10 +83,11 @@ def run_benchmarks(args: BenchOptions) -> tuple[dict, str]:
             rec = load_recording(args.recording, check_frames=False)
             lines.append(f"on the recording {args.recording} (not simulated here)")
         else:
+            # Images, which the feature benchmarks read one file at a time.
             if args.skip_simulate:
-                config = SimulationConfig(trials=(("box", 4),), n_babble=8, write_masks=False)
+                config = SimulationConfig(trials=(("box", 4),), n_babble=8, frame_format="png")
             else:
-                config = SimulationConfig()
+                config = SimulationConfig(frame_format="png")
             t0 = time.perf_counter()
             simulate(rec_path, seed=0, config=config, workers=workers, progress=False)
             t_sim = time.perf_counter() - t0
@@ -102,6 +104,8 @@ def run_benchmarks(args: BenchOptions) -> tuple[dict, str]:
                 f"{n_frames} frames in {t_sim:.1f} s ({n_frames / t_sim:.0f} frames/s); "
                 "goal <= 60 s"
             )
+            results["simulator"] = bench_simulator(12 if args.skip_simulate else 48)
+            lines += simulator_lines(results["simulator"])
         files = [f for s in rec.sequences for f in frame_files(s.frames)]
         files = (files * (args.frames // max(len(files), 1) + 1))[: args.frames]
         feat = bench_features(files, workers)

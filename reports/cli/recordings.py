@@ -7,6 +7,7 @@ import time
 from collections.abc import Callable
 
 from mirror_neurons.data.reach import REACHES
+from mirror_neurons.data.simulate import FRAME_FORMATS
 from mirror_neurons.data.world import WORLDS
 from mirror_neurons.reports.cli.common import (
     UsageError,
@@ -37,6 +38,7 @@ def cmd_simulate(args) -> None:
         demo_frames=args.frames,
         babble_frames=max(args.frames + 5, 2),
         write_masks=args.masks,
+        frame_format=args.frame_format,
         self_both_grips=args.self_both_grips,
         reach=args.reach,
         anticipation=args.anticipation,
@@ -108,6 +110,12 @@ def register(sub) -> None:
         "--masks",
         action="store_true",
         help="also write the renderer's hand mask of every frame (truth/masks/)",
+    )
+    s.add_argument(
+        "--frame-format",
+        choices=FRAME_FORMATS,
+        default=FRAME_FORMATS[0],
+        help="each sequence's frames as one lossless video (default) or a folder of PNG images",
     )
     # The default since masks are written only when asked; kept for scripts.
     s.add_argument("--no-masks", action="store_true", help=argparse.SUPPRESS)

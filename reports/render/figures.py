@@ -177,7 +177,7 @@ def imitation(results: list[dict], path: Path) -> bool:
 
     from mirror_neurons.data import world
     from mirror_neurons.data.hand import FLEXION_JOINTS, GLOVE_CHANNELS, clip_to_range
-    from mirror_neurons.data.recording import frame_files
+    from mirror_neurons.data.recording import frames_at
     from mirror_neurons.data.render import render, table_background
 
     recs = next((r["reconstruction"] for r in results if r.get("reconstruction")), [])
@@ -204,7 +204,7 @@ def imitation(results: list[dict], path: Path) -> bool:
 
     rows = []
     for r in recs:
-        observed = cv2.imread(str(frame_files(Path(r["frames"]))[-1]))
+        observed = frames_at(Path(r["frames"]))[-1]
         observed = cv2.resize(observed, (128, 128))
         tiles = [observed, draw(np.array(r["glove"])[-1]), draw(np.array(r["mean"])[-1])]
         for tile, label in zip(tiles, ("observed", "glove", "map"), strict=True):
@@ -288,7 +288,7 @@ def uncertain(out: Path, results: list[dict], path: Path, most: int = 12) -> int
     (first seed, Exp IV then Exp II), labelled with truth and probability."""
     import cv2
 
-    from mirror_neurons.data.recording import frame_files, load_recording
+    from mirror_neurons.data.recording import load_recording, read_frames
 
     first = min(r["seed"] for r in results)
     picks = []
@@ -303,7 +303,7 @@ def uncertain(out: Path, results: list[dict], path: Path, most: int = 12) -> int
     rec = load_recording(root, check_frames=False)
     tiles = []
     for e, q in picks:
-        img = cv2.resize(cv2.imread(str(frame_files(rec[q["sequence"]].frames)[-1])), (128, 128))
+        img = cv2.resize(read_frames(rec[q["sequence"]])[-1], (128, 128))
         cv2.putText(
             img,
             f"Exp {e}: {q['truth']}",

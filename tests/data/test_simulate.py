@@ -94,8 +94,8 @@ def test_different_seeds_differ(tmp_path):
     a = simulate(tmp_path / "a", seed=1, config=SMALL, workers=1, progress=False)
     b = simulate(tmp_path / "b", seed=2, config=SMALL, workers=1, progress=False)
     assert not _same_tree(a, b)
-    fa = (a / "frames" / "demo-box-v0-t00-left" / "000.png").read_bytes()
-    fb = (b / "frames" / "demo-box-v0-t00-left" / "000.png").read_bytes()
+    fa = (a / "frames" / "demo-box-v0-t00-left.avi").read_bytes()
+    fb = (b / "frames" / "demo-box-v0-t00-left.avi").read_bytes()
     assert fa != fb
 
 
@@ -128,10 +128,9 @@ def test_a_learner_with_both_grips_tucks_every_other_sequence_and_nothing_else_c
     for x, y in pairs:
         changed = x["kind"] != "demo" and y["tuck"] != habit and x["grasp"] == "precision"
         for seq in x["sequences"]:
-            frames = sorted(p.name for p in (a / "frames" / seq).iterdir())
-            same = [(a / "frames" / seq / f).read_bytes() == (b / "frames" / seq / f).read_bytes()
-                    for f in frames]  # fmt: skip
-            assert not all(same) if changed else all(same), seq
+            video = f"frames/{seq}.avi"
+            same = (a / video).read_bytes() == (b / video).read_bytes()
+            assert same != changed, seq
     # A tucked precision grip folds ring and little fingers far more.
     final = {True: [], False: []}
     for _, y in selves:
@@ -297,16 +296,13 @@ def _painter(scene, camera, background, lighting):
     rays = camera.rays()
 
     def capsule(rd, a, b, r):
-        ba, oa, baba, baoa, qc = R._capsule_terms(a, b, r)
+        ba, oa, baba, baoa, qc, end_a, end_b = R._capsule_terms(a, b, r)
         flat = rd.reshape(-1, 3)
         n = len(flat)
         t = R._hit_capsules(
-            flat,
-            flat @ ba,
-            flat @ oa,
-            np.tile(oa, (n, 1)),
-            np.tile(-b, (n, 1)),
-            *(np.full(n, x) for x in (baba, baoa, qc, r * r)),
+            R._dots(flat, ba),
+            R._dots(flat, oa),
+            *(np.full(n, x) for x in (baba, baoa, qc, end_a, end_b)),
         ).reshape(rd.shape[:-1])
 
         def normal(sel):
@@ -471,3 +467,98 @@ def test_the_commands_name_the_worlds_they_know(tmp_path, capsys, command):
         capsys.readouterr().err
     )
     assert not out.exists()
+
+
+def test_frames_rendered_together_are_each_frame_rendered_alone():
+    # render_frames lays a sequence's frames end to end; every pixel must be
+    # what render gives the frame alone (labels and colours to the bit), the
+    # object hidden behind the hand or not, on both worlds' cameras.
+    from mirror_neurons.data.render import Lighting, render, render_frames
+
+    rng = np.random.default_rng(11)
+    checked = 0
+    for name in ("default", "shifted"):
+        config = SimulationConfig.world(name)
+        subjects, jobs, seeds = recording_design(4, config)
+        for i in np.linspace(0, len(jobs) - 1, 6).round().astype(int):
+            job = jobs[i]
+            subject = subjects[job.subject]
+            obj = world.OBJECT_SPECS[job.object] if job.object else None
+            traj = world.grasp_trajectory(job.grasp or "power", obj or world.OBJECT_SPECS["box"],
+                                          subject, rng, 5)  # fmt: skip
+            scenes = world.hand_scenes(traj, subject, obj, rng.uniform(0, 90))
+            cams = world.rig_cameras(config.rig, job.azimuth, job.elevation, rng)
+            lighting = Lighting(np.array([-0.3, -0.6, -0.75]), 0.45, 0.55)
+            for occludes in (True, False):
+                for cam in cams.values():
+                    bg = rng.uniform(0, 255, (cam.height, cam.width, 3))
+                    images, labels = render_frames(scenes, cam, bg, lighting, occludes)
+                    for k, scene in enumerate(scenes):
+                        image, label = render(scene, cam, bg, lighting, occludes)
+                        np.testing.assert_array_equal(labels[k], label)
+                        np.testing.assert_array_equal(images[k], image)
+                        checked += int((label == 3).sum() > 0)
+    assert checked > 50  # the objects were in view
+
+
+def test_a_video_recording_holds_the_pixels_of_a_png_one(tmp_path):
+    # The default writes a sequence as one lossless video; a PNG recording of
+    # the same seed reads back the same pixels, frame by frame.
+    from mirror_neurons.data.recording import read_frames
+
+    video = simulate(tmp_path / "v", seed=3, config=SMALL, workers=1, progress=False)
+    png = simulate(tmp_path / "p", seed=3, config=dataclasses.replace(SMALL, frame_format="png"),
+                   workers=1, progress=False)  # fmt: skip
+    a, b = load_recording(video), load_recording(png)
+    assert [s.frames.suffix for s in a.sequences] == [".avi"] * len(a.sequences)
+    assert all(s.frames.is_dir() for s in b.sequences)
+    for sa, sb in zip(a.sequences, b.sequences, strict=True):
+        assert sa.sequence == sb.sequence
+        np.testing.assert_array_equal(read_frames(sa), read_frames(sb))
+    with pytest.raises(ValueError, match=r"frame_format must be one of video, png, not 'gif'"):
+        SimulationConfig(frame_format="gif")
+
+
+def test_the_hand_posed_at_once_is_the_hand_posed_joint_by_joint():
+    # pose_hand poses the five digits together; a joint-by-joint chain of
+    # rotations (the kinematics as written per finger) gives the same ends.
+    from mirror_neurons.data.hand import (
+        CHANNEL_INDEX,
+        FINGERS,
+        RANGE_HIGH,
+        RANGE_LOW,
+        rot_x,
+        rot_y,
+        rot_z,
+    )
+
+    rng = np.random.default_rng(2)
+    shape = HandShape(1.08, 0.009, 0.95)
+    for angles in rng.uniform(RANGE_LOW, RANGE_HIGH, (25, 23)):
+        ch = {c: angles[i] for c, i in CHANNEL_INDEX.items()}
+        s, ends = shape.scale, []
+        for f in FINGERS:
+            if f == "thumb":
+                p = np.array(shape.thumb_cmc) * s
+                frame = (rot_z(30 + 0.6 * ch["thumb_abduction"])
+                         @ rot_y(-(10 + 0.45 * ch["thumb_rotation"]))
+                         @ rot_x(20 + 0.8 * ch["thumb_rotation"]))  # fmt: skip
+            else:
+                gain = {"index": 0.0, "middle": 0.0, "ring": 0.4, "little": 1.0}[f]
+                arch = ch["palm_arch"] * gain
+                abd = {"index": ch["index_abduction"], "middle": 0.0, "ring": -ch["ring_abduction"],
+                       "little": -ch["little_abduction"]}[f]  # fmt: skip
+                p = np.array(shape.knuckles[f]) * s + [0, 0, s * 0.012 * np.sin(np.deg2rad(arch))]
+                frame = rot_z(shape.rest_splay_deg[f] + abd) @ rot_x(-arch)
+            for seg, joint in enumerate(
+                ("cmc", "mcp", "ip") if f == "thumb" else ("mcp", "pip", "dip")
+            ):
+                frame = frame @ rot_y(-ch[f"{f}_{joint}"])
+                q = p + s * shape.lengths[f][seg] * shape.finger_scale * frame[:, 0]
+                ends.append((p, q))
+                p = q
+        geo = pose_hand(angles, shape)
+        np.testing.assert_allclose(geo.capsule_a, [a for a, _ in ends], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(geo.capsule_b, [b for _, b in ends], rtol=0, atol=1e-15)
+    both = pose_hand(rng.uniform(RANGE_LOW, RANGE_HIGH, (3, 4, 23)), shape)
+    assert both.capsule_a.shape == (3, 4, 15, 3) and both.fingertips.shape == (3, 4, 5, 3)

@@ -1,0 +1,123 @@
+"""The simulator against its reference painter on the same trials: the
+recording's own path (`data.simulate.run_job`: every frame of a sequence
+rendered at once by `render_frames`, one lossless video a sequence) and the
+reference (each frame rendered alone by `render`, its noise drawn alone and
+written as a PNG with its hand mask), with the floor of PNG-encoding the
+same frames. All three are timed in CPU seconds of this process, in one run,
+and the two simulations must give the same pixels."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from mirror_neurons.data import simulate as sim
+from mirror_neurons.data import world
+from mirror_neurons.data.render import HAND, render
+
+#: The simulator should make at least this many times the reference's frames per CPU-second.
+GOAL_RATIO = 4.0
+
+
+def reference_job(job, seed, subjects, config, root: Path) -> list[np.ndarray]:
+    """One trial as the reference painter makes it (the same draws as
+    `run_job`, frame by frame) -> its frames (BGR uint8), each written under
+    `root` as a PNG with its hand mask."""
+    rng = np.random.default_rng(seed)
+    subject, obj, traj = sim._trajectory(job, rng, subjects, config)
+    eyes = config.rig.cameras if job.kind == "demo" else config.rig.cameras[:1]
+    rig = world.RigConfig(**{**config.rig.__dict__, "cameras": eyes})
+    cams = world.rig_cameras(rig, job.azimuth, job.elevation, rng)
+    lighting = config.lighting.draw(rng)
+    yaw = float(rng.uniform(0.0, 90.0))
+    frames = []
+    for eye, cam in cams.items():
+        bg = sim.scene_background(cam, rng)
+        folder = root / f"{job.trial}-{eye}"
+        folder.mkdir(parents=True)
+        for t in range(len(traj.angles)):
+            scene = world.hand_scene(traj, t, subject, obj, yaw)
+            img, labels = render(scene, cam, bg, lighting, config.object_occludes)
+            noisy = rng.normal(0.0, config.noise_sd, img.shape)
+            noisy += img
+            np.clip(np.rint(noisy, out=noisy), 0, 255, out=noisy)
+            frame = noisy.astype(np.uint8)[..., ::-1]
+            cv2.imwrite(str(folder / f"{t:03d}.png"), frame)
+            cv2.imwrite(str(folder / f"{t:03d}-mask.png"), (labels == HAND).astype(np.uint8) * 255)
+            frames.append(frame)
+    return frames
+
+
+def bench_simulator(trials: int = 48, seed: int = 0) -> dict:
+    """Times `trials` trials spread over seed `seed`'s default recording
+    (demonstrations and self-observation alike) made by the simulator, by
+    the reference painter and, for the floor, PNG-encoded only -> frames
+    per CPU-second of each, and whether the pixels agree."""
+    config = sim.SimulationConfig()
+    subjects, jobs, seeds = sim.recording_design(seed, config)
+    pick = np.linspace(0, len(jobs) - 1, trials).round().astype(int)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        t0 = time.process_time()
+        for i in pick:
+            sim.run_job(jobs[i], seeds[i], subjects, config, str(root / "sim"))
+        t_sim = time.process_time() - t0
+        t0 = time.process_time()
+        reference = [f for i in pick for f in reference_job(jobs[i], seeds[i], subjects, config,
+                                                            root / "ref")]  # fmt: skip
+        t_ref = time.process_time() - t0
+        t0 = time.process_time()
+        for frame in reference:
+            cv2.imencode(".png", frame)
+        t_png = time.process_time() - t0
+        made = _frames_of(root / "sim", [jobs[i] for i in pick], config)
+    n = len(reference)
+    return {
+        "trials": int(trials),
+        "frames": n,
+        "same_pixels": len(made) == n and all(map(np.array_equal, made, reference)),
+        "simulator_frames_per_cpu_second": n / t_sim,
+        "reference_frames_per_cpu_second": n / t_ref,
+        "png_encoding_frames_per_cpu_second": n / t_png,
+        "ratio": t_ref / t_sim,
+        "goal_ratio": GOAL_RATIO,
+    }
+
+
+def _frames_of(root: Path, jobs, config) -> list[np.ndarray]:
+    """The frames `run_job` wrote under `root` for `jobs`, in their order."""
+    out = []
+    for job in jobs:
+        eyes = config.rig.cameras if job.kind == "demo" else config.rig.cameras[:1]
+        for eye in eyes:
+            seq = f"{job.trial}-{eye}" if job.kind == "demo" else job.trial
+            out += list(_read(root / "frames" / f"{seq}.avi"))
+    return out
+
+
+def _read(path: Path):
+    cap = cv2.VideoCapture(str(path))
+    try:
+        while True:
+            ok, img = cap.read()
+            if not ok:
+                return
+            yield img
+    finally:
+        cap.release()
+
+
+def simulator_lines(b: dict) -> list[str]:
+    """`bench_simulator`'s results as the report's lines."""
+    return [
+        f"simulator on {b['trials']} trials ({b['frames']} frames), frames per CPU-second:",
+        f"  simulator (render_frames, video)  {b['simulator_frames_per_cpu_second']:7.0f}",
+        f"  reference painter (render, PNG)   {b['reference_frames_per_cpu_second']:7.0f}  "
+        f"-> {b['ratio']:.2f}x (goal >= {b['goal_ratio']:.0f}x)",
+        f"  PNG encoding alone (floor)        {b['png_encoding_frames_per_cpu_second']:7.0f}",
+        f"  the same pixels: {'yes' if b['same_pixels'] else 'NO'}",
+    ]
