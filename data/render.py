@@ -180,6 +180,31 @@ def _squares(camera: Camera, centers: np.ndarray, radii: np.ndarray):
     return np.stack([v0, v1, u0, u1], axis=-1).astype(int), kept
 
 
+#: The corners of a box about its centre, in units of its half extents.
+_CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+
+
+def _within_corners(camera: Camera, squares, kept, center, axes, extent):
+    """`squares` and `kept` (`_squares`'s) cut to the pixels whose centres
+    lie within a pixel of the projections of the corners of each solid's
+    box (centres `(n, 3)`, axes `(n, 3, 3)` and half extents `(n, 3)` in
+    the camera frame) where all eight are in front of the eye. A solid lies
+    in its box and the image of a box in front of the eye in the hull of
+    its corners' images, so the cut drops only pixels that cannot see it."""
+    corners = center[:, None, :] + np.einsum("nij,knj->nki", axes, _CORNERS[:, None] * extent[None])
+    z = corners[..., 2]
+    front = (z > 1e-3).all(axis=-1)
+    z = np.where(front[:, None], z, 1.0)
+    u = camera.focal * corners[..., 0] / z + camera.width / 2.0
+    v = camera.focal * corners[..., 1] / z + camera.height / 2.0
+    cut = np.stack([np.floor(v.min(-1)) - 1, np.floor(v.max(-1)) + 2,
+                    np.floor(u.min(-1)) - 1, np.floor(u.max(-1)) + 2], axis=-1)  # fmt: skip
+    cut = np.where(front[:, None], cut, squares).astype(int)
+    v0, u0 = np.maximum(squares[:, 0], cut[:, 0]), np.maximum(squares[:, 2], cut[:, 2])
+    v1, u1 = np.minimum(squares[:, 1], cut[:, 1]), np.minimum(squares[:, 3], cut[:, 3])
+    return np.stack([v0, v1, u0, u1], axis=-1), kept & (v0 < v1) & (u0 < u1)
+
+
 def _square(camera: Camera, center_cam: np.ndarray, radius: float):
     """One sphere's `_squares`: `(v0, v1, u0, u1)`, or None."""
     square, kept = _squares(camera, np.asarray(center_cam)[None], np.array([radius]))
@@ -480,7 +505,8 @@ def render_frames(
     rot = camera.rotation
 
     def solids(frame, center, axes, extent, bound, rgb, label, hit_fn):
-        squares, kept = _squares(camera, center, bound)
+        squares, kept = _within_corners(camera, *_squares(camera, center, bound), center, axes,
+                                        extent)  # fmt: skip
         kept = np.flatnonzero(kept)
         v0, v1, u0, u1 = squares[kept].T
         at, k = _runs(v1 - v0)  # each pixel's square, row by row
