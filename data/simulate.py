@@ -36,7 +36,7 @@ from mirror_neurons.data.hand import (
 )
 from mirror_neurons.data.render import HAND, render_frames, table_background
 from mirror_neurons.data.support import atomic
-from mirror_neurons.data.support.machine import cores
+from mirror_neurons.data.support.machine import cores, roomy_heap
 from mirror_neurons.data.support.validate import SettingError
 
 MANIFEST_COLUMNS = (
@@ -322,6 +322,11 @@ def movements(
 
 def run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str):
     """Renders one job of `recording_design` (a trial's sequences) under `root`."""
+    with roomy_heap():  # the renderer's arrays are freed and made again frame after frame
+        return _run_job(job, seed, subjects, config, root)
+
+
+def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str):
     rng = np.random.default_rng(seed)
     subject, obj, traj = _trajectory(job, rng, subjects, config)
     eyes = config.rig.cameras if job.kind == "demo" else config.rig.cameras[:1]

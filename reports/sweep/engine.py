@@ -47,7 +47,7 @@ import dask
 import jax
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
-from mirror_neurons.data.support.machine import cores
+from mirror_neurons.data.support.machine import cores, roomy_heap
 from mirror_neurons.data.support.validate import SettingError
 
 #: The environment variable that names an existing cluster's scheduler.
@@ -246,7 +246,8 @@ def call(fn: Callable[..., Any], cache: str | None, *args) -> Ran:
     tasks it depends on (`Ran`) unwrapped first."""
     setup_jax(cache)
     before, t0 = _snapshot(), time.perf_counter()
-    result = fn(*(a.result if isinstance(a, Ran) else a for a in args))
+    with roomy_heap():  # fits and renderers free and make arrays of megabytes over and over
+        result = fn(*(a.result if isinstance(a, Ran) else a for a in args))
     after = _snapshot()
     spent = Compiled(*(b - a for a, b in zip(before, after, strict=True)))
     return Ran(result, time.perf_counter() - t0, spent, os.getpid())

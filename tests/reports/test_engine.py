@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import pytest
 
 from mirror_neurons.data.recording import RecordingError
+from mirror_neurons.data.support.machine import _libc as machine_libc
 from mirror_neurons.reports.cli import main
 from mirror_neurons.reports.sweep import engine as eng
 from mirror_neurons.reports.sweep.engine import (
@@ -116,6 +117,37 @@ def test_a_worker_is_pinned_to_its_share_of_the_cores():
             assert os.sched_getaffinity(0) == set(share)
     finally:
         os.sched_setaffinity(0, before)
+
+
+def test_a_task_runs_on_a_roomy_heap_set_once_and_restored(monkeypatch):
+    # The task (here one that asks for the heap again, as the simulator does)
+    # runs with glibc's top pad at 64 MiB; on leaving, glibc's default again.
+    from mirror_neurons.data.support import machine
+
+    calls = []
+
+    class Libc:
+        def mallopt(self, param, value):
+            calls.append((param, value.value))
+            return 1
+
+    monkeypatch.setattr(machine, "_libc", Libc)
+
+    def task():
+        with machine.roomy_heap(pad=1 << 20):  # within the task's: its pad stands
+            return list(machine._padded)
+
+    assert eng.call(task, None).result == [64 << 20]
+    assert calls == [(-2, 64 << 20), (-2, 128 * 1024)]
+    assert machine._padded == []
+
+
+@pytest.mark.skipif(machine_libc() is None, reason="the C library is not glibc")
+def test_glibc_takes_the_heap_pad():
+    # mallopt returns 1 when it takes a setting, 0 when it refuses it
+    import ctypes
+
+    assert machine_libc().mallopt(-2, ctypes.c_int(128 * 1024)) == 1
 
 
 def test_an_unreachable_scheduler_stops_reproduce_before_any_work(tmp_path, capsys, monkeypatch):
