@@ -28,8 +28,7 @@ def map_error_by_view(
         return {}
     channels = fitted.config.motor_channels
     flex = len(FLEXION_JOINTS)
-    sq_err, sq_incl, views, back, sq_noise = [], [], [], [], []
-    signed, true_flex, grasps = [], [], []
+    read = []  # (sequence, its readable frames' features, found, glove there)
     for seq, (v, found) in pairs:
         if not found.any():
             continue
@@ -37,15 +36,25 @@ def map_error_by_view(
             truth = read_motor(seq, channels)
         except RecordingError:  # a glove without the inclination: score the fingers
             truth = read_motor(seq, FLEXION_JOINTS)
-        pred = predict_motor(fitted, v[found]).mean(axis=0)[:, : truth.shape[1]]
-        diff = pred - truth[found]
+        read.append((seq, v, found, truth[found]))
+    if not read:
+        return {}
+    # The map on every sequence's frames at once: one call in blocks of rows.
+    frames = np.concatenate([v[found] for _, v, found, _ in read])
+    cut = np.cumsum([len(t) for *_, t in read])[:-1]
+    preds = np.split(predict_motor(fitted, frames).mean(axis=0), cut)
+    noises = np.split((map_noise(fitted, frames)[:, :flex] ** 2).mean(axis=1), cut)
+    sq_err, sq_incl, views, back, sq_noise = [], [], [], [], []
+    signed, true_flex, grasps = [], [], []
+    for (seq, v, found, truth), pred, noise in zip(read, preds, noises, strict=True):
+        diff = pred[:, : truth.shape[1]] - truth
         sq = diff**2
         err = sq[:, :flex].mean(axis=1)
         signed.append(diff[:, :flex])
-        true_flex.append(truth[found][:, :flex])
+        true_flex.append(truth[:, :flex])
         grasps += [seq.grasp or ""] * len(err)
         sq_err.append(err)
-        sq_noise.append((map_noise(fitted, v[found])[:, :flex] ** 2).mean(axis=1))
+        sq_noise.append(noise)
         if sq.shape[1] > flex:
             sq_incl.append(sq[:, flex:])
         views += [seq.viewpoint] * len(err)

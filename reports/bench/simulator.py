@@ -4,7 +4,8 @@ rendered at once by `render_frames`, one lossless video a sequence) and the
 reference (each frame rendered alone by `render`, its noise drawn alone and
 written as a PNG with its hand mask), with the floor of PNG-encoding the
 same frames. All three are timed in CPU seconds of this process, in one run,
-and the two simulations must give the same pixels."""
+both simulations on the same heap (`machine.roomy_heap`), and the two must
+give the same pixels."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ import numpy as np
 from mirror_neurons.data import simulate as sim
 from mirror_neurons.data import world
 from mirror_neurons.data.render import HAND, render
+from mirror_neurons.data.support.machine import roomy_heap
 
 #: The simulator should make at least this many times the reference's frames per CPU-second.
 GOAL_RATIO = 4.0
@@ -67,8 +69,9 @@ def bench_simulator(trials: int = 48, seed: int = 0) -> dict:
             sim.run_job(jobs[i], seeds[i], subjects, config, str(root / "sim"))
         t_sim = time.process_time() - t0
         t0 = time.process_time()
-        reference = [f for i in pick for f in reference_job(jobs[i], seeds[i], subjects, config,
-                                                            root / "ref")]  # fmt: skip
+        with roomy_heap():  # as run_job's: the ratio is the renderer's and the writer's
+            reference = [f for i in pick for f in reference_job(jobs[i], seeds[i], subjects,
+                                                                config, root / "ref")]  # fmt: skip
         t_ref = time.process_time() - t0
         t0 = time.process_time()
         for frame in reference:

@@ -102,6 +102,8 @@ def test_bench_small_runs(capsys):
     res = json.loads(capsys.readouterr().out)
     assert res["features"]["frames"] == 64
     assert res["features"]["decode_fps"] > 0
+    # the simulator and its reference painter made the same pixels of 12 trials
+    assert res["simulator"]["same_pixels"] is True and res["simulator"]["trials"] == 12
 
 
 def test_map_transfer_table(tiny_recording, capsys):
