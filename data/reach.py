@@ -33,6 +33,7 @@ import numpy as np
 
 from mirror_neurons.data import world
 from mirror_neurons.data.hand import CHANNEL_INDEX, GLOVE_CHANNELS, clip_to_range, pose_hand
+from mirror_neurons.data.support.bisection import bisect
 
 #: The reaches `mirror simulate --reach` knows.
 REACHES = ("human", "late-closure")
@@ -254,13 +255,16 @@ def _bump(tau, peak):
 def _solve(postures, size: float, bounds: tuple, shape) -> float:
     """The amount x within `bounds` at which the mean aperture of the
     postures `postures(x)` is `size` (bisection; the aperture grows with x),
-    or the nearer bound."""
-    lo, hi = bounds
-    for _ in range(10):
-        x = 0.5 * (lo + hi)
-        opened = np.mean([aperture(clip_to_range(p), shape) for p in postures(x)])
-        lo, hi = (x, hi) if opened < size else (lo, x)
-    return 0.5 * (lo + hi)
+    or the nearer bound; `postures` is given amounts `(N, 1)` and returns
+    postures `(N, 23)`, one list of them."""
+
+    def too_small(xs):  # whether the mean aperture at each amount is below `size`
+        each = [clip_to_range(p) for p in postures(xs[:, None])]
+        tips = pose_hand(np.concatenate(each), shape).fingertips.reshape(len(each), len(xs), 5, 3)
+        opened = np.linalg.norm(tips[..., 0, :] - tips[..., 1, :], axis=-1)  # (postures, N)
+        return np.mean(opened, axis=0) < size
+
+    return bisect(too_small, *bounds, steps=10)
 
 
 def reach_trajectory(

@@ -197,18 +197,19 @@ def _render_sequence(
     for eye, cam in cameras.items():
         bg = scene_background(cam, rng)
         images, labels = render_frames(scenes, cam, bg, lighting, object_occludes)
-        out[eye] = (sensor(images, noise_sd, rng)[..., ::-1], labels == HAND)
+        out[eye] = (sensor(images, noise_sd, rng), labels == HAND)
     return out
 
 
 def sensor(images: np.ndarray, noise_sd: float, rng: np.random.Generator) -> np.ndarray:
     """What a camera records of rendered `images` (float RGB): each value
     plus independent Gaussian read noise of SD `noise_sd`, rounded and
-    clipped to 8 bits (uint8, the same shape)."""
+    clipped to 8 bits, in OpenCV's channel order (uint8 BGR, the same
+    shape, contiguous)."""
     noisy = rng.normal(0.0, noise_sd, images.shape)
     noisy += images  # in place: the same sums as images + noise
     np.clip(np.rint(noisy, out=noisy), 0, 255, out=noisy)
-    return noisy.astype(np.uint8)
+    return noisy[..., ::-1].astype(np.uint8, order="C")  # RGB -> BGR in the one copy
 
 
 @dataclass(frozen=True)
@@ -386,8 +387,8 @@ def _write_frames(path: Path, images: np.ndarray) -> None:
         if not video.isOpened():
             raise RuntimeError(f"{path}: OpenCV cannot write a HuffYUV video here")
         try:
-            for img in images:
-                video.write(np.ascontiguousarray(img))
+            for img in np.ascontiguousarray(images):  # (a copy only if not already)
+                video.write(img)
         finally:
             video.release()
         return

@@ -32,6 +32,7 @@ from mirror_neurons.data.hand import (
     rot_z,
 )
 from mirror_neurons.data.render import HAND, OBJECT, SLEEVE, Camera, Lighting, Scene, look_at
+from mirror_neurons.data.support.bisection import bisect
 
 GRASPS = ("power", "precision")
 OBJECTS = ("small_sphere", "large_sphere", "box")
@@ -150,14 +151,15 @@ def make_subject(rng: np.random.Generator, name: str, people: People = People())
 
 def posture_of(**kw) -> np.ndarray:
     """A glove posture `(23,)` from named angles (degrees; `fingers_mcp`,
-    `fingers_pip`, `fingers_dip` set the four fingers' joint at once), 0 elsewhere."""
-    out = np.zeros(len(GLOVE_CHANNELS))
+    `fingers_pip`, `fingers_dip` set the four fingers' joint at once), 0 elsewhere;
+    angles given as arrays of one shape `(...)` make a posture each, `(..., 23)`."""
+    out = np.zeros(np.broadcast_shapes(*map(np.shape, kw.values())) + (len(GLOVE_CHANNELS),))
     for k, v in kw.items():
         if k in ("fingers_mcp", "fingers_pip", "fingers_dip"):
             for f in ("index", "middle", "ring", "little"):
-                out[CHANNEL_INDEX[f"{f}_{k.split('_')[1]}"]] = v
+                out[..., CHANNEL_INDEX[f"{f}_{k.split('_')[1]}"]] = v
         else:
-            out[CHANNEL_INDEX[k]] = v
+            out[..., CHANNEL_INDEX[k]] = v
     return out
 
 
@@ -191,8 +193,9 @@ PRESHAPE = posture_of(
 )
 
 
-def grasp_posture(grasp: str, closure: float, subject: Subject) -> np.ndarray:
-    """The final posture of `grasp` at `closure` in [0, 1], `(23,)` degrees."""
+def grasp_posture(grasp: str, closure, subject: Subject) -> np.ndarray:
+    """The final posture of `grasp` at `closure` in [0, 1], `(23,)` degrees
+    (an array of closures `(N,)`: a posture each, `(N, 23)`)."""
     c = closure
     if grasp == "power":
         p = posture_of(
@@ -232,7 +235,7 @@ def grasp_posture(grasp: str, closure: float, subject: Subject) -> np.ndarray:
         tucked = (55.0, 75.0, 40.0) if subject.tuck else (18.0, 22.0, 12.0)
         for f in ("ring", "little"):
             for j, v in zip(("mcp", "pip", "dip"), tucked, strict=True):
-                p[CHANNEL_INDEX[f"{f}_{j}"]] = v + 15 * c * subject.tuck
+                p[..., CHANNEL_INDEX[f"{f}_{j}"]] = v + 15 * c * subject.tuck
     else:
         raise ValueError(f"unknown grasp {grasp!r}; expected one of {GRASPS}")
     return p + subject.offsets
@@ -241,28 +244,38 @@ def grasp_posture(grasp: str, closure: float, subject: Subject) -> np.ndarray:
 def _grip_point(grasp: str, angles: np.ndarray, shape: HandShape, radius: float):
     """Where the object centre sits in the hand frame, and the contact error."""
     geo = pose_hand(angles, shape)
-    tips = geo.fingertips
+    return _grip_of(grasp, geo.fingertips, geo.capsule_r, geo.palm_radii, shape, radius)
+
+
+def _grip_of(grasp: str, tips, capsule_r, palm_radii, shape: HandShape, radius: float):
+    """`_grip_point` of posed hands' fingertips `(..., 5, 3)`, their capsule
+    radii and palm radii: centres `(..., 3)`, errors `(...)`, thumb-to-index pads."""
     if grasp == "precision":
-        pad = tips[0] - tips[1]  # thumb to index
-        width = np.linalg.norm(0.5 * (tips[1] + tips[2]) - tips[0])
-        center = 0.5 * (tips[0] + 0.5 * (tips[1] + tips[2]))
-        return center, width - 2.0 * (radius + 0.8 * geo.capsule_r[-1]), pad
+        pad = tips[..., 0, :] - tips[..., 1, :]  # thumb to index
+        between = 0.5 * (tips[..., 1, :] + tips[..., 2, :])
+        width = np.linalg.norm(between - tips[..., 0, :], axis=-1)
+        center = 0.5 * (tips[..., 0, :] + between)
+        return center, width - 2.0 * (radius + 0.8 * capsule_r[-1]), pad
     # Power: the object rests against the palm under the proximal phalanges.
-    center = np.array([0.062 * shape.scale, 0.0, geo.palm_radii[2] + radius])
-    dist = np.linalg.norm(tips[1:] - center, axis=-1).mean()
-    return center, dist - (radius + geo.capsule_r[4]), None
+    center = np.array([0.062 * shape.scale, 0.0, palm_radii[2] + radius])
+    dist = np.linalg.norm(tips[..., 1:, :] - center, axis=-1).mean(axis=-1)
+    return center, dist - (radius + capsule_r[4]), None
 
 
 def fit_closure(grasp: str, subject: Subject, radius: float, noise: np.ndarray) -> np.ndarray:
     """Closes `grasp` on an object of grip radius `radius` (bisection on closure)."""
-    lo, hi = 0.0, 1.3
-    for _ in range(18):
-        mid = 0.5 * (lo + hi)
-        post = clip_to_range(grasp_posture(grasp, mid, subject) + noise)
-        _, err, _ = _grip_point(grasp, post, subject.shape, radius)
-        # Closing more shrinks the aperture (precision) or the wrap (power).
-        lo, hi = (mid, hi) if err > 0 else (lo, mid)
-    return clip_to_range(grasp_posture(grasp, 0.5 * (lo + hi), subject) + noise)
+
+    def open_at(closures):  # closing more shrinks the aperture (precision) or the wrap (power)
+        geo = pose_hand(
+            clip_to_range(grasp_posture(grasp, closures, subject) + noise), subject.shape
+        )
+        _, err, _ = _grip_of(
+            grasp, geo.fingertips, geo.capsule_r, geo.palm_radii, subject.shape, radius
+        )
+        return err > 0
+
+    closure = bisect(open_at, 0.0, 1.3, steps=18)
+    return clip_to_range(grasp_posture(grasp, closure, subject) + noise)
 
 
 def _frame(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mirror_neurons.data import reach, world
-from mirror_neurons.data.hand import CHANNEL_INDEX, FLEXION_JOINTS
+from mirror_neurons.data.hand import CHANNEL_INDEX, FLEXION_JOINTS, clip_to_range, pose_hand
 from mirror_neurons.data.recording import load_recording, read_motor
 from mirror_neurons.data.render import HAND, Scene, look_at, render
 from mirror_neurons.data.simulate import SimulationConfig, movements, simulate
@@ -180,3 +180,55 @@ def test_an_object_drawn_behind_never_hides_the_hand():
     hidden = (render(both, cam, bg)[1] == HAND).sum()
     behind = (render(both, cam, bg, object_occludes=False)[1] == HAND).sum()
     assert hidden < alone - 20 and behind == alone
+
+
+def _closure_one_at_a_time(grasp, subject, radius, noise):
+    """`world.fit_closure` as halvings asked one posture at a time."""
+    lo, hi = 0.0, 1.3
+    for _ in range(18):
+        mid = 0.5 * (lo + hi)
+        post = clip_to_range(world.grasp_posture(grasp, mid, subject) + noise)
+        geo = pose_hand(post, subject.shape)
+        tips = geo.fingertips
+        if grasp == "precision":
+            width = np.linalg.norm(0.5 * (tips[1] + tips[2]) - tips[0])
+            err = width - 2.0 * (radius + 0.8 * geo.capsule_r[-1])
+        else:
+            center = np.array([0.062 * subject.shape.scale, 0.0, geo.palm_radii[2] + radius])
+            err = np.linalg.norm(tips[1:] - center, axis=-1).mean() - (radius + geo.capsule_r[4])
+        lo, hi = (mid, hi) if err > 0 else (lo, mid)
+    return clip_to_range(world.grasp_posture(grasp, 0.5 * (lo + hi), subject) + noise)
+
+
+def test_closing_on_an_object_asks_every_closure_at_once_and_lands_where_one_at_a_time_does():
+    """fit_closure poses the closures of five halvings in one call of the
+    kinematics: the same posture, to the bit, as posing one at a time."""
+    rng = np.random.default_rng(3)
+    for i in range(12):
+        subject = world.make_subject(rng, f"s{i}")
+        noise = rng.normal(0.0, subject.noise_deg, len(world.GLOVE_CHANNELS))
+        for grasp in world.GRASPS:
+            radius = float(rng.uniform(0.015, 0.05))
+            got = world.fit_closure(grasp, subject, radius, noise)
+            assert np.array_equal(got, _closure_one_at_a_time(grasp, subject, radius, noise))
+
+
+def test_the_apertures_amounts_are_solved_as_one_at_a_time():
+    """reach._solve, on candidates at once, against its halvings one at a
+    time, each posture posed alone and the apertures averaged as a list."""
+    rng = np.random.default_rng(4)
+    shape = world.make_subject(rng, "s").shape
+    for _ in range(10):
+        base = [clip_to_range(rng.uniform(0.0, 60.0, len(world.GLOVE_CHANNELS)))
+                for _ in range(int(rng.integers(1, 3)))]  # fmt: skip
+        widen = rng.uniform(-10.0, 30.0, len(world.GLOVE_CHANNELS))
+        size = float(rng.uniform(0.03, 0.12))
+        lo, hi = 0.0, 2.0
+        for _ in range(10):
+            x = 0.5 * (lo + hi)
+            opened = np.mean([reach.aperture(clip_to_range(p + x * widen), shape) for p in base])
+            lo, hi = (x, hi) if opened < size else (lo, x)
+        got = reach._solve(
+            lambda k, b=base, w=widen: [p + k * w for p in b], size, (0.0, 2.0), shape
+        )
+        assert got == 0.5 * (lo + hi)
