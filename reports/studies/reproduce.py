@@ -7,7 +7,8 @@ kept under its key is not run again, so an interrupted run (Ctrl-C, a lost
 worker or cluster) picks up where it stopped. The results are read back
 from disk in the order of seeds and experiments, so `results.json` does
 not depend on where, or in which order, the tasks ran. What the sweep
-cost (tasks run and kept, wall time, compiles) goes to `OUT/sweep.json`,
+cost (tasks run and kept, wall time, compiles, when each task ran and how
+busy the workers were) goes to `OUT/sweep.json`,
 apart from the results.
 """
 
@@ -141,27 +142,44 @@ def seconds_by_kind(seconds: dict[str, float]) -> dict[str, float]:
     return dict(sorted(kinds.items(), key=lambda kv: -kv[1]))
 
 
+def timeline(ran: dict, began: float) -> list[dict]:
+    """Each task's start and end, seconds after `began` (`time.time()`), and
+    the process that ran it, in the order they started."""
+    rows = [
+        {"task": key, "start": round(r.started - began, 2),
+         "end": round(r.started - began + r.seconds, 2), "pid": r.pid}
+        for key, r in ran.items()
+    ]  # fmt: skip
+    return sorted(rows, key=lambda row: (row["start"], row["task"]))
+
+
 def run_sweep(out: Path, config: ReproduceConfig, engine: Engine, tasks=None) -> dict:
     """Runs `tasks` (by default the tasks OUT lacks, `plan`) on `engine` ->
     what it cost (sweep.json)."""
     tasks = plan(out, config) if tasks is None else tasks
-    t0 = time.perf_counter()
+    t0, began = time.perf_counter(), time.time()
     ran = engine.run(tasks, _describe)
+    wall = time.perf_counter() - t0
     compiled = sum((r.compiled for r in ran.values()), Compiled())
+    task_seconds = sum(r.seconds for r in ran.values())
     cost = {
         "mode": engine.settings.mode,
         "workers": engine.workers,
         "tasks_run": len(ran),
         "tasks_run_by_key": sorted(ran),
-        "wall_seconds": time.perf_counter() - t0,
-        "task_seconds": sum(r.seconds for r in ran.values()),
+        "wall_seconds": wall,
+        "task_seconds": task_seconds,
+        # The share of the workers' time (of this process's, without workers) spent in tasks.
+        "busy": task_seconds / (max(engine.workers, 1) * wall) if ran else 0.0,
         "seconds_by_kind": seconds_by_kind({k: r.seconds for k, r in ran.items()}),
         "processes": len({r.pid for r in ran.values()}),
         "compiled": compiled._asdict(),
+        "timeline": timeline(ran, began),
     }
     if ran:
         where = f"{cost['workers']} worker(s)" if cost["workers"] else "this process"
-        _log(f"{len(ran)} tasks in {cost['wall_seconds']:.0f} s on {where}; XLA compiled "
+        _log(f"{len(ran)} tasks in {cost['wall_seconds']:.0f} s on {where}, busy "
+             f"{cost['busy']:.0%} of the time; XLA compiled "
              f"{compiled.programs} programs in {compiled.compile_seconds:.0f} s "
              f"({compiled.cache_hits} read from the cache)")  # fmt: skip
     return cost

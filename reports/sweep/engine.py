@@ -138,10 +138,11 @@ class Ref:
 class Task:
     """One unit of work: `fn(*args)`, named `key` (unique in its sweep).
 
-    `priority`: a cluster starts the ready task of the highest first (ties
-    in the order given). `cost`: its expected share of the work, in any
-    unit common to the sweep; the progress bar counts it, so that its
-    estimate is of the work that remains, not of the tasks."""
+    `priority`: a cluster starts the ready task of the highest first, of
+    equal ones the costliest, then the first given. `cost`: its expected
+    share of the work, in any unit common to the sweep; the progress bar
+    counts it, so that its estimate is of the work that remains, not of the
+    tasks."""
 
     key: str
     fn: Callable[..., Any]
@@ -168,13 +169,15 @@ class Compiled(NamedTuple):
 
 
 class Ran(NamedTuple):
-    """A finished task: its result, its wall time, what it compiled, and
-    the process that ran it."""
+    """A finished task: its result, its wall time, what it compiled, the
+    process that ran it, and when it started (`time.time()` of the
+    process's machine)."""
 
     result: Any
     seconds: float
     compiled: Compiled
     pid: int
+    started: float
 
 
 # ---------------------------------------------------------------- in a worker
@@ -245,12 +248,12 @@ def call(fn: Callable[..., Any], cache: str | None, *args) -> Ran:
     """Runs one task where it is sent: `fn(*args)`, the results of the
     tasks it depends on (`Ran`) unwrapped first."""
     setup_jax(cache)
-    before, t0 = _snapshot(), time.perf_counter()
+    before, started, t0 = _snapshot(), time.time(), time.perf_counter()
     with roomy_heap():  # fits and renderers free and make arrays of megabytes over and over
         result = fn(*(a.result if isinstance(a, Ran) else a for a in args))
     after = _snapshot()
     spent = Compiled(*(b - a for a, b in zip(before, after, strict=True)))
-    return Ran(result, time.perf_counter() - t0, spent, os.getpid())
+    return Ran(result, time.perf_counter() - t0, spent, os.getpid(), started)
 
 
 class PinCores(WorkerPlugin):
@@ -356,6 +359,11 @@ class Engine:
         keys = [t.key for t in tasks]
         if len(set(keys)) != len(keys):
             raise EngineError(f"task keys repeat: {sorted({k for k in keys if keys.count(k) > 1})}")
+        known = {k: i for i, k in enumerate(keys)}
+        for i, t in enumerate(tasks):
+            for a in t.args:
+                if isinstance(a, Ref) and known.get(a.key, i) >= i:
+                    raise EngineError(f"task {t.key!r} needs {a.key!r}, not a task before it")
         if not tasks:
             return {}
         with _progress(sum(t.cost for t in tasks), self.settings.progress) as bar:
@@ -384,19 +392,54 @@ class Engine:
             yield task, results[task.key]
 
     def _run_on_cluster(self, tasks: Sequence[Task]) -> Iterator[tuple[Task, Ran]]:
+        """Hands the cluster a task only when one of its worker threads is
+        free and the task's inputs are made, the first of `_order` among
+        the ready ones: a task given to Dask at once waits in the queue of
+        the worker Dask picks for it, behind that worker's long tasks,
+        while another worker idles."""
         client = self._client
         run = uuid.uuid4().hex[:8]  # one sweep's keys never meet another's on the scheduler
         futures, by_future = {}, {}
-        try:
-            for task in tasks:
+        waiting = sorted(tasks, key=_order(tasks))
+        made: set[str] = set()
+        in_flight = as_completed()
+
+        def hand_out():
+            while in_flight.count() < max(self._threads(), 1):
+                task = next((t for t in waiting if all(
+                    a.key in made for a in t.args if isinstance(a, Ref))), None)  # fmt: skip
+                if task is None:
+                    return
+                waiting.remove(task)
                 args = [futures[a.key] if isinstance(a, Ref) else a for a in task.args]
                 fut = client.submit(call, task.fn, self.cache, *args, key=f"{task.key} [{run}]",
                                     pure=False, priority=task.priority)  # fmt: skip
                 futures[task.key], by_future[fut.key] = fut, task
-            for fut in as_completed(list(futures.values())):
-                yield by_future[fut.key], fut.result()
+                in_flight.add(fut)
+
+        try:
+            hand_out()
+            for fut in in_flight:
+                task = by_future[fut.key]
+                result = fut.result()
+                made.add(task.key)
+                hand_out()
+                yield task, result
         finally:
             client.cancel(list(futures.values()))
+
+    def _threads(self) -> int:
+        """The cluster's worker threads now (workers come and go)."""
+        workers = self._client.scheduler_info(n_workers=-1)["workers"]
+        return sum(w.get("nthreads", 1) for w in workers.values())
+
+
+def _order(tasks: Sequence[Task]) -> Callable[[Task], tuple]:
+    """The order in which ready tasks start: the highest priority, then the
+    costliest (so that a sweep does not end on one long task), then the
+    first given."""
+    index = {t.key: i for i, t in enumerate(tasks)}
+    return lambda t: (-t.priority, -t.cost, index[t.key])
 
 
 class _Bar:

@@ -72,6 +72,91 @@ def test_task_keys_must_be_unique():
         running.run([Task("a", _square, (1,)), Task("a", _square, (2,))])
 
 
+def test_a_task_refers_only_to_tasks_before_it():
+    tasks = [Task("sum", _add, (Ref("a"), 1)), Task("a", _square, (2,))]
+    with Engine(HERE) as running, pytest.raises(EngineError) as err:
+        running.run(tasks)
+    assert str(err.value) == "task 'sum' needs 'a', not a task before it"
+
+
+class _Futures:
+    """A stand-in for Dask's `as_completed`: futures return in the order
+    they were handed out (added while iterating, too)."""
+
+    def __init__(self):
+        self.queue = []
+
+    def add(self, fut):
+        self.queue.append(fut)
+
+    def count(self):
+        return len(self.queue)
+
+    def __iter__(self):
+        while self.queue:
+            yield self.queue.pop(0)
+
+
+class _Client:
+    """A stand-in for a Dask client of `threads` worker threads: each task
+    runs when it is handed out; what was handed out, and how many were in
+    flight then, is kept."""
+
+    def __init__(self, threads, futures):
+        self.threads, self.futures, self.handed = threads, futures, []
+
+    def scheduler_info(self, n_workers):
+        return {"workers": {f"w{i}": {"nthreads": 1} for i in range(self.threads)}}
+
+    def submit(self, fn, *args, key, pure, priority):
+        self.handed.append((key.split(" [")[0], self.futures.count()))
+        value = fn(*(a.result() if isinstance(a, _Done) else a for a in args))
+        return _Done(key, value)
+
+    def cancel(self, futures):
+        pass
+
+    def close(self):
+        pass
+
+
+class _Done:
+    def __init__(self, key, value):
+        self.key, self.value = key, value
+
+    def result(self):
+        return self.value
+
+
+@pytest.mark.parametrize(
+    "threads, order",
+    [
+        (1, ["rec", "exp b", "exp a", "rec2", "exp c"]),
+        (2, ["rec", "rec2", "exp b", "exp a", "exp c"]),
+    ],
+)
+def test_a_cluster_is_handed_a_task_only_when_a_thread_is_free(monkeypatch, threads, order):
+    """Ready tasks go out highest priority first, then the costliest, then
+    in the order given; never more at once than the cluster's threads."""
+    futures = _Futures()
+    monkeypatch.setattr(eng, "as_completed", lambda: futures)
+    tasks = [
+        Task("rec", _square, (2,), priority=0, cost=5.0),
+        Task("exp a", _add, (Ref("rec"), 1), priority=0, cost=1.0),
+        Task("exp b", _add, (Ref("rec"), 2), priority=0, cost=3.0),
+        Task("rec2", _square, (3,), priority=-1, cost=5.0),
+        Task("exp c", _add, (Ref("rec2"), 3), priority=-1, cost=9.0),
+    ]
+    with Engine(EngineSettings(workers=threads, progress=False)) as running:
+        running._client = client = _Client(threads, futures)
+        ran = running.run(tasks)
+    assert [key for key, _ in client.handed] == order
+    assert max(n for _, n in client.handed) == threads - 1  # in flight before each
+    assert {k: r.result for k, r in ran.items()} == {
+        "rec": 4, "exp a": 5, "exp b": 6, "rec2": 9, "exp c": 12
+    }  # fmt: skip
+
+
 def test_settings_are_checked():
     with pytest.raises(EngineError, match=r"workers must be >= 0 \(0: in this process\), not -1"):
         EngineSettings(workers=-1)

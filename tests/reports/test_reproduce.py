@@ -1,6 +1,7 @@
 """`mirror reproduce` in a tiny configuration: a complete, valid report, and resume."""
 
 import json
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -113,6 +114,28 @@ def test_report_is_complete_and_valid(tiny_run):
 #: Resuming in this process (the embedded cluster's own runs are the
 #: fixture's and the slow suite's): the same cache, no cluster to start.
 HERE = ["--workers", "0"]
+
+
+def test_the_sweeps_account_has_every_task_on_its_timeline(tiny_run):
+    """sweep.json: each task run once on the timeline, in the order they
+    started; in this process they run one after another, each its own
+    seconds long, so the timeline never overlaps and the busy share is the
+    tasks' seconds over the wall time, at most 1."""
+    sweep = json.loads((tiny_run / "sweep.json").read_text())
+    rows = sweep["timeline"]
+    assert sorted(r["task"] for r in rows) == sweep["tasks_run_by_key"]
+    starts = [r["start"] for r in rows]
+    assert starts == sorted(starts) and starts[0] >= 0.0
+    assert all(
+        a["end"] <= b["start"] + 0.02 for a, b in zip(rows[:-1], rows[1:], strict=True)
+    )  # rounding
+    assert sum(r["end"] - r["start"] for r in rows) == pytest.approx(
+        sweep["task_seconds"], abs=0.01 * len(rows)
+    )
+    assert rows[-1]["end"] <= sweep["wall_seconds"] + 0.01
+    assert sweep["busy"] == pytest.approx(sweep["task_seconds"] / sweep["wall_seconds"])
+    assert 0.5 < sweep["busy"] <= 1.0
+    assert {r["pid"] for r in rows} == {os.getpid()}
 
 
 def test_resume_keeps_finished_experiments(tiny_run, capsys):
