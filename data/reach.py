@@ -255,8 +255,8 @@ def _bump(tau, peak):
 def _solve(postures, size: float, bounds: tuple, shape) -> float:
     """The amount x within `bounds` at which the mean aperture of the
     postures `postures(x)` is `size` (bisection; the aperture grows with x),
-    or the nearer bound; `postures` is given amounts `(N, 1)` and returns
-    postures `(N, 23)`, one list of them."""
+    or the nearer bound. `postures` is given amounts `(N, 1)` and returns a
+    list of the postures averaged, each `(N, 23)`: one for each amount."""
 
     def too_small(xs):  # whether the mean aperture at each amount is below `size`
         each = [clip_to_range(p) for p in postures(xs[:, None])]

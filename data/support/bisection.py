@@ -23,10 +23,10 @@ def bisect(
     upper half `(x, hi)` where `above(x)` holds and the lower `(lo, x)`
     otherwise, x being the interval's midpoint `0.5 * (lo + hi)`.
 
-    `above` is given the midpoints of up to `depth` halvings at once, a
-    `(2**depth - 1,)` float array in breadth-first order, and returns a
-    boolean array of the same shape; the answer is the one the halvings
-    asked one at a time would reach, to the bit."""
+    `above` is given the midpoints of k <= `depth` halvings at once, a
+    `(2**k - 1,)` float array in breadth-first order, and returns a boolean
+    array of the same shape; the answer is the one the halvings asked one
+    at a time would reach, to the bit."""
     if steps < 0 or depth < 1:
         raise ValueError(f"need steps >= 0 and depth >= 1, not {steps} and {depth}")
     while steps > 0:
