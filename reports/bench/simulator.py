@@ -18,6 +18,7 @@ import numpy as np
 
 from mirror_neurons.data import simulate as sim
 from mirror_neurons.data import world
+from mirror_neurons.data.recording import frames_at
 from mirror_neurons.data.render import HAND, render
 from mirror_neurons.data.support.machine import roomy_heap
 
@@ -98,20 +99,8 @@ def _frames_of(root: Path, jobs, config) -> list[np.ndarray]:
         eyes = config.rig.cameras if job.kind == "demo" else config.rig.cameras[:1]
         for eye in eyes:
             seq = f"{job.trial}-{eye}" if job.kind == "demo" else job.trial
-            out += list(_read(root / "frames" / f"{seq}.avi"))
+            out += list(frames_at(root / "frames" / f"{seq}.avi"))
     return out
-
-
-def _read(path: Path):
-    cap = cv2.VideoCapture(str(path))
-    try:
-        while True:
-            ok, img = cap.read()
-            if not ok:
-                return
-            yield img
-    finally:
-        cap.release()
 
 
 def simulator_lines(b: dict) -> list[str]:
