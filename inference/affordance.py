@@ -23,7 +23,8 @@ from jax.scipy.special import betainc
 
 from mirror_neurons.data.recording import SequenceInfo
 from mirror_neurons.inference import dataset as ds
-from mirror_neurons.inference.shapes import bucket, pad_rows
+from mirror_neurons.inference import prng
+from mirror_neurons.inference.shapes import pad_rows, row_blocks
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import LOG_ALPHA_GRID, ModelData
 
@@ -145,12 +146,21 @@ def _betainc_rows(a, b, x):
     return betainc(a[:, None], b[:, None], x[None, :])
 
 
+#: Rows of `_cdf_rows` per call of one program.
+CDF_BLOCK = 512
+
+
 def _cdf_rows(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Beta(a[i], b[i])'s CDF at the points `x` `(N, X)`, float64, for
-    `a`, `b` `(N,)` padded to the ladder's size (`inference.shapes`)."""
-    n = len(a)
-    a, b = (pad_rows(np.asarray(y, np.float32), bucket(n), 1.0) for y in (a, b))
-    return np.asarray(_betainc_rows(a, b, np.asarray(x, np.float32)), float)[:n]
+    `a`, `b` `(N,)` in blocks of `CDF_BLOCK` rows, the last padded
+    (`inference.shapes`): one program for any N."""
+    a, b, x = np.asarray(a, np.float32), np.asarray(b, np.float32), np.asarray(x, np.float32)
+    parts = [
+        np.asarray(_betainc_rows(pad_rows(a[r], CDF_BLOCK, 1.0), pad_rows(b[r], CDF_BLOCK, 1.0), x))
+        for r in row_blocks(len(a), CDF_BLOCK)
+    ]
+    out = np.concatenate(parts) if parts else np.zeros((0, len(x)), np.float32)
+    return out[: len(a)].astype(float)
 
 
 @partial(jax.jit, static_argnums=(2,))
@@ -246,7 +256,7 @@ def conjugate_draws(key, config: ModelConfig, data: ModelData, shape: tuple) -> 
     """Draws `shape + (O, G)` of pi (and `shape` of its concentration, when
     learned) and `shape + (O,)` of rho from their exact posteriors
     (`conjugate_posterior`)."""
-    key_pi, key_rho = jax.random.split(key)
+    key_pi, key_rho = prng.split(key)
     pi_post, rho = conjugate_posterior(config, data)
     alpha, pi = pi_post.draw(key_pi, shape)
     rho = np.asarray(rho, np.float32)

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mirror_neurons.inference import prng
 from mirror_neurons.inference.shapes import FRAME_BLOCK, bucket, in_blocks, pad_rows
 from mirror_neurons.model.vmm import VMMWeights, vmm_forward
 
@@ -129,7 +130,7 @@ def init_gmm(key, x: np.ndarray, k: int, reg_covar: float = 1e-6) -> GMM:
 def fit_gmm_bic(key, x: np.ndarray, max_components: int) -> tuple[GMM, dict[int, float]]:
     """EM for K = 1..max_components; the K with the lowest BIC wins."""
     best, bics = None, {}
-    keys = jax.random.split(key, max_components)
+    keys = prng.split(key, max_components)
     for k in range(1, max_components + 1):
         if len(x) <= k:
             break
@@ -162,12 +163,12 @@ def train_vmm_backprop(
     padding left out of the error, so that one program serves similar sizes."""
     n, d = v.shape
     j = m.shape[1]
-    k1, k2 = jax.random.split(key)
+    k1, k2 = prng.split(key)
     # Divisions in numpy float32: the same rounding as jax's, no program per shape.
     w = VMMWeights(
-        np.asarray(jax.random.normal(k1, (j, n_hidden, d))) / np.sqrt(np.float32(d)),
+        prng.normal(k1, (j, n_hidden, d)) / np.sqrt(np.float32(d)),
         np.zeros((j, n_hidden), np.float32),
-        np.asarray(jax.random.normal(k2, (j, n_hidden))) / np.sqrt(np.float32(n_hidden)),
+        prng.normal(k2, (j, n_hidden)) / np.sqrt(np.float32(n_hidden)),
         np.zeros(j, np.float32),
     )
     size = bucket(n)
@@ -223,7 +224,7 @@ def heldout_components(
 
     **Returns:** (the largest choice over cells, every cell's choice).
     """
-    keys = jax.random.split(key, len(cells))
+    keys = prng.split(key, len(cells))
     choices = [
         _heldout_k(kk, x, trial, max_components, folds)
         for kk, (x, trial) in zip(keys, cells, strict=True)

@@ -12,10 +12,10 @@ import dataclasses
 import sys
 import time
 
-import jax
 import numpy as np
 
 from mirror_neurons.data.recording import Recording
+from mirror_neurons.inference import prng
 from mirror_neurons.inference.affordance import by_object_and_grasp, label_counts
 from mirror_neurons.inference.classical import fit_gmm_bic, forward_rows, train_vmm_backprop
 from mirror_neurons.inference.fitted import FittedModel, evidence_dependence, map_error
@@ -31,11 +31,11 @@ def fit_classical(
     """The study's route end to end (see the module docstring); `origin` as
     `inference.fit.fit` records it."""
     t0 = time.perf_counter()
-    key_prep, key = jax.random.split(key)
+    key_prep, key = prng.split(key)
     prep = prepare(recording, config, key=key_prep, progress=progress)
     config, data, model_config, labels = prep.config, prep.data, prep.model, prep.labels
     motor = prep.motor
-    key_gmm, key_vmm = jax.random.split(key)
+    key_gmm, key_vmm = prng.split(key)
     diag: dict = {"inference": "classical"}
     vmm: dict = {}
     if config.features == "motor":
@@ -87,7 +87,7 @@ def fit_classical(
         # Mixtures fitted to the readings hold their noise; fitted to the glove,
         # the readings add the map's.
         vmm["demo_noise"] = np.zeros_like(vmm["noise"]) if deconvolve else vmm["noise"]
-    for cell, kk in zip(range(c), jax.random.split(key_gmm, c), strict=True):
+    for cell, kk in zip(range(c), prng.split(key_gmm, c), strict=True):
         x = target[(np.asarray(data.demo_cell) == cell) & usable]
         if len(x) < 2:
             raise ValueError(f"cell {labels.cells[cell]} has {len(x)} usable frames: EM needs more")

@@ -17,6 +17,7 @@ import numpy as np
 
 from mirror_neurons.data.recording import Recording
 from mirror_neurons.data.support.console import log
+from mirror_neurons.inference import prng
 from mirror_neurons.inference.affordance import affordance_summary, conjugate_posterior
 from mirror_neurons.inference.calibrate import own_grasp_temper
 from mirror_neurons.inference.classical_fit import fit_classical
@@ -60,7 +61,7 @@ def fit(
     origin = origin or {"preset": None, "overrides": {}}
     if config.inference.inference == "classical":
         return fit_classical(recording, config, key=key, origin=origin, progress=progress)
-    key_prep, key = jax.random.split(key)
+    key_prep, key = prng.split(key)
     prep = prepare(recording, config, key=key_prep, progress=progress)
     config, data, model_config = prep.config, prep.data, prep.model
     engine = config.inference.inference

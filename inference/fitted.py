@@ -15,7 +15,7 @@ from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import estimate_dependence
 from mirror_neurons.inference.settings import FitConfig
-from mirror_neurons.inference.shapes import FRAME_BLOCK, in_blocks
+from mirror_neurons.inference.shapes import DRAW_BLOCK, FRAME_BLOCK, in_blocks, row_blocks
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import ModelData, motor_estimates
 from mirror_neurons.model.likelihood import reading_noise
@@ -108,9 +108,29 @@ def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = No
     draws = fitted.flat_draws()
     if max_draws is not None:
         draws = {k: d[:max_draws] for k, d in draws.items()}
-    y = in_blocks(lambda x: _motor_estimates(draws, x), (np.asarray(v, np.float32),),
-                  FRAME_BLOCK, axis=1)  # fmt: skip
+    y = per_draw_block(lambda d, x: _motor_estimates(d, x), draws, v)
     return np.asarray(fitted.motor.invert(y))
+
+
+def per_draw_block(fn, draws: dict, v: np.ndarray) -> np.ndarray:
+    """`fn(draws, frames) -> (S, N, ...)` computed in blocks of exactly
+    `DRAW_BLOCK` draws (the last padded with copies of its first) and
+    `FRAME_BLOCK` frames (`inference.shapes`): one program for any number of
+    either; each draw's values do not depend on the draws beside it."""
+    v = np.asarray(v, np.float32)
+    n = len(next(iter(draws.values())))
+    parts = []
+    for rows in row_blocks(n, DRAW_BLOCK):
+        block = {k: _pad_edge(np.asarray(d[rows]), DRAW_BLOCK) for k, d in draws.items()}
+        out = in_blocks(lambda x, block=block: fn(block, x), (v,), FRAME_BLOCK, axis=1)
+        parts.append(out[: rows.stop - rows.start])
+    return np.concatenate(parts) if parts else np.asarray(fn(draws, v))
+
+
+def _pad_edge(x: np.ndarray, size: int) -> np.ndarray:
+    """`x` with copies of its first row appended up to `size` rows."""
+    extra = size - len(x)
+    return np.concatenate([x, np.repeat(x[:1], extra, axis=0)]) if extra else x
 
 
 def noise_draws(
@@ -124,9 +144,8 @@ def noise_draws(
     noise = np.asarray((reading_noise(draws) if demos else draws["noise"])[:max_draws])
     if "noise_w" not in draws:
         return noise[:, None, :]
-    noise_w = draws["noise_w"][:max_draws]
-    return in_blocks(lambda x: _frame_noise_per_draw(noise, noise_w, x),
-                     (np.asarray(v, np.float32),), FRAME_BLOCK, axis=1)  # fmt: skip
+    some = {"noise": noise, "noise_w": np.asarray(draws["noise_w"][:max_draws])}
+    return per_draw_block(lambda d, x: _frame_noise_per_draw(d["noise"], d["noise_w"], x), some, v)
 
 
 def map_noise(fitted: FittedModel, v: np.ndarray, max_draws: int = 50) -> np.ndarray:

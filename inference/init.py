@@ -12,6 +12,7 @@ import jax
 import numpy as np
 
 from mirror_neurons.inference import dataset as ds
+from mirror_neurons.inference import prng
 from mirror_neurons.inference.affordance import conjugate_posterior
 from mirror_neurons.inference.classical import (
     forward_rows,
@@ -93,12 +94,12 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
     """Starting point: k-means centres for each cell's components, broad
     scales, uniform weights and Glorot-scaled random map weights (an all-zero
     start would leave the hidden units identical)."""
-    k_means, k_w1, k_w2 = jax.random.split(key, 3)
+    k_means, k_w1, k_w2 = prng.split(key, 3)
     c, k, d = config.n_cells, config.n_components, config.n_dims
     target, usable = mixture_targets(config.features, data)
     fallback = np.asarray(data.self_m) if config.features == "motor" else target
     locs = []
-    for cell, kk in zip(range(c), jax.random.split(k_means, c), strict=True):
+    for cell, kk in zip(range(c), prng.split(k_means, c), strict=True):
         # Cells without glove frames start from generic postures of one's own hand.
         x = target[(np.asarray(data.demo_cell) == cell) & usable]
         locs.append(kmeans_pp(kk, x if len(x) else fallback, k))
@@ -126,7 +127,7 @@ def initial_values(key, config: ModelConfig, data: ModelData) -> dict:
         "noise_w": lambda: _const((config.n_inputs, config.n_dims), 0.0),
     }
     if config.features == "motor" and config.map_layers:
-        keys = jax.random.split(k_w1, len(config.map_layers) + 1)
+        keys = prng.split(k_w1, len(config.map_layers) + 1)
         for i, ((fan_in, fan_out), kk) in enumerate(zip(map_shapes(config), keys, strict=True)):
             values[f"map{i}_w"] = partial(_glorot, kk, (fan_in, fan_out), fan_in)
             values[f"map{i}_b"] = partial(_const, fan_out, 0.0)
@@ -158,7 +159,7 @@ def _one_hot_rows(n: int, r: int) -> np.ndarray:
 
 def _glorot(key, shape: tuple, fan_in: int) -> np.ndarray:
     # The division in numpy float32: the same rounding as jax's, no program.
-    return np.asarray(jax.random.normal(key, shape)) / np.sqrt(np.float32(fan_in))
+    return prng.normal(key, shape) / np.sqrt(np.float32(fan_in))
 
 
 def pad_self_observation(config: ModelConfig, data: ModelData, bucket: int = SELF_BUCKET):

@@ -10,11 +10,11 @@ import time
 import warnings
 
 import arviz as az
-import jax
 import numpy as np
 from numpyro.infer import MCMC, NUTS, init_to_value
 
 from mirror_neurons.data.support.console import log
+from mirror_neurons.inference import prng
 from mirror_neurons.inference.init import initial_values, to_arrays
 from mirror_neurons.inference.settings import InferenceSettings
 from mirror_neurons.model.config import ModelConfig
@@ -29,7 +29,7 @@ def fit_nuts(
 ):
     """NUTS with several chains; returns (draws (chain, draw, ...), diagnostics)."""
 
-    key_init, key_run = jax.random.split(key)
+    key_init, key_run = prng.split(key)
     data = to_arrays(data)
     kernel = NUTS(
         grasp_model,

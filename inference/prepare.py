@@ -16,6 +16,7 @@ from mirror_neurons.data.landmarks import require_estimator
 from mirror_neurons.data.recording import Recording, RecordingError, SequenceInfo, read_motor
 from mirror_neurons.data.support.console import log
 from mirror_neurons.inference import dataset as ds
+from mirror_neurons.inference import prng
 from mirror_neurons.inference.init import heldout_choice, lacks_glove, provisional_motor
 from mirror_neurons.inference.settings import OWN_GRASPS_IF_PRESENT, FitConfig
 from mirror_neurons.model.config import ModelConfig, sized
@@ -120,7 +121,7 @@ def prepare(
 
     `key` drives the choices made before the fit: the provisional map (when
     demonstration frames lack the glove) and the held-out choice of K."""
-    key_guess, key_k = jax.random.split(key)
+    key_guess, key_k = prng.split(key)
     config, selfs, demos = check_inputs(recording, config, progress)
     motor_route = config.features == "motor"
     use_glove = config.data.use_demo_glove

@@ -14,7 +14,7 @@ from mirror_neurons.inference.dependence import INDEPENDENT, Dependence
 from mirror_neurons.inference.fitted import FittedModel
 from mirror_neurons.inference.recognize import Recognition, grasp_log_posterior, recognition_of
 from mirror_neurons.inference.settings import RecognitionSettings
-from mirror_neurons.inference.shapes import SEQUENCE_BLOCK, bucket, pad_rows, row_blocks
+from mirror_neurons.inference.shapes import SEQUENCE_BLOCK, pad_rows, row_blocks, time_steps
 
 
 def project_sequences(
@@ -132,12 +132,13 @@ def log_evidence(
     """log p(g, frames | object) per draw, sequence and grasp, `(S, N, G)`,
     up to a constant per sequence, with the frames' evidence weighed by
     `weight (N,)` (`model`'s `grasp_log_posterior`, unnormalised)."""
-    # In blocks of a fixed number of sequences, their frames padded to the
-    # ladder's size (`inference.shapes`): one program for any number of
-    # sequences. Padded frames are masked; padded sequences see no frame,
-    # decide alone (a group of their own) and are dropped.
+    # In blocks of a fixed number of sequences, their frames padded to a
+    # multiple of `TIME_BLOCK` (`inference.shapes`): one program for any
+    # number of sequences and any length up to it. Padded frames are
+    # masked; padded sequences see no frame, decide alone (a group of their
+    # own) and are dropped.
     n, t = np.shape(mask)
-    frames = bucket(t)
+    frames = time_steps(t)
     v = np.pad(np.asarray(v, np.float32), ((0, 0), (0, frames - t), (0, 0)))
     mask = np.pad(np.asarray(mask, bool), ((0, 0), (0, frames - t)))
     objs, weight = np.asarray(objs), np.asarray(weight, np.float32)

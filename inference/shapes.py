@@ -10,7 +10,9 @@ make shapes repeat, rows masked or dropped where padded:
   array is at most a quarter larger than the rows it holds;
 - work done row by row (the map's readings, recognition, residuals) runs
   in blocks of a fixed number of rows (`row_blocks`), one program for
-  every number of rows.
+  every number of rows; so does work done draw by draw (the map's
+  readings, in blocks of `DRAW_BLOCK` draws), and recognition reads its
+  sequences' frames padded to a multiple of `TIME_BLOCK`.
 """
 
 from __future__ import annotations
@@ -51,6 +53,16 @@ def pad_rows(x, size: int, fill=0):
 #: of frames, and recognition's sequences.
 FRAME_BLOCK = 512
 SEQUENCE_BLOCK = 64
+#: Draws per block of the map's readings.
+DRAW_BLOCK = 50
+#: Recognition pads a sequence's frames to a multiple of this (masked).
+TIME_BLOCK = 16
+
+
+def time_steps(t: int) -> int:
+    """The frames recognition reads of sequences of `t` frames: `t` rounded
+    up to a multiple of `TIME_BLOCK` (0 stays 0)."""
+    return -(-t // TIME_BLOCK) * TIME_BLOCK
 
 
 def row_blocks(n: int, block: int) -> list[slice]:

@@ -15,6 +15,7 @@ import numpyro
 from numpyro.infer import SVI, Trace_ELBO
 
 from mirror_neurons.data.support.console import log
+from mirror_neurons.inference import prng
 from mirror_neurons.inference.affordance import conjugate_draws
 from mirror_neurons.inference.guide import mean_field_guide, sample_guide
 from mirror_neurons.inference.init import (
@@ -122,12 +123,15 @@ def fit_svi(
     its tails more. The guide still carries them (dropping them would
     reorder its random stream, and so every fit); they share no factor
     with the other sites, so what SVI makes of them does not touch the rest."""
-    key_init, key_svi, key_draw, key_conj = jax.random.split(key, 4)
+    key_init, key_svi, key_draw, key_conj = prng.split(key, 4)
     n_frames = int(np.asarray(data.self_v).shape[0] + np.asarray(data.demo_v).shape[0])
     r = run.svi_starts
 
     # Start 0 keeps the fit's own keys: it is the fit that one start makes.
-    key_init, key_svi, key_draw = (_fold_in_starts(k, r) for k in (key_init, key_svi, key_draw))
+    # (As numpy: iterating over them compiles nothing.)
+    key_init, key_svi, key_draw = (
+        np.asarray(_fold_in_starts(k, r)) for k in (key_init, key_svi, key_draw)
+    )
     starts = [initial_values(k, config, data) for k in key_init]
     init_values = jax.tree.map(lambda *x: np.stack(x), *starts)  # numpy: no program per shape
     data = to_arrays(pad_to_ladder(config, pad_self_observation(config, data)))

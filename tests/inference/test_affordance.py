@@ -142,3 +142,21 @@ def test_affordance_draws_are_calibrated_sbc():
         ranks += list((p < t).sum(0) + rng.integers(0, ties + 1))
     hist = np.histogram(ranks, bins=10, range=(0, 100))[0]
     assert stats.chisquare(hist).pvalue > 0.001, hist
+
+
+def test_beta_cdf_rows_in_blocks_are_scipys_and_share_one_program():
+    from scipy import special
+
+    from mirror_neurons.inference import affordance
+
+    rng = np.random.default_rng(2)
+    x = np.linspace(0.0, 1.0, 11)
+    affordance._cdf_rows(np.ones(3), np.ones(3), x)
+    before = affordance._betainc_rows._cache_size()
+    for n in (5, affordance.CDF_BLOCK, affordance.CDF_BLOCK + 7):
+        a, b = rng.uniform(0.5, 30.0, n), rng.uniform(0.5, 30.0, n)
+        out = affordance._cdf_rows(a, b, x)
+        assert out.shape == (n, len(x)) and out.dtype == np.float64
+        want = special.betainc(a.astype(np.float32)[:, None], b.astype(np.float32)[:, None], x)
+        np.testing.assert_allclose(out, want, atol=2e-5)
+    assert affordance._betainc_rows._cache_size() == before

@@ -193,3 +193,56 @@ def test_a_padded_fit_is_the_unpadded_one(features, monkeypatch):
     for site in draws:
         # Measured (2 cores of an AMD EPYC): at most 3.6e-7 apart (motor), 1.2e-7 (visual).
         np.testing.assert_allclose(draws[site], plain[site], rtol=0, atol=2e-6, err_msg=site)
+
+
+def test_time_steps_round_up_to_the_time_block():
+    from mirror_neurons.inference.shapes import TIME_BLOCK, time_steps
+
+    assert [time_steps(t) for t in (0, 1, TIME_BLOCK, TIME_BLOCK + 1)] == [
+        0, TIME_BLOCK, TIME_BLOCK, 2 * TIME_BLOCK,
+    ]  # fmt: skip
+
+
+def test_sequences_of_any_length_up_to_a_time_block_share_one_program(fitted_motor, tiny_recording):
+    """Recognition of sequences of 1 to `TIME_BLOCK` frames: one program, and
+    each the unpadded computation to the bit."""
+    from mirror_neurons.inference.shapes import TIME_BLOCK
+
+    fitted = fitted_motor
+    v, mask, objs = _inputs(fitted, tiny_recording, 20)
+    reps = -(-TIME_BLOCK // mask.shape[1])
+    v, mask = np.concatenate([v] * reps, axis=1), np.concatenate([mask] * reps, axis=1)
+    weight = np.ones(len(objs), np.float32)
+    log_evidence(fitted, v[:, :1], mask[:, :1], objs, weight)
+    before = grasp_log_posterior._cache_size()
+    lengths = (3, 9, TIME_BLOCK)
+    padded = {t: log_evidence(fitted, v[:, :t], mask[:, :t], objs, weight) for t in lengths}
+    assert grasp_log_posterior._cache_size() == before
+    for t in padded:
+        direct = grasp_log_posterior(
+            fitted.model_config, fitted.device_draws(None), np.asarray(v[:, :t], np.float32),
+            np.asarray(mask[:, :t]), np.asarray(objs), normalise=False, weight=weight,
+        )  # fmt: skip
+        np.testing.assert_array_equal(padded[t], np.asarray(direct))
+
+
+def test_the_maps_readings_in_blocks_of_draws_are_the_readings_of_all_draws(
+    fitted_motor, tiny_recording, monkeypatch
+):
+    """Blocks of 8 draws (the last padded) give each draw's readings to the
+    bit, and any number of draws shares the blocks' one program."""
+    from mirror_neurons.inference import fitted as fitted_module
+    from mirror_neurons.inference.fitted import _motor_estimates
+
+    fitted = fitted_motor
+    v, mask, _ = _inputs(fitted, tiny_recording, 20)
+    frames = np.asarray(v[mask], np.float32)
+    draws = fitted.flat_draws()
+    assert len(draws["pi"]) == 20  # blocks of 8, 8 and 4 (padded)
+    whole = np.asarray(fitted.motor.invert(np.asarray(_motor_estimates(draws, frames))))
+    monkeypatch.setattr(fitted_module, "DRAW_BLOCK", 8)
+    np.testing.assert_array_equal(predict_motor(fitted, frames), whole)
+    before = _motor_estimates._cache_size()
+    for n in (3, 11):
+        np.testing.assert_array_equal(predict_motor(fitted, frames, max_draws=n), whole[:n])
+    assert _motor_estimates._cache_size() == before
