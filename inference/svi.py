@@ -128,9 +128,8 @@ def fit_svi(
     r = run.svi_starts
 
     # Start 0 keeps the fit's own keys: it is the fit that one start makes.
-    # (As numpy: iterating over them compiles nothing.)
     key_init, key_svi, key_draw = (
-        np.asarray(_fold_in_starts(k, r)) for k in (key_init, key_svi, key_draw)
+        prng.host(_fold_in_starts(k, r)) for k in (key_init, key_svi, key_draw)
     )
     starts = [initial_values(k, config, data) for k in key_init]
     init_values = jax.tree.map(lambda *x: np.stack(x), *starts)  # numpy: no program per shape

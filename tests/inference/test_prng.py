@@ -44,6 +44,24 @@ def test_one_program_serves_every_small_shape_and_count():
 
 def test_without_partitionable_threefry_the_calls_are_direct(monkeypatch):
     key = jax.random.PRNGKey(5)
-    monkeypatch.setattr(prng, "_shared", lambda: False)
+    monkeypatch.setattr(prng, "_shared", lambda key: False)
     np.testing.assert_array_equal(prng.normal(key, (5, 3)), jax.random.normal(key, (5, 3)))
     np.testing.assert_array_equal(prng.split(key, 3), jax.random.split(key, 3))
+
+
+def test_typed_keys_draw_and_split_as_jax_does():
+    key = jax.random.key(11)
+    np.testing.assert_array_equal(prng.normal(key, (4, 3)), jax.random.normal(key, (4, 3)))
+    keys = prng.split(key, 3)
+    assert jax.dtypes.issubdtype(keys.dtype, jax.dtypes.prng_key) and keys.shape == (3,)
+    np.testing.assert_array_equal(
+        jax.random.key_data(keys), jax.random.key_data(jax.random.split(key, 3))
+    )
+
+
+def test_host_gives_raw_keys_as_numpy_and_typed_keys_as_they_are():
+    raw = jax.random.split(jax.random.PRNGKey(2), 3)
+    assert isinstance(prng.host(raw), np.ndarray)
+    np.testing.assert_array_equal(prng.host(raw), np.asarray(raw))
+    typed = jax.random.split(jax.random.key(2), 3)
+    assert prng.host(typed) is typed
