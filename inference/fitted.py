@@ -5,6 +5,7 @@ dependence.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import jax
@@ -19,7 +20,7 @@ from mirror_neurons.inference.shapes import DRAW_BLOCK, FRAME_BLOCK, in_blocks, 
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import ModelData, motor_estimates
 from mirror_neurons.model.likelihood import reading_noise
-from mirror_neurons.model.mixture import count_modes
+from mirror_neurons.model.mixture import count_modes, pad_components
 from mirror_neurons.model.vmm import frame_noise
 
 
@@ -54,18 +55,34 @@ class FittedModel:
         arrays, kept for the next call: recognising a few hundred sequences
         then transfers no draws (one draw, 288 sequences: 0.26 of 0.9 ms).
         The copies are made again when an array of `draws` is replaced."""
+        return self._kept(max_draws, lambda draws: draws)
+
+    def fixed_components(self, max_draws: int | None = None) -> tuple[ModelConfig, dict]:
+        """`model_config` and `device_draws(max_draws)` with every cell's
+        mixture padded to the most components the fit could have chosen
+        (`config.model.n_components`) by components of zero weight: the same
+        mixtures in one shape, so that one compiled program reads the fits
+        of every choice of K (`padded_mixtures`)."""
+        k = self.config.model.n_components
+        config, _ = padded_mixtures(self.model_config, {}, k)
+        return config, self._kept(("fixed", max_draws), lambda d: padded_mixtures(config, d, k)[1])
+
+    def _kept(self, key, make) -> dict[str, jax.Array]:
+        """`make(the first draws of flat_draws)` on the device, kept under
+        `key`: the number of draws, or a tuple ending with it."""
         source = tuple(self.draws.items())  # held, so that identity means sameness
         same = len(source) == len(self._on_device_of) and all(
             k == k0 and v is v0 for (k, v), (k0, v0) in zip(source, self._on_device_of, strict=True)
         )
         if not same:
             self._on_device, self._on_device_of = {}, source
-        if max_draws not in self._on_device:
+        if key not in self._on_device:
+            n = key[-1] if isinstance(key, tuple) else key
             flat = self.flat_draws()
-            if max_draws is not None:
-                flat = {k: x[:max_draws] for k, x in flat.items()}
-            self._on_device[max_draws] = jax.device_put(flat)
-        return self._on_device[max_draws]
+            if n is not None:
+                flat = {k: x[:n] for k, x in flat.items()}
+            self._on_device[key] = jax.device_put(make(flat))
+        return self._on_device[key]
 
     def flat_draws(self) -> dict[str, np.ndarray]:
         """Draws with chains merged, interleaved (draw 0 of every chain,
@@ -161,9 +178,25 @@ def evidence_dependence(fitted: FittedModel, data: ModelData, trial=None) -> dic
     """The training demonstrations' frame dependence (JSON-able), which
     recognition weighs evidence by when `recognition.evidence == "dependent"`;
     `trial`, each demonstration sequence's trial, adds the eyes' together."""
-    return estimate_dependence(
-        fitted.model_config, fitted.flat_draws(), data, trial=trial
-    )._asdict()
+    config, draws = padded_mixtures(
+        fitted.model_config, fitted.flat_draws(), fitted.config.model.n_components
+    )
+    return estimate_dependence(config, draws, data, trial=trial)._asdict()
+
+
+def padded_mixtures(config: ModelConfig, draws: dict, k: int) -> tuple[ModelConfig, dict]:
+    """`config` and numpy `draws` with each cell's mixture padded to `k`
+    components at least by components of zero weight
+    (`model.mixture.pad_components`; `draws` may hold no mixture). Densities
+    are the same but for float32 rounding: XLA sums over more components in
+    another order."""
+    k = max(k, config.n_components)
+    draws = dict(draws)
+    if "weights" in draws:
+        draws["weights"], draws["loc"], draws["scale"] = pad_components(
+            draws["weights"], draws["loc"], draws["scale"], k
+        )
+    return dataclasses.replace(config, n_components=k), draws
 
 
 def modes(fitted: FittedModel, threshold: float = 0.05) -> dict[str, float]:

@@ -142,7 +142,7 @@ def log_evidence(
     v = np.pad(np.asarray(v, np.float32), ((0, 0), (0, frames - t), (0, 0)))
     mask = np.pad(np.asarray(mask, bool), ((0, 0), (0, frames - t)))
     objs, weight = np.asarray(objs), np.asarray(weight, np.float32)
-    draws, smooth = fitted.device_draws(max_draws), smoothness(fitted)
+    (config, draws), smooth = fitted.fixed_components(max_draws), smoothness(fitted)
     out = None
     for rows in sequence_blocks(n, group):
         local = None
@@ -152,7 +152,7 @@ def log_evidence(
             extra = np.arange(first, first + SEQUENCE_BLOCK - len(rows), dtype=np.int32)
             local = np.concatenate([local, extra])
         logp = grasp_log_posterior(
-            fitted.model_config,
+            config,
             draws,
             # numpy in, so that the arguments are not each converted by a dispatch.
             pad_rows(v[rows], SEQUENCE_BLOCK),

@@ -55,6 +55,23 @@ def lowrank_mixture_logpdf(
     return logsumexp(log_weights + comp, axis=-1)
 
 
+def pad_components(weights: np.ndarray, loc: np.ndarray, scale: np.ndarray, k: int):
+    """A mixture's parameters (numpy: `weights (..., K)`, `loc`, `scale`
+    `(..., K, D)`) with components of zero weight appended up to `k` (at the
+    origin, unit scale): the same mixture in a fixed shape (their log weight
+    is -inf: they add 0 to every density)."""
+    extra = k - weights.shape[-1]
+    if extra < 0:
+        raise ValueError(f"{weights.shape[-1]} components do not fit in {k}")
+
+    def pad(x, fill, axis):
+        shape = list(x.shape)
+        shape[axis] = extra
+        return np.concatenate([x, np.full(shape, fill, x.dtype)], axis=axis)
+
+    return pad(weights, 0, -1), pad(loc, 0, -2), pad(scale, 1, -2)
+
+
 def mixture_logpdf(
     x: Float[Array, "N D"],
     log_weights: Float[Array, "N K"] | Float[Array, " K"],

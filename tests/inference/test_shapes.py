@@ -246,3 +246,40 @@ def test_the_maps_readings_in_blocks_of_draws_are_the_readings_of_all_draws(
     for n in (3, 11):
         np.testing.assert_array_equal(predict_motor(fitted, frames, max_draws=n), whole[:n])
     assert _motor_estimates._cache_size() == before
+
+
+def test_mixtures_padded_with_empty_components_are_the_same_mixtures(fitted_motor, tiny_recording):
+    """Recognition and the frames' residuals of a fit's mixtures padded with
+    components of zero weight (`padded_mixtures`, one program for every K)
+    are those of the mixtures but for float32 rounding, and decide alike."""
+    from mirror_neurons.inference.dependence import cell_residuals
+    from mirror_neurons.inference.fitted import padded_mixtures
+    from mirror_neurons.model.mixture import pad_components
+
+    fitted = fitted_motor
+    k = fitted.model_config.n_components
+    v, mask, objs = _inputs(fitted, tiny_recording, 40)
+    v, mask, objs = np.asarray(v, np.float32), np.asarray(mask), np.asarray(objs)
+    weight = np.full(len(objs), 0.7, np.float32)
+    frames = v[mask]
+    cells = (np.arange(len(frames)) % fitted.model_config.n_cells).astype(np.int32)
+    draws = fitted.flat_draws()
+
+    def read(config, d):
+        logp = grasp_log_posterior(config, d, v, mask, objs, normalise=False, weight=weight)
+        res = cell_residuals(config, {s: x[0] for s, x in d.items()}, frames, cells)
+        return np.asarray(logp), np.asarray(res)
+
+    logp, res = read(fitted.model_config, draws)
+    for more in (1, 3, 6):
+        config, padded = padded_mixtures(fitted.model_config, draws, k + more)
+        assert config.n_components == k + more and padded["loc"].shape[-2] == k + more
+        np.testing.assert_array_equal(padded["weights"][..., k:], 0.0)
+        np.testing.assert_array_equal(padded["loc"][..., :k, :], draws["loc"])
+        p_logp, p_res = read(config, padded)
+        # Measured (2 cores of an AMD EPYC): at most 7.7e-6 apart on log densities near -30.
+        np.testing.assert_allclose(p_logp, logp, rtol=1e-6, atol=0)
+        np.testing.assert_allclose(p_res, res, rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(p_logp.mean(0).argmax(-1), logp.mean(0).argmax(-1))
+    with pytest.raises(ValueError, match=f"^{k} components do not fit in {k - 1}$"):
+        pad_components(draws["weights"], draws["loc"], draws["scale"], k - 1)
