@@ -24,7 +24,7 @@ from jax.scipy.special import betainc
 from mirror_neurons.data.recording import SequenceInfo
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference import prng
-from mirror_neurons.inference.shapes import pad_rows, row_blocks
+from mirror_neurons.inference.shapes import in_blocks
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import LOG_ALPHA_GRID, ModelData
 
@@ -152,15 +152,11 @@ CDF_BLOCK = 512
 
 def _cdf_rows(a: np.ndarray, b: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Beta(a[i], b[i])'s CDF at the points `x` `(N, X)`, float64, for
-    `a`, `b` `(N,)` in blocks of `CDF_BLOCK` rows, the last padded
-    (`inference.shapes`): one program for any N."""
-    a, b, x = np.asarray(a, np.float32), np.asarray(b, np.float32), np.asarray(x, np.float32)
-    parts = [
-        np.asarray(_betainc_rows(pad_rows(a[r], CDF_BLOCK, 1.0), pad_rows(b[r], CDF_BLOCK, 1.0), x))
-        for r in row_blocks(len(a), CDF_BLOCK)
-    ]
-    out = np.concatenate(parts) if parts else np.zeros((0, len(x)), np.float32)
-    return out[: len(a)].astype(float)
+    `a`, `b` `(N,)` in blocks of `CDF_BLOCK` rows, the last padded with
+    Beta(1, 1) (`inference.shapes`): one program for any N."""
+    x = np.asarray(x, np.float32)
+    ab = (np.asarray(a, np.float32), np.asarray(b, np.float32))
+    return in_blocks(lambda a, b: _betainc_rows(a, b, x), ab, CDF_BLOCK, fill=1.0).astype(float)
 
 
 @partial(jax.jit, static_argnums=(2,))

@@ -16,7 +16,7 @@ from mirror_neurons.data.hand import FLEXION_JOINTS
 from mirror_neurons.inference import dataset as ds
 from mirror_neurons.inference.dependence import estimate_dependence
 from mirror_neurons.inference.settings import FitConfig
-from mirror_neurons.inference.shapes import DRAW_BLOCK, FRAME_BLOCK, in_blocks, row_blocks
+from mirror_neurons.inference.shapes import DRAW_BLOCK, FRAME_BLOCK, in_blocks
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.joint import ModelData, motor_estimates
 from mirror_neurons.model.likelihood import reading_noise
@@ -131,23 +131,16 @@ def predict_motor(fitted: FittedModel, v: np.ndarray, max_draws: int | None = No
 
 def per_draw_block(fn, draws: dict, v: np.ndarray) -> np.ndarray:
     """`fn(draws, frames) -> (S, N, ...)` computed in blocks of exactly
-    `DRAW_BLOCK` draws (the last padded with copies of its first) and
-    `FRAME_BLOCK` frames (`inference.shapes`): one program for any number of
-    either; each draw's values do not depend on the draws beside it."""
-    v = np.asarray(v, np.float32)
-    n = len(next(iter(draws.values())))
-    parts = []
-    for rows in row_blocks(n, DRAW_BLOCK):
-        block = {k: _pad_edge(np.asarray(d[rows]), DRAW_BLOCK) for k, d in draws.items()}
-        out = in_blocks(lambda x, block=block: fn(block, x), (v,), FRAME_BLOCK, axis=1)
-        parts.append(out[: rows.stop - rows.start])
-    return np.concatenate(parts) if parts else np.asarray(fn(draws, v))
+    `DRAW_BLOCK` draws and `FRAME_BLOCK` frames, the last of each padded
+    (`inference.shapes`): one program for any number of either; each draw's
+    values do not depend on the draws beside it."""
+    v, names = np.asarray(v, np.float32), list(draws)
 
+    def block(*sites):
+        some = dict(zip(names, sites, strict=True))
+        return in_blocks(lambda x: fn(some, x), (v,), FRAME_BLOCK, axis=1)
 
-def _pad_edge(x: np.ndarray, size: int) -> np.ndarray:
-    """`x` with copies of its first row appended up to `size` rows."""
-    extra = size - len(x)
-    return np.concatenate([x, np.repeat(x[:1], extra, axis=0)]) if extra else x
+    return in_blocks(block, tuple(draws.values()), DRAW_BLOCK)
 
 
 def noise_draws(

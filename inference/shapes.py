@@ -71,14 +71,14 @@ def row_blocks(n: int, block: int) -> list[slice]:
     return [slice(i, min(i + block, n)) for i in range(0, n, block)]
 
 
-def in_blocks(fn, arrays: tuple, block: int, axis: int = 0) -> np.ndarray:
+def in_blocks(fn, arrays: tuple, block: int, axis: int = 0, fill=0) -> np.ndarray:
     """`fn(*arrays)` computed on their rows (aligned on the first axis) in
-    blocks of exactly `block` rows, the last padded (`row_blocks`, one
-    program for any number of rows): the blocks' outputs, padding dropped,
-    joined along their rows' `axis`."""
+    blocks of exactly `block` rows, the last padded with `fill` (`row_blocks`,
+    one program for any number of rows): the blocks' outputs, padding
+    dropped, joined along their rows' `axis`."""
     arrays = tuple(np.asarray(a) for a in arrays)
     parts = []
     for rows in row_blocks(len(arrays[0]), block):
-        out = np.asarray(fn(*(pad_rows(a[rows], block) for a in arrays)))
+        out = np.asarray(fn(*(pad_rows(a[rows], block, fill) for a in arrays)))
         parts.append(np.take(out, np.arange(rows.stop - rows.start), axis=axis))
     return np.concatenate(parts, axis=axis) if parts else np.asarray(fn(*arrays))
