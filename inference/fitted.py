@@ -55,7 +55,7 @@ class FittedModel:
         arrays, kept for the next call: recognising a few hundred sequences
         then transfers no draws (one draw, 288 sequences: 0.26 of 0.9 ms).
         The copies are made again when an array of `draws` is replaced."""
-        return self._kept(max_draws, lambda draws: draws)
+        return self._kept("as fitted", max_draws, lambda draws: draws)
 
     def fixed_components(self, max_draws: int | None = None) -> tuple[ModelConfig, dict]:
         """`model_config` and `device_draws(max_draws)` with every cell's
@@ -65,22 +65,22 @@ class FittedModel:
         of every choice of K (`padded_mixtures`)."""
         k = self.config.model.n_components
         config, _ = padded_mixtures(self.model_config, {}, k)
-        return config, self._kept(("fixed", max_draws), lambda d: padded_mixtures(config, d, k)[1])
+        return config, self._kept("padded", max_draws, lambda d: padded_mixtures(config, d, k)[1])
 
-    def _kept(self, key, make) -> dict[str, jax.Array]:
-        """`make(the first draws of flat_draws)` on the device, kept under
-        `key`: the number of draws, or a tuple ending with it."""
+    def _kept(self, form: str, max_draws: int | None, make) -> dict[str, jax.Array]:
+        """`make(the first max_draws of flat_draws)` on the device, kept
+        under (`form`, `max_draws`) until an array of `draws` is replaced."""
         source = tuple(self.draws.items())  # held, so that identity means sameness
         same = len(source) == len(self._on_device_of) and all(
             k == k0 and v is v0 for (k, v), (k0, v0) in zip(source, self._on_device_of, strict=True)
         )
         if not same:
             self._on_device, self._on_device_of = {}, source
+        key = (form, max_draws)
         if key not in self._on_device:
-            n = key[-1] if isinstance(key, tuple) else key
             flat = self.flat_draws()
-            if n is not None:
-                flat = {k: x[:n] for k, x in flat.items()}
+            if max_draws is not None:
+                flat = {k: x[:max_draws] for k, x in flat.items()}
             self._on_device[key] = jax.device_put(make(flat))
         return self._on_device[key]
 
