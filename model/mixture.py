@@ -65,9 +65,9 @@ def pad_components(weights: np.ndarray, loc: np.ndarray, scale: np.ndarray, k: i
         raise ValueError(f"{weights.shape[-1]} components do not fit in {k}")
 
     def pad(x, fill, axis):
-        shape = list(x.shape)
-        shape[axis] = extra
-        return np.concatenate([x, np.full(shape, fill, x.dtype)], axis=axis)
+        widths = [(0, 0)] * x.ndim
+        widths[axis] = (0, extra)
+        return np.pad(x, widths, constant_values=fill)
 
     return pad(weights, 0, -1), pad(loc, 0, -2), pad(scale, 1, -2)
 
