@@ -14,6 +14,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from mirror_neurons.data import raycast
+
 HAND, SLEEVE, OBJECT = 1, 2, 3
 
 
@@ -218,6 +220,21 @@ def _runs(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return run, np.arange(len(run)) - np.repeat(np.cumsum(lengths) - lengths, lengths)
 
 
+def _stadium(camera: Camera, a, b, r):
+    """The images `pa`, `pb` `(k, 2)` of capsules' ends `a`, `b` `(k, 3)`
+    (camera frame) of radii `r` `(k,)`, and the reach `(k,)` about the
+    segment between them within which their images lie (`_stadium_pixels`)."""
+    f, c0 = camera.focal, np.array([camera.width / 2.0, camera.height / 2.0])
+    pa, pb = f * a[:, :2] / a[:, 2:] + c0, f * b[:, :2] / b[:, 2:] + c0
+    reach = (
+        np.maximum.reduce(
+            [f * r * np.linalg.norm(e, axis=-1) / (e[:, 2] * (e[:, 2] - r)) for e in (a, b)]
+        )
+        + 1.0
+    )
+    return pa, pb, reach
+
+
 def _stadium_pixels(camera: Camera, a, b, r, squares):
     """The pixels of each capsule's square whose centres may see the capsule.
 
@@ -234,14 +251,7 @@ def _stadium_pixels(camera: Camera, a, b, r, squares):
     **Returns:** `(rows, cols, capsule)`, each `(n,)`, row by row within a
     capsule and capsule by capsule.
     """
-    f, c0 = camera.focal, np.array([camera.width / 2.0, camera.height / 2.0])
-    pa, pb = f * a[:, :2] / a[:, 2:] + c0, f * b[:, :2] / b[:, 2:] + c0
-    reach = (
-        np.maximum.reduce(
-            [f * r * np.linalg.norm(e, axis=-1) / (e[:, 2] * (e[:, 2] - r)) for e in (a, b)]
-        )
-        + 1.0
-    )
+    pa, pb, reach = _stadium(camera, a, b, r)
     v0, v1, u0, u1 = squares.T
     cap, k = _runs(v1 - v0)
     row = v0[cap] + k
@@ -328,6 +338,16 @@ def _nearest(pix, t, order, size):
     return nearest & (order == owner[pix])
 
 
+def _capsules_in_view(camera: Camera, a, b, r):
+    """The capsules `a`-`b` `(k, 3)` (world) of radii `r` whose bounding
+    squares are kept (`_squares`) -> `(kept, a, b, r, squares)`: their
+    indices, ends (camera frame), radii and squares."""
+    ac, bc = camera.to_camera(a), camera.to_camera(b)
+    squares, kept = _squares(camera, 0.5 * (ac + bc), 0.5 * np.linalg.norm(bc - ac, axis=-1) + r)
+    kept = np.flatnonzero(kept)
+    return kept, ac[kept], bc[kept], r[kept], squares[kept]
+
+
 def _nearest_capsules(camera: Camera, a, b, r, frame, n_frames: int):
     """The capsules' nearest hit per pixel of `n_frames` frames, the earlier
     capsule on a tie.
@@ -339,10 +359,7 @@ def _nearest_capsules(camera: Camera, a, b, r, frame, n_frames: int):
     indices into the frames laid end to end `(n,)`, distances `(n,)`, unit
     normals `(n, 3)` (camera frame) and the capsule shown `(n,)`.
     """
-    ac, bc = camera.to_camera(a), camera.to_camera(b)
-    squares, kept = _squares(camera, 0.5 * (ac + bc), 0.5 * np.linalg.norm(bc - ac, axis=-1) + r)
-    kept = np.flatnonzero(kept)
-    a, b, r, squares = ac[kept], bc[kept], r[kept], squares[kept]
+    kept, a, b, r, squares = _capsules_in_view(camera, a, b, r)
     ba, oa, baba, baoa, qc, end_a, end_b = _capsule_terms(a, b, r)
     rows, cols, which = _stadium_pixels(camera, a, b, r, squares)
     per = np.bincount(which, minlength=len(kept))
@@ -484,12 +501,10 @@ def render_frames(
     depth = np.full(size, np.inf)
     labels = np.zeros(size, np.uint8)
     image = np.tile(np.asarray(background, dtype=float).reshape(-1, 3), (n, 1))
-    shade = _shading(lighting)
-
-    def paint(pix, t, normals, rgb, label):
-        depth[pix] = t
-        image[pix] = shade(normals, rgb)
-        labels[pix] = label
+    light = lighting.direction / np.linalg.norm(lighting.direction)
+    lit = (light, float(lighting.ambient), float(lighting.diffuse))
+    rays = camera.rays().reshape(-1, 3)
+    owner = np.empty(size, np.int64)
 
     def gathered(kind):
         rows = [(k, *p) for k, scene in enumerate(scenes) for p in getattr(scene, kind)]
@@ -497,52 +512,50 @@ def render_frames(
 
     capsules = gathered("capsules")
     if capsules is not None:
+        # The first kind: its nearest hits are the depth buffer's.
         frame, a, b, r, rgb, label = capsules
-        pix, t, normals, k = _nearest_capsules(camera, a, b, r, frame, n)
-        paint(pix, t, normals, rgb[k], label[k])
+        kept, a, b, r, squares = _capsules_in_view(camera, a, b, r)
+        ba, oa, baba, baoa, qc, end_a, end_b = _capsule_terms(a, b, r)
+        pa, pb, reach = _stadium(camera, a, b, r)
+        owner.fill(-1)
+        terms = np.stack([baba, baoa, qc, end_a, end_b], axis=-1)
+        raycast.capsule_hits(rays, w, h, frame[kept], squares, pa, pb, reach, ba, oa, terms,
+                             depth, owner)  # fmt: skip
+        raycast.capsule_paint(rays, w, h, owner, depth, a, ba, baba, rgb[kept].astype(float),
+                              label[kept], *lit, image, labels)  # fmt: skip
 
-    flat_rays = camera.rays().reshape(-1, 3)
+    nearest = np.empty(size)
     rot = camera.rotation
 
-    def solids(frame, center, axes, extent, bound, rgb, label, hit_fn):
+    def solids(frame, center, axes, extent, bound, rgb, label, box):
         squares, kept = _within_corners(camera, *_squares(camera, center, bound), center, axes,
                                         extent)  # fmt: skip
         kept = np.flatnonzero(kept)
-        v0, v1, u0, u1 = squares[kept].T
-        at, k = _runs(v1 - v0)  # each pixel's square, row by row
-        row = v0[at] + k
-        run, j = _runs((u1 - u0)[at])
-        at, row = at[run], row[run]
-        local = row * w + u0[at] + j
-        prim = kept[at]
-        per = (v1 - v0) * (u1 - u0)
-
-        def each(x):  # the primitive's x for each pixel of its square
-            return np.repeat(x[kept], per, axis=0)
-
-        pix = each(frame) * (h * w) + local
-        t, normal = hit_fn(flat_rays[local], each(center), each(axes), each(extent))
-        if not object_occludes:
-            t = np.where((label[prim] == OBJECT) & (labels[pix] == HAND), np.inf, t)
-        win = _nearest(pix, t, prim, size) & (t < depth[pix])
-        if win.any():
-            paint(pix[win], t[win], normal(win), rgb[prim[win]], label[prim[win]])
+        nearest.fill(np.inf)
+        owner.fill(-1)
+        center, axes, extent = center[kept], np.ascontiguousarray(axes[kept]), extent[kept]
+        label = label[kept]
+        hidden = (label == OBJECT) & (not object_occludes)
+        raycast.solid_hits(rays, w, h, frame[kept], squares[kept], center, axes, extent, box,
+                           hidden, labels, HAND, nearest, owner)  # fmt: skip
+        raycast.solid_paint(rays, w, h, owner, nearest, center, axes, extent, box,
+                            rgb[kept].astype(float), label, *lit, depth, image, labels)  # fmt: skip
 
     ellipsoids = gathered("ellipsoids")
     if ellipsoids is not None:
         frame, center, axes, radii, rgb, label = ellipsoids
         solids(frame, camera.to_camera(center), _rotated(rot, axes), radii, radii.max(axis=-1),
-               rgb, label, _hit_ellipsoid)  # fmt: skip
+               rgb, label, False)  # fmt: skip
     spheres = gathered("spheres")
     if spheres is not None:
         frame, center, r, rgb, label = spheres
         solids(frame, camera.to_camera(center), np.broadcast_to(np.eye(3), (len(r), 3, 3)),
-               np.repeat(r[:, None], 3, axis=1), r, rgb, label, _hit_ellipsoid)  # fmt: skip
+               np.repeat(r[:, None], 3, axis=1), r, rgb, label, False)  # fmt: skip
     boxes = gathered("boxes")
     if boxes is not None:
         frame, center, axes, half, rgb, label = boxes
         solids(frame, camera.to_camera(center), _rotated(rot, axes), half,
-               np.linalg.norm(half, axis=-1), rgb, label, _hit_box)  # fmt: skip
+               np.linalg.norm(half, axis=-1), rgb, label, True)  # fmt: skip
     return image.reshape(n, h, w, 3), labels.reshape(n, h, w)
 
 

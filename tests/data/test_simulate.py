@@ -562,3 +562,48 @@ def test_the_hand_posed_at_once_is_the_hand_posed_joint_by_joint():
         np.testing.assert_allclose(geo.capsule_b, [b for _, b in ends], rtol=0, atol=1e-15)
     both = pose_hand(rng.uniform(RANGE_LOW, RANGE_HIGH, (3, 4, 23)), shape)
     assert both.capsule_a.shape == (3, 4, 15, 3) and both.fingertips.shape == (3, 4, 5, 3)
+
+
+def test_the_compiled_renderer_is_the_reference_painter_on_random_scenes():
+    # render_frames' compiled loops against render on what a hand seldom
+    # gives: long capsules anywhere in view (near the eye, across the image,
+    # flat in the image's rows), spheres, ellipsoids and boxes of any
+    # orientation, and a box square to the camera (an odd image's middle
+    # column of rays runs exactly parallel to two of its slabs), colours and
+    # labels to the bit.
+    from mirror_neurons.data.render import Lighting, Scene, look_at, render, render_frames
+
+    rng = np.random.default_rng(17)
+    lighting = Lighting(np.array([-0.3, -0.6, -0.75]), 0.45, 0.55)
+    camera = look_at(np.array([0, 0, 0.06]), 0.0, 0.0, 0.4, 175.0, 63)
+    assert (camera.rays()[:, 31, 0] == 0).all() and set(camera.rotation.ravel()) == {-1, 0, 1}
+    scenes = []
+    for _ in range(8):
+        scene = Scene()
+        for _ in range(12):
+            a = rng.uniform(-0.2, 0.2, 3) + [0, 0, 0.06]
+            b = a + rng.normal(0, 0.15, 3)
+            if rng.uniform() < 0.25:
+                b[2] = a[2]  # level with the optical centre's row: flat in the image
+            scene.capsules.append((a, b, rng.uniform(0.003, 0.06), tuple(rng.uniform(0, 255, 3)),
+                                   int(rng.integers(1, 3))))  # fmt: skip
+        for _ in range(2):
+            axes = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+            center = rng.uniform(-0.1, 0.1, 3) + [0, 0, 0.06]
+            scene.ellipsoids.append((center, axes, rng.uniform(0.01, 0.05, 3),
+                                     tuple(rng.uniform(0, 255, 3)), 1))  # fmt: skip
+            scene.spheres.append((center[::-1].copy(), rng.uniform(0.01, 0.05),
+                                  tuple(rng.uniform(0, 255, 3)), 3))  # fmt: skip
+        square = np.eye(3) if len(scenes) % 2 else np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        center = rng.uniform(-0.05, 0.05, 3) + [0, 0, 0.06]
+        scene.boxes.append((center, square, rng.uniform(0.01, 0.06, 3),
+                            tuple(rng.uniform(0, 255, 3)), 3))  # fmt: skip
+        scenes.append(scene)
+    background = rng.uniform(0, 255, (63, 63, 3))
+    for occludes in (True, False):
+        images, labels = render_frames(scenes, camera, background, lighting, occludes)
+        for k, scene in enumerate(scenes):
+            image, label = render(scene, camera, background, lighting, occludes)
+            np.testing.assert_array_equal(labels[k], label)
+            np.testing.assert_array_equal(images[k], image)
+        assert {1, 2, 3} <= set(np.unique(labels))
