@@ -35,6 +35,7 @@ from mirror_neurons.data.hand import (
     inclination,
 )
 from mirror_neurons.data.render import HAND, render_frames, table_background
+from mirror_neurons.data.sensor import SENSORS, record
 from mirror_neurons.data.support import atomic
 from mirror_neurons.data.support.machine import cores, roomy_heap
 from mirror_neurons.data.support.validate import SettingError
@@ -61,10 +62,11 @@ MANIFEST_COLUMNS = (
 #: column (format 1.1: `self` on the learner's rows, whose handling of an
 #: object now names the grasp it made; frames and motor files of 4
 #: unchanged), 6 each sequence's frames as one lossless video by default
-#: (`SimulationConfig.frame_format`; the pixels and motor files of 5 unchanged).
-#: A recording of another
+#: (`SimulationConfig.frame_format`; the pixels and motor files of 5 unchanged),
+#: 7 the `quantile` sensor (`data/sensor.py`; `sensor="normal"` writes the
+#: frames of 6, and the motor files are those of 6). A recording of another
 #: version is stale as a kept result (it is still read, like any recording).
-SIMULATOR_VERSION = 6
+SIMULATOR_VERSION = 7
 #: Frames per second of the recordings (the motor files' clock, and the videos').
 FRAME_RATE = 15
 #: How a sequence's frames are written (`SimulationConfig.frame_format`), the default first.
@@ -106,6 +108,10 @@ class SimulationConfig:
       population people and the learner are drawn from (`world.People`) and
       the room's light (`world.LightingPool`). `SimulationConfig.world(name)`
       gives a named world's (`world.WORLDS`).
+    - `noise_sd`, `sensor`: the camera's read noise, Gaussian of SD
+      `noise_sd` grey levels, drawn as `sensor` (`data/sensor.py`
+      `SENSORS`: `quantile`, the default, or `normal`, the draws of
+      simulator versions before 7).
     - `write_masks`: also write the renderer's hand mask of every frame
       (`truth/masks/`), the ground truth of skin segmentation.
     - `frame_format`: how each sequence's frames are written: `video`, one
@@ -131,6 +137,7 @@ class SimulationConfig:
     preshape_molding: float = 0.0
     object_occludes: bool = True
     frame_format: str = FRAME_FORMATS[0]
+    sensor: str = SENSORS[0]
 
     @classmethod
     def world(cls, name: str = "default", **changes) -> SimulationConfig:
@@ -174,6 +181,10 @@ class SimulationConfig:
                 f"{{0}} must be one of {', '.join(FRAME_FORMATS)}, not {self.frame_format!r}",
                 "frame_format",
             )
+        if self.sensor not in SENSORS:
+            raise SettingError(
+                f"{{0}} must be one of {', '.join(SENSORS)}, not {self.sensor!r}", "sensor"
+            )
         if self.anticipation != 1.0 and self.reach != "human":
             raise SettingError("{0} applies to {1} human only", "anticipation", "reach")
 
@@ -185,31 +196,19 @@ def scene_background(camera, rng):
     return table_background(camera, table, wall)
 
 
-def _render_sequence(
-    traj, subject, obj, cameras, rng, noise_sd, object_occludes=True, lights=world.LightingPool()
-):
-    """Renders every frame for every eye -> {eye: (images (T,H,W,3) BGR uint8, masks)}."""
-    lighting = lights.draw(rng)
+def _render_sequence(traj, subject, obj, cameras, rng, config):
+    """Renders every frame for every eye of `config`'s design -> {eye:
+    (images (T,H,W,3) BGR uint8, masks)}."""
+    lighting = config.lighting.draw(rng)
     yaw = float(rng.uniform(0.0, 90.0))
     # The scene of each frame, shared by the eyes (it draws nothing at random).
     scenes = world.hand_scenes(traj, subject, obj, yaw)
     out = {}
     for eye, cam in cameras.items():
         bg = scene_background(cam, rng)
-        images, labels = render_frames(scenes, cam, bg, lighting, object_occludes)
-        out[eye] = (sensor(images, noise_sd, rng), labels == HAND)
+        images, labels = render_frames(scenes, cam, bg, lighting, config.object_occludes)
+        out[eye] = (record(images, config.noise_sd, rng, config.sensor), labels == HAND)
     return out
-
-
-def sensor(images: np.ndarray, noise_sd: float, rng: np.random.Generator) -> np.ndarray:
-    """What a camera records of rendered `images` (float RGB): each value
-    plus independent Gaussian read noise of SD `noise_sd`, rounded and
-    clipped to 8 bits, in OpenCV's channel order (uint8 BGR, the same
-    shape, contiguous)."""
-    noisy = rng.normal(0.0, noise_sd, images.shape)
-    noisy += images  # in place: the same sums as images + noise
-    np.clip(np.rint(noisy, out=noisy), 0, 255, out=noisy)
-    return noisy[..., ::-1].astype(np.uint8, order="C")  # RGB -> BGR in the one copy
 
 
 @dataclass(frozen=True)
@@ -333,9 +332,7 @@ def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: st
     eyes = config.rig.cameras if job.kind == "demo" else config.rig.cameras[:1]
     rig = world.RigConfig(**{**asdict(config.rig), "cameras": eyes})
     cams = world.rig_cameras(rig, job.azimuth, job.elevation, rng)
-    views = _render_sequence(
-        traj, subject, obj, cams, rng, config.noise_sd, config.object_occludes, config.lighting
-    )
+    views = _render_sequence(traj, subject, obj, cams, rng, config)
 
     root_p = Path(root)
     motor_rel = f"motor/{job.trial}.csv"

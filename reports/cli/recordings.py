@@ -7,6 +7,7 @@ import time
 from collections.abc import Callable
 
 from mirror_neurons.data.reach import REACHES
+from mirror_neurons.data.sensor import SENSORS
 from mirror_neurons.data.simulate import FRAME_FORMATS
 from mirror_neurons.data.world import WORLDS
 from mirror_neurons.reports.cli.common import (
@@ -39,6 +40,7 @@ def cmd_simulate(args) -> None:
         babble_frames=max(args.frames + 5, 2),
         write_masks=args.masks,
         frame_format=args.frame_format,
+        sensor=args.sensor,
         self_both_grips=args.self_both_grips,
         reach=args.reach,
         anticipation=args.anticipation,
@@ -91,6 +93,18 @@ def cmd_inspect(args) -> None:
     emit(args, summary, human_summary(f"{args.recording}: valid recording (format version 1)"))
 
 
+def add_sensor_argument(parser) -> None:
+    """`--sensor`: how the camera's read noise is drawn (`data/sensor.py`)."""
+    parser.add_argument(
+        "--sensor",
+        choices=SENSORS,
+        default=SENSORS[0],
+        help=f"how the camera's Gaussian read noise is drawn: {SENSORS[0]} (default), from 16 "
+        f"random bits by a table of quantiles, or {SENSORS[1]}, NumPy's float64 Gaussian (the "
+        "draws of simulator versions before 7, slower)",
+    )
+
+
 def register(sub) -> None:
     s = sub.add_parser("simulate", help="write a synthetic recording with known ground truth")
     s.add_argument("out")
@@ -117,6 +131,7 @@ def register(sub) -> None:
         default=FRAME_FORMATS[0],
         help="each sequence's frames as one lossless video (default) or a folder of PNG images",
     )
+    add_sensor_argument(s)
     # The default since masks are written only when asked; kept for scripts.
     s.add_argument("--no-masks", action="store_true", help=argparse.SUPPRESS)
     s.add_argument(

@@ -12,6 +12,7 @@ from mirror_neurons.reports.cli.common import (
     on_engine,
     seeds,
 )
+from mirror_neurons.reports.cli.recordings import add_sensor_argument
 
 
 def cmd_reproduce(args) -> None:
@@ -24,7 +25,9 @@ def cmd_reproduce(args) -> None:
     config = replace(
         base,
         seeds=seeds(args),
-        simulation=replace(base.simulation, reach=args.reach, **WORLDS[args.world]),
+        simulation=replace(
+            base.simulation, reach=args.reach, sensor=args.sensor, **WORLDS[args.world]
+        ),
     )
     summary = on_engine(args, lambda engine: reproduce(args.out, config, engine))
     emit(args, summary, lambda s: _human_reproduce(s, args.out))
@@ -60,6 +63,7 @@ def register(sub) -> None:
         default="default",
         help="the world's cameras, people and room (see mirror simulate --world); default default",
     )
+    add_sensor_argument(s)
     add_engine_arguments(s)
     add_json(s)
     s.set_defaults(func=cmd_reproduce)
