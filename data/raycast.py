@@ -29,6 +29,22 @@ def _dot(x0, x1, x2, y0, y1, y2):
 
 
 @_jit
+def _in_axes(x0, x1, x2, a):
+    """`x @ a`: the coordinates of `x` along the columns of `a` (`render._in_axes`)."""
+    return (_dot(x0, x1, x2, a[0, 0], a[1, 0], a[2, 0]),
+            _dot(x0, x1, x2, a[0, 1], a[1, 1], a[2, 1]),
+            _dot(x0, x1, x2, a[0, 2], a[1, 2], a[2, 2]))  # fmt: skip
+
+
+@_jit
+def _from_axes(a, x0, x1, x2):
+    """`a @ x` (`render._from_axes`)."""
+    return (_dot(a[0, 0], a[0, 1], a[0, 2], x0, x1, x2),
+            _dot(a[1, 0], a[1, 1], a[1, 2], x0, x1, x2),
+            _dot(a[2, 0], a[2, 1], a[2, 2], x0, x1, x2))  # fmt: skip
+
+
+@_jit
 def capsule_hits(rays, width, height, frame, squares, pa, pb, reach, ba, oa, terms, depth, owner):
     """Every capsule against the rays near its image, nearest hit kept.
 
@@ -110,21 +126,14 @@ def solid_hits(rays, width, height, frame, squares, center, axes, extent, box, s
         base = frame[s] * (width * height)
         a = axes[s]
         e0, e1, e2 = extent[s, 0], extent[s, 1], extent[s, 2]
-        c0, c1, c2 = -center[s, 0], -center[s, 1], -center[s, 2]
-        # The eye in the solid's frame (`_in_axes(-center, axes)`).
-        o0 = _dot(c0, c1, c2, a[0, 0], a[1, 0], a[2, 0])
-        o1 = _dot(c0, c1, c2, a[0, 1], a[1, 1], a[2, 1])
-        o2 = _dot(c0, c1, c2, a[0, 2], a[1, 2], a[2, 2])
+        o0, o1, o2 = _in_axes(-center[s, 0], -center[s, 1], -center[s, 2], a)  # the eye
         for row in range(v0, v1):
             for col in range(u0, u1):
                 local = row * width + col
                 pix = base + local
                 if skip[s] and labels[pix] == hand:
                     continue
-                r0, r1, r2 = rays[local, 0], rays[local, 1], rays[local, 2]
-                d0 = _dot(r0, r1, r2, a[0, 0], a[1, 0], a[2, 0])
-                d1 = _dot(r0, r1, r2, a[0, 1], a[1, 1], a[2, 1])
-                d2 = _dot(r0, r1, r2, a[0, 2], a[1, 2], a[2, 2])
+                d0, d1, d2 = _in_axes(rays[local, 0], rays[local, 1], rays[local, 2], a)
                 if box:
                     t = _box_distance(o0, o1, o2, d0, d1, d2, e0, e1, e2)
                 else:
@@ -230,29 +239,18 @@ def solid_paint(rays, width, height, owner, nearest, center, axes, extent, box, 
         local = pix % size
         t = nearest[pix]
         depth[pix] = t
-        A = axes[s]
+        a = axes[s]
         e0, e1, e2 = extent[s, 0], extent[s, 1], extent[s, 2]
-        c0, c1, c2 = -center[s, 0], -center[s, 1], -center[s, 2]
-        o0 = _dot(c0, c1, c2, A[0, 0], A[1, 0], A[2, 0])
-        o1 = _dot(c0, c1, c2, A[0, 1], A[1, 1], A[2, 1])
-        o2 = _dot(c0, c1, c2, A[0, 2], A[1, 2], A[2, 2])
-        r0, r1, r2 = rays[local, 0], rays[local, 1], rays[local, 2]
-        d0 = _dot(r0, r1, r2, A[0, 0], A[1, 0], A[2, 0])
-        d1 = _dot(r0, r1, r2, A[0, 1], A[1, 1], A[2, 1])
-        d2 = _dot(r0, r1, r2, A[0, 2], A[1, 2], A[2, 2])
+        o0, o1, o2 = _in_axes(-center[s, 0], -center[s, 1], -center[s, 2], a)
+        d0, d1, d2 = _in_axes(rays[local, 0], rays[local, 1], rays[local, 2], a)
         if box:
-            m0, m1, m2 = _box_face(o0, o1, o2, d0, d1, d2, e0, e1, e2)
-            n0 = _dot(A[0, 0], A[0, 1], A[0, 2], m0, m1, m2)
-            n1 = _dot(A[1, 0], A[1, 1], A[1, 2], m0, m1, m2)
-            n2 = _dot(A[2, 0], A[2, 1], A[2, 2], m0, m1, m2)
+            n0, n1, n2 = _from_axes(a, *_box_face(o0, o1, o2, d0, d1, d2, e0, e1, e2))
         else:
             # The hit in the unit sphere's space, over the radii, back to the camera's axes.
             m0 = (o0 / e0 + t * (d0 / e0)) / e0
             m1 = (o1 / e1 + t * (d1 / e1)) / e1
             m2 = (o2 / e2 + t * (d2 / e2)) / e2
-            n0, n1, n2 = _unit(_dot(A[0, 0], A[0, 1], A[0, 2], m0, m1, m2),
-                               _dot(A[1, 0], A[1, 1], A[1, 2], m0, m1, m2),
-                               _dot(A[2, 0], A[2, 1], A[2, 2], m0, m1, m2))  # fmt: skip
+            n0, n1, n2 = _unit(*_from_axes(a, m0, m1, m2))
         _shade(image, labels, pix, n0, n1, n2, rgb[s], label[s], light, ambient, diffuse)
 
 
