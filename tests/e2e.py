@@ -15,9 +15,10 @@ command, the machine and the versions that made it. The module is
 importable by the engine's workers: `tests/` is on the path of the process
 that starts them, and so of theirs.
 
-`--world late-closure` measures the reach of simulator versions before 4
-(reports/reference/late-closure/e2e_spread.json), the world the learner's
-repertoire test (`repertoire_task`) was measured in.
+`--world late-closure` measures the reach of simulator versions before 4,
+with the sensor of versions before 7 (`normal`), so that its recordings are
+version 3's to the byte (reports/reference/late-closure/e2e_spread.json), the
+world the learner's repertoire test (`repertoire_task`) was measured in.
 """
 
 from __future__ import annotations
@@ -44,8 +45,8 @@ from mirror_neurons.reports.sweep.engine import Engine, EngineSettings, Task
 
 NEW = ("v1", "v2", "v3", "v4")
 #: The worlds a spread is measured in: the shipped default, and the reach of
-#: simulator versions before 4 (SimulationConfig overrides).
-WORLDS = {"default": {}, "late-closure": {"reach": "late-closure"}}
+#: simulator versions before 4 with their sensor (SimulationConfig overrides).
+WORLDS = {"default": {}, "late-closure": {"reach": "late-closure", "sensor": "normal"}}
 #: The world test_repertoire's bounds were measured in.
 REPERTOIRE_WORLD = WORLDS["late-closure"]
 

@@ -161,29 +161,29 @@ _CLAIMS: dict[str, Claim] = {
 #: [min, max] beside it): `python tests/e2e_claims.py` prints the table.
 BOUNDS = {
     "appearance-v0-box": 0.9791,  # [1.0000, 1.0000] over 5 seeds
-    "appearance-new-box": 0.7761,  # [0.7188, 0.7708] over 5 seeds
-    "appearance-new": 0.5756,  # [0.5365, 0.5729] over 5 seeds
+    "appearance-new-box": 0.7657,  # [0.7083, 0.7604] over 5 seeds
+    "appearance-new": 0.5704,  # [0.5312, 0.5677] over 5 seeds
     "motor-v0": 0.9687,  # [0.9792, 1.0000] over 5 seeds
-    "weighed-ece": 0.0714,  # [0.0355, 0.0687] over 5 seeds
-    "weighed-ece-against-naive": 0.0554,  # [0.0580, 0.1059] over 5 seeds
-    "weighed-log-loss-ratio": 5.3638,  # [5.4138, 6.6508] over 5 seeds
-    "weighed-accuracy-gain": 0.0494,  # [0.0521, 0.0729] over 5 seeds
-    "inclination-box": 0.8906,  # [0.8958, 0.9688] over 5 seeds
-    "inclination-box-gain": 0.0989,  # [0.1042, 0.1875] over 5 seeds
-    "inclination-new": 0.9401,  # [0.9427, 0.9635] over 5 seeds
-    "inclination-ece": 0.0388,  # [0.0136, 0.0361] over 5 seeds
-    "inclination-reads-fingers-alike": -0.5097,  # [-0.9244, -0.5597] over 5 seeds
-    "best-pca-starts": 0.9453,  # [0.9479, 0.9609] over 3 seeds
-    "best-pca-new": 0.9609,  # [0.9635, 0.9740] over 3 seeds
-    "best-pca-ece": 0.039,  # [0.0186, 0.0364] over 3 seeds
+    "weighed-ece": 0.0708,  # [0.0311, 0.0681] over 5 seeds
+    "weighed-ece-against-naive": 0.0609,  # [0.0636, 0.1109] over 5 seeds
+    "weighed-log-loss-ratio": 5.1603,  # [5.2104, 6.5384] over 5 seeds
+    "weighed-accuracy-gain": 0.0442,  # [0.0469, 0.0729] over 5 seeds
+    "inclination-box": 0.901,  # [0.9062, 0.9375] over 5 seeds
+    "inclination-box-gain": 0.0989,  # [0.1042, 0.1771] over 5 seeds
+    "inclination-new": 0.914,  # [0.9167, 0.9583] over 5 seeds
+    "inclination-ece": 0.0435,  # [0.0258, 0.0409] over 5 seeds
+    "inclination-reads-fingers-alike": -0.2701,  # [-1.1825, -0.3202] over 5 seeds
+    "best-pca-starts": 0.9401,  # [0.9427, 0.9583] over 3 seeds
+    "best-pca-new": 0.9505,  # [0.9531, 0.9688] over 3 seeds
+    "best-pca-ece": 0.0357,  # [0.0077, 0.0331] over 3 seeds
     "best-pca-worst-object": 0.927,  # [0.9375, 0.9479] over 3 seeds
-    "best-pca-over-appearance": 0.388,  # [0.3906, 0.4323] over 3 seeds
+    "best-pca-over-appearance": 0.3828,  # [0.3854, 0.4323] over 3 seeds
     "best-starts": 0.9973,  # [1.0000, 1.0000] over 3 seeds
     "best-new": 0.9973,  # [1.0000, 1.0000] over 3 seeds
-    "best-ece": 0.0061,  # [0.0010, 0.0034] over 3 seeds
+    "best-ece": 0.0068,  # [0.0008, 0.0042] over 3 seeds
     "best-worst-object": 0.9895,  # [1.0000, 1.0000] over 3 seeds
-    "best-reads-inclination-better": 2.7782,  # [2.8283, 3.8688] over 3 seeds
-    "best-inclination-rmse": 18.5754,  # [17.6532, 18.5253] over 3 seeds
+    "best-reads-inclination-better": 2.9269,  # [2.9769, 3.4740] over 3 seeds
+    "best-inclination-rmse": 18.5662,  # [17.8700, 18.5161] over 3 seeds
 }
 
 CLAIMS = {name: replace(c, bound=BOUNDS.get(name, float("nan"))) for name, c in _CLAIMS.items()}

@@ -200,8 +200,8 @@ def test_each_route_against_the_plain_rule_on_both_worlds(lever):
 
 
 # Not met, measured (reports/findings.md, "Recognition against a plain rule"):
-# Exp IV 0.833 against 0.842 and Exp IV+ 0.935 against 0.944 in the default
-# world, Exp IV 0.331 against 0.388 in the shifted one; none of the measured
+# Exp IV 0.827 against 0.831 and Exp IV+ 0.906 against 0.938 in the default
+# world, Exp IV 0.327 against 0.375 in the shifted one; none of the measured
 # levers (demo_noise, cut_feedback, one mode) wins on both worlds. Strict: the
 # test fails as soon as a reference run meets the claim, so that the marker
 # goes with it.

@@ -131,8 +131,8 @@ def test_our_motor_model_transfers_to_new_viewpoints(fits):
 def test_learned_features_read_the_fingers_better_than_principal_components(fits):
     # The late-closure world's finding (reports/reference/late-closure/
     # e2e_spread.json: 10.83 degrees against best-pca's 12.51). In the shipped
-    # world (reports/reference/e2e_spread.json) 13.32 [13.23, 13.39] against
-    # 13.55 [13.25, 13.65]: what they add is the hand's inclination.
+    # world (reports/reference/e2e_spread.json) 13.46 [13.01, 13.49] against
+    # 13.66 [13.40, 13.69]: what they add is the hand's inclination.
     gap = median(fits["best-pca"], "new", "map_error", "rmse_deg") - median(
         fits["best"], "new", "map_error", "rmse_deg"
     )
