@@ -533,7 +533,7 @@ def render_frames(
         kept = np.flatnonzero(kept)
         nearest.fill(np.inf)
         owner.fill(-1)
-        center, axes, extent = center[kept], np.ascontiguousarray(axes[kept]), extent[kept]
+        center, axes, extent = center[kept], axes[kept], extent[kept]
         label = label[kept]
         hidden = (label == OBJECT) & (not object_occludes)
         raycast.solid_hits(rays, w, h, frame[kept], squares[kept], center, axes, extent, box,
