@@ -77,6 +77,10 @@ def mean_field_guide(config: ModelConfig, init_scale: float = 0.05) -> Callable:
         u = numpyro.sample(
             "_latent", dist.Normal(loc, scale).to_event(1), infer={"is_auxiliary": True}
         )
+        # Computed once, here: left to itself XLA fuses the Gaussian draw (an
+        # inverse error function per value) into each broadcast that reads a
+        # site, and so draws it again for every frame of the batch.
+        u = jax.lax.optimization_barrier(u)
         for name, x in _unpack(blocks, u).items():
             b = blocks[name]
             value = b.transform(x)
