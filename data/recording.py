@@ -227,8 +227,17 @@ def read_motor_table(path: Path, where: str) -> tuple[list[str], np.ndarray]:
         raise RecordingError(
             f"{path}: {where}: motor file lacks joint column(s) {', '.join(missing)}"
         )
-    values = np.empty((len(rows) - 1, len(header)))
-    for i, row in enumerate(rows[1:], start=2):
+    body = rows[1:]
+    if all(len(row) == len(header) for row in body):
+        try:  # every cell at once (numpy parses a cell as `float` does)
+            values = np.array(body, dtype=float).reshape(len(body), len(header))
+        except ValueError:
+            values = None
+        if values is not None and np.isfinite(values).all():
+            return header, values
+    # a cell refused: cell by cell, to name the first
+    values = np.empty((len(body), len(header)))
+    for i, row in enumerate(body, start=2):
         if len(row) != len(header):
             raise RecordingError(
                 f"{path}: {where}: line {i} has {len(row)} fields, the header has {len(header)}"
