@@ -18,10 +18,7 @@ the bone that starts there (0 when straight), in `FLEXION_JOINTS` order.
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
-import io
-import json
 import os
 import threading
 from dataclasses import asdict, dataclass
@@ -31,7 +28,7 @@ import cv2
 import numpy as np
 
 from mirror_neurons.data.hand import FLEXION_JOINTS
-from mirror_neurons.data.support import atomic
+from mirror_neurons.data.support.kept import keep, kept_path, read_kept
 
 N_LANDMARKS = 21
 #: Each flexion joint (`FLEXION_JOINTS` order) as (landmark before, the
@@ -161,8 +158,7 @@ def _cache_dir() -> Path:
 
 
 def _cache_path(source: Path, stamp: tuple, config: LandmarkConfig) -> Path:
-    key = json.dumps([str(Path(source).resolve()), list(stamp), asdict(config)])
-    return _cache_dir() / f"{hashlib.sha256(key.encode()).hexdigest()[:24]}.npz"
+    return kept_path(_cache_dir(), str(Path(source).resolve()), list(stamp), asdict(config))
 
 
 def read_landmarks(
@@ -173,19 +169,15 @@ def read_landmarks(
     (the frames' folder or video) and its `stamp`, the reading is kept on
     disk and read back while the files are unchanged."""
     path = _cache_path(source, stamp, config) if source is not None else None
-    if path is not None and path.exists():
-        with np.load(path, allow_pickle=False) as z:
-            if z["landmarks"].shape == (len(frames), N_LANDMARKS, 3):
-                return z["landmarks"], z["scores"]
+    kept = read_kept(path, ("landmarks", "scores")) if path is not None else None
+    if kept is not None and kept["landmarks"].shape == (len(frames), N_LANDMARKS, 3):
+        return kept["landmarks"], kept["scores"]
     estimator = _estimator(config)
     read = [estimator(f) for f in frames]
     landmarks = np.stack([r[0] for r in read]) if read else np.zeros((0, N_LANDMARKS, 3))
     scores = np.array([r[1] for r in read], float)
     if path is not None:
-        buf = io.BytesIO()
-        np.savez(buf, landmarks=landmarks, scores=scores)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        atomic.write_bytes(path, buf.getvalue())
+        keep(path, landmarks=landmarks, scores=scores)
     return landmarks, scores
 
 
