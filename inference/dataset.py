@@ -9,10 +9,12 @@ out before anything reaches a sampler.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from collections import Counter, OrderedDict
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import NamedTuple
 
@@ -36,6 +38,7 @@ from mirror_neurons.data.recording import (
     read_frames,
     read_motor,
 )
+from mirror_neurons.data.support.kept import keep, kept_path, read_kept
 from mirror_neurons.data.support.machine import cores
 from mirror_neurons.model.joint import ModelData
 
@@ -110,11 +113,23 @@ def _progress(label: str, done: int, total: int) -> None:
 #: study) then decode and segment each frame once.
 CACHE_FRAMES = 40_000
 _cache: OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+_cached = {"frames": 0}  # frames held in `_cache`, kept as it changes
 
 
 def forget_raw_features() -> None:
     """Empties the cache of frames' raw features, so that the next read decodes again."""
     _cache.clear()
+    _cached["frames"] = 0
+
+
+def _keep(key: tuple, raw: tuple[np.ndarray, np.ndarray]) -> None:
+    """Puts `raw` in the cache, dropping the least recently used beyond `CACHE_FRAMES`."""
+    if key in _cache:
+        _cached["frames"] -= len(_cache.pop(key)[1])
+    _cache[key] = raw
+    _cached["frames"] += len(raw[1])
+    while _cached["frames"] > CACHE_FRAMES and len(_cache) > 1:
+        _cached["frames"] -= len(_cache.popitem(last=False)[1][1])
 
 
 def _stamp(path: Path) -> tuple[int, int, int]:
@@ -128,16 +143,50 @@ def _raw_key(seq: SequenceInfo, config: SegmentationConfig) -> tuple:
     return (str(seq.frames), _stamp(seq.frames), config)
 
 
+#: Where raw features are kept on disk beside the memory (`keeping_raw_features`).
+_store: dict[str, Path | None] = {"folder": None}
+
+
+@contextlib.contextmanager
+def keeping_raw_features(folder: str | Path | None) -> Iterator[None]:
+    """Within the block, the raw features computed of a sequence are kept in
+    `folder` (one file per sequence, under its frames' path and stamp and the
+    segmentation's settings) and read back from it, so that processes that
+    read one recording decode and segment each frame once between them
+    (None: memory only)."""
+    before = _store["folder"]
+    _store["folder"] = Path(folder) if folder is not None else None
+    try:
+        yield
+    finally:
+        _store["folder"] = before
+
+
 def _extract(seq: SequenceInfo, config) -> tuple[np.ndarray, np.ndarray]:
     if isinstance(config, LandmarkConfig):  # the estimator's reading, kept on disk
         raw = landmark_features(
             read_frames(seq), config, source=seq.frames, stamp=_stamp(seq.frames)
         )
     else:
-        raw = extract_raw(read_frames(seq), config, workers=1)
+        raw = _segmented(seq, config)
     for arr in raw:
         arr.flags.writeable = False  # shared between callers
     return raw[0], raw[1]
+
+
+def _segmented(seq: SequenceInfo, config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The study's raw features of `seq`'s frames, from the store where kept there."""
+    folder = _store["folder"]
+    if folder is None:
+        return extract_raw(read_frames(seq), config, workers=1)
+    path = kept_path(folder, str(Path(seq.frames).resolve()), list(_stamp(seq.frames)),
+                     asdict(config))  # fmt: skip
+    kept = read_kept(path, ("values", "found"))
+    if kept is not None and kept["values"].shape == (len(kept["found"]), config.n_raw):
+        return kept["values"], kept["found"]
+    values, found = extract_raw(read_frames(seq), config, workers=1)
+    keep(path, values=values, found=found)
+    return values, found
 
 
 def raw_features(
@@ -170,9 +219,8 @@ def raw_features(
     with ThreadPoolExecutor(workers) as pool:
         computed = pool.map(lambda seq: _extract(seq, config), todo.values())
         for key, raw in zip(todo, computed, strict=True):
-            found[key] = _cache[key] = raw
-            while sum(len(v[1]) for v in _cache.values()) > CACHE_FRAMES and len(_cache) > 1:
-                _cache.popitem(last=False)
+            found[key] = raw
+            _keep(key, raw)
             done += 1
             if progress:
                 _progress("features", done, len(sequences))

@@ -7,6 +7,8 @@
       recordings/<i>-<key>.json            the map study's result of its i-th recording
       runs/seed<S>/<name>.json             an experiment's result under its key
       runs/seed<S>/<name>.npz              its log scores and predictive draws
+      features/<key>.npz                   a sequence's raw features, kept by the
+                                           first task that computes them
       results.json, report.md, figures/    the summary, its report and figures
       sweep.json                           what the sweep cost
 """
@@ -33,6 +35,11 @@ class OutLayout:
     @property
     def runs(self) -> Path:
         return self.root / "runs"
+
+    @property
+    def features(self) -> Path:
+        """Raw features of the recordings' frames (`inference.dataset.keeping_raw_features`)."""
+        return self.root / "features"
 
     def recording(self, seed: int) -> Path:
         """Seed `seed`'s recording."""

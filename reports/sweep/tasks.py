@@ -14,7 +14,9 @@ returns a small summary:
 - `experiment_task`: one (seed, experiment) fit, scored,
   `OUT/runs/seed<S>/<E>.json` and its `.npz` of log scores and predictive
   draws, both holding the key; the `.npz` is written first, so that the
-  JSON marks a finished task. Its key (`experiment_key`): the experiment,
+  JSON marks a finished task. The raw features of the frames it reads are
+  kept in `OUT/features/`, so that the tasks of one recording decode and
+  segment its frames once between them. Its key (`experiment_key`): the experiment,
   its fit's settings, the recording's design, the object, the seed, the
   result's version (`RESULT_VERSION`) and the versions of this package and
   of the libraries that compute it.
@@ -45,6 +47,7 @@ from mirror_neurons.data.simulate import (
     simulate_part,
 )
 from mirror_neurons.data.support import atomic
+from mirror_neurons.inference.dataset import keeping_raw_features
 from mirror_neurons.reports.studies.experiments import (
     AFFORDANCE_VERSION,
     Experiment,
@@ -221,7 +224,8 @@ def experiment_task(
     (or the recordings read as one, `open_recording`) and
     writes its result under `key` (`experiment_key`) -> the few numbers
     the log shows."""
-    res, log_score, ppc = run_experiment(open_recording(recording), exp, config, seed)
+    with keeping_raw_features(OutLayout(out).features):
+        res, log_score, ppc = run_experiment(open_recording(recording), exp, config, seed)
     res["fingerprint"] = key
     path = OutLayout(out).run(seed, exp.name)
     buf = io.BytesIO()
@@ -250,7 +254,8 @@ def affordance_key(config: ReproduceConfig, seed: int) -> str:
 def affordance_task(out: str, recording: str, config: ReproduceConfig, seed: int, key: str) -> dict:
     """The affordance study (`experiments.affordance_study`) on seed's
     recording, written under `key` -> its accuracy with and without the prior."""
-    res = affordance_study(load_recording(recording, check_frames=False), config, seed)
+    with keeping_raw_features(OutLayout(out).features):
+        res = affordance_study(load_recording(recording, check_frames=False), config, seed)
     res["fingerprint"] = key
     atomic.write_text(
         OutLayout(out).run(seed, "affordance"), json.dumps(res, indent=1, sort_keys=True) + "\n"

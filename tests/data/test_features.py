@@ -293,3 +293,64 @@ def test_raw_features_are_cached_until_a_frame_changes(tiny_recording, tmp_path)
     ((changed, found_now),) = raw_features([seq], cfg, progress=False)
     assert found[-1] and not found_now[-1]  # the black frame has no hand: recomputed
     np.testing.assert_array_equal(changed[:-1], first[:-1])
+
+
+def test_the_raw_feature_cache_drops_the_least_recently_used_beyond_its_bound(
+    tiny_recording, monkeypatch
+):
+    from mirror_neurons.inference import dataset
+
+    seqs = load_recording(tiny_recording).select(role="demonstration")[:3]
+    n = [s.n_frames for s in seqs]
+    cfg = SegmentationConfig()
+    dataset.forget_raw_features()
+    # room for the last two sequences: the first is dropped when the third comes
+    monkeypatch.setattr(dataset, "CACHE_FRAMES", n[1] + n[2])
+    assert n[0] + n[1] <= n[1] + n[2] < sum(n)  # (the fixture's sequences allow it)
+    a, b, _ = dataset.raw_features(seqs, cfg, progress=False, workers=1)
+    assert [key[0] for key in dataset._cache] == [str(seqs[1].frames), str(seqs[2].frames)]
+    assert dataset._cached["frames"] == n[1] + n[2]
+    ((b_again, _),) = dataset.raw_features([seqs[1]], cfg, progress=False)
+    assert b_again is b[0]  # still held: served from memory
+    ((a_again, _),) = dataset.raw_features([seqs[0]], cfg, progress=False)
+    assert a_again is not a[0]  # dropped first, decoded again
+    np.testing.assert_array_equal(a_again, a[0])
+    dataset.forget_raw_features()
+    assert not dataset._cache and dataset._cached["frames"] == 0
+
+
+def test_raw_features_kept_on_disk_are_read_back_by_a_process_that_has_none_in_memory(
+    tiny_recording, tmp_path, monkeypatch
+):
+    import shutil
+    from dataclasses import replace
+
+    from mirror_neurons.inference import dataset
+
+    copy = tmp_path / "rec"
+    shutil.copytree(tiny_recording, copy)
+    seqs = load_recording(copy, check_frames=False).select(role="demonstration")[:2]
+    cfg = SegmentationConfig()
+    store = tmp_path / "features"
+    dataset.forget_raw_features()
+    with dataset.keeping_raw_features(store):
+        made = dataset.raw_features(seqs, cfg, progress=False, workers=1)
+    assert len(list(store.glob("*.npz"))) == 2
+    dataset.forget_raw_features()  # as in another process: nothing in memory
+
+    def refused(*args, **kwargs):
+        raise AssertionError("decoded again")
+
+    monkeypatch.setattr(dataset, "extract_raw", refused)
+    with dataset.keeping_raw_features(store):
+        read = dataset.raw_features(seqs, cfg, progress=False, workers=1)
+    for (v, f), (v2, f2) in zip(made, read, strict=True):
+        np.testing.assert_array_equal(v2, v)
+        np.testing.assert_array_equal(f2, f)
+    dataset.forget_raw_features()
+    with pytest.raises(AssertionError, match="decoded again"):  # outside the block: memory only
+        dataset.raw_features(seqs[:1], cfg, progress=False, workers=1)
+    # other segmentation settings are another key: computed, not read
+    with dataset.keeping_raw_features(store), pytest.raises(AssertionError, match="decoded again"):
+        dataset.raw_features(seqs[:1], replace(cfg, crop_size=cfg.crop_size * 2), progress=False)
+    dataset.forget_raw_features()
