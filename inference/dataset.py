@@ -10,11 +10,13 @@ out before anything reaches a sampler.
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 from collections import Counter, OrderedDict
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 from typing import NamedTuple
 
@@ -112,7 +114,9 @@ def _progress(label: str, done: int, total: int) -> None:
 #: frames (~4 KB each): fits of one recording (Exp IV and IV+, the affordance
 #: study) then decode and segment each frame once.
 CACHE_FRAMES = 40_000
-_cache: OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+#: A sequence's raw features: values `(T, D)` and whether a hand was found `(T,)`.
+RawPair = tuple[np.ndarray, np.ndarray]
+_cache: OrderedDict[tuple, RawPair] = OrderedDict()
 _cached = {"frames": 0}  # frames held in `_cache`, kept as it changes
 
 
@@ -162,30 +166,58 @@ def keeping_raw_features(folder: str | Path | None) -> Iterator[None]:
         _store["folder"] = before
 
 
-def _extract(seq: SequenceInfo, config) -> tuple[np.ndarray, np.ndarray]:
+def _extract(
+    seq: SequenceInfo, config, share: bool = False
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """`seq`'s raw features; None where `share` and another process is
+    computing them for the store (`_segmented`)."""
     if isinstance(config, LandmarkConfig):  # the estimator's reading, kept on disk
         raw = landmark_features(
             read_frames(seq), config, source=seq.frames, stamp=_stamp(seq.frames)
         )
     else:
-        raw = _segmented(seq, config)
+        raw = _segmented(seq, config, share)
+    if raw is None:
+        return None
     for arr in raw:
         arr.flags.writeable = False  # shared between callers
     return raw[0], raw[1]
 
 
-def _segmented(seq: SequenceInfo, config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
-    """The study's raw features of `seq`'s frames, from the store where kept there."""
+def stored_at(folder: Path, seq: SequenceInfo, config: SegmentationConfig) -> Path:
+    """The file of `seq`'s raw features in the store `folder`: under its
+    frames' path and stamp and the segmentation's settings."""
+    return kept_path(folder, str(Path(seq.frames).resolve()), list(_stamp(seq.frames)),
+                     asdict(config))  # fmt: skip
+
+
+def _segmented(
+    seq: SequenceInfo, config: SegmentationConfig, share: bool = False
+) -> RawPair | None:
+    """The study's raw features of `seq`'s frames, from the store where kept
+    there. With `share`, a sequence another process has claimed (a `.claim`
+    file beside its features, made before it computes them) is left to it:
+    None, and the caller asks again once it has done the rest."""
     folder = _store["folder"]
     if folder is None:
         return extract_raw(read_frames(seq), config, workers=1)
-    path = kept_path(folder, str(Path(seq.frames).resolve()), list(_stamp(seq.frames)),
-                     asdict(config))  # fmt: skip
+    path = stored_at(folder, seq, config)
     kept = read_kept(path, ("values", "found"))
     if kept is not None and kept["values"].shape == (len(kept["found"]), config.n_raw):
         return kept["values"], kept["found"]
-    values, found = extract_raw(read_frames(seq), config, workers=1)
-    keep(path, values=values, found=found)
+    claim = path.with_suffix(".claim")
+    if share:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.close(os.open(claim, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            return None
+    try:
+        values, found = extract_raw(read_frames(seq), config, workers=1)
+        keep(path, values=values, found=found)
+    finally:
+        if share:
+            claim.unlink(missing_ok=True)
     return values, found
 
 
@@ -217,13 +249,23 @@ def raw_features(
         _progress("features", done, len(sequences))
     workers = min(workers or cores(), max(len(todo), 1))
     with ThreadPoolExecutor(workers) as pool:
-        computed = pool.map(lambda seq: _extract(seq, config), todo.values())
-        for key, raw in zip(todo, computed, strict=True):
-            found[key] = raw
-            _keep(key, raw)
-            done += 1
-            if progress:
-                _progress("features", done, len(sequences))
+        # Where the store is shared, sequences another process is computing
+        # are left to it at first, and read (or computed) after the rest.
+        for share in (True, False) if _store["folder"] is not None else (False,):
+            computed = pool.map(partial(_extract, config=config, share=share), todo.values())
+            left = {}
+            for (key, seq), raw in zip(todo.items(), computed, strict=True):
+                if raw is None:
+                    left[key] = seq
+                    continue
+                found[key] = raw
+                _keep(key, raw)
+                done += 1
+                if progress:
+                    _progress("features", done, len(sequences))
+            todo = left
+            if not todo:
+                break
     return [found[key] for key in keys]
 
 

@@ -354,3 +354,44 @@ def test_raw_features_kept_on_disk_are_read_back_by_a_process_that_has_none_in_m
     with dataset.keeping_raw_features(store), pytest.raises(AssertionError, match="decoded again"):
         dataset.raw_features(seqs[:1], replace(cfg, crop_size=cfg.crop_size * 2), progress=False)
     dataset.forget_raw_features()
+
+
+@pytest.mark.parametrize("finished", [True, False])
+def test_a_sequence_another_process_is_computing_is_read_once_it_is_done_or_computed_last(
+    tiny_recording, tmp_path, monkeypatch, finished
+):
+    """The other process's claim on the first sequence is honoured: the rest
+    come first, then the first is read from the store where the other
+    process kept it meanwhile (`finished`), or computed here."""
+    from mirror_neurons.data.support.kept import keep
+    from mirror_neurons.inference import dataset
+
+    seqs = load_recording(tiny_recording, check_frames=False).select(role="demonstration")[:3]
+    cfg = SegmentationConfig()
+    dataset.forget_raw_features()
+    truth = dataset.raw_features(seqs, cfg, progress=False, workers=1)
+    dataset.forget_raw_features()
+    store = tmp_path / "features"
+    first = dataset.stored_at(store, seqs[0], cfg)
+    store.mkdir()
+    first.with_suffix(".claim").touch()  # the other process's claim
+    decoded = []
+    read = dataset.read_frames
+
+    def reading(seq):
+        decoded.append(seq.sequence)
+        if finished and len(decoded) == 1:  # meanwhile the other process keeps its sequence
+            keep(first, values=truth[0][0], found=truth[0][1])
+        return read(seq)
+
+    monkeypatch.setattr(dataset, "read_frames", reading)
+    with dataset.keeping_raw_features(store):
+        got = dataset.raw_features(seqs, cfg, progress=False, workers=1)
+    order = [s.sequence for s in (seqs[1:] if finished else [*seqs[1:], seqs[0]])]
+    assert decoded == order
+    for (v, f), (v2, f2) in zip(truth, got, strict=True):
+        np.testing.assert_array_equal(v2, v)
+        np.testing.assert_array_equal(f2, f)
+    assert first.with_suffix(".claim").exists()  # the other process's, left to it
+    assert sorted(p.suffix for p in store.iterdir()) == [".claim", ".npz", ".npz", ".npz"]
+    dataset.forget_raw_features()
