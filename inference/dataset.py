@@ -126,7 +126,7 @@ def forget_raw_features() -> None:
     _cached["frames"] = 0
 
 
-def _keep(key: tuple, raw: tuple[np.ndarray, np.ndarray]) -> None:
+def _keep(key: tuple, raw: RawPair) -> None:
     """Puts `raw` in the cache, dropping the least recently used beyond `CACHE_FRAMES`."""
     if key in _cache:
         _cached["frames"] -= len(_cache.pop(key)[1])
@@ -166,9 +166,7 @@ def keeping_raw_features(folder: str | Path | None) -> Iterator[None]:
         _store["folder"] = before
 
 
-def _extract(
-    seq: SequenceInfo, config, share: bool = False
-) -> tuple[np.ndarray, np.ndarray] | None:
+def _extract(seq: SequenceInfo, config, share: bool = False) -> RawPair | None:
     """`seq`'s raw features; None where `share` and another process is
     computing them for the store (`_segmented`)."""
     if isinstance(config, LandmarkConfig):  # the estimator's reading, kept on disk
@@ -236,7 +234,8 @@ def raw_features(
     threads (default: one per core), a sequence to a thread: OpenCV and
     numpy release the GIL, and a sequence's frames are too few to share
     out among threads themselves. Each frame's features are the same
-    whichever thread computes them."""
+    whichever thread computes them. Within `keeping_raw_features`, they are
+    also read from and kept in its folder, shared with other processes."""
     keys = [_raw_key(seq, config) for seq in sequences]
     found: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
     for key in keys:
