@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from mirror_neurons.data.recording import load_recording
 from mirror_neurons.reports.cli import main
 from mirror_neurons.reports.studies import reproduce as rp
 from mirror_neurons.reports.studies.experiments import TINY
@@ -34,11 +35,36 @@ def _reproduce(out: Path, *flags: str) -> tuple[str, dict]:
 
 
 @pytest.fixture(scope="module")
-def in_process(tmp_path_factory):
-    results, sweep = _reproduce(tmp_path_factory.mktemp("here") / "out", "--workers", "0")
+def in_process_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("here") / "out"
+    results, sweep = _reproduce(out, "--workers", "0")
     assert sweep["mode"] == "in-process" and sweep["processes"] == 1
     assert sweep["tasks_run"] == TASKS
-    return results
+    return results, out
+
+
+@pytest.fixture(scope="module")
+def in_process(in_process_run):
+    return in_process_run[0]
+
+
+def test_the_fits_keep_the_raw_features_of_what_they_read_and_leave_no_claim(in_process_run):
+    """OUT/features holds a file for each sequence some fit reads, and no
+    other file: every demonstration of the viewpoints the experiments name
+    (the affordance study reads all objects), the learner's own grasps and
+    its self-observation."""
+    from mirror_neurons.data.features import SegmentationConfig
+    from mirror_neurons.inference.dataset import stored_at
+    from mirror_neurons.reports.studies.experiments import ROWS
+    from mirror_neurons.reports.sweep.layout import OutLayout
+
+    layout = OutLayout(in_process_run[1])
+    recording = load_recording(layout.recording(0), check_frames=False)
+    views = {v for e in ROWS for v in e.train_views + (e.test_views or ())}
+    read = [s for s in recording.sequences if s.role != "demonstration" or s.viewpoint in views]
+    assert len(read) < len(recording.sequences)  # (the tiny design has a viewpoint none reads)
+    files = {stored_at(layout.features, s, SegmentationConfig()) for s in read}
+    assert set(layout.features.iterdir()) == files
 
 
 def test_an_embedded_cluster_of_two_workers_loses_nothing_to_a_killed_worker(
