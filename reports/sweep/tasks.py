@@ -31,7 +31,6 @@ asked for (or that cannot be read) is stale, and the task runs again.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 from dataclasses import asdict
 from importlib.metadata import PackageNotFoundError, version
@@ -47,6 +46,7 @@ from mirror_neurons.data.simulate import (
     simulate_part,
 )
 from mirror_neurons.data.support import atomic
+from mirror_neurons.data.support.kept import keep
 from mirror_neurons.inference.dataset import keeping_raw_features
 from mirror_neurons.reports.studies.experiments import (
     AFFORDANCE_VERSION,
@@ -228,10 +228,9 @@ def experiment_task(
         res, log_score, ppc = run_experiment(open_recording(recording), exp, config, seed)
     res["fingerprint"] = key
     path = OutLayout(out).run(seed, exp.name)
-    buf = io.BytesIO()
     sequences = np.array([r["sequence"] for r in res["test_sequences"]])
-    np.savez(buf, log_score=log_score, sequences=sequences, fingerprint=np.array(key), **ppc)
-    atomic.write_bytes(path.with_suffix(".npz"), buf.getvalue())
+    keep(path.with_suffix(".npz"), log_score=log_score, sequences=sequences,
+         fingerprint=np.array(key), **ppc)  # fmt: skip
     atomic.write_text(path, json.dumps(res, indent=1, sort_keys=True) + "\n")
     return {k: res[k] for k in ("train_accuracy", "test_accuracy", "seconds")}
 
