@@ -166,15 +166,14 @@ def keeping_raw_features(folder: str | Path | None) -> Iterator[None]:
         _store["folder"] = before
 
 
-def _extract(seq: SequenceInfo, config, share: bool = False) -> RawPair | None:
-    """`seq`'s raw features; None where `share` and another process is
-    computing them for the store (`_segmented`)."""
+def _extract(seq: SequenceInfo, stamp: tuple, config, share: bool = False) -> RawPair | None:
+    """`seq`'s raw features, its frames' files stamped `stamp` (`_stamp`);
+    None where `share` and another process is computing them for the store
+    (`_segmented`)."""
     if isinstance(config, LandmarkConfig):  # the estimator's reading, kept on disk
-        raw = landmark_features(
-            read_frames(seq), config, source=seq.frames, stamp=_stamp(seq.frames)
-        )
+        raw = landmark_features(read_frames(seq), config, source=seq.frames, stamp=stamp)
     else:
-        raw = _segmented(seq, config, share)
+        raw = _segmented(seq, stamp, config, share)
     if raw is None:
         return None
     for arr in raw:
@@ -182,15 +181,17 @@ def _extract(seq: SequenceInfo, config, share: bool = False) -> RawPair | None:
     return raw[0], raw[1]
 
 
-def stored_at(folder: Path, seq: SequenceInfo, config: SegmentationConfig) -> Path:
+def stored_at(folder: Path, seq: SequenceInfo, config: SegmentationConfig,
+              stamp: tuple | None = None) -> Path:  # fmt: skip
     """The file of `seq`'s raw features in the store `folder`: under its
-    frames' path and stamp and the segmentation's settings."""
-    return kept_path(folder, str(Path(seq.frames).resolve()), list(_stamp(seq.frames)),
-                     asdict(config))  # fmt: skip
+    frames' path and `stamp` (`_stamp`, taken now if not given) and the
+    segmentation's settings."""
+    stamp = _stamp(seq.frames) if stamp is None else stamp
+    return kept_path(folder, str(Path(seq.frames).resolve()), list(stamp), asdict(config))
 
 
 def _segmented(
-    seq: SequenceInfo, config: SegmentationConfig, share: bool = False
+    seq: SequenceInfo, stamp: tuple, config: SegmentationConfig, share: bool = False
 ) -> RawPair | None:
     """The study's raw features of `seq`'s frames, from the store where kept
     there. With `share`, a sequence another process has claimed (a `.claim`
@@ -199,7 +200,7 @@ def _segmented(
     folder = _store["folder"]
     if folder is None:
         return extract_raw(read_frames(seq), config, workers=1)
-    path = stored_at(folder, seq, config)
+    path = stored_at(folder, seq, config, stamp)
     kept = read_kept(path, ("values", "found"))
     if kept is not None and kept["values"].shape == (len(kept["found"]), config.n_raw):
         return kept["values"], kept["found"]
@@ -237,7 +238,7 @@ def raw_features(
     whichever thread computes them. Within `keeping_raw_features`, they are
     also read from and kept in its folder, shared with other processes."""
     keys = [_raw_key(seq, config) for seq in sequences]
-    found: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+    found: dict[tuple, RawPair] = {}
     for key in keys:
         if key in _cache:
             _cache.move_to_end(key)
@@ -247,11 +248,16 @@ def raw_features(
     if progress and not todo:
         _progress("features", done, len(sequences))
     workers = min(workers or cores(), max(len(todo), 1))
+
+    def extract(item: tuple[tuple, SequenceInfo], share: bool) -> RawPair | None:
+        (_, stamp, _), seq = item  # the key's stamp: the files are stamped once
+        return _extract(seq, stamp, config, share)
+
     with ThreadPoolExecutor(workers) as pool:
         # Where the store is shared, sequences another process is computing
         # are left to it at first, and read (or computed) after the rest.
         for share in (True, False) if _store["folder"] is not None else (False,):
-            computed = pool.map(partial(_extract, config=config, share=share), todo.values())
+            computed = pool.map(partial(extract, share=share), todo.items())
             left = {}
             for (key, seq), raw in zip(todo.items(), computed, strict=True):
                 if raw is None:
