@@ -52,6 +52,7 @@ from jaxtyping import Array, Bool, Float, Int
 from mirror_neurons.model.config import ModelConfig
 from mirror_neurons.model.likelihood import Mixture, observation, own_cell_loglik
 from mirror_neurons.model.mixture import lowrank_logpdf
+from mirror_neurons.model.subsample import numpyro_subsample
 from mirror_neurons.model.vmm import (
     DeepWeights,
     VMMWeights,
@@ -302,7 +303,7 @@ def grasp_model(config: ModelConfig, data: ModelData, init: dict | None = None) 
         # A random subsample per SVI step; the plate scales it up to all nb frames.
         # Padded rows count zero: drawn uniformly from all nb rows and scaled by
         # nb / batch, the real rows' sum stays unbiased.
-        with numpyro.plate("self_frames", nb, subsample_size=batch) as idx:
+        with numpyro_subsample(), numpyro.plate("self_frames", nb, subsample_size=batch) as idx:
             v = data.self_v[idx]
             ll = _frame_error_loglik(
                 data.self_m[idx] - map_forward(vmm, v), noise, noise_w, v, factor
