@@ -24,6 +24,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from mirror_neurons.data.support.xla import use_compile_level
+
+use_compile_level()  # before JAX's CPU backend starts, which reads XLA_FLAGS then
+
 from mirror_neurons.data.recording import Recording, RecordingError, load_recording
 from mirror_neurons.data.simulate import SimulationConfig
 from mirror_neurons.data.simulate import simulate as _simulate

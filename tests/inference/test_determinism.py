@@ -1,6 +1,7 @@
 """The same key gives the same fit to the bit on one machine: in another
-process, with one feature-extraction thread or one per core, and with XLA
-on one thread or on all cores."""
+process, with one feature-extraction thread or one per core, with XLA on
+one thread or on all cores, and compiled at the package's LLVM level
+(`data.support.xla`) or at XLA's own default."""
 
 import json
 import os
@@ -10,11 +11,13 @@ import sys
 import numpy as np
 import pytest
 
+from mirror_neurons.data.support.xla import COMPILE_LEVEL, LEVEL_FLAG
+
 #: Fits the tiny recording (argv[1]) and writes its draws, diagnostics and
 #: evaluation to argv[2]; argv[3] is the number of feature threads (0: one
 #: per core). XLA's threads are set by the environment it starts in.
 SCRIPT = """
-import json, sys
+import json, os, sys
 import numpy as np
 import jax
 from mirror_neurons.data.recording import load_recording
@@ -32,12 +35,14 @@ model = fit(rec, key=jax.random.PRNGKey(7), preset="study", overrides=overrides,
 scores = dict(evaluate(model, rec, viewpoints=("v2", "v3")))
 np.savez(sys.argv[2] + ".npz", **model.flat_draws())
 with open(sys.argv[2] + ".json", "w") as f:
-    json.dump({"diagnostics": model.diagnostics, "evaluation": scores}, f, sort_keys=True,
-              default=float)
+    json.dump({"diagnostics": model.diagnostics, "evaluation": scores,
+               "xla_flags": os.environ["XLA_FLAGS"]}, f, sort_keys=True, default=float)
 """
 
 #: XLA confined to one thread (what a Dask worker of one thread runs).
 ONE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+#: XLA's own default level for its LLVM backend, in place of the package's.
+XLA_DEFAULT_LEVEL = f"{LEVEL_FLAG}=3"
 
 
 def _start_fit(recording, out, feature_threads, xla_flags, hash_seed):
@@ -72,10 +77,11 @@ LOSS_TRACE = ("final_loss", "loss_per_frame", "tail_relative_change")
 @pytest.mark.slow
 def test_a_fit_is_the_same_to_the_bit_in_another_process_on_other_threads(tiny_recording, tmp_path):
     """Two processes, the second with one feature thread (the first: one
-    per core), XLA on one thread (the first: on all cores) and another
-    string hash seed."""
+    per core), XLA on one thread (the first: on all cores) and at XLA's
+    default level (the first: the package's) and another string hash seed."""
+    assert COMPILE_LEVEL != 3  # the two levels differ
     # (side by side: what they share is the cores, which decide no bit)
-    runs = (("a", 0, None, 1), ("b", 1, ONE_THREAD, 2))
+    runs = (("a", 0, None, 1), ("b", 1, f"{ONE_THREAD} {XLA_DEFAULT_LEVEL}", 2))
     procs = [_start_fit(tiny_recording, tmp_path / out, *rest) for out, *rest in runs]
     try:
         assert [p.wait(timeout=600) for p in procs] == [0, 0]
@@ -83,6 +89,8 @@ def test_a_fit_is_the_same_to_the_bit_in_another_process_on_other_threads(tiny_r
         for p in procs:
             p.kill()
     base, other = _read_fit(tmp_path / "a"), _read_fit(tmp_path / "b")
+    flags = base[1].pop("xla_flags"), other[1].pop("xla_flags")
+    assert flags == (f"{LEVEL_FLAG}={COMPILE_LEVEL}", f"{ONE_THREAD} {XLA_DEFAULT_LEVEL}")
     assert base[0].keys() == other[0].keys()
     for name in base[0]:
         np.testing.assert_array_equal(base[0][name], other[0][name], err_msg=name)
