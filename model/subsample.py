@@ -74,9 +74,6 @@ class numpyro_subsample(Messenger):  # noqa: N801 (used as a handler, as numpyro
     `fisher_yates_subsample` where numpyro would run its loop (a CPU)."""
 
     def process_message(self, msg):
-        if msg["type"] == "plate" and msg["fn"] is _subsample_fn and _on_cpu():
+        on_cpu = jax.default_backend() == "cpu"
+        if msg["type"] == "plate" and msg["fn"] is _subsample_fn and on_cpu:
             msg["fn"] = fisher_yates_subsample
-
-
-def _on_cpu() -> bool:
-    return jax.default_backend() == "cpu"
