@@ -74,6 +74,8 @@ class numpyro_subsample(Messenger):  # noqa: N801 (used as a handler, as numpyro
     `fisher_yates_subsample` where numpyro would run its loop (a CPU)."""
 
     def process_message(self, msg):
-        on_cpu = jax.default_backend() == "cpu"
-        if msg["type"] == "plate" and msg["fn"] is _subsample_fn and on_cpu:
-            msg["fn"] = fisher_yates_subsample
+        # The handler stays on for the plate's body: only the plate's draw is asked
+        # for the backend.
+        if msg["type"] == "plate" and msg["fn"] is _subsample_fn:
+            if jax.default_backend() == "cpu":
+                msg["fn"] = fisher_yates_subsample
