@@ -53,6 +53,26 @@ from mirror_neurons.data.support.validate import SettingError
 #: The environment variable that names an existing cluster's scheduler.
 SCHEDULER_ENV = "MIRROR_SCHEDULER"
 
+#: Dask's settings for the embedded cluster (its scheduler, nannies and
+#: workers; an existing cluster keeps its own). Dask's defaults wake every
+#: process many times a second for things a sweep never reads, on the cores
+#: the tasks run on.
+EMBEDDED_CLUSTER_CONFIG = {
+    # a process per worker, started afresh (no copy of this one's JAX state)
+    "distributed.worker.multiprocessing-method": "spawn",
+    # the statistical profiler walks the running task's stack every 10 ms,
+    # for a dashboard the embedded cluster does not serve
+    "distributed.worker.profile.enabled": False,
+    # each server's check that its event loop is not blocked, every 20 ms
+    "distributed.admin.tick.interval": "1s",
+    # the CPU, memory and network time series of the dashboard, every 500 ms
+    "distributed.admin.system-monitor.interval": "2s",
+    # the engine hands a task out only when a worker is free: nothing to steal
+    "distributed.scheduler.work-stealing": False,
+    # the workers' memory against `memory_limit`, every 100 ms
+    "distributed.worker.memory.monitor-interval": "500ms",
+}
+
 
 class EngineError(SettingError):
     """The engine cannot run the sweep (an unreachable scheduler, a bad
@@ -331,7 +351,7 @@ class Engine:
 
     def _start_embedded(self) -> None:
         n = self.settings.workers or cores()
-        with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
+        with dask.config.set(EMBEDDED_CLUSTER_CONFIG):
             self._cluster = LocalCluster(
                 n_workers=n,
                 threads_per_worker=1,

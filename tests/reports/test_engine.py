@@ -4,6 +4,7 @@ study's sweep on every kind of cluster is in test_sweep.py, slow)."""
 import os
 from pathlib import Path
 
+import dask
 import jax
 import jax.numpy as jnp
 import pytest
@@ -185,6 +186,30 @@ def test_each_task_counts_what_it_compiled():
     assert first.programs + first.cache_hits >= 1 and first.compile_seconds + first.read_seconds > 0
     # the same program again: jit's own cache, neither compiled nor read
     assert again.programs == 0 and again.cache_hits == 0
+
+
+def test_the_embedded_cluster_runs_without_dasks_background_work():
+    """The cluster's worker runs with `EMBEDDED_CLUSTER_CONFIG` (no profiler),
+    and its scheduler (in this process, made under it) steals no work and
+    checks its event loop once a second."""
+    with Engine(EngineSettings(workers=1, progress=False)) as running:
+        running._start_embedded()
+        client = running._client
+        keys = sorted(eng.EMBEDDED_CLUSTER_CONFIG)
+        seen = client.run(
+            lambda dask_worker: (
+                [dask.config.get(k) for k in keys],
+                sorted(dask_worker.periodic_callbacks),
+            )
+        )
+        scheduler = running._cluster.scheduler
+        extensions = sorted(scheduler.extensions)
+        tick_ms = scheduler.periodic_callbacks["tick"].callback_time
+    ((values, callbacks),) = seen.values()
+    assert values == [eng.EMBEDDED_CLUSTER_CONFIG[k] for k in keys]
+    assert "heartbeat" in callbacks and "profile" not in callbacks
+    assert "stealing" not in extensions and "shuffle" in extensions
+    assert tick_ms == 1000
 
 
 def test_a_worker_is_pinned_to_its_share_of_the_cores():
