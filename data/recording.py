@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path, PurePosixPath
 
@@ -106,20 +107,48 @@ class Recording:
         return out
 
 
-def _resolve(root: Path, rel: str, column: str, where: str) -> Path:
-    if rel.strip() == "":
-        raise RecordingError(f"{where}: '{column}' is empty")
-    pure = PurePosixPath(rel.replace("\\", "/"))
-    if pure.is_absolute() or Path(rel).is_absolute():
-        raise RecordingError(f"{where}: {column} path '{rel}' leaves the recording (absolute path)")
-    if ".." in pure.parts:
-        raise RecordingError(f"{where}: {column} path '{rel}' leaves the recording (through '..')")
-    path = root / pure
-    if not path.exists():
-        raise RecordingError(f"{where}: {column} path '{rel}' does not exist")
-    if not path.resolve().is_relative_to(root.resolve()):
-        raise RecordingError(f"{where}: {column} path '{rel}' leaves the recording (link outside)")
-    return path
+class _Resolver:
+    """Resolves a manifest's relative paths inside `root`, refusing any that
+    leaves it: each folder's real path is found once, and a file's is its
+    folder's unless the file itself is a link."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        self._inside = os.path.join(os.path.realpath(root), "")
+        self._folders: dict[str, str] = {}
+
+    def _within(self, path: Path) -> bool:
+        text = os.fspath(path)
+        if os.path.islink(text):
+            real = os.path.realpath(text)
+        else:
+            folder, name = os.path.split(text)
+            known = self._folders.get(folder)
+            if known is None:
+                known = self._folders[folder] = os.path.realpath(folder)
+            real = os.path.join(known, name)
+        return os.path.join(real, "").startswith(self._inside)
+
+    def __call__(self, rel: str, column: str, where: str) -> Path:
+        if rel.strip() == "":
+            raise RecordingError(f"{where}: '{column}' is empty")
+        pure = PurePosixPath(rel.replace("\\", "/"))
+        if pure.is_absolute() or Path(rel).is_absolute():
+            raise RecordingError(
+                f"{where}: {column} path '{rel}' leaves the recording (absolute path)"
+            )
+        if ".." in pure.parts:
+            raise RecordingError(
+                f"{where}: {column} path '{rel}' leaves the recording (through '..')"
+            )
+        path = self.root / pure
+        if not path.exists():
+            raise RecordingError(f"{where}: {column} path '{rel}' does not exist")
+        if not self._within(path):
+            raise RecordingError(
+                f"{where}: {column} path '{rel}' leaves the recording (link outside)"
+            )
+        return path
 
 
 def frame_files(folder: Path) -> list[Path]:
@@ -218,8 +247,29 @@ def _read_csv(path: Path, what: str) -> list[list[str]]:
     return rows
 
 
+#: Motor tables read in this process, by path and the file's size and times
+#: (a file written again is read again); their arrays are read-only.
+_MOTOR_TABLES: dict[tuple, tuple[list[str], np.ndarray]] = {}
+_MOTOR_TABLES_KEPT = 50_000
+
+
 def read_motor_table(path: Path, where: str) -> tuple[list[str], np.ndarray]:
-    """A motor CSV -> (column names, `(rows, columns)` float array), validated."""
+    """A motor CSV -> (column names, `(rows, columns)` float array, read-only),
+    validated; a file read before in this process, unchanged, is not parsed
+    again."""
+    st = os.stat(path)
+    key = (os.fspath(path), st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    kept = _MOTOR_TABLES.get(key)
+    if kept is None:
+        header, values = _parse_motor_table(path, where)
+        values.flags.writeable = False
+        if len(_MOTOR_TABLES) >= _MOTOR_TABLES_KEPT:
+            _MOTOR_TABLES.clear()
+        kept = _MOTOR_TABLES[key] = (header, values)
+    return list(kept[0]), kept[1]
+
+
+def _parse_motor_table(path: Path, where: str) -> tuple[list[str], np.ndarray]:
     rows = _read_csv(path, f"{path}: {where}: motor file")
     header = [h.strip() for h in rows[0]]
     missing = [j for j in FLEXION_JOINTS if j not in header]
@@ -307,6 +357,7 @@ def load_recording(root: str | Path, check_frames: bool = True) -> Recording:
 
     seen: dict[str, int] = {}
     sequences = []
+    resolve = _Resolver(root)
     for n, raw in enumerate(rows[1:], start=1):
         where = f"{manifest}: row {n}"
         if len(raw) != len(header):
@@ -322,7 +373,7 @@ def load_recording(root: str | Path, check_frames: bool = True) -> Recording:
         seen[name] = n
         if rec["viewpoint"] == "":
             raise RecordingError(f"{where}: 'viewpoint' is empty")
-        frames = _resolve(root, rec["frames"], "frames", where)
+        frames = resolve(rec["frames"], "frames", where)
         _check_frames_kind(frames, rec["frames"], where)
         n_frames, size = (-1, (-1, -1))
         if check_frames:
@@ -338,7 +389,7 @@ def load_recording(root: str | Path, check_frames: bool = True) -> Recording:
             )
         motor = None
         if rec.get("motor", ""):
-            motor = _resolve(root, rec["motor"], "motor", where)
+            motor = resolve(rec["motor"], "motor", where)
             _, values = read_motor_table(motor, f"row {n}")
             if check_frames and len(values) != n_frames:
                 raise RecordingError(

@@ -18,6 +18,7 @@ from mirror_neurons.data.recording import (
     load_recording,
     read_frames,
     read_motor,
+    read_motor_table,
     summarize,
 )
 from mirror_neurons.inference.dataset import select_training, trial_key, trial_of
@@ -136,6 +137,48 @@ def test_link_leaving_the_recording(small, tmp_path):
     rows[0]["frames"] = "frames/link"
     write_manifest(root, rows)
     refused(root, r"row 1: frames path 'frames/link' leaves the recording \(link outside\)")
+
+
+def test_a_folder_link_leaving_the_recording(small, tmp_path):
+    # The file is no link, but the folder it is in leads outside.
+    root, rows = small
+    motor = root / rows[0]["motor"]
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    shutil.copy(motor, outside / motor.name)
+    (root / "away").symlink_to(outside)
+    rows[0]["motor"] = f"away/{motor.name}"
+    write_manifest(root, rows)
+    refused(root, rf"row 1: motor path 'away/{motor.name}' leaves the recording \(link outside\)")
+
+
+def test_links_that_stay_inside_the_recording_are_read(small):
+    root, rows = small
+    motor = root / rows[0]["motor"]
+    (root / "also").symlink_to(root / "motor")  # a folder link
+    (root / "motor" / "same.csv").symlink_to(motor)  # a file link
+    rows[0]["motor"] = f"also/{motor.name}"
+    rows[1]["motor"] = "motor/same.csv"
+    write_manifest(root, rows)
+    rec = load_recording(root)
+    np.testing.assert_array_equal(read_motor(rec.sequences[0]), read_motor(rec.sequences[1]))
+
+
+def test_a_motor_file_written_again_is_read_again(small):
+    # Motor tables are kept once parsed; a file written since is parsed anew.
+    root, rows = small
+    seq = load_recording(root).sequences[0]
+    first = read_motor(seq)
+    header, table = read_motor_table(seq.motor, "test")
+    with pytest.raises(ValueError, match="read-only"):
+        table[0, 0] = 1.0
+    lines = seq.motor.read_text().splitlines()
+    cells = lines[1].split(",")
+    cells[header.index(FLEXION_JOINTS[0])] = "12.5"
+    seq.motor.write_text("\n".join([lines[0], ",".join(cells), *lines[2:]]) + "\n")
+    again = read_motor(load_recording(root).sequences[0])
+    assert again[0, 0] == 12.5 and first[0, 0] != 12.5
+    np.testing.assert_array_equal(again[1:], first[1:])
 
 
 def test_unreadable_image(small):
