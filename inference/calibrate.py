@@ -20,6 +20,8 @@ is what the learner can know of a new viewpoint, not an oracle's.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from mirror_neurons.data.recording import SequenceInfo
@@ -59,14 +61,18 @@ def tempered_log_score(
     posterior `prior + t * evidence` (each `(S, N, G)`: draws, sequences,
     classes; normalised per draw, averaged over draws) for each `t` of
     `factors` -> `(len(factors),)`."""
-    prior, evidence = np.asarray(prior, np.float64), np.asarray(evidence, np.float64)
-    rows = np.arange(len(truth))
+    # Class by class, on `(S, N)` slabs: numpy reduces over a short last
+    # axis slowly, and over two slabs elementwise it does the same arithmetic.
+    priors = np.moveaxis(np.asarray(prior, np.float64), -1, 0).copy()
+    evidences = np.moveaxis(np.asarray(evidence, np.float64), -1, 0).copy()
+    truth = np.asarray(truth)
     out = np.empty(len(factors))
     for i, t in enumerate(factors):
-        lp = prior + t * evidence
-        lp = lp - lp.max(axis=-1, keepdims=True)
-        p = np.exp(lp)
-        p_truth = (p / p.sum(axis=-1, keepdims=True)).mean(axis=0)[rows, truth]
+        lp = [p + t * e for p, e in zip(priors, evidences, strict=True)]
+        top = functools.reduce(np.maximum, lp)
+        p = [np.exp(x - top) for x in lp]
+        total = functools.reduce(np.add, p)
+        p_truth = np.choose(truth, [(x / total).mean(axis=0) for x in p])
         out[i] = np.log(np.maximum(p_truth, 1e-300)).mean()
     return out
 

@@ -63,6 +63,27 @@ def test_a_grasp_the_prior_rules_out_scores_as_recognition_does(fitted_motor, ti
         assert score == pytest.approx(_recognition_log_score(tempered, seqs), abs=1e-5)
 
 
+@pytest.mark.parametrize("classes", [2, 3])
+def test_the_tempered_score_is_the_mean_log_posterior_of_the_truth(classes):
+    # Against scipy's softmax over the classes, draw by draw, with classes a
+    # draw's prior rules out (-inf) among them.
+    from scipy.special import softmax
+
+    rng = np.random.default_rng(7)
+    draws, n = 40, 25
+    prior = np.log(rng.dirichlet(np.ones(classes), (draws, n)))
+    prior[:5, :3, 0] = -np.inf
+    evidence = rng.normal(0.0, 20.0, (draws, n, classes))
+    truth = rng.integers(0, classes, n)
+    factors = [0.02, 0.5, 1.0, 7.0]
+    got = tempered_log_score(prior, evidence, truth, factors)
+    want = [
+        np.log(softmax(prior + t * evidence, axis=-1).mean(axis=0)[np.arange(n), truth]).mean()
+        for t in factors
+    ]
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
 @pytest.mark.parametrize("planted", [0.3, 2.5])
 def test_a_planted_temperature_is_recovered(planted):
     # Two classes, no prior, one draw: class 1's log odds are planted * E,
