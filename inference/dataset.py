@@ -58,7 +58,9 @@ class Standardiser:
         return (np.asarray(x, float) - self.mean) / self.sd
 
     def invert(self, z: np.ndarray) -> np.ndarray:
-        return np.asarray(z) * self.sd + self.mean
+        x = np.multiply(z, self.sd)
+        x += self.mean  # in place: no second array of draws x frames
+        return x
 
     @classmethod
     def fit(cls, x: np.ndarray) -> Standardiser:
