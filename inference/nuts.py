@@ -9,7 +9,6 @@ import sys
 import time
 import warnings
 
-import arviz as az
 import numpy as np
 from numpyro.infer import MCMC, NUTS, init_to_value
 
@@ -71,6 +70,8 @@ def convergence(draws: dict[str, np.ndarray]) -> dict:
     for name in ("alpha", "noise", "demo_noise", "offset", "noise_w"):
         if name in draws:
             invariant[name] = draws[name]
+    import arviz as az  # here, not at import: the other engines' processes need none of it
+
     tree = az.from_dict({"posterior": invariant})
 
     def node(result):

@@ -25,9 +25,7 @@ import typing
 from importlib import metadata
 from pathlib import Path
 
-import arviz as az
 import numpy as np
-import xarray as xr
 
 from mirror_neurons.data.features import FeaturePipeline
 from mirror_neurons.data.support import atomic
@@ -113,6 +111,8 @@ def save_model(fitted: FittedModel, folder: str | os.PathLike, force: bool = Fal
     of its own content (canonical JSON without the digest), so that a change
     to any byte that affects a decision is refused on loading."""
     with atomic.directory(folder, force=force) as tmp:
+        import arviz as az  # here, not at import: a sweep's fits save no model
+
         tree = az.from_dict({"posterior": fitted.draws})
         tree.to_netcdf(tmp / "posterior.nc")
         fitted.pipeline.save(tmp / "features")
@@ -179,6 +179,8 @@ def load_model(folder: str | os.PathLike) -> FittedModel:
                 f"(its SHA-256 is not the one {meta_path} records)"
             )
     try:
+        import xarray as xr
+
         tree = xr.open_datatree(folder / "posterior.nc")
         draws = {k: np.asarray(v.values) for k, v in tree["posterior"].data_vars.items()}
         tree.close()

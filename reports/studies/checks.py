@@ -8,7 +8,6 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
-import arviz as az
 import numpy as np
 
 from mirror_neurons.data.hand import FLEXION_JOINTS
@@ -157,6 +156,8 @@ def compare_models(out: Path, seeds) -> dict:
                 data[e] = (z["log_score"], z["sequences"])
         if list(data["II"][1]) != list(data["IV"][1]):
             continue  # not the same test sequences
+        import arviz as az  # here, not at import: the sweep's workers need none of it
+
         trees = {
             name: az.from_dict(
                 {
