@@ -67,8 +67,6 @@ EMBEDDED_CLUSTER_CONFIG = {
     "distributed.admin.tick.interval": "1s",
     # the CPU, memory and network time series of the dashboard, every 500 ms
     "distributed.admin.system-monitor.interval": "2s",
-    # the engine hands a task out only when a worker is free: nothing to steal
-    "distributed.scheduler.work-stealing": False,
     # the workers' memory against `memory_limit`, every 100 ms
     "distributed.worker.memory.monitor-interval": "500ms",
 }

@@ -190,8 +190,9 @@ def test_each_task_counts_what_it_compiled():
 
 def test_the_embedded_cluster_runs_without_dasks_background_work():
     """The cluster's worker runs with `EMBEDDED_CLUSTER_CONFIG` (no profiler),
-    and its scheduler (in this process, made under it) steals no work and
-    checks its event loop once a second."""
+    and its scheduler (in this process, made under it) checks its event loop
+    once a second; it still moves a task queued on a busy worker to an idle
+    one (work stealing)."""
     with Engine(EngineSettings(workers=1, progress=False)) as running:
         running._start_embedded()
         client = running._client
@@ -208,7 +209,7 @@ def test_the_embedded_cluster_runs_without_dasks_background_work():
     ((values, callbacks),) = seen.values()
     assert values == [eng.EMBEDDED_CLUSTER_CONFIG[k] for k in keys]
     assert "heartbeat" in callbacks and "profile" not in callbacks
-    assert "stealing" not in extensions and "shuffle" in extensions
+    assert "stealing" in extensions
     assert tick_ms == 1000
 
 
