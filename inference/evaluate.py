@@ -39,7 +39,8 @@ class Evaluation(Mapping):
       others' count and accuracy.
     - `per_viewpoint`, `per_object`: accuracy and count by group.
     - `sequences`: one row per sequence (truth, decision, probabilities).
-    - `map_error`: the map's error against the glove (`map_error_by_view`).
+    - `map_error`: the map's error against the glove (`map_error_by_view`;
+      not computed when `evaluate_sequences` is told `map_error=False`).
     """
 
     accuracy: float
@@ -102,11 +103,14 @@ def evaluate_sequences(
     keep: list | None = None,
     evidence: str | None = None,
     proj: list | None = None,
+    map_error: bool = True,
 ) -> Evaluation:
     """Scores the model on labelled sequences (see the module docstring).
 
     `keep`, a list, receives the `Recognition` (per-draw probabilities);
-    `proj`, the sequences' `project_sequences` when already at hand."""
+    `proj`, the sequences' `project_sequences` when already at hand;
+    `map_error=False` leaves out the map's error (every draw on every frame),
+    for a caller that reads only the decisions' scores."""
     truth = np.array([fitted.labels.grasp_index(s.grasp, f"sequence '{s.sequence}'") for s in seqs])
     proj = project_sequences(fitted, seqs, progress) if proj is None else proj
     rec = recognize_inputs(
@@ -137,7 +141,7 @@ def evaluate_sequences(
             k: {"accuracy": float((rec.decision[ix] == truth[ix]).mean()), "n_sequences": len(ix)}
             for k, ix in sorted(groups.items())
         }
-    if fitted.config.features == "motor":
+    if map_error and fitted.config.features == "motor":
         out["map_error"] = map_error_by_view(fitted, seqs, proj)
     out["sequences"] = [
         {

@@ -252,7 +252,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
     # Each sequence's features once, for every score, window and the plain rule.
     proj_train = project_sequences(fitted, train)
     proj_own = project_sequences(fitted, own_all) if own_all else []
-    train_scores = evaluate_sequences(fitted, train, proj=proj_train)
+    train_scores = evaluate_sequences(fitted, train, proj=proj_train, map_error=False)
     kept: list = []
     proj = project_sequences(fitted, test)
     test_scores = evaluate_sequences(fitted, test, keep=kept, proj=proj)
@@ -328,7 +328,7 @@ def run_experiment(recording: Recording, exp: Experiment, config: ReproduceConfi
             else None
         ),
         "box_bias": {
-            "others": object_bias(fitted, test, proj),
+            "others": object_bias(fitted, test, proj, whole=test_scores.map_error),
             "own": object_bias(fitted, own_all, proj_own),
         }
         if motor
@@ -357,21 +357,26 @@ def tempered(fitted, own: list[SequenceInfo], test: list[SequenceInfo], proj) ->
     factor = own_grasp_temper(fitted, own)
     evidence = fitted.diagnostics["evidence"] | {"temper": factor}
     with_it = replace(fitted, diagnostics=fitted.diagnostics | {"evidence": evidence})
-    scored = evaluate_sequences(with_it, test, proj=proj)
+    scored = evaluate_sequences(with_it, test, proj=proj, map_error=False)
     return {"temper": factor, "accuracy": scored.accuracy, "ece": scored.ece,
             "sequences": [{k: r[k] for k in ("decision", "p_decision")}
                           for r in scored.sequences]}  # fmt: skip
 
 
-def object_bias(fitted, sequences: list[SequenceInfo], proj: list, obj: str = "box") -> dict | None:
+def object_bias(
+    fitted, sequences: list[SequenceInfo], proj: list, obj: str = "box", whole: dict | None = None
+) -> dict | None:
     """The map's bias on the sequences of `obj` (the `bias` of
     `map_error_by_view`, per viewpoint and grasp; None without any): on
     others' demonstrations and on the learner's own grasps, to hold one
     against the other viewpoint by viewpoint. `proj`: the sequences'
-    `project_sequences`."""
+    `project_sequences`; `whole`: their `map_error_by_view` if at hand,
+    which is the answer when every sequence is of `obj`."""
     here = [i for i, s in enumerate(sequences) if s.object == obj]
     if not here:
         return None
+    if whole is not None and len(here) == len(sequences):
+        return whole.get("bias") or None
     seqs, their = [sequences[i] for i in here], [proj[i] for i in here]
     return map_error_by_view(fitted, seqs, their).get("bias") or None
 
@@ -400,12 +405,13 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
     )
     test = recording.select(role="demonstration", viewpoints={"v1", "v2", "v3", "v4"})
     proj = project_sequences(fitted, test)  # the same frames for all three scores
-    with_prior = evaluate_sequences(fitted, test, proj=proj)
+    # (scores of the decisions only: the map's error is the experiments')
+    with_prior = evaluate_sequences(fitted, test, proj=proj, map_error=False)
     flat = dict(fitted.draws)
     flat["pi"] = np.full_like(flat["pi"], 1.0 / flat["pi"].shape[-1])
     flat_model = replace(fitted, draws=flat)
-    without = evaluate_sequences(flat_model, test, proj=proj)
-    naive = evaluate_sequences(fitted, test, evidence="naive", proj=proj)
+    without = evaluate_sequences(flat_model, test, proj=proj, map_error=False)
+    naive = evaluate_sequences(fitted, test, evidence="naive", proj=proj, map_error=False)
     truth = {o: dict(zip(GRASPS, p, strict=True)) for o, p in AFFORDANCES.items()}
 
     def error(learned):

@@ -115,3 +115,29 @@ def test_the_maps_bias_is_its_mean_signed_error_by_viewpoint_and_grasp(
     assert bias["between_grasps_true_deg"] == pytest.approx(
         np.linalg.norm(truth["power"] - truth["precision"])
     )
+
+
+def test_scores_without_the_maps_error_are_the_same_scores(fitted_motor, tiny_recording):
+    from mirror_neurons.data.recording import load_recording
+    from mirror_neurons.inference.evaluate import evaluate_sequences
+    from mirror_neurons.inference.map_diagnostics import map_error_by_view
+    from mirror_neurons.inference.sequences import project_sequences
+    from mirror_neurons.reports.studies.experiments import object_bias
+
+    rec = load_recording(tiny_recording)
+    seqs = rec.select(role="demonstration", viewpoints={"v2", "v3"})
+    proj = project_sequences(fitted_motor, seqs)
+    full = evaluate_sequences(fitted_motor, seqs, proj=proj)
+    short = evaluate_sequences(fitted_motor, seqs, proj=proj, map_error=False)
+    assert short.map_error is None and "map_error" not in short
+    assert full.map_error == map_error_by_view(fitted_motor, seqs, proj)
+    assert dict(short) == {k: v for k, v in full.items() if k != "map_error"}
+    # The bias on one object's sequences, from their map error when every
+    # sequence is of the object, or computed afresh when not.
+    box = [i for i, s in enumerate(seqs) if s.object == "box"]
+    assert 0 < len(box) < len(seqs)
+    only_box = [seqs[i] for i in box], [proj[i] for i in box]
+    whole = map_error_by_view(fitted_motor, *only_box)
+    assert object_bias(fitted_motor, *only_box, whole=whole) == whole["bias"]
+    assert object_bias(fitted_motor, *only_box) == whole["bias"]
+    assert object_bias(fitted_motor, seqs, proj, whole=full.map_error) == whole["bias"]
