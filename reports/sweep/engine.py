@@ -56,18 +56,19 @@ SCHEDULER_ENV = "MIRROR_SCHEDULER"
 #: Dask's settings for the embedded cluster (its scheduler, nannies and
 #: workers; an existing cluster keeps its own). Dask's defaults wake every
 #: process many times a second for things a sweep never reads, on the cores
-#: the tasks run on.
+#: the tasks run on. Work stealing stays on: it moves a task the scheduler
+#: queued behind a busy worker to an idle one.
 EMBEDDED_CLUSTER_CONFIG = {
     # a process per worker, started afresh (no copy of this one's JAX state)
     "distributed.worker.multiprocessing-method": "spawn",
-    # the statistical profiler walks the running task's stack every 10 ms,
-    # for a dashboard the embedded cluster does not serve
+    # no statistical profiler (by default it walks the running task's stack
+    # every 10 ms, for a dashboard the embedded cluster does not serve)
     "distributed.worker.profile.enabled": False,
-    # each server's check that its event loop is not blocked, every 20 ms
+    # each server's check that its event loop is not blocked (default 20 ms)
     "distributed.admin.tick.interval": "1s",
-    # the CPU, memory and network time series of the dashboard, every 500 ms
+    # the dashboard's CPU, memory and network time series (default 500 ms)
     "distributed.admin.system-monitor.interval": "2s",
-    # the workers' memory against `memory_limit`, every 100 ms
+    # the workers' memory against `memory_limit` (default 100 ms)
     "distributed.worker.memory.monitor-interval": "500ms",
 }
 
