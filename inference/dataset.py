@@ -58,7 +58,8 @@ class Standardiser:
         return (np.asarray(x, float) - self.mean) / self.sd
 
     def invert(self, z: np.ndarray) -> np.ndarray:
-        x = np.multiply(z, self.sd)
+        z = np.asarray(z)
+        x = np.multiply(z, self.sd, dtype=np.result_type(z, self.sd, self.mean))
         x += self.mean  # in place: no second array of draws x frames
         return x
 

@@ -275,3 +275,18 @@ def test_without_the_demonstrators_glove_mixtures_live_in_the_maps_space(tiny_re
             )
             total = (d["weights"][c][:, None] * (v + d["loc"][c] ** 2)).sum(0) - mean**2
             np.testing.assert_allclose(total, x.var(0), rtol=2e-3, atol=2e-3)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_a_standardiser_inverts_to_the_data_and_keeps_the_dtype_of_the_sum(dtype):
+    from mirror_neurons.inference.dataset import Standardiser
+
+    rng = np.random.default_rng(3)
+    x = rng.normal(5.0, 3.0, (200, 4))
+    st = Standardiser.fit(x)
+    np.testing.assert_allclose(st.invert(st(x)), x, rtol=1e-12)
+    st = Standardiser(st.mean.astype(dtype), st.sd.astype(dtype))
+    z = rng.normal(size=(3, 7, 4)).astype(np.float32)
+    got = st.invert(z)
+    want = z * st.sd + st.mean
+    assert got.dtype == want.dtype and np.array_equal(got, want)
