@@ -68,11 +68,11 @@ def tempered_log_score(
     truth = np.asarray(truth)
     out = np.empty(len(factors))
     for i, t in enumerate(factors):
-        lp = [p + t * e for p, e in zip(priors, evidences, strict=True)]
+        lp = [a + t * b for a, b in zip(priors, evidences, strict=True)]
         top = functools.reduce(np.maximum, lp)
-        p = [np.exp(x - top) for x in lp]
-        total = functools.reduce(np.add, p)
-        p_truth = np.choose(truth, [(x / total).mean(axis=0) for x in p])
+        unnormalised = [np.exp(x - top) for x in lp]
+        total = functools.reduce(np.add, unnormalised)
+        p_truth = np.choose(truth, [(x / total).mean(axis=0) for x in unnormalised])
         out[i] = np.log(np.maximum(p_truth, 1e-300)).mean()
     return out
 
