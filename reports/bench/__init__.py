@@ -17,9 +17,12 @@ same run (never as timed unit tests).
   floor);
 - `--sweep` alone: `mirror reproduce` from nothing in this process against
   the embedded Dask cluster of one worker per core (goals: >= 1.6x faster
-  on 2 cores, and <= 6 minutes).
+  on 2 cores, and <= 6 minutes);
+- `--against REV` alone: `mirror reproduce` from nothing, this package
+  beside the package of commit REV of its own history, each in a process of
+  its own (goal: at most a third of the peer's CPU seconds).
 
-One module per benchmark (`features`, `model`, `sweep`); `timing` is how
+One module per benchmark (`features`, `model`, `sweep`, `against`); `timing` is how
 they time; `run_benchmarks` runs what `BenchOptions` asks for.
 """
 
@@ -35,6 +38,7 @@ from pathlib import Path
 from mirror_neurons.data.recording import frame_files, load_recording
 from mirror_neurons.data.simulate import SimulationConfig, simulate
 from mirror_neurons.data.support.machine import cores
+from mirror_neurons.reports.bench.against import bench_against
 from mirror_neurons.reports.bench.features import bench_features
 from mirror_neurons.reports.bench.model import bench_best, bench_model
 from mirror_neurons.reports.bench.simulator import bench_simulator, simulator_lines
@@ -54,6 +58,7 @@ class BenchOptions:
     tiny: bool = False
     unpinned: bool = False
     warm: bool = False
+    against: str | None = None
 
 
 class MissingPeer(RuntimeError):
@@ -64,6 +69,9 @@ def run_benchmarks(args: BenchOptions) -> tuple[dict, str]:
     """Runs every benchmark -> (results, human-readable text). The model
     benchmarks' peer is scikit-learn, the `bench` extra: without it they are
     refused before any work (`MissingPeer`)."""
+    if args.against is not None:
+        results, lines = bench_against(args.against, tiny=args.tiny)
+        return results, "\n".join(lines)
     if args.sweep:
         config = TINY if args.tiny else ReproduceConfig()
         results, lines = bench_sweep(config, cores(), unpinned=args.unpinned, warm=args.warm)

@@ -16,11 +16,14 @@ def cmd_bench(args) -> None:
     from dataclasses import fields
 
     from mirror_neurons.reports.bench import BenchOptions, MissingPeer, run_benchmarks
+    from mirror_neurons.reports.bench.against import PeerError
 
     options = BenchOptions(**{f.name: getattr(args, f.name) for f in fields(BenchOptions)})
+    if options.against is not None and options.sweep:
+        raise UsageError("--against and --sweep are two benchmarks: give one of them")
     try:
         results, text = run_benchmarks(options)
-    except MissingPeer as err:
+    except (MissingPeer, PeerError) as err:
         raise UsageError(str(err)) from None
     emit(args, results, lambda _: text)
 
@@ -47,7 +50,15 @@ def register(sub) -> None:
         action="store_true",
         help="only the sweep: reproduce from nothing in-process against the cluster",
     )
-    s.add_argument("--tiny", action="store_true", help="with --sweep: the tiny reproduce")
+    s.add_argument(
+        "--against",
+        default=None,
+        metavar="REV",
+        help="only the reproduce from nothing, this package beside commit REV of its git history",
+    )
+    s.add_argument(
+        "--tiny", action="store_true", help="with --sweep or --against: the tiny reproduce"
+    )
     s.add_argument(
         "--unpinned",
         action="store_true",
