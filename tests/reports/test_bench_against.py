@@ -197,6 +197,9 @@ def test_a_failing_run_names_its_package_and_shows_its_stderr(repo, monkeypatch)
 def test_the_tiny_reproduce_against_this_packages_own_head(capsys):
     """The real thing on the tiny reproduce, against this repository's HEAD:
     where the working tree is HEAD's, the three runs decide alike."""
+    root = against.source_root()
+    if against._git(root, "rev-parse", "HEAD").returncode != 0:
+        pytest.skip(f"{root} is not in a git repository: there is no peer to read")
     assert main(["bench", "--against", "HEAD", "--tiny", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)["against"]
     assert [r["side"] for r in out["runs"]] == ["this", "peer", "this"]
