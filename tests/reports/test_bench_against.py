@@ -101,10 +101,14 @@ def test_a_revision_that_is_no_commit_is_refused_by_name(repo, tmp_path):
     )
 
 
-def test_the_cli_refuses_a_bad_revision_with_exit_code_2(capsys):
+def test_the_cli_refuses_a_bad_revision_with_exit_code_2(repo, monkeypatch, capsys):
+    root, _ = repo
+    monkeypatch.setattr(against, "source_root", lambda: root)
     assert main(["bench", "--against", "no-such-rev-anywhere"]) == 2
-    err = capsys.readouterr().err
-    assert "--against no-such-rev-anywhere: no such commit in the git repository at" in err
+    assert capsys.readouterr().err.strip() == (
+        "mirror bench: --against no-such-rev-anywhere: no such commit in the git repository "
+        f"at {root.resolve()}"
+    )
     assert main(["bench", "--against", "HEAD", "--sweep"]) == 2
     assert capsys.readouterr().err.strip() == (
         "mirror bench: --against and --sweep are two benchmarks: give one of them"
