@@ -51,7 +51,8 @@ _KEPT = ("results.json", "sweep.json")
 
 
 class PeerError(ValueError):
-    """`--against` names no commit this package's git history holds."""
+    """The commit `--against` names cannot be read: git is missing, the
+    package is in no git repository, or the repository has no such commit."""
 
 
 def source_root() -> Path:
