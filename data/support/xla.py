@@ -18,24 +18,15 @@ from collections.abc import MutableMapping
 #: XLA's flag for the optimisation level of its LLVM backend, and ours.
 LEVEL_FLAG = "--xla_backend_optimization_level"
 COMPILE_LEVEL = 2
-#: `XLA_FLAGS` as the process had it before `use_compile_level` first added
-#: the level to `os.environ` (None: unset), for child processes that should
-#: start as the user started this one.
-_GIVEN: dict[str, str | None] = {}
+#: `XLA_FLAGS` as this process was started with (None: unset), read when the
+#: package is imported, before `use_compile_level` adds the level: what a
+#: child process that should start as the user started this one is given.
+GIVEN_XLA_FLAGS = os.environ.get("XLA_FLAGS")
 
 
 def use_compile_level(environ: MutableMapping[str, str] = os.environ) -> None:
     """Adds `LEVEL_FLAG=COMPILE_LEVEL` to `environ["XLA_FLAGS"]` unless it
     sets a level of its own."""
-    if environ is os.environ and "XLA_FLAGS" not in _GIVEN:
-        _GIVEN["XLA_FLAGS"] = environ.get("XLA_FLAGS")
     flags = environ.get("XLA_FLAGS", "")
     if LEVEL_FLAG not in flags:
         environ["XLA_FLAGS"] = f"{flags} {LEVEL_FLAG}={COMPILE_LEVEL}".strip()
-
-
-def given_xla_flags() -> str | None:
-    """`XLA_FLAGS` as the user gave it to this process, before this package
-    added its compile level (None: not set); the current value if the
-    package has not added it."""
-    return _GIVEN["XLA_FLAGS"] if "XLA_FLAGS" in _GIVEN else os.environ.get("XLA_FLAGS")

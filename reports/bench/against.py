@@ -35,7 +35,7 @@ import time
 from pathlib import Path
 
 from mirror_neurons.data.support.console import log
-from mirror_neurons.data.support.xla import given_xla_flags
+from mirror_neurons.data.support.xla import GIVEN_XLA_FLAGS
 from mirror_neurons.reports.compare import compare
 
 #: The runs in order: the peer between two runs of this package.
@@ -123,11 +123,10 @@ def child_env(pythonpath: Path, scratch: Path) -> dict[str, str]:
     numba and XDG caches under `scratch`, the user's own `XLA_FLAGS`."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(pythonpath)
-    flags = given_xla_flags()
-    if flags is None:
+    if GIVEN_XLA_FLAGS is None:
         env.pop("XLA_FLAGS", None)
     else:
-        env["XLA_FLAGS"] = flags
+        env["XLA_FLAGS"] = GIVEN_XLA_FLAGS
     env["NUMBA_CACHE_DIR"] = str(scratch / "numba")
     env["XDG_CACHE_HOME"] = str(scratch / "xdg")
     return env
