@@ -44,10 +44,6 @@ ORDER = ("this", "peer", "this")
 GOAL_RATIO = 1 / 3
 #: What a child runs: `mirror` by its entry point, which every version has.
 _ENTRY = "import sys; from mirror_neurons.reports.cli import main; sys.exit(main())"
-#: What is kept of a run's output folder once it ends: its results (every
-#: decision and number; `runs/` names each frame's file by its folder, which
-#: differs from run to run) and its sweep's account.
-_KEPT = ("results.json", "sweep.json")
 
 
 class PeerError(ValueError):
@@ -175,8 +171,10 @@ def _tail(path: Path, lines: int = 15) -> str:
 
 def reproduce_run(package: Path, folder: Path, tiny: bool) -> dict:
     """`mirror reproduce` from nothing with `package` (a `package_path`)
-    into `folder` -> `run_timed`'s figures and what its `sweep.json` says;
-    what `_KEPT` names stays in `folder / "kept"`, the rest is removed."""
+    into `folder` -> `run_timed`'s figures and what its `sweep.json` says.
+    Of its output only `results.json` stays, as `folder / "results.json"`
+    (every decision and number; `runs/` names each frame's file by its
+    folder, which differs from run to run)."""
     folder.mkdir(parents=True)
     out = folder / "out"
     cmd = [sys.executable, "-c", _ENTRY, "reproduce", "--out", str(out)]
@@ -189,11 +187,7 @@ def reproduce_run(package: Path, folder: Path, tiny: bool) -> dict:
             f"{run['exit_code']}); the end of its stderr:\n{_tail(stderr)}"
         )
     sweep = json.loads((out / "sweep.json").read_text())
-    kept = folder / "kept"
-    kept.mkdir()
-    for name in _KEPT:
-        if (out / name).exists():
-            (out / name).rename(kept / name)
+    (out / "results.json").rename(folder / "results.json")
     shutil.rmtree(out)
     shutil.rmtree(folder / "jax", ignore_errors=True)
     return run | {
@@ -237,7 +231,7 @@ def bench_against(revision: str, tiny: bool = False) -> tuple[dict, list[str]]:
             run = reproduce_run(packages[side], scratch / f"run{i}", tiny)
             runs.append({"side": side, "revision": labels[side], **run})
             log(f"bench: {run['wall_seconds']:.0f} s, {run['cpu_seconds']:.0f} CPU seconds")
-        kept = [scratch / f"run{i}" / "kept" / "results.json" for i in range(len(ORDER))]
+        kept = [scratch / f"run{i}" / "results.json" for i in range(len(ORDER))]
         this_runs = [k for k, side in zip(kept, ORDER, strict=True) if side == "this"]
         peer_run = kept[ORDER.index("peer")]
         agree = compare(this_runs[0], this_runs[1])
