@@ -20,6 +20,7 @@ import os
 import shutil
 import sys
 from collections import Counter
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -320,13 +321,20 @@ def movements(
             yield job.kind, job.grasp, job.object, subject, traj
 
 
-def run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str):
+#: Called with each sequence as it is written: its manifest row, the path
+#: its frames were written at, and its frames `(T, H, W, 3)` BGR.
+OnSequence = Callable[[dict, Path, np.ndarray], None]
+
+
+def run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str,
+            on_sequence: OnSequence | None = None):  # fmt: skip
     """Renders one job of `recording_design` (a trial's sequences) under `root`."""
     with roomy_heap():  # the renderer's arrays are freed and made again frame after frame
-        return _run_job(job, seed, subjects, config, root)
+        return _run_job(job, seed, subjects, config, root, on_sequence)
 
 
-def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str):
+def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: str,
+             on_sequence: OnSequence | None = None):  # fmt: skip
     rng = np.random.default_rng(seed)
     subject, obj, traj = _trajectory(job, rng, subjects, config)
     eyes = config.rig.cameras if job.kind == "demo" else config.rig.cameras[:1]
@@ -362,6 +370,8 @@ def _run_job(job: _Job, seed: np.random.SeedSequence, subjects, config, root: st
                 "elevation": f"{job.elevation:.1f}",
             }
         )
+        if on_sequence is not None:
+            on_sequence(rows[-1], root_p / frames_rel, images)
     truth = {
         "trial": job.trial,
         "kind": job.kind,
@@ -409,12 +419,16 @@ def _progress(done: int, total: int, label: str) -> None:
         print(f"{label}: {done}/{total} trials", end=end, file=sys.stderr, flush=True)
 
 
-def _render(jobs, seeds, subjects, config, root: Path, workers: int, progress: bool) -> list:
+def _render(jobs, seeds, subjects, config, root: Path, workers: int, progress: bool,
+            on_sequence: OnSequence | None = None) -> list:  # fmt: skip
     """Renders `jobs` into `root` with `workers` processes -> their
-    `(index, rows, truth)`, in the order of `jobs`."""
+    `(index, rows, truth)`, in the order of `jobs`; `on_sequence` (in this
+    process: one worker only) sees each sequence as it is written."""
     args = [(j, s, subjects, config, str(root)) for j, s in zip(jobs, seeds, strict=True)]
     if workers == 1:
-        done, pool = map(lambda a: run_job(*a), args), None
+        done, pool = map(lambda a: run_job(*a, on_sequence=on_sequence), args), None
+    elif on_sequence is not None:
+        raise ValueError("on_sequence runs in this process: it needs workers=1")
     else:
         pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
         done = (f.result() for f in [pool.submit(run_job, *a) for a in args])
@@ -472,11 +486,18 @@ def simulate(
 
 
 def simulate_part(
-    out: str | os.PathLike, seed: int, config: SimulationConfig, part: int, parts: int
+    out: str | os.PathLike,
+    seed: int,
+    config: SimulationConfig,
+    part: int,
+    parts: int,
+    on_sequence: OnSequence | None = None,
 ) -> list:
     """Renders the trials `part`, `part + parts`, ... of the recording of
     `seed` and `config` into the folder `out` (replaced, atomically), in
     this process -> their `(index, rows, truth)`, for `assemble`.
+    `on_sequence` sees each sequence's frames as they are written (into a
+    temporary folder that becomes `out`: the files are moved, not changed).
 
     Every trial draws from its own child of the seed's stream, so the
     recording `assemble` makes of the parts is byte-identical to
@@ -487,7 +508,7 @@ def simulate_part(
     mine = list(range(part, len(jobs), parts))
     with atomic.directory(out, force=True) as tmp:
         results = _render([jobs[i] for i in mine], [seeds[i] for i in mine], subjects, config,
-                          tmp, workers=1, progress=False)  # fmt: skip
+                          tmp, workers=1, progress=False, on_sequence=on_sequence)  # fmt: skip
     return results
 
 

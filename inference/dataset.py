@@ -190,7 +190,30 @@ def stored_at(folder: Path, seq: SequenceInfo, config: SegmentationConfig,
     frames' path and `stamp` (`_stamp`, taken now if not given) and the
     segmentation's settings."""
     stamp = _stamp(seq.frames) if stamp is None else stamp
-    return kept_path(folder, str(Path(seq.frames).resolve()), list(stamp), asdict(config))
+    return _stored_at(folder, seq.frames, stamp, config)
+
+
+def _stored_at(folder: Path, frames: Path, stamp: tuple, config: SegmentationConfig) -> Path:
+    return kept_path(folder, str(Path(frames).resolve()), list(stamp), asdict(config))
+
+
+def keep_raw_features_of(
+    folder: str | Path,
+    frames: str | Path,
+    written: str | Path,
+    images: np.ndarray,
+    config: SegmentationConfig,
+) -> None:
+    """Keeps in the store `folder` (`keeping_raw_features`) the raw features
+    of `images`, the frames just written at `written` (a video or a folder
+    of images), for a sequence whose frames will be read at `frames`:
+    `written` moved there (the same files, so the same stamp, `_stamp`). A
+    fit that reads the sequence there then reads them from the store instead
+    of decoding its frames; they are what it would compute of the decoded
+    frames, since the formats the simulator writes are lossless."""
+    values, found = extract_raw(images, config, workers=1)
+    keep(_stored_at(Path(folder), Path(frames), _stamp(Path(written)), config),
+         values=values, found=found)  # fmt: skip
 
 
 def _segmented(

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, field, replace
 import jax
 import numpy as np
 
+from mirror_neurons.data.features import SegmentationConfig
 from mirror_neurons.data.recording import SELF_OBSERVATION, Recording, SequenceInfo
 from mirror_neurons.data.simulate import SimulationConfig
 from mirror_neurons.data.support.keys import keyed
@@ -391,11 +392,53 @@ def _trials_by_object(seqs: list[SequenceInfo], objects) -> dict[str, int]:
 AFFORDANCE_VERSION = 2
 
 
+#: The affordance study's split: Exp IV's viewpoints, on every object.
+AFFORDANCE_SPLIT = Experiment("affordance", "study", ("v0",), 1.0, ("v1", "v2", "v3", "v4"))
+
+
+@dataclass(frozen=True)
+class FramesRead:
+    """Which of a recording's sequences some fit of a sweep reads, and how:
+    the segmentation settings its frames are read with (`readers`), the
+    demonstrations' `(object, viewpoint)` pairs read (`ALL_OBJECTS` for
+    every object), and whether the learner's own sequences (its
+    self-observation and its own grasps) are (`own`)."""
+
+    readers: tuple[SegmentationConfig, ...]
+    demonstrations: frozenset[tuple[str, str]]
+    own: bool
+
+    def reads(self, row: dict) -> bool:
+        """Whether a sequence, given as its manifest row, is read."""
+        if row.get("actor") == "self":
+            return self.own
+        view = row.get("viewpoint", "")
+        return bool({(row.get("object"), view), (ALL_OBJECTS, view)} & self.demonstrations)
+
+
+def frames_read(experiments, config: ReproduceConfig, affordance: bool) -> FramesRead:
+    """What the fits of `experiments` on one recording, and of the affordance
+    study if `affordance`, read of its frames (`FramesRead`): each fit reads
+    its split's demonstrations (of `config.object`; the affordance study
+    every object's), and a motor fit the learner's own sequences."""
+    fits = [(exp, experiment_config(exp, config), config.object) for exp in experiments]
+    if affordance:
+        fits.append((AFFORDANCE_SPLIT, study_config(config), ALL_OBJECTS))
+    readers = {cfg.vision.reader: None for _, cfg, _ in fits}
+    return FramesRead(
+        readers=tuple(r for r in readers if isinstance(r, SegmentationConfig)),
+        demonstrations=frozenset(
+            (obj, view) for exp, _, obj in fits for view in exp.train_views + (exp.test_views or ())
+        ),
+        own=any(cfg.features == "motor" for _, cfg, _ in fits),
+    )
+
+
 def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -> dict:
     """Canonical neurons at work: Exp IV's design on all three objects, scored
     on the new viewpoints with the learned affordance prior and with a flat
     one, and the learned prior against the simulator's truth."""
-    train = recording.select(role="demonstration", viewpoints={"v0"})
+    train = recording.select(role="demonstration", viewpoints=set(AFFORDANCE_SPLIT.train_views))
     rows = train + recording.select(role=SELF_OBSERVATION)
     fitted = fit(
         Recording(recording.root, tuple(rows)),
@@ -403,7 +446,7 @@ def affordance_study(recording: Recording, config: ReproduceConfig, seed: int) -
         key=jax.random.PRNGKey(seed),
         progress=False,
     )
-    test = recording.select(role="demonstration", viewpoints={"v1", "v2", "v3", "v4"})
+    test = recording.select(role="demonstration", viewpoints=set(AFFORDANCE_SPLIT.test_views))
     proj = project_sequences(fitted, test)  # the same frames for all three scores
     # (scores of the decisions only: the map's error is the experiments')
     with_prior = evaluate_sequences(fitted, test, proj=proj, map_error=False)

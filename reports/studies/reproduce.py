@@ -26,7 +26,9 @@ from mirror_neurons.reports.render.report import write_report
 from mirror_neurons.reports.studies.checks import compare_models
 from mirror_neurons.reports.studies.experiments import (
     ALL_EXPERIMENTS,
+    Experiment,
     ReproduceConfig,
+    frames_read,
     table2_summary,
 )
 from mirror_neurons.reports.sweep.engine import Compiled, Engine, EngineSettings, Ran, Ref, Task
@@ -83,6 +85,7 @@ def plan(
         recording: str | tuple[str, ...] | Ref = given or str(OutLayout(out).recording(seed))
         made = recording_id(given) if given else None
         name = f"{label}seed {seed}"
+        run: list[Experiment] = []  # the experiments to run on this seed's recording
         for exp in experiments:
             path, key = OutLayout(out).run(seed, exp.name), experiment_key(exp, config, seed, made)
             if kept_result(path, key, with_draws=True) is not None:
@@ -94,12 +97,14 @@ def plan(
             args = (str(out), recording, exp, config, seed, key)
             todo.append(Task(f"{name} experiment {exp.name}", experiment_task, args, priority,
                              COST.get(exp.name, COST_OTHER)))  # fmt: skip
+            run.append(exp)
         key = affordance_key(config, seed)
-        if (
+        with_affordance = (
             affordance
             and i == 0
             and kept_result(OutLayout(out).run(seed, "affordance"), key) is None
-        ):
+        )
+        if with_affordance:
             args = (str(out), recording, config, seed, key)
             todo.append(Task(f"{name} affordance", affordance_task, args, priority,
                              COST["affordance"]))  # fmt: skip
@@ -113,7 +118,8 @@ def plan(
                 if state == "other" else "simulating the recording"
             ))  # fmt: skip
             sims, ref = recording_tasks(out, seed, config.simulation, name, priority,
-                                        COST["recording"])  # fmt: skip
+                                        COST["recording"],
+                                        frames_read(run, config, with_affordance))  # fmt: skip
             todo = sims + [replace(t, args=(t.args[0], ref, *t.args[2:])) for t in todo]
         tasks += todo
     return tasks

@@ -9,6 +9,9 @@ returns a small summary:
   `OUT/recordings/.seed<S>.part<K>of<N>/`) and one that assembles them
   (`assemble_task`), so that the cluster's workers render one recording
   together; it is the same bytes however it is split (`data.simulate`).
+  Told what the sweep's fits will read (`experiments.FramesRead`), the
+  parts also keep those sequences' raw features in `OUT/features/`,
+  computed of the frames they rendered, so that no fit decodes them.
   Its key is its design (the simulation's settings, the simulator's
   version, the seed), kept in the recording's `truth/truth.json`.
 - `experiment_task`: one (seed, experiment) fit, scored,
@@ -47,10 +50,11 @@ from mirror_neurons.data.simulate import (
 )
 from mirror_neurons.data.support import atomic
 from mirror_neurons.data.support.kept import keep
-from mirror_neurons.inference.dataset import keeping_raw_features
+from mirror_neurons.inference.dataset import keep_raw_features_of, keeping_raw_features
 from mirror_neurons.reports.studies.experiments import (
     AFFORDANCE_VERSION,
     Experiment,
+    FramesRead,
     ReproduceConfig,
     affordance_study,
     experiment_config,
@@ -107,14 +111,27 @@ RECORDING_PARTS = 4
 
 
 def simulate_part_task(out: str, seed: int, simulation: SimulationConfig, part: int,
-                       parts: int) -> list:  # fmt: skip
+                       parts: int, frames: FramesRead | None = None) -> list:  # fmt: skip
     """Part `part` of `parts` of seed's recording, rendered in this process
     -> its trials' rows, for `assemble_task`; nothing once the recording is
     made (a cluster runs a task again when the worker that held its result
-    is lost)."""
+    is lost). The raw features of the sequences `frames` says are read are
+    kept in `OUT/features/` under the paths the assembled recording will
+    hold them at."""
     if recording_state(out, seed, simulation) == "ready":
         return []
-    return simulate_part(OutLayout(out).part(seed, part, parts), seed, simulation, part, parts)
+    layout = OutLayout(out)
+    recording = layout.recording(seed)
+
+    def keep_features(row: dict, written: Path, images: np.ndarray) -> None:
+        if frames.reads(row):
+            for reader in frames.readers:
+                keep_raw_features_of(layout.features, recording / row["frames"], written, images,
+                                     reader)  # fmt: skip
+
+    on_sequence = keep_features if frames is not None and frames.readers else None
+    return simulate_part(layout.part(seed, part, parts), seed, simulation, part, parts,
+                         on_sequence)  # fmt: skip
 
 
 def assemble_task(out: str, seed: int, simulation: SimulationConfig, *parts: list) -> str:
@@ -129,16 +146,18 @@ def assemble_task(out: str, seed: int, simulation: SimulationConfig, *parts: lis
 
 
 def recording_tasks(out: str | Path, seed: int, simulation: SimulationConfig, name: str,
-                    priority: int = 0, cost: float = 1.0) -> tuple[list[Task], Ref]:  # fmt: skip
+                    priority: int = 0, cost: float = 1.0,
+                    frames: FramesRead | None = None) -> tuple[list[Task], Ref]:  # fmt: skip
     """The tasks that simulate seed's recording in OUT, named after `name`
     (`RECORDING_PARTS` parts, then their assembly), and the reference to
-    its path for the tasks that read it; `cost` is the whole recording's."""
+    its path for the tasks that read it; `cost` is the whole recording's;
+    `frames`: what the tasks that read it will read (`simulate_part_task`)."""
     n = RECORDING_PARTS
     parts = [
         Task(
             f"{name} recording part {k + 1}/{n}",
             simulate_part_task,
-            (str(out), seed, simulation, k, n),
+            (str(out), seed, simulation, k, n, frames),
             priority,
             cost / n,
         )  # fmt: skip

@@ -48,11 +48,14 @@ def in_process(in_process_run):
     return in_process_run[0]
 
 
-def test_the_fits_keep_the_raw_features_of_what_they_read_and_leave_no_claim(in_process_run):
+def test_the_recording_keeps_the_raw_features_of_what_the_fits_read_and_leaves_no_claim(
+    in_process_run,
+):
     """OUT/features holds a file for each sequence some fit reads, and no
     other file: every demonstration of the viewpoints the experiments name
     (the affordance study reads all objects), the learner's own grasps and
-    its self-observation."""
+    its self-observation. The recording's tasks wrote every one of them
+    (before its manifest), so no fit decoded a frame."""
     from mirror_neurons.data.features import SegmentationConfig
     from mirror_neurons.inference.dataset import stored_at
     from mirror_neurons.reports.studies.experiments import ROWS
@@ -65,6 +68,8 @@ def test_the_fits_keep_the_raw_features_of_what_they_read_and_leave_no_claim(in_
     assert len(read) < len(recording.sequences)  # (the tiny design has a viewpoint none reads)
     files = {stored_at(layout.features, s, SegmentationConfig()) for s in read}
     assert set(layout.features.iterdir()) == files
+    made = (layout.recording(0) / "manifest.csv").stat().st_mtime_ns
+    assert max(f.stat().st_mtime_ns for f in files) <= made
 
 
 def test_an_embedded_cluster_of_two_workers_loses_nothing_to_a_killed_worker(
