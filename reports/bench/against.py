@@ -17,7 +17,9 @@ peer runs between two runs of this package (`ORDER`) and the ratio is the
 peer's CPU against the mean of the two around it; each run's own figures
 are kept beside it. The two runs of this package must decide alike (every
 number of `reports.compare`); how far the peer's decisions differ is
-counted, since a change may move them within the seeds' spread.
+counted, since a change may move them within the seeds' spread; and where
+this package's tree holds the default reproduce's committed results
+(`REFERENCE`), how far its first run's differ from them.
 """
 
 from __future__ import annotations
@@ -42,6 +44,9 @@ from mirror_neurons.reports.compare import compare
 ORDER = ("this", "peer", "this")
 #: This package's CPU seconds against the peer's, at most.
 GOAL_RATIO = 1 / 3
+#: The default reproduce's committed results, under this package's source:
+#: what this package's runs are compared to (`bench_against`).
+REFERENCE = Path("reports") / "reference" / "results.json"
 #: What a child runs: `mirror` by its entry point, which every version has.
 _ENTRY = "import sys; from mirror_neurons.reports.cli import main; sys.exit(main())"
 
@@ -236,6 +241,10 @@ def bench_against(revision: str, tiny: bool = False) -> tuple[dict, list[str]]:
         peer_run = kept[ORDER.index("peer")]
         agree = compare(this_runs[0], this_runs[1])
         peer_differences = compare(this_runs[0], peer_run)
+        reference = root / REFERENCE
+        from_reference = (
+            compare(reference, this_runs[0]) if reference.exists() and not tiny else None
+        )
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     ratio = ratios(runs)
@@ -250,6 +259,8 @@ def bench_against(revision: str, tiny: bool = False) -> tuple[dict, list[str]]:
             "this_runs_identical": not agree,
             "this_runs_differences": len(agree),
             "peer_differences": len(peer_differences),
+            # None: no reference for the run (--tiny, or a package without reports/).
+            "reference_differences": None if from_reference is None else len(from_reference),
         }
     }
     lines = [f"mirror reproduce{' --tiny' if tiny else ''} from nothing, {labels['this']} "
@@ -273,4 +284,7 @@ def bench_against(revision: str, tiny: bool = False) -> tuple[dict, list[str]]:
         f"  this package's two runs: {same}; the peer's results differ from them in "
         f"{len(peer_differences)} places"
     )
+    if from_reference is not None:
+        said = "identical" if not from_reference else f"{len(from_reference)} differences"
+        lines.append(f"  this package's first run against {REFERENCE}: {said}")
     return result, lines

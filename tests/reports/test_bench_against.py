@@ -181,8 +181,22 @@ def test_the_peer_runs_between_two_runs_of_this_package(repo, monkeypatch, capsy
     assert out["each"] == pytest.approx([c / peer for c in this])
     assert out["this_runs_identical"] and out["this_runs_differences"] == 0
     assert out["peer_differences"] == 1  # results.json's one number
+    assert out["reference_differences"] is None  # (this package commits no reference)
     assert lines[-1].startswith("  this package's two runs: identical, every decision and number")
     assert "progress of 1" in capsys.readouterr().err  # the child's stderr, passed on
+
+
+@pytest.mark.parametrize("value, said", [(2, "identical"), (1, "1 differences")])
+def test_this_packages_run_is_compared_to_its_committed_reference(repo, monkeypatch, value, said):
+    """The reference in this package's tree (the working tree's, version 2)
+    is read: a run of version 2 matches one of value 2, not one of 1."""
+    root, _ = repo
+    (root / against.REFERENCE).parent.mkdir(parents=True)
+    (root / against.REFERENCE).write_text(json.dumps({"accuracy": value}))
+    monkeypatch.setattr(against, "source_root", lambda: root)
+    results, lines = against.bench_against("HEAD")
+    assert results["against"]["reference_differences"] == (0 if value == 2 else 1)
+    assert lines[-1] == f"  this package's first run against {against.REFERENCE}: {said}"
 
 
 def test_a_failing_run_names_its_package_and_shows_its_stderr(repo, monkeypatch):
