@@ -94,6 +94,12 @@ class Segmentation(NamedTuple):
 
 
 _KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+#: How the mask's components are labelled: Grana's block-based decision tree
+#: (BBDT). It numbers the components as OpenCV's default (Spaghetti) does,
+#: in the order its 2 x 2 blocks meet them, with the same statistics, and
+#: runs faster here; the numbering decides which of two equal largest
+#: components is the hand. tests/data/test_features.py holds it to the default.
+CCL = cv2.CCL_GRANA
 
 
 def segment_skin(image: UInt8[np.ndarray, "H W 3"], config: SegmentationConfig) -> Segmentation:
@@ -105,7 +111,7 @@ def segment_skin(image: UInt8[np.ndarray, "H W 3"], config: SegmentationConfig) 
     # Opening removes isolated noise pixels; closing heals pin-holes.
     clean = cv2.morphologyEx(raw, cv2.MORPH_OPEN, _KERNEL)
     clean = cv2.morphologyEx(clean, cv2.MORPH_CLOSE, _KERNEL)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(clean, connectivity=8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(clean, 8, cv2.CV_32S, CCL)
     if n <= 1:
         return Segmentation(np.zeros(image.shape[:2], bool), None)
     areas = stats[1:, cv2.CC_STAT_AREA]

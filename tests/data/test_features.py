@@ -9,6 +9,7 @@ import pytest
 from sklearn.decomposition import PCA as SkPCA
 
 from mirror_neurons.data.features import (
+    CCL,
     DESCRIPTORS,
     HU_FLOOR,
     FeaturePipeline,
@@ -42,6 +43,35 @@ def test_segmentation_iou_against_renderer_mask(tiny_recording):
     assert {f"v{i}" for i in range(6)} <= by_view.keys()
     for view, ious in by_view.items():
         assert np.mean(ious) >= 0.85, (view, np.mean(ious))
+
+
+def test_the_components_are_labelled_as_opencvs_default_labels_them(tiny_recording):
+    """The labelling `segment_skin` uses numbers the components as OpenCV's
+    default does, with the same statistics: on the tiny recording's skin
+    masks (raw and cleaned) and on random masks of every density, some of
+    odd sizes and full of equal components (the numbering picks among
+    equal largest ones)."""
+    cfg = SegmentationConfig()
+    lo, hi = (0, cfg.cr_range[0], cfg.cb_range[0]), (255, cfg.cr_range[1], cfg.cb_range[1])
+    masks = []
+    for seq in load_recording(tiny_recording).sequences[::4]:
+        for img in read_frames(seq):
+            raw = cv2.inRange(cv2.cvtColor(img, cv2.COLOR_BGR2YCrCb), lo, hi)
+            masks += [raw, cv2.morphologyEx(raw, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))]
+    rng = np.random.default_rng(0)
+    for p in (0.03, 0.1, 0.3, 0.5, 0.7, 0.9):
+        for h, w in ((9, 10), (33, 31), (128, 128)):
+            masks += [(rng.random((h, w)) < p).astype(np.uint8) * 255 for _ in range(20)]
+    assert len(masks) > 400
+    for m in masks:
+        n, labels, stats, centroids = cv2.connectedComponentsWithStats(m, connectivity=8)
+        n2, labels2, stats2, centroids2 = cv2.connectedComponentsWithStatsWithAlgorithm(
+            m, 8, cv2.CV_32S, CCL
+        )
+        assert n2 == n
+        np.testing.assert_array_equal(labels2, labels)
+        np.testing.assert_array_equal(stats2, stats)
+        np.testing.assert_array_equal(centroids2, centroids)
 
 
 def test_no_hand_is_reported_not_zeroed():
