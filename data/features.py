@@ -132,8 +132,16 @@ def segment_skin(image: UInt8[np.ndarray, "H W 3"], config: SegmentationConfig) 
         )
         if near and area >= config.keep_ratio * areas[big] and area >= 4:
             keep[1 + k] = True
-    mask = keep[labels]
-    return Segmentation(mask, projection_bbox(mask))
+    kept = np.flatnonzero(keep)
+    # Mostly the hand alone: one comparison costs less than indexing by the labels.
+    mask = labels == kept[0] if len(kept) == 1 else keep[labels]
+    # The box of the mask's projections (`projection_bbox`), read off its
+    # components' boxes: the same numbers, without scanning the mask again.
+    left, top = stats[kept, cv2.CC_STAT_LEFT], stats[kept, cv2.CC_STAT_TOP]
+    right = left + stats[kept, cv2.CC_STAT_WIDTH]
+    bottom = top + stats[kept, cv2.CC_STAT_HEIGHT]
+    box = (int(left.min()), int(top.min()), int(right.max()), int(bottom.max()))
+    return Segmentation(mask, box)
 
 
 def projection_bbox(mask: Bool[np.ndarray, "H W"]) -> tuple[int, int, int, int] | None:

@@ -74,6 +74,30 @@ def test_the_components_are_labelled_as_opencvs_default_labels_them(tiny_recordi
         np.testing.assert_array_equal(centroids2, centroids)
 
 
+def test_the_hands_box_is_its_masks_projections_with_one_component_or_several(tiny_recording):
+    """The box `segment_skin` reports is `projection_bbox` of its mask: on
+    the tiny recording's frames, and on a frame of two skin blobs near each
+    other (both kept, the mask their union) and a third far away (left out)."""
+    cfg = SegmentationConfig()
+    for seq in load_recording(tiny_recording).sequences[::3]:
+        for img in read_frames(seq):
+            seg = segment_skin(img, cfg)
+            assert seg.bbox == projection_bbox(seg.mask)
+    skin = cv2.cvtColor(np.uint8([[[150, 150, 100]]]), cv2.COLOR_YCrCb2BGR)[0, 0]
+    img = np.zeros((96, 96, 3), np.uint8)
+    blobs = {"hand": (slice(30, 60), slice(20, 50)), "finger": (slice(40, 50), slice(56, 62)),
+             "far": (slice(85, 92), slice(85, 92))}  # fmt: skip
+    for rows, cols in blobs.values():
+        img[rows, cols] = skin
+    seg = segment_skin(img, cfg)
+    near = np.zeros((96, 96), bool)
+    for name in ("hand", "finger"):
+        near[blobs[name]] = True
+    # (the opening's round kernel takes each rectangle's four corner pixels)
+    assert not (seg.mask & ~near).any() and seg.mask.sum() == near.sum() - 8
+    assert seg.bbox == projection_bbox(seg.mask) == (20, 30, 62, 60)
+
+
 def test_no_hand_is_reported_not_zeroed():
     blank = np.full((96, 96, 3), (200, 120, 60), np.uint8)  # blue-ish, no skin
     raw = extract_raw([blank, blank])
