@@ -45,6 +45,31 @@ def fitted_motor(tiny_recording):
     return fit(load_recording(tiny_recording), config, key=jax.random.PRNGKey(0), progress=False)
 
 
+@pytest.fixture
+def read_kept_features(monkeypatch):
+    """-> read(store, sequences, config, expected, refuse): the sequences' raw
+    features read within `keeping_raw_features(store)` from nothing in
+    memory, with `inference.dataset`'s `refuse` ("extract_raw" or
+    "read_frames") raising "decoded again", each held equal to `expected`'s."""
+    from mirror_neurons.inference import dataset
+
+    def refused(*args, **kwargs):
+        raise AssertionError("decoded again")
+
+    def read(store, sequences, config, expected, refuse="read_frames"):
+        dataset.forget_raw_features()  # as in another process: nothing in memory
+        with monkeypatch.context() as patch:
+            patch.setattr(dataset, refuse, refused)
+            with dataset.keeping_raw_features(store):
+                got = dataset.raw_features(sequences, config, progress=False, workers=1)
+        for (v, f), (v2, f2) in zip(expected, got, strict=True):
+            np.testing.assert_array_equal(v2, v)
+            np.testing.assert_array_equal(f2, f)
+        dataset.forget_raw_features()
+
+    return read
+
+
 @pytest.fixture(autouse=True)
 def _strict_warnings():
     with warnings.catch_warnings():

@@ -374,7 +374,7 @@ def test_the_raw_feature_cache_drops_the_least_recently_used_beyond_its_bound(
 
 
 def test_raw_features_kept_on_disk_are_read_back_by_a_process_that_has_none_in_memory(
-    tiny_recording, tmp_path, monkeypatch
+    tiny_recording, tmp_path, monkeypatch, read_kept_features
 ):
     import shutil
     from dataclasses import replace
@@ -390,18 +390,12 @@ def test_raw_features_kept_on_disk_are_read_back_by_a_process_that_has_none_in_m
     with dataset.keeping_raw_features(store):
         made = dataset.raw_features(seqs, cfg, progress=False, workers=1)
     assert len(list(store.glob("*.npz"))) == 2
-    dataset.forget_raw_features()  # as in another process: nothing in memory
+    read_kept_features(store, seqs, cfg, made, refuse="extract_raw")
 
     def refused(*args, **kwargs):
         raise AssertionError("decoded again")
 
     monkeypatch.setattr(dataset, "extract_raw", refused)
-    with dataset.keeping_raw_features(store):
-        read = dataset.raw_features(seqs, cfg, progress=False, workers=1)
-    for (v, f), (v2, f2) in zip(made, read, strict=True):
-        np.testing.assert_array_equal(v2, v)
-        np.testing.assert_array_equal(f2, f)
-    dataset.forget_raw_features()
     with pytest.raises(AssertionError, match="decoded again"):  # outside the block: memory only
         dataset.raw_features(seqs[:1], cfg, progress=False, workers=1)
     # other segmentation settings are another key: computed, not read

@@ -2,7 +2,6 @@
 
 from dataclasses import replace
 
-import numpy as np
 import pytest
 
 from mirror_neurons.data.features import SegmentationConfig, extract_raw
@@ -59,7 +58,7 @@ def test_frames_read_says_which_rows_are_read():
 
 @pytest.mark.parametrize("frame_format", ["video", "png"])
 def test_a_recordings_parts_keep_the_features_its_fits_read_and_no_fit_decodes_them(
-    tmp_path, monkeypatch, frame_format
+    tmp_path, read_kept_features, frame_format
 ):
     """Two parts rendered and assembled as a sweep does: the store holds a
     file for each sequence `frames` names and no other, and a fit reading
@@ -82,18 +81,7 @@ def test_a_recordings_parts_keep_the_features_its_fits_read_and_no_fit_decodes_t
     assert set(store.iterdir()) == {dataset.stored_at(store, s, cfg) for s in read}
 
     truth = [extract_raw(read_frames(s), cfg, workers=1) for s in read]
-
-    def refused(*args, **kwargs):
-        raise AssertionError("decoded again")
-
-    dataset.forget_raw_features()
-    monkeypatch.setattr(dataset, "read_frames", refused)
-    with dataset.keeping_raw_features(store):
-        got = dataset.raw_features(read, cfg, progress=False, workers=1)
-    for (v, f), (v2, f2) in zip(truth, got, strict=True):
-        np.testing.assert_array_equal(v2, v)
-        np.testing.assert_array_equal(f2, f)
-    dataset.forget_raw_features()
+    read_kept_features(store, read, cfg, truth, refuse="read_frames")
 
 
 def test_a_recording_task_told_nothing_keeps_nothing(tmp_path):
